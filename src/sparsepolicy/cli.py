@@ -57,12 +57,13 @@ def simulate(args: argparse.Namespace) -> int:
     c1, c2, ret = np.zeros(n), np.zeros(n), np.zeros(n)
     actions_0 = []
     for _ in range(horizon):
+        shape = (n, env.pde.n_actuators)
         if args.policy == "zero":
-            action = np.zeros((n, 8), np.float32)
+            action = np.zeros(shape, np.float32)
         elif args.policy == "random":
-            action = rng.uniform(-1, 1, (n, 8)).astype(np.float32)
+            action = rng.uniform(-1, 1, shape).astype(np.float32)
         else:
-            action = np.ones((n, 8), np.float32)
+            action = np.ones(shape, np.float32)
         obs, reward, terminated, truncated, info = env.step(action)
         c1, c2, ret = c1 + info["state_cost"], c2 + info["action_cost"], ret + reward
         states.append(info["state"][0])
@@ -130,6 +131,19 @@ def _space_time_figure(path: Path, pde, states: np.ndarray, actions: np.ndarray,
     os.replace(tmp, path)
 
 
+def _boolean(text: str) -> bool:
+    value = text.strip().lower()
+    if value not in ("true", "false", "1", "0", "yes", "no"):
+        raise argparse.ArgumentTypeError(f"expected true or false; got {text!r}")
+    return value in ("true", "1", "yes")
+
+
+def _flag_type(annotation) -> type | None:
+    """The argparse ``type`` of a dataclass field annotation (``"int | None"`` -> int)."""
+    name = str(getattr(annotation, "__name__", annotation)).split(" ")[0]
+    return {"int": int, "float": float, "str": str, "bool": _boolean}.get(name)
+
+
 def _config_flags(parser: argparse.ArgumentParser) -> None:
     """One ``--flag`` per TrainConfig field (``--td3-<name>`` for TD3's), help from docstrings."""
     from sparsepolicy.agents import TD3Config
@@ -139,12 +153,10 @@ def _config_flags(parser: argparse.ArgumentParser) -> None:
     for f in dataclasses.fields(TrainConfig):
         if f.name in ("td3", "env", "agent", "seed", "episodes"):
             continue
-        kind = {"int": int, "float": float, "str": str}.get(str(f.type).split(" ")[0], None)
-        kind = int if f.name == "max_episode_steps" else kind
         parser.add_argument(
             f"--{f.name.replace('_', '-')}",
             dest=f.name,
-            type=kind,
+            type=_flag_type(f.type),
             default=None,
             help=helps.get(f.name),
         )
@@ -157,11 +169,10 @@ def _config_flags(parser: argparse.ArgumentParser) -> None:
                 help="hidden sizes of each Q network, comma-separated",
             )
             continue
-        kind = int if f.type in (int, "int") else float
         parser.add_argument(
             f"--td3-{f.name.replace('_', '-')}",
             dest=f"td3_{f.name}",
-            type=kind,
+            type=_flag_type(f.type),
             default=None,
             help=f"TD3 {f.name}",
         )

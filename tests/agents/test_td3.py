@@ -6,6 +6,7 @@ import torch
 from torch import nn
 
 from sparsepolicy.agents import TD3, ReplayBuffer, TD3Config, Transitions, TwinQ
+from sparsepolicy.policies import InputNormalizer
 
 
 class LinearActor(nn.Module):
@@ -172,3 +173,62 @@ def test_buffer_ring_and_fields():
         np.testing.assert_array_equal(getattr(restored, f), getattr(buf, f))
     with pytest.raises(ValueError, match="empty"):
         ReplayBuffer(2, 1, 5).sample(1, np.random.default_rng(0))
+
+
+class NormalizedActor(LinearActor):
+    """LinearActor behind a frozen InputNormalizer (what td3-tuned's MLP actor has)."""
+
+    def __init__(self, obs_dim, act_dim):
+        super().__init__(obs_dim, act_dim)
+        self.norm = InputNormalizer(obs_dim)
+
+    def forward(self, obs):
+        return super().forward(self.norm(obs))
+
+
+def test_fit_normalization_fits_every_normalizer_and_scales_rewards():
+    torch.manual_seed(0)
+    cfg = TD3Config(critic_hidden=(4,), normalize=True, target_noise=0.0)
+    agent = TD3(NormalizedActor(3, 2), 3, 2, cfg, seed=1)
+    b = batch(n=16, seed=6)
+    raw_target = agent.target_values(b)
+    rng = np.random.default_rng(0)
+    obs = rng.normal(3.0, 2.0, (400, 3)).astype(np.float32)
+    reward = rng.normal(-5.0, 4.0, 400)
+    agent.fit_normalization(obs, reward)
+    assert agent.normalization_fitted and agent.reward_scale == pytest.approx(1 / reward.std())
+    for net in (agent.actor, agent.actor_target):
+        torch.testing.assert_close(net.norm.mean, torch.from_numpy(obs.mean(0)))
+    for net in (agent.critic, agent.critic_target):
+        torch.testing.assert_close(net.obs_normalizer.std, torch.from_numpy(obs.std(0)))
+    # the TD target uses the scaled reward: c r + gamma (1 - d) min Q'(s', pi'(s'))
+    with torch.no_grad():
+        next_q = agent.critic_target(b.next_obs, agent.actor_target(b.next_obs)).min(0).values
+    expected = agent.reward_scale * b.reward + 0.99 * next_q
+    torch.testing.assert_close(agent.target_values(b), expected)
+    assert not torch.allclose(agent.target_values(b), raw_target)
+    # the fitted state survives state_dict / load_state_dict
+    other = TD3(NormalizedActor(3, 2), 3, 2, cfg, seed=2)
+    other.load_state_dict(agent.state_dict())
+    assert other.reward_scale == agent.reward_scale and other.normalization_fitted
+    torch.testing.assert_close(other.target_values(b), agent.target_values(b))
+
+
+def test_gradient_norms_are_clipped():
+    agent = make_agent(max_grad_norm=1e-3)
+    big = batch(n=32, seed=7)
+    big = Transitions(big.obs * 50, big.action, big.reward * 1e3, big.next_obs, big.terminated)
+    for _ in range(2):  # the second update also steps the actor
+        agent.update(big)
+    for params in (list(agent.critic.parameters()), list(agent.actor.parameters())):
+        norm = torch.linalg.vector_norm(torch.stack([p.grad.norm() for p in params]))
+        assert norm <= 1e-3 * (1 + 1e-4)
+    unclipped = make_agent()
+    for _ in range(2):
+        unclipped.update(big)
+    norm = torch.linalg.vector_norm(
+        torch.stack([p.grad.norm() for p in unclipped.critic.parameters()])
+    )
+    assert norm > 1.0  # the clip above was active
+    with pytest.raises(ValueError, match=r"td3\.max_grad_norm must be >= 0"):
+        TD3Config(max_grad_norm=-1.0)

@@ -81,3 +81,34 @@ def test_csv_log_drops_a_cut_row(tmp_path):
     assert [r["episode"] for r in log.read()] == ["1", "2"]
     log.truncate_after("episode", 1)
     assert [r["episode"] for r in log.read()] == ["1"]
+
+
+def test_tuned_td3_fits_its_normalisation_after_warmup_and_resumes_exactly(tmp_path):
+    import numpy as np
+
+    from sparsepolicy.experiments.evaluate import evaluate_run
+    from sparsepolicy.policies import load_actor
+
+    config = preset("smoke", "cdr", agent="td3-tuned", episodes=24, checkpoint_every=8)
+    assert config.agent_td3.normalize and config.agent_td3.max_grad_norm == 10.0
+    full = train(config, tmp_path / "full")
+    state = load_checkpoint(full / "checkpoint.pt")["agent"]
+    assert state["normalization_fitted"] and state["reward_scale"] != 1.0
+    actor = load_actor(full / "actor.safetensors")
+    assert actor.net[0].std.min() < 0.99  # fitted statistics travel with the saved actor
+    # the saved actor alone reproduces the run's own final evaluation
+    final = [r for r in rows(full / "eval.csv") if int(r["episode"]) == 24]
+    again = evaluate_run(full)
+    np.testing.assert_allclose(
+        [float(r["return"]) for r in final], [r["return"] for r in again], rtol=1e-6
+    )
+    part = tmp_path / "part"
+    train(config, part, stop_after_rounds=1)  # stops inside the warm-up: not fitted yet
+    assert not load_checkpoint(part / "checkpoint.pt")["agent"]["normalization_fitted"]
+    train(config, part, resume=True)
+    assert (part / "metrics.csv").read_text() == (full / "metrics.csv").read_text()
+
+
+def test_normalising_agents_need_warmup():
+    with pytest.raises(ValueError, match="warmup_episodes must be >= 1"):
+        preset("smoke", "cdr", agent="td3-tuned", warmup_episodes=0)

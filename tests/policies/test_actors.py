@@ -19,7 +19,8 @@ KS_NAMES = [f"m{i}" for i in range(1, 9)] + ["mu"]
 @pytest.fixture(params=sorted(ACTORS))
 def actor(request):
     torch.manual_seed(0)
-    return make_actor(request.param, obs_dim=9, act_dim=8, action_scale=0.25)
+    # nn.Linear-like init so that every coefficient is nonzero (the contract, not the init)
+    return make_actor(request.param, obs_dim=9, act_dim=8, action_scale=0.25, init_bound=None)
 
 
 def test_forward_shape_and_range(actor):
@@ -75,8 +76,14 @@ def test_sparse_actor_penalties_at_init():
     l0 = SparsePolynomialActor(9, 8, library, sparsity="l0")
     # lambda * E[L0] = 5e-4 * 0.8 * 1760 at the initial keep probability.
     assert l0.regularization_loss().item() == pytest.approx(5e-4 * 0.8 * 1760, rel=1e-5)
-    assert l0.active_terms().count == 1760
-    l1 = SparsePolynomialActor(9, 8, library, sparsity="l1")
+    # the default init starts near the zero action, every coefficient active
+    assert l0.active_terms().count == 1760 and l0.dictionary.xi.abs().max() <= 1e-3
+    assert l0.eval()(torch.randn(256, 9)).abs().mean() < 0.02
+    dense = SparsePolynomialActor(9, 8, library, sparsity="l0", init_bound=None)
+    assert dense.active_terms().count == 1760
+    bound = 1 / 220**0.5
+    assert 0.9 * bound < dense.dictionary.xi.abs().max() <= bound
+    l1 = SparsePolynomialActor(9, 8, library, sparsity="l1", init_bound=None)
     assert l1.regularization_loss().item() == pytest.approx(
         5e-3 * l1.dictionary.xi.abs().sum().item(), rel=1e-6
     )
@@ -86,7 +93,7 @@ def test_sparse_actor_penalties_at_init():
 
 def test_l0_gates_sampled_in_training_and_fixed_in_eval():
     torch.manual_seed(0)
-    actor = SparsePolynomialActor(3, 2, PolynomialLibrary(3, 2))
+    actor = SparsePolynomialActor(3, 2, PolynomialLibrary(3, 2), init_bound=None)
     obs = torch.randn(8, 3)
     assert not torch.equal(actor(obs), actor(obs))
     actor.eval()
@@ -94,7 +101,7 @@ def test_l0_gates_sampled_in_training_and_fixed_in_eval():
 
 
 def test_pruned_gates_are_inactive_terms():
-    actor = SparsePolynomialActor(3, 2, PolynomialLibrary(3, 2), sparsity="l0")
+    actor = SparsePolynomialActor(3, 2, PolynomialLibrary(3, 2), sparsity="l0", init_bound=0.1)
     with torch.no_grad():
         actor.dictionary.gate.log_alpha[:4, 0] = -10.0  # projected to the lower bound: z = 0
     terms = actor.active_terms()
@@ -112,7 +119,7 @@ def test_l1_threshold():
 
 
 def test_gradients_reach_coefficients_and_gates():
-    actor = SparsePolynomialActor(3, 2, PolynomialLibrary(3, 2)).double()
+    actor = SparsePolynomialActor(3, 2, PolynomialLibrary(3, 2), init_bound=0.1).double()
     obs = torch.randn(8, 3, dtype=torch.float64)
     (actor(obs).square().mean() + actor.regularization_loss()).backward()
     assert actor.dictionary.xi.grad.abs().sum() > 0
@@ -126,6 +133,7 @@ def test_gradients_reach_coefficients_and_gates():
         ({"l0_penalty": -1.0}, "l0_penalty"),
         ({"l1_penalty": float("nan")}, "l1_penalty"),
         ({"action_scale": 0.0}, "action_scale"),
+        ({"init_bound": -1.0}, "init_bound"),
         ({"act_dim": 0}, "act_dim"),
         ({"library": PolynomialLibrary(4, 2)}, "obs_dim"),
     ],
@@ -133,6 +141,27 @@ def test_gradients_reach_coefficients_and_gates():
 def test_argument_validation(kwargs, match):
     with pytest.raises(ValueError, match=match):
         SparsePolynomialActor(**{"obs_dim": 3, "act_dim": 2, **kwargs})
+
+
+def test_mlp_output_init_and_input_normalization():
+    torch.manual_seed(0)
+    actor = MLPActor(3, 2, normalize_inputs=True, init_bound=3e-3)
+    output = actor.net[-2]
+    assert output.weight.abs().max() <= 3e-3 and torch.equal(output.bias, torch.zeros(2))
+    assert actor(torch.randn(256, 3)).abs().max() < 0.05  # near-zero first actions
+    obs = 5 + 10 * torch.randn(256, 3)
+    before = actor(obs)
+    actor.net[0].fit(obs)
+    after = actor(obs)
+    assert not torch.allclose(before, after)
+    # the fitted statistics are buffers: part of the state, not trained
+    assert {"net.0.mean", "net.0.std"} <= set(actor.state_dict())
+    assert sum(p.numel() for p in actor.parameters()) == actor.active_terms().count
+    rebuilt = make_actor("mlp", **actor.config())
+    rebuilt.load_state_dict(actor.state_dict())
+    torch.testing.assert_close(rebuilt(obs), after)
+    with pytest.raises(ValueError, match="init_bound"):
+        MLPActor(3, 2, init_bound=-1.0)
 
 
 def test_wrong_observation_shape():

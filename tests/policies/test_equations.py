@@ -149,7 +149,8 @@ def test_fourier_and_polynomial_library():
     names = ["x", "mu"]
     library = PolynomialLibrary(2, 2, names) + FourierLibrary(2, 2, names)
     torch.manual_seed(5)
-    actor = SparsePolynomialActor(2, 3, library, sparsity="l0").double().eval()
+    actor = SparsePolynomialActor(2, 3, library, sparsity="l0", init_bound=None)
+    actor = actor.double().eval()
     eqs = actor.equations(physical={"mu": 10.0})
     assert "sin(" in str(eqs)
     obs = np.random.default_rng(5).normal(size=(50, 2))

@@ -19,6 +19,7 @@ import torch
 from torch import nn
 
 from sparsepolicy.agents.buffer import Transitions
+from sparsepolicy.policies import InputNormalizer
 
 __all__ = ["TD3", "TD3Config", "TwinQ"]
 
@@ -50,6 +51,12 @@ class TD3Config:
     critic_precision: str = "float32"
     """Matmul precision of the critics: "float32", or "bfloat16" (fp32 weights and
     accumulation, bf16 products: on CPUs with AMX several times faster)."""
+    normalize: bool = False
+    """Standardise the critics' observations (and the actor's, if it has an
+    ``InputNormalizer``) and scale rewards by 1/std, all fitted once on the warm-up data
+    (``fit_normalization``) and then frozen."""
+    max_grad_norm: float = 0.0
+    """Clip the global gradient norm of the critics and of the actor to this (0: no clipping)."""
 
     def __post_init__(self) -> None:
         checks = {
@@ -64,6 +71,7 @@ class TD3Config:
             "exploration_noise": self.exploration_noise >= 0,
             "critic_hidden": len(self.critic_hidden) >= 1 and min(self.critic_hidden) >= 1,
             "critic_precision": self.critic_precision in ("float32", "bfloat16"),
+            "max_grad_norm": self.max_grad_norm >= 0,
         }
         ranges = {
             "gamma": "[0, 1]",
@@ -75,7 +83,7 @@ class TD3Config:
         }
         for name, ok in checks.items():
             if not ok:
-                allowed = ranges.get(name, ">= 0" if "noise" in name else "> 0")
+                allowed = ranges.get(name, "> 0" if name.endswith("lr") else ">= 0")
                 raise ValueError(f"td3.{name} must be {allowed}; got {getattr(self, name)!r}")
 
 
@@ -91,6 +99,8 @@ class TwinQ(nn.Module):
         hidden: Hidden layer sizes.
         precision: ``"float32"`` or ``"bfloat16"``: the products of the layer matmuls are
             taken in bf16 (weights stay fp32 and receive fp32 gradients).
+        normalize_inputs: Standardise the observation part of the input with a frozen
+            ``InputNormalizer`` (identity until fitted).
     """
 
     def __init__(
@@ -99,8 +109,10 @@ class TwinQ(nn.Module):
         act_dim: int,
         hidden: Sequence[int] = (256, 256),
         precision: str = "float32",
+        normalize_inputs: bool = False,
     ):
         super().__init__()
+        self.obs_normalizer = InputNormalizer(obs_dim) if normalize_inputs else nn.Identity()
         self.compute_dtype = {"float32": torch.float32, "bfloat16": torch.bfloat16}[precision]
         dims = [obs_dim + act_dim, *hidden, 1]
         self.weights = nn.ParameterList()
@@ -126,12 +138,13 @@ class TwinQ(nn.Module):
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """Both Q values, ``(2, B)``."""
-        x = torch.cat([obs, action], dim=-1)
+        x = torch.cat([self.obs_normalizer(obs), action], dim=-1)
         return self._mlp(x.unsqueeze(0).expand(2, -1, -1), 2)
 
     def q1(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """The first Q network only (the actor's objective), ``(B,)``."""
-        return self._mlp(torch.cat([obs, action], dim=-1).unsqueeze(0), 1)[0]
+        x = torch.cat([self.obs_normalizer(obs), action], dim=-1)
+        return self._mlp(x.unsqueeze(0), 1)[0]
 
 
 class TD3:
@@ -165,7 +178,9 @@ class TD3:
         self.generator = torch.Generator().manual_seed(seed)
         with torch.random.fork_rng():
             torch.manual_seed(seed)
-            self.critic = TwinQ(obs_dim, act_dim, config.critic_hidden, config.critic_precision)
+            self.critic = TwinQ(
+                obs_dim, act_dim, config.critic_hidden, config.critic_precision, config.normalize
+            )
         self.actor = actor
         self.actor_target = copy.deepcopy(actor).eval()
         self.critic_target = copy.deepcopy(self.critic)
@@ -178,6 +193,24 @@ class TD3:
             self.critic.parameters(), lr=config.critic_lr, fused=True
         )
         self.updates = 0
+        self.reward_scale = 1.0
+        self.normalization_fitted = False
+
+    def fit_normalization(self, obs: np.ndarray, reward: np.ndarray) -> None:
+        """Fit every ``InputNormalizer`` of the actor and critics (targets included) to the
+        observations, and set the reward scale to ``1 / std(reward)``; once, on warm-up data.
+
+        Args:
+            obs: ``(N, env_obs_dim)`` observations, ``N >= 1``.
+            reward: ``(N,)`` rewards.
+        """
+        seen = self.view(torch.as_tensor(np.asarray(obs), dtype=torch.float32))
+        for net in (self.actor, self.actor_target, self.critic, self.critic_target):
+            for module in net.modules():
+                if isinstance(module, InputNormalizer):
+                    module.fit(seen)
+        self.reward_scale = 1.0 / max(float(np.std(reward)), 1e-8)
+        self.normalization_fitted = True
 
     def view(self, obs: torch.Tensor) -> torch.Tensor:
         """What the agent sees of an observation batch."""
@@ -203,14 +236,16 @@ class TD3:
 
     @torch.no_grad()
     def target_values(self, batch: Transitions) -> torch.Tensor:
-        """TD targets ``r + gamma (1 - terminated) min_i Q_i'(s', pi'(s') + clip(eps))``, (B,)."""
+        """TD targets ``c r + gamma (1 - terminated) min_i Q_i'(s', pi'(s') + clip(eps))``, (B,),
+        with ``c = reward_scale`` (1 unless normalised)."""
         cfg = self.config
         next_obs = self.view(batch.next_obs)
         noise = torch.randn(batch.action.shape, generator=self.generator) * cfg.target_noise
         noise = noise.clamp(-cfg.target_noise_clip, cfg.target_noise_clip)
         next_action = (self.actor_target(next_obs) + noise).clamp(-1.0, 1.0)
         next_q = self.critic_target(next_obs, next_action).min(dim=0).values
-        return batch.reward + cfg.gamma * (1.0 - batch.terminated) * next_q
+        reward = batch.reward * self.reward_scale
+        return reward + cfg.gamma * (1.0 - batch.terminated) * next_q
 
     def update(self, batch: Transitions) -> dict[str, float]:
         """One TD3 gradient step on a batch; returns the losses (``actor_loss`` when updated)."""
@@ -225,6 +260,8 @@ class TD3:
         critic_loss = ((q - target) ** 2).mean(dim=1).sum()
         self.critic_optimizer.zero_grad(set_to_none=True)
         critic_loss.backward()
+        if cfg.max_grad_norm:
+            nn.utils.clip_grad_norm_(self.critic.parameters(), cfg.max_grad_norm)
         self.critic_optimizer.step()
         self.updates += 1
         metrics = {"critic_loss": critic_loss.item(), "q": q[0].mean().item()}
@@ -239,6 +276,8 @@ class TD3:
             grads = torch.autograd.grad(actor_loss, self._actor_params, allow_unused=True)
             for p, g in zip(self._actor_params, grads, strict=True):
                 p.grad = g
+            if cfg.max_grad_norm:
+                nn.utils.clip_grad_norm_(self._actor_params, cfg.max_grad_norm)
             self.actor_optimizer.step()
             self._polyak(self.actor, self.actor_target)
             self._polyak(self.critic, self.critic_target)
@@ -262,6 +301,8 @@ class TD3:
             "actor_optimizer": self.actor_optimizer.state_dict(),
             "critic_optimizer": self.critic_optimizer.state_dict(),
             "updates": self.updates,
+            "reward_scale": self.reward_scale,
+            "normalization_fitted": self.normalization_fitted,
             "generator": self.generator.get_state(),
             "config": asdict(self.config),
         }
@@ -273,4 +314,6 @@ class TD3:
         self.actor_optimizer.load_state_dict(state["actor_optimizer"])
         self.critic_optimizer.load_state_dict(state["critic_optimizer"])
         self.updates = int(state["updates"])
+        self.reward_scale = float(state["reward_scale"])
+        self.normalization_fitted = bool(state["normalization_fitted"])
         self.generator.set_state(state["generator"])

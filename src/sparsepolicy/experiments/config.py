@@ -22,12 +22,22 @@ ENVS = {
     "cdr": "sparsepolicy/ConvectionDiffusionReaction-v0",
 }
 
-#: The paper's four agents: which actor, whether it sees the parameter.
+#: The agents: which actor, whether it sees the parameter, and for ``td3-tuned`` the settings
+#: that override ``TrainConfig.td3`` plus the actor's output-layer init. The first four are the
+#: paper's; ``td3-tuned`` is the DNN TD3 a careful practitioner would run (observation and reward
+#: normalisation fitted on the warm-up data, gradient-norm clipping at 10, DDPG's near-zero
+#: output layer), so that no conclusion rests on an untuned baseline.
 AGENTS: dict[str, dict[str, Any]] = {
     "td3": {"actor": "mlp", "observe_mu": True},
     "td3-no-param": {"actor": "mlp", "observe_mu": False},
     "l0-poly-td3": {"actor": "sparse_polynomial", "sparsity": "l0", "observe_mu": True},
     "l1-poly-td3": {"actor": "sparse_polynomial", "sparsity": "l1", "observe_mu": True},
+    "td3-tuned": {
+        "actor": "mlp",
+        "observe_mu": True,
+        "init_bound": 3e-3,
+        "td3": {"normalize": True, "max_grad_norm": 10.0},
+    },
 }
 
 
@@ -38,7 +48,7 @@ class TrainConfig:
     env: str = "ks"
     """PDE: "ks" or "cdr"."""
     agent: str = "l0-poly-td3"
-    """One of td3, td3-no-param, l0-poly-td3, l1-poly-td3."""
+    """One of td3, td3-no-param, l0-poly-td3, l1-poly-td3, td3-tuned (see ``AGENTS``)."""
     seed: int = 1
     """Seed of everything random in the run."""
     episodes: int = 200
@@ -105,6 +115,16 @@ class TrainConfig:
             need(name, getattr(self, name) >= 0, ">= 0")
         if not isinstance(self.td3, TD3Config):
             raise ValueError("td3 must be a TD3Config")
+        if self.agent_td3.normalize and self.warmup_episodes == 0:
+            raise ValueError(
+                "warmup_episodes must be >= 1 when td3.normalize is on (agent "
+                f"{self.agent!r}): the normalisation is fitted on the warm-up data"
+            )
+
+    @property
+    def agent_td3(self) -> TD3Config:
+        """The TD3 hyperparameters the agent trains with: ``td3`` plus the agent's overrides."""
+        return replace(self.td3, **AGENTS[self.agent].get("td3", {}))
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-serialisable dict (``from_dict`` inverts it)."""

@@ -35,6 +35,7 @@ AGENT_COLORS = {
     "l0-poly-td3": "#d62728",
     "l1-poly-td3": "#ff7f0e",
     "td3": "#1f77b4",
+    "td3-tuned": "#2ca02c",
     "td3-no-param": "#7f7f7f",
 }
 METRIC_LABELS = {"return": "episode return", "c1": "mean c1", "alpha_c2": "mean alpha c2"}

@@ -118,6 +118,13 @@ def write_report(
             f"{_fmt(s['alpha_c2_mean'], s['alpha_c2_std'], 4)} | "
             f"{s['active_terms_mean']:.0f} |"
         )
+    if any(s["agent"] == "td3-tuned" for s in summary):
+        lines += [
+            "",
+            "td3-tuned is not in the paper: the DNN TD3 with observation and reward "
+            "normalisation fitted on the warm-up data, gradient-norm clipping at 10 and a "
+            "near-zero initial output layer (`sparsepolicy.experiments.AGENTS`).",
+        ]
     if failed:
         lines += ["", "**Failed jobs** (not in the table):", ""]
         lines += [f"- {r.name}: {r.error.splitlines()[0]}" for r in failed]

@@ -54,9 +54,16 @@ def build_agent(config: TrainConfig, pde) -> TD3:
     names = observation_names(pde)
     seen = list(range(len(names))) if spec["observe_mu"] else list(range(pde.n_sensors))
     obs_dim, act_dim = len(seen), pde.n_actuators
+    td3 = config.agent_td3
     torch.manual_seed(config.seed)
     if spec["actor"] == "mlp":
-        actor = make_actor("mlp", obs_dim=obs_dim, act_dim=act_dim)
+        actor = make_actor(
+            "mlp",
+            obs_dim=obs_dim,
+            act_dim=act_dim,
+            normalize_inputs=td3.normalize,
+            init_bound=spec.get("init_bound"),
+        )
     else:
         library = PolynomialLibrary(obs_dim, degree=config.degree, input_names=names[:obs_dim])
         actor = make_actor(
@@ -69,7 +76,7 @@ def build_agent(config: TrainConfig, pde) -> TD3:
             l1_penalty=config.l1_penalty,
         )
     indices = None if spec["observe_mu"] else seen
-    return TD3(actor, obs_dim, act_dim, config.td3, seed=config.seed, observation_indices=indices)
+    return TD3(actor, obs_dim, act_dim, td3, seed=config.seed, observation_indices=indices)
 
 
 class _Run:
@@ -133,6 +140,9 @@ class _Run:
         warmup = self.episodes_done < cfg.warmup_episodes
         seed = cfg.seed * 1_000_003 + self.round * cfg.num_envs
         obs, _ = env.reset(seed=seed)
+        if cfg.agent_td3.normalize and not warmup and not self.agent.normalization_fitted:
+            n = len(self.buffer)
+            self.agent.fit_normalization(self.buffer.obs[:n], self.buffer.reward[:n])
         alive = np.ones(cfg.num_envs, dtype=bool)
         ret, c1, c2, steps = (np.zeros(cfg.num_envs) for _ in range(4))
         updates: list[dict[str, float]] = []
@@ -175,7 +185,7 @@ class _Run:
         }
 
     def _update(self) -> dict[str, float]:
-        return self.agent.update(self.buffer.sample(self.config.td3.batch_size, self.rng))
+        return self.agent.update(self.buffer.sample(self.agent.config.batch_size, self.rng))
 
     def evaluate(self) -> list[dict[str, Any]]:
         """The protocol of SPEC section 4 on the current policy."""

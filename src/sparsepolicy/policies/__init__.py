@@ -6,6 +6,7 @@ The paper's policy ``a = tanh(Theta(s) (Xi . Z))`` (Botteghi & Fasel, eq. 13) in
 - ``gates``: hard-concrete L0 gates;
 - ``dictionary``: the shared linear-in-features model ``Theta(s) (Xi . Z)``;
 - ``actors``: ``SparsePolynomialActor`` and ``MLPActor`` behind one registry (``make_actor``);
+- ``normalization``: frozen input standardisation saved with a network;
 - ``equations``: learned laws as sympy data, text, LaTeX and numpy callables;
 - ``regression``: ``SparsePolynomialRegressor``, the sklearn-style supervised front end;
 - ``io``: saving and loading as JSON config plus safetensors.
@@ -29,6 +30,7 @@ from sparsepolicy.policies.libraries import (
     PolynomialLibrary,
     library_from_config,
 )
+from sparsepolicy.policies.normalization import InputNormalizer
 from sparsepolicy.policies.regression import SparsePolynomialRegressor
 
 __all__ = [
@@ -42,6 +44,7 @@ __all__ = [
     "Equations",
     "FourierLibrary",
     "HardConcreteGate",
+    "InputNormalizer",
     "Law",
     "Library",
     "MLPActor",

@@ -21,6 +21,7 @@ from sparsepolicy.policies._validation import check_int, check_number
 from sparsepolicy.policies.dictionary import ActiveTerms, SparseDictionary
 from sparsepolicy.policies.equations import Equations
 from sparsepolicy.policies.libraries import Library, PolynomialLibrary
+from sparsepolicy.policies.normalization import InputNormalizer
 
 __all__ = ["ACTORS", "MLPActor", "SparsePolynomialActor", "make_actor"]
 
@@ -38,6 +39,12 @@ class SparsePolynomialActor(nn.Module):
         l0_penalty: Weight of the expected L0 norm (paper table 3: 5e-4).
         l1_penalty: Weight of ``||Xi||_1`` (paper table 3: 5e-3).
         action_scale: Factor on the ``tanh`` output (env actions are normalised to ``[-1, 1]``).
+        init_bound: ``Xi`` starts uniform in ``+-init_bound`` (0: zeros). The default 1e-3 starts
+            near the zero action (the uncontrolled system) with every coefficient active, the
+            dictionary analogue of DDPG's near-zero output layer. ``None``: ``nn.Linear``'s
+            ``+-1/sqrt(n_features)``, whose cubic terms already saturate ``tanh`` on KS states;
+            on the KS ``default`` preset the first critic-driven updates then pushed the policy
+            into a saturated, gradient-free corner on 3 of 4 seeds.
     """
 
     kind: ClassVar[str] = "sparse_polynomial"
@@ -51,14 +58,18 @@ class SparsePolynomialActor(nn.Module):
         l0_penalty: float = 5e-4,
         l1_penalty: float = 5e-3,
         action_scale: float = 1.0,
+        init_bound: float | None = 1e-3,
     ) -> None:
         super().__init__()
         self.obs_dim = check_int("obs_dim", obs_dim, 1)
         self.act_dim = check_int("act_dim", act_dim, 1)
         self.action_scale = check_number("action_scale", action_scale, positive=True)
+        self.init_bound = init_bound
         if library is None:
             library = PolynomialLibrary(obs_dim, degree=3)
-        self.dictionary = SparseDictionary(library, act_dim, sparsity, l0_penalty, l1_penalty)
+        self.dictionary = SparseDictionary(
+            library, act_dim, sparsity, l0_penalty, l1_penalty, init_bound
+        )
         if self.dictionary.library.n_inputs != obs_dim:
             raise ValueError(
                 f"library.n_inputs ({self.dictionary.library.n_inputs}) must equal "
@@ -121,6 +132,7 @@ class SparsePolynomialActor(nn.Module):
             "l0_penalty": self.dictionary.l0_penalty,
             "l1_penalty": self.dictionary.l1_penalty,
             "action_scale": self.action_scale,
+            "init_bound": self.init_bound,
         }
 
 
@@ -132,6 +144,11 @@ class MLPActor(nn.Module):
         act_dim: Number of actuators.
         hidden_sizes: Widths of the hidden layers (paper: 256, 256).
         action_scale: Factor on the ``tanh`` output.
+        normalize_inputs: Standardise observations with a frozen ``InputNormalizer`` (identity
+            until fitted, e.g. by ``TD3.fit_normalization``); saved with the weights.
+        init_bound: The output layer starts uniform in ``+-init_bound`` with zero bias (DDPG,
+            Lillicrap et al. 2015: 3e-3, so the first actions are near zero); ``None``:
+            ``nn.Linear``'s default.
     """
 
     kind: ClassVar[str] = "mlp"
@@ -142,17 +159,26 @@ class MLPActor(nn.Module):
         act_dim: int,
         hidden_sizes: Sequence[int] = (256, 256),
         action_scale: float = 1.0,
+        normalize_inputs: bool = False,
+        init_bound: float | None = None,
     ) -> None:
         super().__init__()
         self.obs_dim = check_int("obs_dim", obs_dim, 1)
         self.act_dim = check_int("act_dim", act_dim, 1)
         self.hidden_sizes = tuple(check_int("hidden_sizes entries", h, 1) for h in hidden_sizes)
         self.action_scale = check_number("action_scale", action_scale, positive=True)
+        self.normalize_inputs = bool(normalize_inputs)
+        self.init_bound = init_bound
         widths = (obs_dim, *self.hidden_sizes)
-        layers: list[nn.Module] = []
+        layers: list[nn.Module] = [InputNormalizer(obs_dim)] if self.normalize_inputs else []
         for w_in, w_out in itertools.pairwise(widths):
             layers += [nn.Linear(w_in, w_out), nn.ReLU()]
-        layers += [nn.Linear(widths[-1], act_dim), nn.Tanh()]
+        output = nn.Linear(widths[-1], act_dim)
+        if init_bound is not None:
+            bound = check_number("init_bound", init_bound)
+            nn.init.uniform_(output.weight, -bound, bound)
+            nn.init.zeros_(output.bias)
+        layers += [output, nn.Tanh()]
         self.net = nn.Sequential(*layers)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
@@ -165,10 +191,10 @@ class MLPActor(nn.Module):
 
     def regularization_loss(self) -> torch.Tensor:
         """No penalty: a zero scalar on the parameters' device and dtype."""
-        return self.net[0].weight.new_zeros(())
+        return self.net[-2].weight.new_zeros(())
 
     def active_terms(self) -> ActiveTerms:
-        """The dense parameter count, no mask."""
+        """The dense (trainable) parameter count, no mask."""
         return ActiveTerms(sum(p.numel() for p in self.parameters()), None)
 
     def config(self) -> dict[str, Any]:
@@ -178,6 +204,8 @@ class MLPActor(nn.Module):
             "act_dim": self.act_dim,
             "hidden_sizes": list(self.hidden_sizes),
             "action_scale": self.action_scale,
+            "normalize_inputs": self.normalize_inputs,
+            "init_bound": self.init_bound,
         }
 
 

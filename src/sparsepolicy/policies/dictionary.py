@@ -47,10 +47,11 @@ class SparseDictionary(nn.Module):
         sparsity: ``"l0"``, ``"l1"`` or ``"none"``.
         l0_penalty: ``lambda`` of the L0 penalty ``lambda * E[||Z||_0]`` (paper: 5e-4).
         l1_penalty: ``lambda`` of the L1 penalty ``lambda * ||Xi||_1`` (paper: 5e-3).
+        init_bound: ``Xi`` starts uniform in ``+-init_bound`` (0: all zeros); ``None``: like
+            ``nn.Linear``, ``+-1/sqrt(n_features)``.
 
     Attributes:
-        xi: Coefficient parameter ``(n_features, n_outputs)``, initialised like ``nn.Linear``
-            (uniform in ``+-1/sqrt(n_features)``).
+        xi: Coefficient parameter ``(n_features, n_outputs)``.
         gate: ``HardConcreteGate`` of the same shape, or ``None``.
     """
 
@@ -61,6 +62,7 @@ class SparseDictionary(nn.Module):
         sparsity: str = "l0",
         l0_penalty: float = 5e-4,
         l1_penalty: float = 5e-3,
+        init_bound: float | None = None,
     ) -> None:
         super().__init__()
         if sparsity not in SPARSITIES:
@@ -71,7 +73,8 @@ class SparseDictionary(nn.Module):
         self.l1_penalty = check_number("l1_penalty", l1_penalty)
         n_outputs = check_int("n_outputs", n_outputs, 1)
         n_features = self.library.n_features
-        bound = 1 / math.sqrt(n_features)
+        bound = 1 / math.sqrt(n_features) if init_bound is None else init_bound
+        check_number("init_bound", bound)
         self.xi = nn.Parameter(torch.empty(n_features, n_outputs).uniform_(-bound, bound))
         self.gate = HardConcreteGate((n_features, n_outputs)) if sparsity == "l0" else None
 
