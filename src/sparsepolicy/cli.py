@@ -145,13 +145,13 @@ def _flag_type(annotation) -> type | None:
 
 
 def _config_flags(parser: argparse.ArgumentParser) -> None:
-    """One ``--flag`` per TrainConfig field (``--td3-<name>`` for TD3's), help from docstrings."""
-    from sparsepolicy.agents import TD3Config
-    from sparsepolicy.experiments.config import TrainConfig, field_help
+    """One ``--flag`` per TrainConfig field, and ``--<section>-<name>`` per hyperparameter of each
+    algorithm section (``--td3-actor-lr``, ``--sac-alpha-lr``, ...); help from docstrings."""
+    from sparsepolicy.experiments.config import SECTIONS, TrainConfig, field_help
 
     helps = field_help()
     for f in dataclasses.fields(TrainConfig):
-        if f.name in ("td3", "env", "agent", "seed", "episodes"):
+        if f.name in SECTIONS or f.name in ("env", "agent", "seed", "episodes"):
             continue
         parser.add_argument(
             f"--{f.name.replace('_', '-')}",
@@ -160,43 +160,46 @@ def _config_flags(parser: argparse.ArgumentParser) -> None:
             default=None,
             help=helps.get(f.name),
         )
-    for f in dataclasses.fields(TD3Config):
-        if f.name == "critic_hidden":
+    for section, config_cls in SECTIONS.items():
+        for f in dataclasses.fields(config_cls):
+            is_tuple = "tuple" in str(f.type)
             parser.add_argument(
-                "--td3-critic-hidden",
-                dest="td3_critic_hidden",
+                f"--{section}-{f.name.replace('_', '-')}",
+                dest=f"{section}_{f.name}",
+                type=_int_list if is_tuple else _flag_type(f.type),
                 default=None,
-                help="hidden sizes of each Q network, comma-separated",
+                help=f"{section.upper()} {f.name}" + (" (comma-separated)" if is_tuple else ""),
             )
-            continue
-        parser.add_argument(
-            f"--td3-{f.name.replace('_', '-')}",
-            dest=f"td3_{f.name}",
-            type=_flag_type(f.type),
-            default=None,
-            help=f"TD3 {f.name}",
-        )
+
+
+def _int_list(text: str) -> list[int]:
+    try:
+        return [int(v) for v in text.split(",")]
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated integers; got {text!r}"
+        ) from err
 
 
 def _train_config(args: argparse.Namespace):
-    from sparsepolicy.agents import TD3Config
-    from sparsepolicy.experiments.config import TrainConfig, load_config, preset
+    from sparsepolicy.experiments.config import SECTIONS, TrainConfig, load_config, preset
 
     base = preset(args.preset, args.env, agent=args.agent, seed=args.seed)
     if args.config:
         base = load_config(args.config, base)
     overrides: dict = {}
-    td3: dict = {}
     for f in dataclasses.fields(TrainConfig):
         value = getattr(args, f.name, None)
-        if value is not None and f.name != "td3":
+        if value is not None and f.name not in SECTIONS:
             overrides[f.name] = value
-    for f in dataclasses.fields(TD3Config):
-        value = getattr(args, f"td3_{f.name}", None)
-        if value is not None:
-            td3[f.name] = [int(v) for v in value.split(",")] if f.name == "critic_hidden" else value
-    if td3:
-        overrides["td3"] = td3
+    for section, config_cls in SECTIONS.items():
+        values = {
+            f.name: getattr(args, f"{section}_{f.name}")
+            for f in dataclasses.fields(config_cls)
+            if getattr(args, f"{section}_{f.name}", None) is not None
+        }
+        if values:
+            overrides[section] = values
     return TrainConfig.from_dict(overrides, base)
 
 
@@ -363,12 +366,16 @@ def reproduce_command(args: argparse.Namespace) -> int:
 
 def _sweep_flags(parser: argparse.ArgumentParser, out_help: str, out_required: bool) -> None:
     """The flags ``sweep`` and ``reproduce`` share."""
-    from sparsepolicy.experiments.config import AGENTS, PRESETS
+    from sparsepolicy.experiments.config import PRESETS, REPRODUCE_AGENTS
     from sparsepolicy.experiments.report import SEEDS
     from sparsepolicy.experiments.sweep import BACKENDS
 
     parser.add_argument("--env", choices=sorted(ENV_IDS), default="ks")
-    parser.add_argument("--agents", default=",".join(AGENTS), help="comma-separated agents")
+    parser.add_argument(
+        "--agents",
+        default=",".join(REPRODUCE_AGENTS),
+        help="comma-separated agents (default: the paper's four and td3-tuned)",
+    )
     parser.add_argument("--seeds", default=",".join(map(str, SEEDS)), help="comma-separated seeds")
     parser.add_argument("--preset", choices=sorted(PRESETS), default="default")
     parser.add_argument("--episodes", type=int, default=None, help="override the preset's budget")

@@ -5,7 +5,7 @@ import pytest
 import torch
 from torch import nn
 
-from sparsepolicy.agents import TD3, ReplayBuffer, TD3Config, Transitions, TwinQ
+from sparsepolicy.agents import TD3, ReplayBuffer, StackedQ, TD3Config, Transitions
 from sparsepolicy.policies import InputNormalizer
 
 
@@ -44,7 +44,7 @@ def batch(n=5, terminated=None, seed=0):
     )
 
 
-def numpy_q(critic: TwinQ, obs, action, i):
+def numpy_q(critic: StackedQ, obs, action, i):
     x = np.concatenate([obs, action], axis=1)
     for j, (w, b) in enumerate(zip(critic.weights, critic.biases, strict=True)):
         x = x @ w[i].detach().numpy() + b[i, 0].detach().numpy()
@@ -54,7 +54,7 @@ def numpy_q(critic: TwinQ, obs, action, i):
 
 
 def test_twin_q_matches_two_separate_mlps():
-    critic = TwinQ(3, 2, (4, 5))
+    critic = StackedQ(3, 2, (4, 5))
     obs, action = torch.randn(7, 3), torch.randn(7, 2)
     q = critic(obs, action).detach().numpy()
     for i in range(2):

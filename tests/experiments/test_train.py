@@ -90,7 +90,7 @@ def test_tuned_td3_fits_its_normalisation_after_warmup_and_resumes_exactly(tmp_p
     from sparsepolicy.policies import load_actor
 
     config = preset("smoke", "cdr", agent="td3-tuned", episodes=24, checkpoint_every=8)
-    assert config.agent_td3.normalize and config.agent_td3.max_grad_norm == 10.0
+    assert config.algorithm_config.normalize and config.algorithm_config.max_grad_norm == 10.0
     full = train(config, tmp_path / "full")
     state = load_checkpoint(full / "checkpoint.pt")["agent"]
     assert state["normalization_fitted"] and state["reward_scale"] != 1.0

@@ -146,7 +146,7 @@ def test_argument_validation(kwargs, match):
 def test_mlp_output_init_and_input_normalization():
     torch.manual_seed(0)
     actor = MLPActor(3, 2, normalize_inputs=True, init_bound=3e-3)
-    output = actor.net[-2]
+    output = actor.net[-1]
     assert output.weight.abs().max() <= 3e-3 and torch.equal(output.bias, torch.zeros(2))
     assert actor(torch.randn(256, 3)).abs().max() < 0.05  # near-zero first actions
     obs = 5 + 10 * torch.randn(256, 3)

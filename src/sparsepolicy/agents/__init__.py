@@ -1,6 +1,37 @@
-"""Reinforcement-learning agents: replay buffer and TD3 with a pluggable actor."""
+"""Reinforcement-learning agents: replay buffer, critics, and TD3, DDPG, SAC and PPO with a
+pluggable actor."""
 
 from sparsepolicy.agents.buffer import ReplayBuffer, Transitions
-from sparsepolicy.agents.td3 import TD3, TD3Config, TwinQ
+from sparsepolicy.agents.critics import StackedQ
+from sparsepolicy.agents.ppo import PPO, PPOConfig, Rollout, generalized_advantages
+from sparsepolicy.agents.sac import SAC, SACConfig
+from sparsepolicy.agents.td3 import DDPG, TD3, DDPGConfig, TD3Config
 
-__all__ = ["TD3", "ReplayBuffer", "TD3Config", "Transitions", "TwinQ"]
+#: Algorithm name -> (agent class, config class): the one registry of algorithms.
+ALGORITHMS = {
+    "td3": (TD3, TD3Config),
+    "ddpg": (DDPG, DDPGConfig),
+    "sac": (SAC, SACConfig),
+    "ppo": (PPO, PPOConfig),
+}
+
+#: The algorithms that learn from a replay buffer (the others learn from each round's rollout).
+OFF_POLICY = ("td3", "ddpg", "sac")
+
+__all__ = [
+    "ALGORITHMS",
+    "DDPG",
+    "OFF_POLICY",
+    "PPO",
+    "SAC",
+    "TD3",
+    "DDPGConfig",
+    "PPOConfig",
+    "ReplayBuffer",
+    "Rollout",
+    "SACConfig",
+    "StackedQ",
+    "TD3Config",
+    "Transitions",
+    "generalized_advantages",
+]

@@ -1,32 +1,36 @@
-"""TD3 (Fujimoto et al. 2018) with the actor as a plug.
+"""TD3 (Fujimoto et al. 2018) with the actor as a plug, and DDPG as TD3 without its tricks.
 
 The actor is any ``nn.Module`` with ``forward(obs) -> action in [-1, 1]`` and
 ``regularization_loss() -> scalar``; the update adds that loss at ONE named seam and knows
 nothing else about the actor (the paper's claim that its sparse policy needs no change to the
 policy-optimisation procedure, made literal).
+
+DDPG (Lillicrap et al. 2015) is the same update with one critic, no target-policy smoothing and
+no policy delay (``DDPGConfig``), which is how Fujimoto et al. derive TD3 from it.
 """
 
 from __future__ import annotations
 
 import copy
-import itertools
-import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
+from typing import ClassVar
 
 import numpy as np
 import torch
 from torch import nn
 
 from sparsepolicy.agents.buffer import Transitions
-from sparsepolicy.policies import InputNormalizer
+from sparsepolicy.agents.critics import StackedQ, critic_step, fit_normalizers, polyak
 
-__all__ = ["TD3", "TD3Config", "TwinQ"]
+__all__ = ["DDPG", "TD3", "DDPGConfig", "TD3Config"]
 
 
 @dataclass(frozen=True)
 class TD3Config:
     """TD3 hyperparameters (paper table 3, SPEC section 6)."""
+
+    section: ClassVar[str] = "td3"
 
     gamma: float = 0.99
     """Discount factor."""
@@ -48,6 +52,12 @@ class TD3Config:
     """Std of the Gaussian exploration noise on the normalised action."""
     critic_hidden: tuple[int, ...] = (256, 256)
     """Hidden layer sizes of each Q network."""
+    actor_hidden: tuple[int, ...] = (256, 256)
+    """Hidden layer sizes of the DNN actor (polynomial actors ignore it)."""
+    n_critics: int = 2
+    """Q networks; the target takes their minimum (clipped double Q with 2)."""
+    critic_weight_decay: float = 0.0
+    """L2 weight decay of the critics' Adam."""
     critic_precision: str = "float32"
     """Matmul precision of the critics: "float32", or "bfloat16" (fp32 weights and
     accumulation, bf16 products: on CPUs with AMX several times faster)."""
@@ -70,6 +80,9 @@ class TD3Config:
             "target_noise_clip": self.target_noise_clip >= 0,
             "exploration_noise": self.exploration_noise >= 0,
             "critic_hidden": len(self.critic_hidden) >= 1 and min(self.critic_hidden) >= 1,
+            "actor_hidden": len(self.actor_hidden) >= 1 and min(self.actor_hidden) >= 1,
+            "n_critics": self.n_critics >= 1,
+            "critic_weight_decay": self.critic_weight_decay >= 0,
             "critic_precision": self.critic_precision in ("float32", "bfloat16"),
             "max_grad_norm": self.max_grad_norm >= 0,
         }
@@ -79,72 +92,36 @@ class TD3Config:
             "batch_size": ">= 1",
             "policy_delay": ">= 1",
             "critic_hidden": "non-empty, sizes >= 1",
+            "actor_hidden": "non-empty, sizes >= 1",
+            "n_critics": ">= 1",
             "critic_precision": "'float32' or 'bfloat16'",
         }
         for name, ok in checks.items():
             if not ok:
                 allowed = ranges.get(name, "> 0" if name.endswith("lr") else ">= 0")
-                raise ValueError(f"td3.{name} must be {allowed}; got {getattr(self, name)!r}")
+                raise ValueError(
+                    f"{self.section}.{name} must be {allowed}; got {getattr(self, name)!r}"
+                )
 
 
-class TwinQ(nn.Module):
-    """Two Q networks ``Q_i(s, a)`` evaluated as one batched computation.
+@dataclass(frozen=True)
+class DDPGConfig(TD3Config):
+    """DDPG hyperparameters (Lillicrap et al. 2015, section 7): Adam 1e-4 (actor) and 1e-3
+    (critic), L2 weight decay 1e-2 on the critic, tau 1e-3, batch 64, 400-300 hidden units, one
+    critic, no target smoothing, no policy delay. Exploration is Gaussian N(0, 0.1) as in
+    Fujimoto et al.'s DDPG baseline rather than the original Ornstein-Uhlenbeck process."""
 
-    The weights of both networks are stacked (``(2, in, out)``) so a forward pass is one
-    ``baddbmm`` per layer instead of two separate MLPs. Initialised like ``nn.Linear``.
-
-    Args:
-        obs_dim: Observation size.
-        act_dim: Action size.
-        hidden: Hidden layer sizes.
-        precision: ``"float32"`` or ``"bfloat16"``: the products of the layer matmuls are
-            taken in bf16 (weights stay fp32 and receive fp32 gradients).
-        normalize_inputs: Standardise the observation part of the input with a frozen
-            ``InputNormalizer`` (identity until fitted).
-    """
-
-    def __init__(
-        self,
-        obs_dim: int,
-        act_dim: int,
-        hidden: Sequence[int] = (256, 256),
-        precision: str = "float32",
-        normalize_inputs: bool = False,
-    ):
-        super().__init__()
-        self.obs_normalizer = InputNormalizer(obs_dim) if normalize_inputs else nn.Identity()
-        self.compute_dtype = {"float32": torch.float32, "bfloat16": torch.bfloat16}[precision]
-        dims = [obs_dim + act_dim, *hidden, 1]
-        self.weights = nn.ParameterList()
-        self.biases = nn.ParameterList()
-        for fan_in, fan_out in itertools.pairwise(dims):
-            bound = 1.0 / math.sqrt(fan_in)
-            self.weights.append(
-                nn.Parameter(torch.empty(2, fan_in, fan_out).uniform_(-bound, bound))
-            )
-            self.biases.append(nn.Parameter(torch.empty(2, 1, fan_out).uniform_(-bound, bound)))
-
-    def _mlp(self, x: torch.Tensor, n: int) -> torch.Tensor:
-        last = len(self.weights) - 1
-        dtype = self.compute_dtype
-        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
-            if dtype == torch.float32:
-                x = torch.baddbmm(b[:n], x, w[:n])
-            else:
-                x = torch.bmm(x.to(dtype), w[:n].to(dtype)).float() + b[:n]
-            if i < last:
-                x = torch.relu(x)
-        return x.squeeze(-1)
-
-    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        """Both Q values, ``(2, B)``."""
-        x = torch.cat([self.obs_normalizer(obs), action], dim=-1)
-        return self._mlp(x.unsqueeze(0).expand(2, -1, -1), 2)
-
-    def q1(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        """The first Q network only (the actor's objective), ``(B,)``."""
-        x = torch.cat([self.obs_normalizer(obs), action], dim=-1)
-        return self._mlp(x.unsqueeze(0), 1)[0]
+    section: ClassVar[str] = "ddpg"
+    tau: float = 1e-3
+    actor_lr: float = 1e-4
+    critic_lr: float = 1e-3
+    batch_size: int = 64
+    policy_delay: int = 1
+    target_noise: float = 0.0
+    critic_hidden: tuple[int, ...] = (400, 300)
+    actor_hidden: tuple[int, ...] = (400, 300)
+    n_critics: int = 1
+    critic_weight_decay: float = 1e-2
 
 
 class TD3:
@@ -178,8 +155,13 @@ class TD3:
         self.generator = torch.Generator().manual_seed(seed)
         with torch.random.fork_rng():
             torch.manual_seed(seed)
-            self.critic = TwinQ(
-                obs_dim, act_dim, config.critic_hidden, config.critic_precision, config.normalize
+            self.critic = StackedQ(
+                obs_dim,
+                act_dim,
+                config.critic_hidden,
+                config.critic_precision,
+                config.normalize,
+                config.n_critics,
             )
         self.actor = actor
         self.actor_target = copy.deepcopy(actor).eval()
@@ -190,7 +172,10 @@ class TD3:
         self._actor_params = list(actor.parameters())
         self.actor_optimizer = torch.optim.Adam(self._actor_params, lr=config.actor_lr, fused=True)
         self.critic_optimizer = torch.optim.Adam(
-            self.critic.parameters(), lr=config.critic_lr, fused=True
+            self.critic.parameters(),
+            lr=config.critic_lr,
+            weight_decay=config.critic_weight_decay,
+            fused=True,
         )
         self.updates = 0
         self.reward_scale = 1.0
@@ -205,10 +190,7 @@ class TD3:
             reward: ``(N,)`` rewards.
         """
         seen = self.view(torch.as_tensor(np.asarray(obs), dtype=torch.float32))
-        for net in (self.actor, self.actor_target, self.critic, self.critic_target):
-            for module in net.modules():
-                if isinstance(module, InputNormalizer):
-                    module.fit(seen)
+        fit_normalizers((self.actor, self.actor_target, self.critic, self.critic_target), seen)
         self.reward_scale = 1.0 / max(float(np.std(reward)), 1e-8)
         self.normalization_fitted = True
 
@@ -255,16 +237,12 @@ class TD3:
         # Targets: smoothed target policy, clipped double Q, no bootstrap after a termination.
         target = self.target_values(batch)
 
-        # Critic loss: both Q networks regress on the same target.
-        q = self.critic(obs, batch.action)
-        critic_loss = ((q - target) ** 2).mean(dim=1).sum()
-        self.critic_optimizer.zero_grad(set_to_none=True)
-        critic_loss.backward()
-        if cfg.max_grad_norm:
-            nn.utils.clip_grad_norm_(self.critic.parameters(), cfg.max_grad_norm)
-        self.critic_optimizer.step()
+        # Critic loss: every Q network regresses on the same target.
+        critic_loss = critic_step(
+            self.critic, self.critic_optimizer, obs, batch.action, target, cfg.max_grad_norm
+        )
         self.updates += 1
-        metrics = {"critic_loss": critic_loss.item(), "q": q[0].mean().item()}
+        metrics = {"critic_loss": critic_loss}
 
         # Delayed actor update, then Polyak averaging of both targets.
         if self.updates % cfg.policy_delay == 0:
@@ -279,17 +257,11 @@ class TD3:
             if cfg.max_grad_norm:
                 nn.utils.clip_grad_norm_(self._actor_params, cfg.max_grad_norm)
             self.actor_optimizer.step()
-            self._polyak(self.actor, self.actor_target)
-            self._polyak(self.critic, self.critic_target)
+            polyak(self.actor, self.actor_target, cfg.tau)
+            polyak(self.critic, self.critic_target, cfg.tau)
             metrics["actor_loss"] = actor_loss.item()
             metrics["regularization"] = float(regularization.detach())
         return metrics
-
-    @torch.no_grad()
-    def _polyak(self, online: nn.Module, target: nn.Module) -> None:
-        online_params = list(online.parameters())
-        target_params = list(target.parameters())
-        torch._foreach_lerp_(target_params, online_params, self.config.tau)
 
     def state_dict(self) -> dict:
         """Networks, optimisers, update count and the update-noise generator state."""
@@ -308,7 +280,9 @@ class TD3:
         }
 
     def load_state_dict(self, state: dict) -> None:
-        """Restore from :meth:`state_dict`."""
+        """Restore from :meth:`state_dict` (copied: the optimisers would otherwise share their
+        moment tensors with ``state``'s owner)."""
+        state = copy.deepcopy(state)
         for name in ("actor", "actor_target", "critic", "critic_target"):
             getattr(self, name).load_state_dict(state[name])
         self.actor_optimizer.load_state_dict(state["actor_optimizer"])
@@ -317,3 +291,12 @@ class TD3:
         self.reward_scale = float(state["reward_scale"])
         self.normalization_fitted = bool(state["normalization_fitted"])
         self.generator.set_state(state["generator"])
+
+
+class DDPG(TD3):
+    """DDPG: ``TD3`` run with a ``DDPGConfig`` (one critic, no smoothing, no delay)."""
+
+    def __init__(self, actor: nn.Module, obs_dim: int, act_dim: int, config: DDPGConfig, **kw):
+        if not isinstance(config, DDPGConfig):
+            raise ValueError("DDPG needs a DDPGConfig")
+        super().__init__(actor, obs_dim, act_dim, config, **kw)

@@ -12,9 +12,18 @@ from typing import Any
 
 import yaml
 
-from sparsepolicy.agents import TD3Config
+from sparsepolicy.agents import ALGORITHMS, DDPGConfig, PPOConfig, SACConfig, TD3Config
 
-__all__ = ["AGENTS", "ENVS", "PRESETS", "TrainConfig", "load_config", "preset"]
+__all__ = [
+    "AGENTS",
+    "ENVS",
+    "PRESETS",
+    "REPRODUCE_AGENTS",
+    "SECTIONS",
+    "TrainConfig",
+    "load_config",
+    "preset",
+]
 
 #: CLI names of the PDEs -> registered gymnasium ids.
 ENVS = {
@@ -22,23 +31,62 @@ ENVS = {
     "cdr": "sparsepolicy/ConvectionDiffusionReaction-v0",
 }
 
-#: The agents: which actor, whether it sees the parameter, and for ``td3-tuned`` the settings
-#: that override ``TrainConfig.td3`` plus the actor's output-layer init. The first four are the
-#: paper's; ``td3-tuned`` is the DNN TD3 a careful practitioner would run (observation and reward
-#: normalisation fitted on the warm-up data, gradient-norm clipping at 10, DDPG's near-zero
-#: output layer), so that no conclusion rests on an untuned baseline.
+#: The agents: algorithm, actor, whether it sees the parameter, and optionally ``overrides`` of
+#: the algorithm's hyperparameters and the actor's output-layer ``init_bound``.
+#:
+#: - the paper's four: ``td3``, ``td3-no-param``, ``l0-poly-td3``, ``l1-poly-td3``;
+#: - ``td3-tuned``: the DNN TD3 a careful practitioner would run (observation and reward
+#:   normalisation fitted on the warm-up data, gradient-norm clipping at 10, DDPG's near-zero
+#:   output layer), so that no conclusion rests on an untuned baseline;
+#: - ``td3-distilled`` / ``td3-distilled-l0``: the DNN TD3, then a sparse polynomial fitted to its
+#:   deterministic actions afterwards (SINDy-RL's recipe; STLSQ via pysindy, or our L0
+#:   regressor), evaluated as the policy;
+#: - the same actors under DDPG, SAC and PPO (``ddpg``, ``l0-poly-ddpg``, ..., ``l1-poly-ppo``).
 AGENTS: dict[str, dict[str, Any]] = {
-    "td3": {"actor": "mlp", "observe_mu": True},
-    "td3-no-param": {"actor": "mlp", "observe_mu": False},
-    "l0-poly-td3": {"actor": "sparse_polynomial", "sparsity": "l0", "observe_mu": True},
-    "l1-poly-td3": {"actor": "sparse_polynomial", "sparsity": "l1", "observe_mu": True},
+    "td3": {"algorithm": "td3", "actor": "mlp", "observe_mu": True},
+    "td3-no-param": {"algorithm": "td3", "actor": "mlp", "observe_mu": False},
+    "l0-poly-td3": {
+        "algorithm": "td3",
+        "actor": "sparse_polynomial",
+        "sparsity": "l0",
+        "observe_mu": True,
+    },
+    "l1-poly-td3": {
+        "algorithm": "td3",
+        "actor": "sparse_polynomial",
+        "sparsity": "l1",
+        "observe_mu": True,
+    },
     "td3-tuned": {
+        "algorithm": "td3",
         "actor": "mlp",
         "observe_mu": True,
         "init_bound": 3e-3,
-        "td3": {"normalize": True, "max_grad_norm": 10.0},
+        "overrides": {"normalize": True, "max_grad_norm": 10.0},
     },
 }
+for _method in ("stlsq", "l0"):
+    AGENTS["td3-distilled" if _method == "stlsq" else f"td3-distilled-{_method}"] = {
+        "algorithm": "td3",
+        "actor": "mlp",
+        "observe_mu": True,
+        "distill": _method,
+    }
+for _algorithm in ("ddpg", "sac", "ppo"):
+    AGENTS[_algorithm] = {"algorithm": _algorithm, "actor": "mlp", "observe_mu": True}
+    for _sparsity in ("l0", "l1"):
+        AGENTS[f"{_sparsity}-poly-{_algorithm}"] = {
+            "algorithm": _algorithm,
+            "actor": "sparse_polynomial",
+            "sparsity": _sparsity,
+            "observe_mu": True,
+        }
+
+#: What ``reproduce`` runs by default: the paper's four agents and the tuned DNN baseline.
+REPRODUCE_AGENTS = ("td3", "td3-no-param", "l0-poly-td3", "l1-poly-td3", "td3-tuned")
+
+#: Hyperparameter sections of ``TrainConfig``, one per algorithm.
+SECTIONS = {name: config_cls for name, (_, config_cls) in ALGORITHMS.items()}
 
 
 @dataclass(frozen=True)
@@ -48,7 +96,7 @@ class TrainConfig:
     env: str = "ks"
     """PDE: "ks" or "cdr"."""
     agent: str = "l0-poly-td3"
-    """One of td3, td3-no-param, l0-poly-td3, l1-poly-td3, td3-tuned (see ``AGENTS``)."""
+    """A key of ``AGENTS`` (e.g. td3, td3-no-param, l0-poly-td3, l1-poly-td3, td3-tuned)."""
     seed: int = 1
     """Seed of everything random in the run."""
     episodes: int = 200
@@ -83,7 +131,14 @@ class TrainConfig:
     checkpoint_every: int = 40
     """Checkpoint every this many training episodes."""
     td3: TD3Config = field(default_factory=TD3Config)
-    """TD3 hyperparameters."""
+    """TD3 hyperparameters (the td3 agents)."""
+    ddpg: DDPGConfig = field(default_factory=DDPGConfig)
+    """DDPG hyperparameters (the ddpg agents)."""
+    sac: SACConfig = field(default_factory=SACConfig)
+    """SAC hyperparameters (the sac agents)."""
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    """PPO hyperparameters (the ppo agents; PPO has no warm-up, replay or update schedule:
+    it learns from each round's episodes)."""
 
     def __post_init__(self) -> None:
         def need(name: str, ok: bool, allowed: str) -> None:
@@ -113,23 +168,31 @@ class TrainConfig:
         )
         for name in ("l0_penalty", "l1_penalty", "eval_noise"):
             need(name, getattr(self, name) >= 0, ">= 0")
-        if not isinstance(self.td3, TD3Config):
-            raise ValueError("td3 must be a TD3Config")
-        if self.agent_td3.normalize and self.warmup_episodes == 0:
+        for name, config_cls in SECTIONS.items():
+            if not isinstance(getattr(self, name), config_cls):
+                raise ValueError(f"{name} must be a {config_cls.__name__}")
+        if getattr(self.algorithm_config, "normalize", False) and self.warmup_episodes == 0:
             raise ValueError(
-                "warmup_episodes must be >= 1 when td3.normalize is on (agent "
+                "warmup_episodes must be >= 1 when normalize is on (agent "
                 f"{self.agent!r}): the normalisation is fitted on the warm-up data"
             )
 
     @property
-    def agent_td3(self) -> TD3Config:
-        """The TD3 hyperparameters the agent trains with: ``td3`` plus the agent's overrides."""
-        return replace(self.td3, **AGENTS[self.agent].get("td3", {}))
+    def algorithm(self) -> str:
+        """The agent's algorithm, a key of ``SECTIONS``."""
+        return AGENTS[self.agent]["algorithm"]
+
+    @property
+    def algorithm_config(self):
+        """The hyperparameters the agent trains with: its section plus the agent's overrides."""
+        section = getattr(self, self.algorithm)
+        return replace(section, **AGENTS[self.agent].get("overrides", {}))
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-serialisable dict (``from_dict`` inverts it)."""
         out = asdict(self)
-        out["td3"]["critic_hidden"] = list(self.td3.critic_hidden)
+        for name in SECTIONS:
+            out[name] = {k: list(v) if isinstance(v, tuple) else v for k, v in out[name].items()}
         return out
 
     @classmethod
@@ -145,18 +208,23 @@ class TrainConfig:
         if unknown:
             raise ValueError(f"unknown config fields {sorted(unknown)}; known: {sorted(known)}")
         values = dict(data)
-        if "td3" in values:
-            td3 = values["td3"]
-            if not isinstance(td3, Mapping):
-                raise ValueError("td3 must be a mapping of TD3 hyperparameters")
-            td3_known = {f.name for f in fields(TD3Config)}
-            bad = set(td3) - td3_known
+        for name, config_cls in SECTIONS.items():
+            if name not in values:
+                continue
+            section = values[name]
+            if not isinstance(section, Mapping):
+                raise ValueError(f"{name} must be a mapping of {name} hyperparameters")
+            section_fields = {f.name: f for f in fields(config_cls)}
+            bad = set(section) - set(section_fields)
             if bad:
-                raise ValueError(f"unknown td3 fields {sorted(bad)}; known: {sorted(td3_known)}")
-            td3 = dict(td3)
-            if "critic_hidden" in td3:
-                td3["critic_hidden"] = tuple(td3["critic_hidden"])
-            values["td3"] = replace(base.td3, **td3)
+                raise ValueError(
+                    f"unknown {name} fields {sorted(bad)}; known: {sorted(section_fields)}"
+                )
+            section = {
+                k: tuple(v) if isinstance(v, list) and "tuple" in str(section_fields[k].type) else v
+                for k, v in section.items()
+            }
+            values[name] = replace(getattr(base, name), **section)
         try:
             return replace(base, **values)
         except TypeError as err:  # pragma: no cover - replace only raises for unknown fields

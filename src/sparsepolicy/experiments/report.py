@@ -21,7 +21,7 @@ from sparsepolicy import __version__
 from sparsepolicy._atomic import atomic_write_text
 from sparsepolicy.envs import PDES
 from sparsepolicy.experiments import figures
-from sparsepolicy.experiments.config import AGENTS
+from sparsepolicy.experiments.config import REPRODUCE_AGENTS
 from sparsepolicy.experiments.evaluate import load_run_policy
 from sparsepolicy.experiments.results import (
     COLUMNS,
@@ -43,7 +43,7 @@ def reproduce(
     env: str,
     preset_name: str,
     out: str | Path,
-    agents: Sequence[str] = tuple(AGENTS),
+    agents: Sequence[str] = REPRODUCE_AGENTS,
     seeds: Sequence[int] = SEEDS,
     backend: str = "local",
     workers: int = 2,

@@ -19,12 +19,12 @@ import numpy as np
 import torch
 
 from sparsepolicy._atomic import atomic_write_text
-from sparsepolicy.agents import TD3, ReplayBuffer
+from sparsepolicy.agents import ALGORITHMS, OFF_POLICY, ReplayBuffer, Rollout
 from sparsepolicy.envs import make_vec
 from sparsepolicy.experiments.config import AGENTS, ENVS, TrainConfig
 from sparsepolicy.experiments.evaluate import EVAL_SEED, evaluation_sets, run_policy
 from sparsepolicy.experiments.runs import CsvLog, load_checkpoint, save_checkpoint, write_json
-from sparsepolicy.policies import PolynomialLibrary, make_actor, save_actor
+from sparsepolicy.policies import PolynomialLibrary, distill_policy, make_actor, save_actor
 
 __all__ = ["METRICS", "build_agent", "observation_names", "train"]
 
@@ -48,20 +48,21 @@ def observation_names(pde) -> list[str]:
     return [f"m{i + 1}" for i in range(pde.n_sensors)] + list(pde.parameters.names)
 
 
-def build_agent(config: TrainConfig, pde) -> TD3:
-    """The TD3 agent of ``config.agent`` for ``pde``, seeded by ``config.seed``."""
+def build_agent(config: TrainConfig, pde):
+    """The agent of ``config.agent`` for ``pde`` (TD3, DDPG or SAC), seeded by ``config.seed``."""
     spec = AGENTS[config.agent]
     names = observation_names(pde)
     seen = list(range(len(names))) if spec["observe_mu"] else list(range(pde.n_sensors))
     obs_dim, act_dim = len(seen), pde.n_actuators
-    td3 = config.agent_td3
+    hyper = config.algorithm_config
     torch.manual_seed(config.seed)
     if spec["actor"] == "mlp":
         actor = make_actor(
             "mlp",
             obs_dim=obs_dim,
             act_dim=act_dim,
-            normalize_inputs=td3.normalize,
+            hidden_sizes=hyper.actor_hidden,
+            normalize_inputs=getattr(hyper, "normalize", False),
             init_bound=spec.get("init_bound"),
         )
     else:
@@ -76,7 +77,8 @@ def build_agent(config: TrainConfig, pde) -> TD3:
             l1_penalty=config.l1_penalty,
         )
     indices = None if spec["observe_mu"] else seen
-    return TD3(actor, obs_dim, act_dim, td3, seed=config.seed, observation_indices=indices)
+    agent_cls, _ = ALGORITHMS[config.algorithm]
+    return agent_cls(actor, obs_dim, act_dim, hyper, seed=config.seed, observation_indices=indices)
 
 
 class _Run:
@@ -101,6 +103,7 @@ class _Run:
         self.metrics = CsvLog(run_dir / "metrics.csv", METRICS)
         self.evals = CsvLog(run_dir / "eval.csv", EVAL_COLUMNS)
         self.eval_sets = evaluation_sets(self.pde.parameters, config.eval_episodes)
+        self.distilled: torch.nn.Module | None = None
 
     @property
     def episodes_done(self) -> int:
@@ -135,35 +138,54 @@ class _Run:
 
     # ---------------------------------------------------------------------------- rounds
     def collect(self) -> dict[str, float]:
-        """One round of ``num_envs`` lockstep episodes into the buffer."""
+        """One round of ``num_envs`` lockstep episodes, then the round's learning.
+
+        Off-policy agents store the transitions in the replay buffer and take the schedule's
+        gradient steps; on-policy agents (PPO) learn from the round's rollout itself.
+        """
         cfg, env = self.config, self.env
-        warmup = self.episodes_done < cfg.warmup_episodes
+        on_policy = cfg.algorithm not in OFF_POLICY
+        warmup = not on_policy and self.episodes_done < cfg.warmup_episodes
         seed = cfg.seed * 1_000_003 + self.round * cfg.num_envs
         obs, _ = env.reset(seed=seed)
-        if cfg.agent_td3.normalize and not warmup and not self.agent.normalization_fitted:
+        normalize = getattr(cfg.algorithm_config, "normalize", False)
+        if normalize and not warmup and not self.agent.normalization_fitted:
             n = len(self.buffer)
             self.agent.fit_normalization(self.buffer.obs[:n], self.buffer.reward[:n])
         alive = np.ones(cfg.num_envs, dtype=bool)
         ret, c1, c2, steps = (np.zeros(cfg.num_envs) for _ in range(4))
         updates: list[dict[str, float]] = []
+        rollout: list[tuple[np.ndarray, ...]] = []
         while alive.any():
             if warmup:
                 action = self.rng.uniform(-1, 1, (cfg.num_envs, self.pde.n_actuators))
                 action = action.astype(np.float32)
+            elif on_policy:
+                sample, log_prob = self.agent.explore(obs, self.rng)
+                action = np.clip(sample, -1.0, 1.0)
             else:
                 action = self.agent.act(obs, self.rng)
             next_obs, reward, terminated, truncated, info = env.step(action)
-            rows = np.flatnonzero(alive)
-            self.buffer.add(obs[rows], action[rows], reward[rows], next_obs[rows], terminated[rows])
+            if on_policy:
+                ended = terminated | truncated
+                rollout.append((obs, sample, log_prob, reward, next_obs, terminated, ended, alive))
+            else:
+                rows = np.flatnonzero(alive)
+                self.buffer.add(
+                    obs[rows], action[rows], reward[rows], next_obs[rows], terminated[rows]
+                )
             ret += np.where(alive, reward, 0.0)
             c1 += np.where(alive, info["state_cost"], 0.0)
             c2 += np.where(alive, info["action_cost"], 0.0)
             steps += alive
-            alive &= ~(terminated | truncated)
+            alive = alive & ~(terminated | truncated)
             obs = next_obs
-            if cfg.schedule == "step" and not warmup:
+            if cfg.schedule == "step" and not warmup and not on_policy:
                 updates += [self._update() for _ in range(cfg.updates_per_step)]
-        if cfg.schedule == "episode" and not warmup:
+        if on_policy:
+            columns = (np.stack(column) for column in zip(*rollout, strict=True))
+            updates.append(self.agent.learn(Rollout(*columns)))
+        elif cfg.schedule == "episode" and not warmup:
             updates += [self._update() for _ in range(cfg.updates_per_episode * cfg.num_envs)]
         self.round += 1
         losses = {
@@ -190,7 +212,7 @@ class _Run:
     def evaluate(self) -> list[dict[str, Any]]:
         """The protocol of SPEC section 4 on the current policy."""
         rows = []
-        policy = self.agent.act  # deterministic: no rng, deterministic gates
+        policy = self.policy  # deterministic: no rng, deterministic gates
         for set_name, mu in self.eval_sets.items():
             for noise in (0.0, self.config.eval_noise):
                 result = run_policy(
@@ -218,8 +240,62 @@ class _Run:
         self.evals.append(rows)
         return rows
 
+    def policy(self, obs: np.ndarray) -> np.ndarray:
+        """The run's deterministic policy: the agent's, or once distilled, the fitted law's."""
+        if self.distilled is None:
+            return self.agent.act(obs)
+        with torch.no_grad():
+            return self.distilled(torch.as_tensor(obs, dtype=torch.float32)).numpy()
+
+    def distill(self) -> int:
+        """Fit the trained (teacher) policy with a sparse polynomial law (SINDy-RL's recipe).
+
+        Deterministic teacher rollouts on every training-grid parameter give the (observation,
+        action) pairs; ``distill_policy`` fits one law per actuator with the agent's ``distill``
+        method. The teacher is kept as ``teacher.safetensors``, the fit report as
+        ``distillation.json``; from then on the run's policy (final evaluation,
+        ``actor.safetensors``, ``equations.txt``) is the law.
+
+        Returns:
+            The law's active-term count.
+        """
+        spec, pde = AGENTS[self.config.agent], self.pde
+        if not spec["observe_mu"]:
+            raise ValueError("distillation needs a teacher that observes mu")
+        observations, actions = [], []
+
+        def recording_teacher(obs: np.ndarray) -> np.ndarray:
+            action = self.agent.act(obs)
+            observations.append(obs)
+            actions.append(action)
+            return action
+
+        grid = pde.parameters.grid_points()
+        run_policy(
+            ENVS[self.config.env],
+            recording_teacher,
+            grid,
+            0.0,
+            self.config.max_episode_steps,
+            EVAL_SEED,
+        )
+        save_actor(self.agent.actor, self.dir / "teacher.safetensors")
+        library = PolynomialLibrary(
+            self.agent.obs_dim, degree=self.config.degree, input_names=observation_names(pde)
+        )
+        law, report = distill_policy(
+            np.concatenate(observations),
+            np.concatenate(actions),
+            library,
+            spec["distill"],
+            seed=self.config.seed,
+        )
+        write_json(self.dir / "distillation.json", report.to_dict())
+        self.distilled = law
+        return int(law.active_terms().count)
+
     def write_policy(self) -> None:
-        actor = self.agent.actor
+        actor = self.agent.actor if self.distilled is None else self.distilled
         save_actor(actor, self.dir / "actor.safetensors")
         if hasattr(actor, "equations"):
             scales = dict(
@@ -272,12 +348,14 @@ def train(
     board = _tensorboard(run_dir / "tb", purge_step=run.episodes_done)
     while run.round < total_rounds:
         row = run.collect()
+        done = run.round == total_rounds
+        if done and "distill" in AGENTS[config.agent]:
+            row["active_terms"] = run.distill()
         run.metrics.append([row])
         if board is not None:
             for key in ("return", "c1", "alpha_c2", "active_terms", "critic_loss", "actor_loss"):
                 if row[key] != "":
                     board.add_scalar(f"train/{key}", row[key], row["episode"])
-        done = run.round == total_rounds
         if (config.eval_every and run.episodes_done % config.eval_every < config.num_envs) or done:
             rows = run.evaluate()
             if board is not None:

@@ -9,6 +9,8 @@ The paper's policy ``a = tanh(Theta(s) (Xi . Z))`` (Botteghi & Fasel, eq. 13) in
 - ``normalization``: frozen input standardisation saved with a network;
 - ``equations``: learned laws as sympy data, text, LaTeX and numpy callables;
 - ``regression``: ``SparsePolynomialRegressor``, the sklearn-style supervised front end;
+- ``distill``: ``distill_policy``, post-hoc fitting of a sparse law to a trained policy's actions
+  (the SINDy-RL baseline; STLSQ needs the ``distill`` extra);
 - ``io``: saving and loading as JSON config plus safetensors.
 """
 
@@ -19,6 +21,7 @@ from sparsepolicy.policies.dictionary import (
     ActiveTerms,
     SparseDictionary,
 )
+from sparsepolicy.policies.distill import DistillationReport, distill_policy
 from sparsepolicy.policies.equations import Equations, Law, Term, build_equations
 from sparsepolicy.policies.gates import LOG_ALPHA_BOUNDS, HardConcreteGate
 from sparsepolicy.policies.io import load_actor, load_regressor, save_actor, save_regressor
@@ -41,6 +44,7 @@ __all__ = [
     "SPARSITIES",
     "ActiveTerms",
     "ConcatLibrary",
+    "DistillationReport",
     "Equations",
     "FourierLibrary",
     "HardConcreteGate",
@@ -54,6 +58,7 @@ __all__ = [
     "SparsePolynomialRegressor",
     "Term",
     "build_equations",
+    "distill_policy",
     "library_from_config",
     "load_actor",
     "load_regressor",

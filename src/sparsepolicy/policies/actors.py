@@ -3,6 +3,8 @@
 Every actor maps observations ``(..., obs_dim)`` to actions ``(..., act_dim)`` in
 ``[-action_scale, action_scale]`` and provides:
 
+- ``preactivation(obs)``: the output before ``action_scale * tanh`` (stochastic policies put
+  their Gaussian there, see ``policies.stochastic``);
 - ``regularization_loss()``: the weighted penalty to add to the actor loss (a scalar tensor);
 - ``active_terms()``: ``ActiveTerms(count, mask)``;
 - ``config()``: JSON-serialisable constructor arguments, ``make_actor(kind, **config)`` rebuilds it.
@@ -80,9 +82,13 @@ class SparsePolynomialActor(nn.Module):
     def library(self) -> Library:
         return self.dictionary.library
 
+    def preactivation(self, obs: torch.Tensor) -> torch.Tensor:
+        """``(..., obs_dim) -> (..., act_dim)``: ``Theta(s) (Xi . Z)``, before the ``tanh``."""
+        return self.dictionary(obs)
+
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         """``(..., obs_dim) -> (..., act_dim)`` actions in ``[-action_scale, action_scale]``."""
-        return self.action_scale * torch.tanh(self.dictionary(obs))
+        return self.action_scale * torch.tanh(self.preactivation(obs))
 
     def regularization_loss(self) -> torch.Tensor:
         """``l0_penalty * E[L0]`` (L0), ``l1_penalty * ||Xi||_1`` (L1) or 0, a scalar tensor."""
@@ -178,20 +184,24 @@ class MLPActor(nn.Module):
             bound = check_number("init_bound", init_bound)
             nn.init.uniform_(output.weight, -bound, bound)
             nn.init.zeros_(output.bias)
-        layers += [output, nn.Tanh()]
+        layers.append(output)
         self.net = nn.Sequential(*layers)
 
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        """``(..., obs_dim) -> (..., act_dim)`` actions in ``[-action_scale, action_scale]``."""
+    def preactivation(self, obs: torch.Tensor) -> torch.Tensor:
+        """``(..., obs_dim) -> (..., act_dim)``: the output layer, before the ``tanh``."""
         if obs.ndim < 1 or obs.shape[-1] != self.obs_dim:
             raise ValueError(
                 f"input must have shape (..., obs_dim={self.obs_dim}), got {tuple(obs.shape)}"
             )
-        return self.action_scale * self.net(obs)
+        return self.net(obs)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        """``(..., obs_dim) -> (..., act_dim)`` actions in ``[-action_scale, action_scale]``."""
+        return self.action_scale * torch.tanh(self.preactivation(obs))
 
     def regularization_loss(self) -> torch.Tensor:
         """No penalty: a zero scalar on the parameters' device and dtype."""
-        return self.net[-2].weight.new_zeros(())
+        return self.net[-1].weight.new_zeros(())
 
     def active_terms(self) -> ActiveTerms:
         """The dense (trainable) parameter count, no mask."""

@@ -1,0 +1,118 @@
+"""Critics and the update steps that TD3, DDPG and SAC share."""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Sequence
+
+import torch
+from torch import nn
+
+from sparsepolicy.policies import InputNormalizer
+
+__all__ = ["StackedQ", "critic_step", "fit_normalizers", "polyak"]
+
+
+class StackedQ(nn.Module):
+    """``n_critics`` Q networks ``Q_i(s, a)`` evaluated as one batched computation.
+
+    The weights of the networks are stacked (``(n_critics, in, out)``) so a forward pass is one
+    ``baddbmm`` per layer instead of separate MLPs. Initialised like ``nn.Linear``.
+
+    Args:
+        obs_dim: Observation size.
+        act_dim: Action size.
+        hidden: Hidden layer sizes.
+        precision: ``"float32"`` or ``"bfloat16"``: the products of the layer matmuls are
+            taken in bf16 (weights stay fp32 and receive fp32 gradients).
+        normalize_inputs: Standardise the observation part of the input with a frozen
+            ``InputNormalizer`` (identity until fitted).
+        n_critics: Number of Q networks (TD3 and SAC: 2, DDPG: 1).
+    """
+
+    def __init__(
+        self,
+        obs_dim: int,
+        act_dim: int,
+        hidden: Sequence[int] = (256, 256),
+        precision: str = "float32",
+        normalize_inputs: bool = False,
+        n_critics: int = 2,
+    ):
+        super().__init__()
+        if n_critics < 1:
+            raise ValueError(f"n_critics must be >= 1; got {n_critics}")
+        self.n_critics = n_critics
+        self.obs_normalizer = InputNormalizer(obs_dim) if normalize_inputs else nn.Identity()
+        self.compute_dtype = {"float32": torch.float32, "bfloat16": torch.bfloat16}[precision]
+        dims = [obs_dim + act_dim, *hidden, 1]
+        self.weights = nn.ParameterList()
+        self.biases = nn.ParameterList()
+        for fan_in, fan_out in itertools.pairwise(dims):
+            bound = 1.0 / math.sqrt(fan_in)
+            self.weights.append(
+                nn.Parameter(torch.empty(n_critics, fan_in, fan_out).uniform_(-bound, bound))
+            )
+            self.biases.append(
+                nn.Parameter(torch.empty(n_critics, 1, fan_out).uniform_(-bound, bound))
+            )
+
+    def _mlp(self, x: torch.Tensor, n: int) -> torch.Tensor:
+        last = len(self.weights) - 1
+        dtype = self.compute_dtype
+        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            if dtype == torch.float32:
+                x = torch.baddbmm(b[:n], x, w[:n])
+            else:
+                x = torch.bmm(x.to(dtype), w[:n].to(dtype)).float() + b[:n]
+            if i < last:
+                x = torch.relu(x)
+        return x.squeeze(-1)
+
+    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """Every Q value, ``(n_critics, B)``."""
+        x = torch.cat([self.obs_normalizer(obs), action], dim=-1)
+        return self._mlp(x.unsqueeze(0).expand(self.n_critics, -1, -1), self.n_critics)
+
+    def q1(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """The first Q network only (the actor's objective), ``(B,)``."""
+        x = torch.cat([self.obs_normalizer(obs), action], dim=-1)
+        return self._mlp(x.unsqueeze(0), 1)[0]
+
+
+def critic_step(
+    critic: StackedQ,
+    optimizer: torch.optim.Optimizer,
+    obs: torch.Tensor,
+    action: torch.Tensor,
+    target: torch.Tensor,
+    max_grad_norm: float = 0.0,
+) -> float:
+    """One optimiser step on the sum over critics of ``mean (Q_i(s, a) - target)^2``.
+
+    Returns:
+        The loss before the step.
+    """
+    q = critic(obs, action)
+    loss = ((q - target) ** 2).mean(dim=1).sum()
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    if max_grad_norm:
+        nn.utils.clip_grad_norm_(critic.parameters(), max_grad_norm)
+    optimizer.step()
+    return loss.item()
+
+
+@torch.no_grad()
+def polyak(online: nn.Module, target: nn.Module, tau: float) -> None:
+    """``target <- (1 - tau) target + tau online`` for every parameter (buffers untouched)."""
+    torch._foreach_lerp_(list(target.parameters()), list(online.parameters()), tau)
+
+
+def fit_normalizers(networks: Sequence[nn.Module], observations: torch.Tensor) -> None:
+    """Fit every ``InputNormalizer`` inside ``networks`` to ``observations (N, obs_dim)``."""
+    for net in networks:
+        for module in net.modules():
+            if isinstance(module, InputNormalizer):
+                module.fit(observations)

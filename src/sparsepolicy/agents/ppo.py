@@ -1,0 +1,290 @@
+"""PPO (Schulman et al. 2017) with the clipped objective and GAE, around a pluggable actor.
+
+The deterministic actor is the mean of a Gaussian with a learned, state-independent log-std
+(``policies.GaussianPolicy`` with ``squash=False``); the environment receives the sample clipped
+to ``[-1, 1]`` and the log-density is of the unclipped sample. The actor's regulariser enters
+the policy loss at the same single seam as in TD3 and SAC. The test-time policy is the actor
+itself, so a sparse polynomial actor exports the same ``tanh`` law as under TD3.
+"""
+
+from __future__ import annotations
+
+import copy
+import itertools
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from typing import ClassVar, NamedTuple
+
+import numpy as np
+import torch
+from torch import nn
+
+from sparsepolicy.policies.stochastic import GaussianPolicy
+
+__all__ = ["PPO", "PPOConfig", "Rollout", "generalized_advantages"]
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    """PPO hyperparameters (Schulman et al. 2017, table 3, the MuJoCo setting), with the gradient
+    clipping and advantage normalisation of the authors' baselines code."""
+
+    section: ClassVar[str] = "ppo"
+
+    gamma: float = 0.99
+    """Discount factor."""
+    gae_lambda: float = 0.95
+    """GAE parameter."""
+    clip_range: float = 0.2
+    """Clipping parameter epsilon of the surrogate objective."""
+    lr: float = 3e-4
+    """Adam learning rate (policy and value)."""
+    epochs: int = 10
+    """Passes over each round's data."""
+    minibatch_size: int = 64
+    """Transitions per gradient step."""
+    actor_hidden: tuple[int, ...] = (64, 64)
+    """Hidden layer sizes of the DNN actor (ReLU; polynomial actors ignore it)."""
+    value_hidden: tuple[int, ...] = (64, 64)
+    """Hidden layer sizes of the value network (tanh)."""
+    init_log_std: float = 0.0
+    """Initial log-std of the Gaussian (state-independent, learned)."""
+    value_coef: float = 0.5
+    """Weight of the value loss."""
+    entropy_coef: float = 0.0
+    """Weight of the entropy bonus."""
+    max_grad_norm: float = 0.5
+    """Global gradient-norm clip (0: none)."""
+
+    def __post_init__(self) -> None:
+        checks = {
+            "gamma": (0 <= self.gamma <= 1, "[0, 1]"),
+            "gae_lambda": (0 <= self.gae_lambda <= 1, "[0, 1]"),
+            "clip_range": (self.clip_range > 0, "> 0"),
+            "lr": (self.lr > 0, "> 0"),
+            "epochs": (self.epochs >= 1, ">= 1"),
+            "minibatch_size": (self.minibatch_size >= 1, ">= 1"),
+            "actor_hidden": (
+                len(self.actor_hidden) >= 1 and min(self.actor_hidden) >= 1,
+                "non-empty, sizes >= 1",
+            ),
+            "value_hidden": (
+                len(self.value_hidden) >= 1 and min(self.value_hidden) >= 1,
+                "non-empty, sizes >= 1",
+            ),
+            "init_log_std": (-5 <= self.init_log_std <= 2, "in [-5, 2]"),
+            "value_coef": (self.value_coef >= 0, ">= 0"),
+            "entropy_coef": (self.entropy_coef >= 0, ">= 0"),
+            "max_grad_norm": (self.max_grad_norm >= 0, ">= 0"),
+        }
+        for name, (ok, allowed) in checks.items():
+            if not ok:
+                raise ValueError(f"ppo.{name} must be {allowed}; got {getattr(self, name)!r}")
+
+
+class Rollout(NamedTuple):
+    """One round of lockstep episodes, arrays ``(T, n)`` over steps and sub-envs (``obs`` and
+    ``next_obs`` ``(T, n, env_obs_dim)``, ``action`` ``(T, n, act_dim)``, the unclipped sample).
+
+    ``valid`` (bool) marks the steps an env was still in its episode; ``terminated`` (bool)
+    stops the bootstrap, ``ended`` (bool, terminated or truncated) stops the advantage recursion.
+    """
+
+    obs: np.ndarray
+    action: np.ndarray
+    log_prob: np.ndarray
+    reward: np.ndarray
+    next_obs: np.ndarray
+    terminated: np.ndarray
+    ended: np.ndarray
+    valid: np.ndarray
+
+
+def generalized_advantages(
+    reward: np.ndarray,
+    value: np.ndarray,
+    next_value: np.ndarray,
+    terminated: np.ndarray,
+    ended: np.ndarray,
+    gamma: float,
+    lam: float,
+) -> np.ndarray:
+    """GAE (Schulman et al. 2016) over time-major arrays ``(T, n)``.
+
+    ``delta_t = r_t + gamma (1 - terminated_t) V(s_{t+1}) - V(s_t)`` and
+    ``A_t = delta_t + gamma lam (1 - ended_t) A_{t+1}``: a time-limit truncation bootstraps from
+    ``V`` of the real last observation but does not carry advantages across the episode end.
+    """
+    delta = reward + gamma * (1.0 - terminated) * next_value - value
+    advantages = np.zeros_like(delta)
+    running = np.zeros(delta.shape[1:], dtype=delta.dtype)
+    for t in range(delta.shape[0] - 1, -1, -1):
+        running = delta[t] + gamma * lam * (1.0 - ended[t]) * running
+        advantages[t] = running
+    return advantages
+
+
+def _value_network(obs_dim: int, hidden: Sequence[int]) -> nn.Sequential:
+    widths = (obs_dim, *hidden)
+    layers: list[nn.Module] = []
+    for w_in, w_out in itertools.pairwise(widths):
+        layers += [nn.Linear(w_in, w_out), nn.Tanh()]
+    layers.append(nn.Linear(widths[-1], 1))
+    return nn.Sequential(*layers)
+
+
+class PPO:
+    """Proximal policy optimisation with a Gaussian around the given actor.
+
+    Args:
+        actor: Deterministic actor (``forward``, ``regularization_loss``, ``act_dim``).
+        obs_dim: Observation size the agent sees.
+        act_dim: Action size.
+        config: Hyperparameters.
+        seed: Seeds the value-network initialisation and the minibatch order.
+        observation_indices: If given, actor and value see only these observation entries.
+    """
+
+    def __init__(
+        self,
+        actor: nn.Module,
+        obs_dim: int,
+        act_dim: int,
+        config: PPOConfig,
+        seed: int = 0,
+        observation_indices: Sequence[int] | None = None,
+    ):
+        self.config = config
+        self.obs_dim, self.act_dim = obs_dim, act_dim
+        self.observation_indices = (
+            None if observation_indices is None else torch.as_tensor(list(observation_indices))
+        )
+        self.generator = torch.Generator().manual_seed(seed)
+        with torch.random.fork_rng():
+            torch.manual_seed(seed)
+            self.value = _value_network(obs_dim, config.value_hidden)
+        self.actor = actor
+        self.policy = GaussianPolicy(actor, squash=False, init_log_std=config.init_log_std)
+        self._params = [*self.policy.parameters(), *self.value.parameters()]
+        self.optimizer = torch.optim.Adam(self._params, lr=config.lr, eps=1e-5)
+        self.updates = 0
+
+    def view(self, obs: torch.Tensor) -> torch.Tensor:
+        """What the agent sees of an observation batch."""
+        return obs if self.observation_indices is None else obs[..., self.observation_indices]
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
+        """Deterministic actions ``(n, act_dim)`` in ``[-1, 1]`` (the Gaussian's mean)."""
+        if rng is not None:
+            return np.clip(self.explore(obs, rng)[0], -1.0, 1.0).astype(np.float32)
+        self.actor.eval()
+        action = self.actor(self.view(torch.as_tensor(obs, dtype=torch.float32))).numpy()
+        self.actor.train()
+        return np.clip(action, -1.0, 1.0).astype(np.float32)
+
+    @torch.no_grad()
+    def explore(self, obs: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """A sample of the behaviour policy and its log-density.
+
+        The behaviour policy uses deterministic gates, as TD3's and SAC's collection does; the
+        update evaluates log-densities with sampled gates (training mode), so for the L0 actor
+        the first epoch's ratios are not exactly 1 (the clip fraction in the metrics shows it).
+
+        Returns:
+            The unclipped action ``(n, act_dim)`` float32 (the env gets it clipped to
+            ``[-1, 1]``) and ``log_prob (n,)``.
+        """
+        self.actor.eval()
+        x = self.view(torch.as_tensor(obs, dtype=torch.float32))
+        mean = self.policy.mean(x)
+        eps = torch.from_numpy(rng.normal(0.0, 1.0, mean.shape).astype(np.float32))
+        action = mean + self.policy.std() * eps
+        log_prob, _ = self.policy.log_prob(x, action)
+        self.actor.train()
+        return action.numpy(), log_prob.numpy()
+
+    def learn(self, rollout: Rollout) -> dict[str, float]:
+        """``epochs`` passes of clipped-surrogate minibatch steps over one round's data."""
+        cfg = self.config
+        valid = rollout.valid.astype(bool)
+        obs = self.view(torch.as_tensor(rollout.obs, dtype=torch.float32))
+        next_obs = self.view(torch.as_tensor(rollout.next_obs, dtype=torch.float32))
+        with torch.no_grad():
+            value = self.value(obs).squeeze(-1).numpy()
+            next_value = self.value(next_obs).squeeze(-1).numpy()
+        advantages = generalized_advantages(
+            rollout.reward * valid,
+            value * valid,
+            next_value * valid,
+            rollout.terminated,
+            rollout.ended | ~valid,
+            cfg.gamma,
+            cfg.gae_lambda,
+        )
+        returns = advantages + value
+        flat = {
+            "obs": obs[valid],
+            "action": torch.as_tensor(rollout.action[valid]),
+            "log_prob": torch.as_tensor(rollout.log_prob[valid]),
+            "advantage": torch.as_tensor(advantages[valid], dtype=torch.float32),
+            "return": torch.as_tensor(returns[valid], dtype=torch.float32),
+        }
+        n = flat["obs"].shape[0]
+        stats: dict[str, list[float]] = {"actor_loss": [], "critic_loss": [], "clip_fraction": []}
+        for _ in range(cfg.epochs):
+            order = torch.randperm(n, generator=self.generator)
+            for start in range(0, n, cfg.minibatch_size):
+                idx = order[start : start + cfg.minibatch_size]
+                metrics = self.update({k: v[idx] for k, v in flat.items()})
+                for k in stats:
+                    stats[k].append(metrics[k])
+        return {k: float(np.mean(v)) for k, v in stats.items()}
+
+    def update(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
+        """One gradient step on a minibatch (``obs``, ``action``, ``log_prob``, ``advantage``,
+        ``return``)."""
+        cfg = self.config
+        advantage = batch["advantage"]
+        if advantage.numel() > 1:
+            advantage = (advantage - advantage.mean()) / (advantage.std() + 1e-8)
+        log_prob, entropy = self.policy.log_prob(batch["obs"], batch["action"])
+        ratio = (log_prob - batch["log_prob"]).exp()
+        clipped = ratio.clamp(1 - cfg.clip_range, 1 + cfg.clip_range)
+        surrogate = torch.minimum(ratio * advantage, clipped * advantage).mean()
+        value_loss = (self.value(batch["obs"]).squeeze(-1) - batch["return"]).square().mean()
+        # The single seam: the actor's own regulariser (L0 / L1 penalty, or zero).
+        regularization = self.policy.regularization_loss()
+        policy_loss = -surrogate - cfg.entropy_coef * entropy.mean() + regularization
+        loss = policy_loss + cfg.value_coef * value_loss
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        if cfg.max_grad_norm:
+            nn.utils.clip_grad_norm_(self._params, cfg.max_grad_norm)
+        self.optimizer.step()
+        self.updates += 1
+        return {
+            "actor_loss": policy_loss.item(),
+            "critic_loss": value_loss.item(),
+            "clip_fraction": float(((ratio - 1).abs() > cfg.clip_range).float().mean()),
+        }
+
+    def state_dict(self) -> dict:
+        """Networks, optimiser, update count and the minibatch-order generator state."""
+        return {
+            "policy": self.policy.state_dict(),
+            "value": self.value.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "updates": self.updates,
+            "generator": self.generator.get_state(),
+            "config": asdict(self.config),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        """Restore from :meth:`state_dict` (copied, see ``TD3.load_state_dict``)."""
+        state = copy.deepcopy(state)
+        self.policy.load_state_dict(state["policy"])
+        self.value.load_state_dict(state["value"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.updates = int(state["updates"])
+        self.generator.set_state(state["generator"])

@@ -1,0 +1,225 @@
+"""SAC (Haarnoja et al. 2018, with automatic entropy tuning) around a pluggable actor.
+
+The deterministic actor becomes the mean of a tanh-squashed Gaussian with a learned,
+state-independent log-std (``policies.GaussianPolicy``); its regulariser enters the actor loss
+at the same single seam as in TD3. The test-time policy is the actor itself, ``tanh`` of the
+mean, so a sparse polynomial actor exports the same law as under TD3.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from typing import ClassVar
+
+import numpy as np
+import torch
+from torch import nn
+
+from sparsepolicy.agents.buffer import Transitions
+from sparsepolicy.agents.critics import StackedQ, critic_step, polyak
+from sparsepolicy.policies.stochastic import GaussianPolicy
+
+__all__ = ["SAC", "SACConfig"]
+
+
+@dataclass(frozen=True)
+class SACConfig:
+    """SAC hyperparameters (Haarnoja et al. 2018, "SAC: algorithms and applications", table 1)."""
+
+    section: ClassVar[str] = "sac"
+
+    gamma: float = 0.99
+    """Discount factor."""
+    tau: float = 0.005
+    """Polyak factor of the target critics."""
+    actor_lr: float = 3e-4
+    """Adam learning rate of the actor and its log-std."""
+    critic_lr: float = 3e-4
+    """Adam learning rate of the critics."""
+    alpha_lr: float = 3e-4
+    """Adam learning rate of the entropy temperature."""
+    batch_size: int = 256
+    """Mini-batch size."""
+    critic_hidden: tuple[int, ...] = (256, 256)
+    """Hidden layer sizes of each Q network."""
+    actor_hidden: tuple[int, ...] = (256, 256)
+    """Hidden layer sizes of the DNN actor (polynomial actors ignore it)."""
+    initial_alpha: float = 1.0
+    """Initial entropy temperature."""
+    target_entropy: float | None = None
+    """Entropy target of the temperature update; ``None``: ``-act_dim``."""
+    init_log_std: float = 0.0
+    """Initial log-std of the Gaussian (state-independent, learned)."""
+
+    def __post_init__(self) -> None:
+        checks = {
+            "gamma": (0 <= self.gamma <= 1, "[0, 1]"),
+            "tau": (0 < self.tau <= 1, "(0, 1]"),
+            "actor_lr": (self.actor_lr > 0, "> 0"),
+            "critic_lr": (self.critic_lr > 0, "> 0"),
+            "alpha_lr": (self.alpha_lr > 0, "> 0"),
+            "batch_size": (self.batch_size >= 1, ">= 1"),
+            "critic_hidden": (
+                len(self.critic_hidden) >= 1 and min(self.critic_hidden) >= 1,
+                "non-empty, sizes >= 1",
+            ),
+            "actor_hidden": (
+                len(self.actor_hidden) >= 1 and min(self.actor_hidden) >= 1,
+                "non-empty, sizes >= 1",
+            ),
+            "initial_alpha": (self.initial_alpha > 0, "> 0"),
+            "init_log_std": (-5 <= self.init_log_std <= 2, "in [-5, 2]"),
+        }
+        for name, (ok, allowed) in checks.items():
+            if not ok:
+                raise ValueError(f"sac.{name} must be {allowed}; got {getattr(self, name)!r}")
+
+
+class SAC:
+    """Soft actor-critic with twin critics and a learned temperature.
+
+    Args:
+        actor: Deterministic actor (``preactivation``, ``forward``, ``regularization_loss``,
+            ``act_dim``); it becomes the Gaussian's mean.
+        obs_dim: Observation size the agent sees.
+        act_dim: Action size.
+        config: Hyperparameters.
+        seed: Seeds the critic initialisation and the update noise.
+        observation_indices: If given, actor and critic see only these observation entries.
+    """
+
+    def __init__(
+        self,
+        actor: nn.Module,
+        obs_dim: int,
+        act_dim: int,
+        config: SACConfig,
+        seed: int = 0,
+        observation_indices: Sequence[int] | None = None,
+    ):
+        self.config = config
+        self.obs_dim, self.act_dim = obs_dim, act_dim
+        self.observation_indices = (
+            None if observation_indices is None else torch.as_tensor(list(observation_indices))
+        )
+        self.generator = torch.Generator().manual_seed(seed)
+        with torch.random.fork_rng():
+            torch.manual_seed(seed)
+            self.critic = StackedQ(obs_dim, act_dim, config.critic_hidden)
+        self.actor = actor
+        self.policy = GaussianPolicy(actor, squash=True, init_log_std=config.init_log_std)
+        self.critic_target = copy.deepcopy(self.critic)
+        for p in self.critic_target.parameters():
+            p.requires_grad_(False)
+        self.log_alpha = torch.tensor(math.log(config.initial_alpha), requires_grad=True)
+        self.target_entropy = (
+            -float(act_dim) if config.target_entropy is None else config.target_entropy
+        )
+        self._policy_params = list(self.policy.parameters())
+        self.actor_optimizer = torch.optim.Adam(self._policy_params, lr=config.actor_lr)
+        self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=config.critic_lr)
+        self.alpha_optimizer = torch.optim.Adam([self.log_alpha], lr=config.alpha_lr)
+        self.updates = 0
+
+    def view(self, obs: torch.Tensor) -> torch.Tensor:
+        """What the agent sees of an observation batch."""
+        return obs if self.observation_indices is None else obs[:, self.observation_indices]
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
+        """Actions ``(n, act_dim)`` in ``[-1, 1]``: ``tanh(mean)`` (deterministic gates), or with
+        ``rng`` a sample ``tanh(mean + std * eps)`` for exploration."""
+        self.actor.eval()
+        x = self.view(torch.as_tensor(obs, dtype=torch.float32))
+        if rng is None:
+            action = self.actor(x).numpy()
+        else:
+            mean = self.policy.mean(x).numpy()
+            eps = rng.normal(0.0, 1.0, mean.shape)
+            action = np.tanh(mean + self.policy.std().numpy() * eps)
+        self.actor.train()
+        return np.clip(action, -1.0, 1.0).astype(np.float32)
+
+    @property
+    def alpha(self) -> float:
+        return float(self.log_alpha.detach().exp())
+
+    @torch.no_grad()
+    def target_values(self, batch: Transitions) -> torch.Tensor:
+        """``r + gamma (1 - terminated) (min_i Q_i'(s', a') - alpha log pi(a'|s'))``, (B,)."""
+        next_obs = self.view(batch.next_obs)
+        next_action, next_log_prob = self.policy.sample(next_obs, self.generator)
+        next_q = self.critic_target(next_obs, next_action).min(dim=0).values
+        soft_q = next_q - self.log_alpha.exp() * next_log_prob
+        return batch.reward + self.config.gamma * (1.0 - batch.terminated) * soft_q
+
+    def update(self, batch: Transitions) -> dict[str, float]:
+        """One SAC step: critics, actor (with the actor's regulariser), temperature, targets."""
+        cfg = self.config
+        obs = self.view(batch.obs)
+
+        # Targets: soft value of the next state under the current policy.
+        target = self.target_values(batch)
+
+        # Critic loss: both Q networks regress on the same target.
+        critic_loss = critic_step(self.critic, self.critic_optimizer, obs, batch.action, target)
+
+        # Actor loss: maximise soft Q under reparameterised samples.
+        action, log_prob = self.policy.sample(obs, self.generator)
+        q = self.critic(obs, action).min(dim=0).values
+        alpha = self.log_alpha.exp().detach()
+        # The single seam: the actor's own regulariser (L0 / L1 penalty, or zero).
+        regularization = self.policy.regularization_loss()
+        actor_loss = (alpha * log_prob - q).mean() + regularization
+        grads = torch.autograd.grad(actor_loss, self._policy_params, allow_unused=True)
+        for p, g in zip(self._policy_params, grads, strict=True):
+            p.grad = g
+        self.actor_optimizer.step()
+
+        # Temperature: keep the policy's entropy near the target.
+        alpha_loss = -(self.log_alpha * (log_prob.detach() + self.target_entropy)).mean()
+        self.alpha_optimizer.zero_grad(set_to_none=True)
+        alpha_loss.backward()
+        self.alpha_optimizer.step()
+
+        polyak(self.critic, self.critic_target, cfg.tau)
+        self.updates += 1
+        return {
+            "critic_loss": critic_loss,
+            "actor_loss": actor_loss.item(),
+            "regularization": float(regularization.detach()),
+            "alpha": self.alpha,
+            "entropy": float(-log_prob.detach().mean()),
+        }
+
+    def state_dict(self) -> dict:
+        """Networks, optimisers, temperature, update count and the noise generator state."""
+        return {
+            "policy": self.policy.state_dict(),
+            "critic": self.critic.state_dict(),
+            "critic_target": self.critic_target.state_dict(),
+            "log_alpha": self.log_alpha.detach().clone(),
+            "actor_optimizer": self.actor_optimizer.state_dict(),
+            "critic_optimizer": self.critic_optimizer.state_dict(),
+            "alpha_optimizer": self.alpha_optimizer.state_dict(),
+            "updates": self.updates,
+            "generator": self.generator.get_state(),
+            "config": asdict(self.config),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        """Restore from :meth:`state_dict` (copied: the optimisers would otherwise share their
+        moment tensors with ``state``'s owner)."""
+        state = copy.deepcopy(state)
+        for name in ("policy", "critic", "critic_target"):
+            getattr(self, name).load_state_dict(state[name])
+        with torch.no_grad():
+            self.log_alpha.copy_(state["log_alpha"])
+        self.actor_optimizer.load_state_dict(state["actor_optimizer"])
+        self.critic_optimizer.load_state_dict(state["critic_optimizer"])
+        self.alpha_optimizer.load_state_dict(state["alpha_optimizer"])
+        self.updates = int(state["updates"])
+        self.generator.set_state(state["generator"])

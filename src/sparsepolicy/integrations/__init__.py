@@ -1,0 +1,1 @@
+"""Optional bridges to third-party RL libraries (each module imports its library on import)."""

@@ -1,0 +1,168 @@
+"""DDPG and SAC updates against hand computations on tiny networks; the Gaussian policy."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+from sparsepolicy.agents import DDPG, SAC, DDPGConfig, SACConfig, StackedQ, Transitions
+from sparsepolicy.policies import PolynomialLibrary, SparsePolynomialActor
+from sparsepolicy.policies.stochastic import GaussianPolicy
+
+
+class LinearActor(nn.Module):
+    """tanh(W s) with an L2 'regulariser' and the stochastic policies' preactivation."""
+
+    def __init__(self, obs_dim, act_dim, penalty=0.0):
+        super().__init__()
+        self.linear = nn.Linear(obs_dim, act_dim, bias=False)
+        self.act_dim, self.penalty = act_dim, penalty
+
+    def preactivation(self, obs):
+        return self.linear(obs)
+
+    def forward(self, obs):
+        return torch.tanh(self.preactivation(obs))
+
+    def regularization_loss(self):
+        return self.penalty * self.linear.weight.square().sum()
+
+
+def batch(n=6, seed=0, terminated=None):
+    g = torch.Generator().manual_seed(seed)
+    term = torch.zeros(n) if terminated is None else torch.tensor(terminated, dtype=torch.float32)
+    return Transitions(
+        obs=torch.randn(n, 3, generator=g),
+        action=torch.rand(n, 2, generator=g) * 2 - 1,
+        reward=torch.randn(n, generator=g),
+        next_obs=torch.randn(n, 3, generator=g),
+        terminated=term,
+    )
+
+
+def test_ddpg_is_td3_without_its_three_tricks():
+    torch.manual_seed(0)
+    agent = DDPG(LinearActor(3, 2), 3, 2, DDPGConfig(critic_hidden=(4,)), seed=1)
+    assert agent.critic.n_critics == 1 and agent.critic(
+        torch.zeros(5, 3), torch.zeros(5, 2)
+    ).shape == (1, 5)
+    b = batch(terminated=[0, 1, 0, 0, 0, 1])
+    # no smoothing noise: the target is deterministic, r + gamma (1 - d) Q'(s', pi'(s'))
+    with torch.no_grad():
+        next_q = agent.critic_target(b.next_obs, agent.actor_target(b.next_obs))[0]
+    expected = b.reward + 0.99 * (1 - b.terminated) * next_q
+    torch.testing.assert_close(agent.target_values(b), expected)
+    torch.testing.assert_close(agent.target_values(b), expected)
+    # no policy delay: the actor (and the targets, tau 1e-3) move on every update
+    w0 = agent.actor.linear.weight.detach().clone()
+    metrics = agent.update(b)
+    assert "actor_loss" in metrics and not torch.equal(agent.actor.linear.weight, w0)
+    cfg = DDPGConfig()
+    assert (cfg.actor_lr, cfg.critic_lr, cfg.tau, cfg.batch_size) == (1e-4, 1e-3, 1e-3, 64)
+    assert cfg.critic_hidden == (400, 300) and cfg.critic_weight_decay == 1e-2
+    assert agent.critic_optimizer.param_groups[0]["weight_decay"] == 1e-2
+    with pytest.raises(ValueError, match=r"ddpg\.tau"):
+        DDPGConfig(tau=0.0)
+
+
+def test_squashed_gaussian_log_prob_matches_change_of_variables():
+    torch.manual_seed(0)
+    policy = GaussianPolicy(LinearActor(3, 2), squash=True, init_log_std=-0.3).double()
+    obs = torch.randn(200, 3, dtype=torch.float64)
+    g = torch.Generator().manual_seed(3)
+    action, log_prob = policy.sample(obs, g)
+    mean, std = policy.mean(obs), policy.std()
+    u = torch.atanh(action)
+    base = torch.distributions.Normal(mean, std).log_prob(u).sum(-1)
+    expected = base - torch.log1p(-action.square()).sum(-1)
+    torch.testing.assert_close(log_prob, expected, rtol=1e-6, atol=1e-6)
+    # the deterministic action is the actor's: tanh of the mean
+    torch.testing.assert_close(policy(obs), torch.tanh(mean))
+
+
+def test_unsquashed_gaussian_log_prob_and_entropy():
+    torch.manual_seed(0)
+    policy = GaussianPolicy(LinearActor(3, 2), squash=False, init_log_std=0.2).double()
+    obs = torch.randn(50, 3, dtype=torch.float64)
+    action = torch.randn(50, 2, dtype=torch.float64)
+    log_prob, entropy = policy.log_prob(obs, action)
+    dist = torch.distributions.Normal(policy.actor(obs), policy.std())
+    torch.testing.assert_close(log_prob, dist.log_prob(action).sum(-1))
+    torch.testing.assert_close(entropy, dist.entropy().sum(-1))
+    with pytest.raises(ValueError, match="squash=False"):
+        GaussianPolicy(LinearActor(3, 2), squash=True).log_prob(obs.float(), action.float())
+    with pytest.raises(ValueError, match="init_log_std"):
+        GaussianPolicy(LinearActor(3, 2), squash=True, init_log_std=9.0)
+
+
+def make_sac(**overrides):
+    torch.manual_seed(0)
+    cfg = SACConfig(critic_hidden=(4,), **overrides)
+    return SAC(LinearActor(3, 2), 3, 2, cfg, seed=1)
+
+
+def test_sac_soft_target_by_hand():
+    agent = make_sac(initial_alpha=0.5)
+    b = batch(terminated=[0, 0, 1, 0, 0, 0])
+    state = agent.generator.get_state()
+    target = agent.target_values(b)
+    agent.generator.set_state(state)
+    with torch.no_grad():
+        next_action, next_log_prob = agent.policy.sample(b.next_obs, agent.generator)
+        q = agent.critic_target(b.next_obs, next_action).min(dim=0).values
+    expected = b.reward + 0.99 * (1 - b.terminated) * (q - 0.5 * next_log_prob)
+    torch.testing.assert_close(target, expected)
+    torch.testing.assert_close(target[2], b.reward[2])  # a termination does not bootstrap
+
+
+def test_sac_temperature_update_by_hand():
+    agent = make_sac(alpha_lr=0.1)
+    assert agent.target_entropy == -2.0
+    b = batch(seed=4)
+    log_alpha0 = agent.log_alpha.item()
+    metrics = agent.update(b)
+    # d/dlog_alpha of -(log_alpha (log_prob + target_entropy)).mean() = -(mean log_prob - 2)
+    # = entropy + 2; Adam's first step moves log_alpha by lr against the gradient's sign.
+    grad = metrics["entropy"] + agent.target_entropy
+    assert agent.log_alpha.item() == pytest.approx(log_alpha0 + 0.1 * math.copysign(1, grad))
+
+
+def test_sac_regularizer_at_the_seam_and_state_round_trip():
+    plain, penalised = make_sac(), make_sac()
+    penalised.actor.penalty = 10.0
+    b = batch(seed=5)
+    m_plain, m_pen = plain.update(b), penalised.update(b)
+    assert m_pen["regularization"] > 0
+    assert m_pen["actor_loss"] == pytest.approx(m_plain["actor_loss"] + m_pen["regularization"])
+    other = make_sac()
+    other.actor.penalty = 10.0  # a constructor argument, not state
+    other.load_state_dict(penalised.state_dict())
+    for x, y in zip(other.policy.parameters(), penalised.policy.parameters(), strict=True):
+        assert torch.equal(x, y)
+    assert other.alpha == penalised.alpha and other.updates == 1
+    b2 = batch(seed=6)
+    assert other.update(b2) == penalised.update(b2)  # same generator state: same update
+
+
+def test_sac_acts_deterministically_or_explores():
+    agent = make_sac()
+    obs = np.random.default_rng(0).normal(size=(16, 3)).astype(np.float32)
+    np.testing.assert_array_equal(agent.act(obs), agent.act(obs))
+    with torch.no_grad():
+        np.testing.assert_allclose(agent.act(obs), agent.actor(torch.from_numpy(obs)).numpy())
+    explored = agent.act(obs, np.random.default_rng(1))
+    assert explored.dtype == np.float32 and np.abs(explored).max() <= 1
+    assert not np.allclose(explored, agent.act(obs))
+
+
+def test_sparse_actor_is_a_sac_mean_with_gates():
+    torch.manual_seed(0)
+    actor = SparsePolynomialActor(3, 2, PolynomialLibrary(3, 2), init_bound=0.1)
+    agent = SAC(actor, 3, 2, SACConfig(critic_hidden=(4,)), seed=0)
+    before = float(actor.regularization_loss().detach())
+    metrics = agent.update(batch(seed=7))
+    assert metrics["regularization"] == pytest.approx(before)
+    assert actor.dictionary.gate.log_alpha.grad is not None
+    assert isinstance(agent.critic, StackedQ) and agent.critic.n_critics == 2

@@ -1,0 +1,168 @@
+"""Stable-Baselines3's own TD3 trains the sparse polynomial actor, penalty included (real SB3, real
+CDR env, no mocks)."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+pytest.importorskip("stable_baselines3")
+
+from stable_baselines3 import TD3
+from stable_baselines3.common.noise import NormalActionNoise
+from stable_baselines3.common.torch_layers import NatureCNN
+
+import sparsepolicy  # noqa: F401  (registers the environments)
+from sparsepolicy.integrations.sb3 import (
+    SparsePolyActor,
+    SparsePolyTD3Policy,
+    equations,
+    sparse_actor,
+)
+from sparsepolicy.policies import Equations, SparsePolynomialActor
+
+torch.set_num_threads(1)  # 2-core CI machines: oversubscribed threads are ~10x slower
+
+CDR = "sparsepolicy/ConvectionDiffusionReaction-v0"
+NAMES = [f"m{i}" for i in range(1, 9)] + ["nu", "c", "r"]
+
+
+def make_model(env, **policy_kwargs):
+    return TD3(
+        SparsePolyTD3Policy,
+        env,
+        learning_rate=3e-3,
+        buffer_size=5_000,
+        learning_starts=200,
+        batch_size=64,
+        action_noise=NormalActionNoise(np.zeros(8), 0.1 * np.ones(8)),
+        policy_kwargs={"net_arch": [64, 64], "input_names": NAMES, **policy_kwargs},
+        seed=0,
+    )
+
+
+@pytest.fixture(scope="module")
+def env():
+    return gym.make(CDR)  # 50-step episodes
+
+
+@pytest.fixture(scope="module")
+def trained(env):
+    """The same seed trained with a large L0 penalty and without: ``{penalty: (model, L0_0)}``."""
+    out = {}
+    for penalty in (1.0, 0.0):
+        model = make_model(env, sparsity="l0", l0_penalty=penalty)
+        before = sparse_actor(model).dictionary.gate.expected_l0().item()
+        model.learn(total_timesteps=1200)
+        out[penalty] = model, before
+    return out
+
+
+@pytest.fixture(scope="module")
+def observations(env):
+    """``(40, 11)`` float32 observations from a few episodes under random actions."""
+    rng = np.random.default_rng(0)
+    obs = []
+    for seed in range(4):
+        o, _ = env.reset(seed=seed)
+        for _ in range(10):
+            obs.append(o)
+            o, *_ = env.step(rng.uniform(-1, 1, 8).astype(np.float32))
+    return np.stack(obs)
+
+
+def test_sb3_td3_applies_the_l0_penalty(trained):
+    (penalised, l0_start), (free, free_start) = trained[1.0], trained[0.0]
+    assert l0_start == free_start  # same seed, same initial gates
+    l0 = sparse_actor(penalised).dictionary.gate.expected_l0().item()
+    l0_free = sparse_actor(free).dictionary.gate.expected_l0().item()
+    assert l0 < 0.85 * l0_free, (l0, l0_free)
+    # Polyak averaging carries the pruning into the target actor, which stays in eval mode.
+    target = penalised.policy.actor_target
+    assert target.sparse_actor.dictionary.gate.expected_l0().item() < 0.95 * l0_free
+    assert not target.training and not target.sparse_actor.dictionary.gate.training
+    assert isinstance(penalised.policy.actor, SparsePolyActor)
+
+
+@pytest.mark.parametrize("sparsity", ["l0", "l1", "none"])
+def test_actor_step_adds_exactly_the_penalty_gradient(env, sparsity):
+    policy = SparsePolyTD3Policy(
+        env.observation_space, env.action_space, lambda _: 0.0, net_arch=[8], sparsity=sparsity
+    )
+    policy.set_training_mode(True)
+    actor, params = policy.actor, list(policy.actor.parameters())
+    obs = torch.randn(16, 11)
+    actor.optimizer.zero_grad()
+    actor(obs).square().mean().backward()  # stands in for SB3's actor_loss.backward()
+    loss_grads = [p.grad.clone() for p in params]
+    penalty = actor.regularization_loss()
+    if penalty.requires_grad:
+        penalty_grads = torch.autograd.grad(penalty, params, allow_unused=True)
+    else:
+        penalty_grads = [None] * len(params)
+    actor.optimizer.step()  # lr 0: only the pre-step hook acts on .grad
+    for p, g, pg in zip(params, loss_grads, penalty_grads, strict=True):
+        torch.testing.assert_close(p.grad, g if pg is None else g + pg, rtol=0, atol=1e-7)
+    assert sparsity == "none" or any(pg is not None and pg.abs().sum() > 0 for pg in penalty_grads)
+
+
+def test_equations_reproduce_deterministic_predict(trained, observations):
+    model = trained[1.0][0]
+    laws = equations(model)
+    assert isinstance(laws, Equations)
+    assert [s.name for s in laws.symbols] == NAMES
+    assert str(laws).startswith("a1 = tanh(")
+    actions, _ = model.predict(observations, deterministic=True)
+    np.testing.assert_allclose(laws.to_callable()(observations), actions, rtol=0, atol=1e-5)
+    # The policy, its SB3 actor and the wrapped actor all lead to the online actor's law.
+    for holder in (model.policy, model.policy.actor, sparse_actor(model)):
+        assert sparse_actor(holder) is model.policy.actor.mu
+    # deterministic=True means deterministic gates even if the policy is in training mode.
+    model.policy.set_training_mode(True)
+    with torch.no_grad():
+        direct = model.policy(torch.as_tensor(observations), deterministic=True).numpy()
+    np.testing.assert_allclose(direct, actions, rtol=0, atol=1e-6)
+    assert model.policy.actor.training  # mode restored
+
+
+def test_save_load_round_trips_the_policy(trained, observations, tmp_path):
+    model = trained[1.0][0]
+    model.save(tmp_path / "model.zip")
+    loaded = TD3.load(tmp_path / "model.zip")
+    assert isinstance(loaded.policy, SparsePolyTD3Policy)
+    np.testing.assert_array_equal(
+        loaded.predict(observations, deterministic=True)[0],
+        model.predict(observations, deterministic=True)[0],
+    )
+    assert str(equations(loaded)) == str(equations(model))
+    assert loaded.policy.actor.sparse_actor.config() == model.policy.actor.sparse_actor.config()
+    # The policy alone (SB3's BaseModel.save/load) rebuilds from its constructor parameters.
+    model.policy.save(tmp_path / "policy.pt")
+    policy = SparsePolyTD3Policy.load(tmp_path / "policy.pt")
+    np.testing.assert_array_equal(
+        policy.predict(observations, deterministic=True)[0],
+        model.predict(observations, deterministic=True)[0],
+    )
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "name"),
+    [
+        ({"sparsity": "l2"}, "sparsity"),
+        ({"degree": -1}, "degree"),
+        ({"l0_penalty": -1.0}, "l0_penalty"),
+        ({"l1_penalty": float("nan")}, "l1_penalty"),
+        ({"input_names": ["m1", "m2"]}, "input_names"),
+        ({"features_extractor_class": NatureCNN}, "features_extractor_class"),
+    ],
+)
+def test_bad_policy_kwargs_raise_naming_the_argument(env, kwargs, name):
+    with pytest.raises(ValueError, match=name):
+        TD3(SparsePolyTD3Policy, env, buffer_size=100, policy_kwargs=kwargs)
+
+
+def test_sparse_actor_refuses_other_policies(env):
+    with pytest.raises(TypeError, match="SparsePolyTD3Policy"):
+        equations(TD3("MlpPolicy", env, buffer_size=100))
+    actor = SparsePolynomialActor(11, 8)
+    assert sparse_actor(actor) is actor
