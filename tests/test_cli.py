@@ -72,6 +72,34 @@ def test_train_refuses_bad_flags_with_the_field_name(tmp_path, capsys):
     assert "not a run directory" in capsys.readouterr().err
 
 
+def test_every_section_field_is_a_typed_flag():
+    from sparsepolicy.cli import _train_config, build_parser
+
+    args = build_parser().parse_args(
+        [
+            "train",
+            "--agent",
+            "l0-poly-ppo",
+            "--out",
+            "x",
+            "--ppo-actor-hidden",
+            "32,16",
+            "--ppo-epochs",
+            "4",
+            "--sac-alpha-lr",
+            "0.002",
+            "--td3-normalize",
+            "true",
+            "--td3-critic-precision",
+            "bfloat16",
+        ]
+    )
+    cfg = _train_config(args)
+    assert cfg.ppo.actor_hidden == (32, 16) and cfg.ppo.epochs == 4
+    assert cfg.sac.alpha_lr == 0.002
+    assert cfg.td3.normalize is True and cfg.td3.critic_precision == "bfloat16"
+
+
 def test_sweep_command_runs_and_reports(tmp_path, capsys):
     argv = [
         "sweep",

@@ -232,3 +232,18 @@ def test_gradient_norms_are_clipped():
     assert norm > 1.0  # the clip above was active
     with pytest.raises(ValueError, match=r"td3\.max_grad_norm must be >= 0"):
         TD3Config(max_grad_norm=-1.0)
+
+
+def test_bf16_critic_matches_fp32_within_bf16_precision_and_trains_fp32_weights():
+    torch.manual_seed(0)
+    fp32 = StackedQ(9, 8, (256, 256))
+    bf16 = StackedQ(9, 8, (256, 256), precision="bfloat16")
+    bf16.load_state_dict(fp32.state_dict())
+    obs, action = torch.randn(256, 9), torch.rand(256, 8) * 2 - 1
+    q32, q16 = fp32(obs, action), bf16(obs, action)
+    assert q16.dtype == torch.float32
+    scale = q32.abs().max()
+    assert (q16 - q32).abs().max() < 2e-2 * scale  # bf16 keeps ~3 significant digits
+    assert not torch.equal(q16, q32)  # the bf16 path is really taken
+    q16.sum().backward()
+    assert all(p.grad is not None and p.grad.dtype == torch.float32 for p in bf16.parameters())

@@ -19,7 +19,7 @@ def test_presets_exist_for_both_pdes_and_validate():
     "field, value, message",
     [
         ("episodes", 0, "episodes must be >= 1"),
-        ("agent", "ppo", "agent must be one of"),
+        ("agent", "a2c", "agent must be one of"),
         ("env", "navier-stokes", "env must be one of"),
         ("schedule", "sometimes", "schedule must be"),
         ("l0_penalty", -1.0, "l0_penalty must be >= 0"),
@@ -64,3 +64,26 @@ def test_bad_config_file(tmp_path):
     path.write_text("{not json")
     with pytest.raises(ValueError, match="cannot parse"):
         load_config(path)
+
+
+def test_algorithm_sections_round_trip_and_validate(tmp_path):
+    path = tmp_path / "run.yaml"
+    path.write_text(
+        "agent: l0-poly-sac\nsac:\n  alpha_lr: 0.001\n  critic_hidden: [64, 64]\n"
+        "ppo:\n  epochs: 3\nddpg:\n  tau: 0.01\n"
+    )
+    cfg = load_config(path)
+    assert cfg.algorithm == "sac" and cfg.algorithm_config.alpha_lr == 1e-3
+    assert cfg.sac.critic_hidden == (64, 64) and cfg.ppo.epochs == 3 and cfg.ddpg.tau == 0.01
+    assert TrainConfig.from_dict(json.loads(json.dumps(cfg.to_dict()))) == cfg
+    with pytest.raises(ValueError, match="unknown sac fields"):
+        TrainConfig.from_dict({"sac": {"lr": 1}})
+    with pytest.raises(ValueError, match=r"ppo\.epochs must be >= 1"):
+        TrainConfig.from_dict({"ppo": {"epochs": 0}})
+
+
+def test_agent_overrides_apply_on_top_of_the_section():
+    tuned = preset("default", "ks", agent="td3-tuned", td3={"actor_lr": 1e-4})
+    assert tuned.algorithm_config.normalize and tuned.algorithm_config.actor_lr == 1e-4
+    assert not tuned.td3.normalize  # the section itself is what the user set
+    assert preset("default", "ks", agent="ddpg").algorithm_config.n_critics == 1

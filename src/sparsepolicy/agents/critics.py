@@ -61,14 +61,21 @@ class StackedQ(nn.Module):
     def _mlp(self, x: torch.Tensor, n: int) -> torch.Tensor:
         last = len(self.weights) - 1
         dtype = self.compute_dtype
-        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
-            if dtype == torch.float32:
+        if dtype == torch.float32:
+            for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
                 x = torch.baddbmm(b[:n], x, w[:n])
-            else:
-                x = torch.bmm(x.to(dtype), w[:n].to(dtype)).float() + b[:n]
-            if i < last:
-                x = torch.relu(x)
-        return x.squeeze(-1)
+                if i < last:
+                    x = torch.relu(x)
+            return x.squeeze(-1)
+        # bf16: the hidden activations stay in bf16 (each layer's input is rounded to bf16 for
+        # the product anyway, so this only saves the conversions); the output layer returns
+        # fp32, since Q values of a few hundred would lose their units digit in bf16.
+        x = x.to(dtype)
+        for w, b in zip(self.weights[:last], self.biases[:last], strict=True):
+            x = torch.relu(torch.baddbmm(b[:n].to(dtype), x, w[:n].to(dtype)))
+        return (
+            torch.bmm(x, self.weights[last][:n].to(dtype)).float() + self.biases[last][:n]
+        ).squeeze(-1)
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """Every Q value, ``(n_critics, B)``."""

@@ -23,14 +23,15 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from sparsepolicy.envs import PDES, make_vec
-from sparsepolicy.experiments.config import ENVS
+from sparsepolicy.experiments.config import AGENTS, ENVS
 from sparsepolicy.experiments.evaluate import load_run_policy, run_policy
 from sparsepolicy.experiments.results import run_directories, write_table
 from sparsepolicy.experiments.runs import CsvLog
 
 __all__ = ["AGENT_COLORS", "generalisation", "space_time", "sparsity", "training_curves"]
 
-#: One colour per agent, used by every figure.
+#: One colour per agent, used by every figure: the reproduction's agents fixed, the others
+#: from tab20 in registry order.
 AGENT_COLORS = {
     "l0-poly-td3": "#d62728",
     "l1-poly-td3": "#ff7f0e",
@@ -38,6 +39,8 @@ AGENT_COLORS = {
     "td3-tuned": "#2ca02c",
     "td3-no-param": "#7f7f7f",
 }
+_OTHERS = [a for a in AGENTS if a not in AGENT_COLORS]
+AGENT_COLORS |= {a: plt.get_cmap("tab20")(i % 20) for i, a in enumerate(_OTHERS)}
 METRIC_LABELS = {"return": "episode return", "c1": "mean c1", "alpha_c2": "mean alpha c2"}
 
 
@@ -235,16 +238,25 @@ def space_time(
 
 def sparsity(sweep_dir: str | Path, env: str, out: str | Path) -> list[Path]:
     """The coefficient pattern of the polynomial agents (first seed) and active terms over time."""
-    runs = {a: d for a, d in _runs_by_agent(Path(sweep_dir), env).items() if "poly" in a}
+    runs, actors = {}, {}
+    for agent, dirs in _runs_by_agent(Path(sweep_dir), env).items():
+        _, actor, _ = load_run_policy(sorted(dirs)[0])
+        if hasattr(actor, "dictionary"):  # polynomial laws, learned or distilled
+            runs[agent], actors[agent] = dirs, actor
+    ncols = min(4, len(runs) + 1)
+    nrows = -(-(len(runs) + 1) // ncols)
     fig, axes = plt.subplots(
-        1, len(runs) + 1, figsize=(4.5 * (len(runs) + 1), 6), constrained_layout=True, squeeze=False
+        nrows, ncols, figsize=(4.5 * ncols, 5 * nrows), constrained_layout=True, squeeze=False
     )
+    panels, curves = axes.ravel(), axes.ravel()[len(runs)]
+    for ax in panels[len(runs) + 1 :]:
+        ax.axis("off")
     data = []
     for i, (agent, dirs) in enumerate(runs.items()):
-        _, actor, _ = load_run_policy(sorted(dirs)[0])
+        actor = actors[agent]
         terms = actor.active_terms()
         coef = actor.dictionary.coefficients().detach().numpy()  # exact zeros where pruned
-        ax = axes[0, i]
+        ax = panels[i]
         lim = float(np.max(np.abs(coef))) or 1.0
         ax.imshow(coef, aspect="auto", cmap="RdBu_r", vmin=-lim, vmax=lim, interpolation="nearest")
         ax.set_title(f"{agent}: {terms.count} active of {coef.size}")
@@ -252,7 +264,7 @@ def sparsity(sweep_dir: str | Path, env: str, out: str | Path) -> list[Path]:
         ax.set_ylabel("feature (library column)")
         for d in dirs:
             metrics = CsvLog(d / "metrics.csv", []).read()
-            axes[0, -1].plot(
+            curves.plot(
                 [int(r["episode"]) for r in metrics],
                 [int(r["active_terms"]) for r in metrics],
                 color=AGENT_COLORS.get(agent, "black"),
@@ -268,17 +280,13 @@ def sparsity(sweep_dir: str | Path, env: str, out: str | Path) -> list[Path]:
                 }
                 for r in metrics
             ]
-    axes[0, -1].set_xlabel("training episodes")
-    axes[0, -1].set_ylabel("active terms")
+    curves.set_xlabel("training episodes")
+    curves.set_ylabel("active terms")
     if runs:
-        axes[0, -1].legend(frameon=False)
+        curves.legend(frameon=False)
     else:
-        axes[0, -1].text(
-            0.5,
-            0.5,
-            "no polynomial agents in this sweep",
-            ha="center",
-            transform=axes[0, -1].transAxes,
+        curves.text(
+            0.5, 0.5, "no polynomial agents in this sweep", ha="center", transform=curves.transAxes
         )
     write_table(Path(out).with_suffix(".csv"), data, ["agent", "run", "episode", "active_terms"])
     return _save(fig, Path(out))

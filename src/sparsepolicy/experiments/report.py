@@ -172,22 +172,30 @@ def _uncontrolled_mus(env: str) -> list[list[float]]:
 
 
 def _equations(runs_dir: Path, env: str) -> list[str]:
+    """The first seed's law of every agent whose policy is a sparse polynomial."""
     params = PDES[env]().parameters
     physical = {n: 1.0 / s for n, s in zip(params.names, params.obs_scale, strict=True)}
+    by_agent: dict[str, list[Path]] = {}
+    for run in run_directories(runs_dir):
+        if json.loads((run / "config.json").read_text())["env"] == env:
+            by_agent.setdefault(run.parent.name, []).append(run)
     lines = []
-    for agent in ("l0-poly-td3", "l1-poly-td3"):
-        dirs = [d for d in run_directories(runs_dir) if d.parent.name == agent]
-        if not dirs:
+    for agent, dirs in by_agent.items():
+        first = sorted(dirs)[0]
+        _, actor, _ = load_run_policy(first)
+        if not hasattr(actor, "equations"):
             continue
-        _, actor, _ = load_run_policy(sorted(dirs)[0])
-        lines += [
-            f"**{agent}** ({sorted(dirs)[0].name}):",
-            "",
-            "```",
-            str(actor.equations(physical=physical)),
-            "```",
-            "",
-        ]
+        lines += [f"**{agent}** ({first.name}):", ""]
+        fit = first / "distillation.json"
+        if fit.exists():
+            report = json.loads(fit.read_text())
+            lines += [
+                f"Distilled from the trained DNN ({report['method']}, {report['n_samples']} "
+                f"pairs): held-out action RMSE {report['holdout_action_rmse']:.4f}, "
+                f"R^2 per actuator {', '.join(f'{r:.3f}' for r in report['holdout_r2'])}.",
+                "",
+            ]
+        lines += ["```", str(actor.equations(physical=physical)), "```", ""]
     return lines
 
 
