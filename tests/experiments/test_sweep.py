@@ -53,4 +53,4 @@ def test_bad_sweep_arguments():
     with pytest.raises(ValueError, match="at least one agent"):
         plan_jobs("ks", [], [1], "smoke", "out")
     with pytest.raises(ValueError, match="agent must be one of"):
-        plan_jobs("ks", ["ppo"], [1], "smoke", "out")
+        plan_jobs("ks", ["a2c"], [1], "smoke", "out")

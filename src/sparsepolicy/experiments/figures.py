@@ -92,7 +92,8 @@ def training_curves(sweep_dir: str | Path, env: str, out: str | Path) -> list[Pa
                     ms=3,
                     label=agent if row == col == 0 else None,
                 )
-                ax.fill_between(episodes, mean - std, mean + std, color=color, alpha=0.2, lw=0)
+                upper = mean + std if metric != "return" else np.minimum(mean + std, 0.0)
+                ax.fill_between(episodes, mean - std, upper, color=color, alpha=0.2, lw=0)
                 for e, m, s in zip(episodes, mean, std, strict=True):
                     data.append(
                         {
@@ -111,10 +112,15 @@ def training_curves(sweep_dir: str | Path, env: str, out: str | Path) -> list[Pa
     for row, label in enumerate(METRIC_LABELS.values()):
         axes[row, 0].set_ylabel(label)
         for ax in axes[row]:
+            # returns are negative and span decades once a baseline diverges: symlog keeps the
+            # good agents readable next to it; costs are positive: log
             if row > 0:
                 ax.set_yscale("log")
+            else:
+                ax.set_yscale("symlog", linthresh=10.0)
+                ax.set_ylim(top=0.0)  # every reward is a cost: returns are <= 0
             ax.grid(alpha=0.3)
-    axes[0, 0].legend(frameon=False)
+    fig.legend(*axes[0, 0].get_legend_handles_labels(), loc="outside right upper", frameon=False)
     fig.suptitle(f"{env.upper()}: training and evaluation (mean +- std over seeds)")
     write_table(
         out.with_suffix(".csv"),
