@@ -47,15 +47,24 @@ def assert_beats_zero_action(run):
         assert learned > 0.7 * zero["return"].mean(), (set_name, learned, zero["return"].mean())
 
 
-# PPO learns from each round's episodes only, so it gets more (cheap) episodes.
-BUDGET = {"ddpg": 96, "sac": 96, "ppo": 320}
-FAST = ["l0-poly-ddpg", "l0-poly-sac", "l0-poly-ppo", "ppo"]
-SLOW = ["ddpg", "l1-poly-ddpg", "sac", "l1-poly-sac", "l1-poly-ppo"]
+# (agent, training episodes). PPO learns from each round's episodes only, so it gets more (cheap)
+# episodes; the DNN and L1 DDPG actors need 480 (with Lillicrap's lr 1e-4 and tau 1e-3 they are
+# still worse than the zero action after 96 and, for the DNN, 192 episodes).
+FAST = [("l0-poly-ddpg", 96), ("l0-poly-sac", 96), ("l0-poly-ppo", 320), ("ppo", 320)]
+SLOW = [
+    ("ddpg", 480),
+    ("l1-poly-ddpg", 480),
+    ("sac", 96),
+    ("l1-poly-sac", 96),
+    ("l1-poly-ppo", 320),
+]
 
 
-@pytest.mark.parametrize("agent", FAST + [pytest.param(a, marks=pytest.mark.slow) for a in SLOW])
-def test_agent_learns_on_cdr(tmp_path, agent):
-    run = train(short_cdr(agent, BUDGET[agent.rsplit("-", 1)[-1]]), tmp_path / "run")
+@pytest.mark.parametrize(
+    ("agent", "episodes"), FAST + [pytest.param(*case, marks=pytest.mark.slow) for case in SLOW]
+)
+def test_agent_learns_on_cdr(tmp_path, agent, episodes):
+    run = train(short_cdr(agent, episodes), tmp_path / "run")
     assert_beats_zero_action(run)
 
 
