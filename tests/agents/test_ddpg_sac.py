@@ -5,41 +5,11 @@ import math
 import numpy as np
 import pytest
 import torch
-from torch import nn
+from tiny import LinearActor, batch
 
-from sparsepolicy.agents import DDPG, SAC, DDPGConfig, SACConfig, StackedQ, Transitions
+from sparsepolicy.agents import DDPG, SAC, DDPGConfig, SACConfig, StackedQ
 from sparsepolicy.policies import PolynomialLibrary, SparsePolynomialActor
 from sparsepolicy.policies.stochastic import GaussianPolicy
-
-
-class LinearActor(nn.Module):
-    """tanh(W s) with an L2 'regulariser' and the stochastic policies' preactivation."""
-
-    def __init__(self, obs_dim, act_dim, penalty=0.0):
-        super().__init__()
-        self.linear = nn.Linear(obs_dim, act_dim, bias=False)
-        self.act_dim, self.penalty = act_dim, penalty
-
-    def preactivation(self, obs):
-        return self.linear(obs)
-
-    def forward(self, obs):
-        return torch.tanh(self.preactivation(obs))
-
-    def regularization_loss(self):
-        return self.penalty * self.linear.weight.square().sum()
-
-
-def batch(n=6, seed=0, terminated=None):
-    g = torch.Generator().manual_seed(seed)
-    term = torch.zeros(n) if terminated is None else torch.tensor(terminated, dtype=torch.float32)
-    return Transitions(
-        obs=torch.randn(n, 3, generator=g),
-        action=torch.rand(n, 2, generator=g) * 2 - 1,
-        reward=torch.randn(n, generator=g),
-        next_obs=torch.randn(n, 3, generator=g),
-        terminated=term,
-    )
 
 
 def test_ddpg_is_td3_without_its_three_tricks():
@@ -48,7 +18,7 @@ def test_ddpg_is_td3_without_its_three_tricks():
     assert agent.critic.n_critics == 1 and agent.critic(
         torch.zeros(5, 3), torch.zeros(5, 2)
     ).shape == (1, 5)
-    b = batch(terminated=[0, 1, 0, 0, 0, 1])
+    b = batch(n=6, terminated=[0, 1, 0, 0, 0, 1])
     # no smoothing noise: the target is deterministic, r + gamma (1 - d) Q'(s', pi'(s'))
     with torch.no_grad():
         next_q = agent.critic_target(b.next_obs, agent.actor_target(b.next_obs))[0]
@@ -105,7 +75,7 @@ def make_sac(**overrides):
 
 def test_sac_soft_target_by_hand():
     agent = make_sac(initial_alpha=0.5)
-    b = batch(terminated=[0, 0, 1, 0, 0, 0])
+    b = batch(n=6, terminated=[0, 0, 1, 0, 0, 0])
     state = agent.generator.get_state()
     target = agent.target_values(b)
     agent.generator.set_state(state)
@@ -120,7 +90,7 @@ def test_sac_soft_target_by_hand():
 def test_sac_temperature_update_by_hand():
     agent = make_sac(alpha_lr=0.1)
     assert agent.target_entropy == -2.0
-    b = batch(seed=4)
+    b = batch(n=6, seed=4)
     log_alpha0 = agent.log_alpha.item()
     metrics = agent.update(b)
     # d/dlog_alpha of -(log_alpha (log_prob + target_entropy)).mean() = -(mean log_prob - 2)
@@ -132,7 +102,7 @@ def test_sac_temperature_update_by_hand():
 def test_sac_regularizer_at_the_seam_and_state_round_trip():
     plain, penalised = make_sac(), make_sac()
     penalised.actor.penalty = 10.0
-    b = batch(seed=5)
+    b = batch(n=6, seed=5)
     m_plain, m_pen = plain.update(b), penalised.update(b)
     assert m_pen["regularization"] > 0
     assert m_pen["actor_loss"] == pytest.approx(m_plain["actor_loss"] + m_pen["regularization"])
@@ -142,7 +112,7 @@ def test_sac_regularizer_at_the_seam_and_state_round_trip():
     for x, y in zip(other.policy.parameters(), penalised.policy.parameters(), strict=True):
         assert torch.equal(x, y)
     assert other.alpha == penalised.alpha and other.updates == 1
-    b2 = batch(seed=6)
+    b2 = batch(n=6, seed=6)
     assert other.update(b2) == penalised.update(b2)  # same generator state: same update
 
 
@@ -162,7 +132,7 @@ def test_sparse_actor_is_a_sac_mean_with_gates():
     actor = SparsePolynomialActor(3, 2, PolynomialLibrary(3, 2), init_bound=0.1)
     agent = SAC(actor, 3, 2, SACConfig(critic_hidden=(4,)), seed=0)
     before = float(actor.regularization_loss().detach())
-    metrics = agent.update(batch(seed=7))
+    metrics = agent.update(batch(n=6, seed=7))
     assert metrics["regularization"] == pytest.approx(before)
     assert actor.dictionary.gate.log_alpha.grad is not None
     assert isinstance(agent.critic, StackedQ) and agent.critic.n_critics == 2

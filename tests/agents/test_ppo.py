@@ -3,25 +3,9 @@
 import numpy as np
 import pytest
 import torch
-from torch import nn
+from tiny import LinearActor
 
 from sparsepolicy.agents import PPO, PPOConfig, Rollout, generalized_advantages
-
-
-class LinearActor(nn.Module):
-    def __init__(self, obs_dim, act_dim, penalty=0.0):
-        super().__init__()
-        self.linear = nn.Linear(obs_dim, act_dim, bias=False)
-        self.act_dim, self.penalty = act_dim, penalty
-
-    def preactivation(self, obs):
-        return self.linear(obs)
-
-    def forward(self, obs):
-        return torch.tanh(self.linear(obs))
-
-    def regularization_loss(self):
-        return self.penalty * self.linear.weight.square().sum()
 
 
 def test_gae_by_hand_with_termination_and_truncation():

@@ -3,45 +3,16 @@
 import numpy as np
 import pytest
 import torch
-from torch import nn
+from tiny import LinearActor, batch
 
 from sparsepolicy.agents import TD3, ReplayBuffer, StackedQ, TD3Config, Transitions
 from sparsepolicy.policies import InputNormalizer
-
-
-class LinearActor(nn.Module):
-    """The smallest actor honouring the contract: tanh(W s) with an L2 'regulariser'."""
-
-    def __init__(self, obs_dim, act_dim, penalty=0.0):
-        super().__init__()
-        self.linear = nn.Linear(obs_dim, act_dim, bias=False)
-        self.penalty = penalty
-
-    def forward(self, obs):
-        return torch.tanh(self.linear(obs))
-
-    def regularization_loss(self):
-        return self.penalty * self.linear.weight.square().sum()
 
 
 def make_agent(**overrides):
     torch.manual_seed(0)
     cfg = TD3Config(critic_hidden=(4,), **overrides)
     return TD3(LinearActor(3, 2), obs_dim=3, act_dim=2, config=cfg, seed=1)
-
-
-def batch(n=5, terminated=None, seed=0):
-    g = torch.Generator().manual_seed(seed)
-    term = (
-        torch.zeros(n) if terminated is None else torch.as_tensor(terminated, dtype=torch.float32)
-    )
-    return Transitions(
-        obs=torch.randn(n, 3, generator=g),
-        action=torch.rand(n, 2, generator=g) * 2 - 1,
-        reward=torch.randn(n, generator=g),
-        next_obs=torch.randn(n, 3, generator=g),
-        terminated=term,
-    )
 
 
 def numpy_q(critic: StackedQ, obs, action, i):

@@ -1,6 +1,7 @@
 """Reinforcement-learning agents: replay buffer, critics, and TD3, DDPG, SAC and PPO with a
 pluggable actor."""
 
+from sparsepolicy.agents.base import Agent
 from sparsepolicy.agents.buffer import ReplayBuffer, Transitions
 from sparsepolicy.agents.critics import StackedQ
 from sparsepolicy.agents.ppo import PPO, PPOConfig, Rollout, generalized_advantages
@@ -25,6 +26,7 @@ __all__ = [
     "PPO",
     "SAC",
     "TD3",
+    "Agent",
     "DDPGConfig",
     "PPOConfig",
     "ReplayBuffer",

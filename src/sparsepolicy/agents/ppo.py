@@ -19,6 +19,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from sparsepolicy.agents.base import Agent
 from sparsepolicy.policies.stochastic import GaussianPolicy
 
 __all__ = ["PPO", "PPOConfig", "Rollout", "generalized_advantages"]
@@ -133,7 +134,7 @@ def _value_network(obs_dim: int, hidden: Sequence[int]) -> nn.Sequential:
     return nn.Sequential(*layers)
 
 
-class PPO:
+class PPO(Agent):
     """Proximal policy optimisation with a Gaussian around the given actor.
 
     Args:
@@ -154,33 +155,19 @@ class PPO:
         seed: int = 0,
         observation_indices: Sequence[int] | None = None,
     ):
-        self.config = config
-        self.obs_dim, self.act_dim = obs_dim, act_dim
-        self.observation_indices = (
-            None if observation_indices is None else torch.as_tensor(list(observation_indices))
-        )
-        self.generator = torch.Generator().manual_seed(seed)
-        with torch.random.fork_rng():
-            torch.manual_seed(seed)
-            self.value = _value_network(obs_dim, config.value_hidden)
-        self.actor = actor
+        super().__init__(actor, obs_dim, act_dim, config, seed, observation_indices)
+        self.value = self.seeded(lambda: _value_network(obs_dim, config.value_hidden))
         self.policy = GaussianPolicy(actor, squash=False, init_log_std=config.init_log_std)
         self._params = [*self.policy.parameters(), *self.value.parameters()]
         self.optimizer = torch.optim.Adam(self._params, lr=config.lr, eps=1e-5)
-        self.updates = 0
-
-    def view(self, obs: torch.Tensor) -> torch.Tensor:
-        """What the agent sees of an observation batch."""
-        return obs if self.observation_indices is None else obs[..., self.observation_indices]
 
     @torch.no_grad()
     def act(self, obs: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
         """Deterministic actions ``(n, act_dim)`` in ``[-1, 1]`` (the Gaussian's mean)."""
         if rng is not None:
             return np.clip(self.explore(obs, rng)[0], -1.0, 1.0).astype(np.float32)
-        self.actor.eval()
-        action = self.actor(self.view(torch.as_tensor(obs, dtype=torch.float32))).numpy()
-        self.actor.train()
+        with self.test_mode():
+            action = self.actor(self.view(torch.as_tensor(obs, dtype=torch.float32))).numpy()
         return np.clip(action, -1.0, 1.0).astype(np.float32)
 
     @torch.no_grad()
@@ -195,13 +182,12 @@ class PPO:
             The unclipped action ``(n, act_dim)`` float32 (the env gets it clipped to
             ``[-1, 1]``) and ``log_prob (n,)``.
         """
-        self.actor.eval()
         x = self.view(torch.as_tensor(obs, dtype=torch.float32))
-        mean = self.policy.mean(x)
-        eps = torch.from_numpy(rng.normal(0.0, 1.0, mean.shape).astype(np.float32))
-        action = mean + self.policy.std() * eps
-        log_prob, _ = self.policy.log_prob(x, action)
-        self.actor.train()
+        with self.test_mode():
+            mean = self.policy.mean(x)
+            eps = torch.from_numpy(rng.normal(0.0, 1.0, mean.shape).astype(np.float32))
+            action = mean + self.policy.std() * eps
+            log_prob, _ = self.policy.log_prob(x, action)
         return action.numpy(), log_prob.numpy()
 
     def learn(self, rollout: Rollout) -> dict[str, float]:

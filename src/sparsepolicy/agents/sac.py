@@ -18,6 +18,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from sparsepolicy.agents.base import Agent
 from sparsepolicy.agents.buffer import Transitions
 from sparsepolicy.agents.critics import StackedQ, critic_step, polyak
 from sparsepolicy.policies.stochastic import GaussianPolicy
@@ -78,7 +79,7 @@ class SACConfig:
                 raise ValueError(f"sac.{name} must be {allowed}; got {getattr(self, name)!r}")
 
 
-class SAC:
+class SAC(Agent):
     """Soft actor-critic with twin critics and a learned temperature.
 
     Args:
@@ -100,16 +101,8 @@ class SAC:
         seed: int = 0,
         observation_indices: Sequence[int] | None = None,
     ):
-        self.config = config
-        self.obs_dim, self.act_dim = obs_dim, act_dim
-        self.observation_indices = (
-            None if observation_indices is None else torch.as_tensor(list(observation_indices))
-        )
-        self.generator = torch.Generator().manual_seed(seed)
-        with torch.random.fork_rng():
-            torch.manual_seed(seed)
-            self.critic = StackedQ(obs_dim, act_dim, config.critic_hidden)
-        self.actor = actor
+        super().__init__(actor, obs_dim, act_dim, config, seed, observation_indices)
+        self.critic = self.seeded(lambda: StackedQ(obs_dim, act_dim, config.critic_hidden))
         self.policy = GaussianPolicy(actor, squash=True, init_log_std=config.init_log_std)
         self.critic_target = copy.deepcopy(self.critic)
         for p in self.critic_target.parameters():
@@ -122,25 +115,19 @@ class SAC:
         self.actor_optimizer = torch.optim.Adam(self._policy_params, lr=config.actor_lr)
         self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=config.critic_lr)
         self.alpha_optimizer = torch.optim.Adam([self.log_alpha], lr=config.alpha_lr)
-        self.updates = 0
-
-    def view(self, obs: torch.Tensor) -> torch.Tensor:
-        """What the agent sees of an observation batch."""
-        return obs if self.observation_indices is None else obs[:, self.observation_indices]
 
     @torch.no_grad()
     def act(self, obs: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
         """Actions ``(n, act_dim)`` in ``[-1, 1]``: ``tanh(mean)`` (deterministic gates), or with
         ``rng`` a sample ``tanh(mean + std * eps)`` for exploration."""
-        self.actor.eval()
         x = self.view(torch.as_tensor(obs, dtype=torch.float32))
-        if rng is None:
-            action = self.actor(x).numpy()
-        else:
-            mean = self.policy.mean(x).numpy()
-            eps = rng.normal(0.0, 1.0, mean.shape)
-            action = np.tanh(mean + self.policy.std().numpy() * eps)
-        self.actor.train()
+        with self.test_mode():
+            if rng is None:
+                action = self.actor(x).numpy()
+            else:
+                mean = self.policy.mean(x).numpy()
+                eps = rng.normal(0.0, 1.0, mean.shape)
+                action = np.tanh(mean + self.policy.std().numpy() * eps)
         return np.clip(action, -1.0, 1.0).astype(np.float32)
 
     @property

@@ -20,6 +20,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from sparsepolicy.agents.base import Agent
 from sparsepolicy.agents.buffer import Transitions
 from sparsepolicy.agents.critics import StackedQ, critic_step, fit_normalizers, polyak
 
@@ -124,7 +125,7 @@ class DDPGConfig(TD3Config):
     critic_weight_decay: float = 1e-2
 
 
-class TD3:
+class TD3(Agent):
     """Twin-delayed DDPG around a pluggable actor.
 
     Args:
@@ -147,15 +148,9 @@ class TD3:
         seed: int = 0,
         observation_indices: Sequence[int] | None = None,
     ):
-        self.config = config
-        self.obs_dim, self.act_dim = obs_dim, act_dim
-        self.observation_indices = (
-            None if observation_indices is None else torch.as_tensor(list(observation_indices))
-        )
-        self.generator = torch.Generator().manual_seed(seed)
-        with torch.random.fork_rng():
-            torch.manual_seed(seed)
-            self.critic = StackedQ(
+        super().__init__(actor, obs_dim, act_dim, config, seed, observation_indices)
+        self.critic = self.seeded(
+            lambda: StackedQ(
                 obs_dim,
                 act_dim,
                 config.critic_hidden,
@@ -163,7 +158,7 @@ class TD3:
                 config.normalize,
                 config.n_critics,
             )
-        self.actor = actor
+        )
         self.actor_target = copy.deepcopy(actor).eval()
         self.critic_target = copy.deepcopy(self.critic)
         for p in (*self.actor_target.parameters(), *self.critic_target.parameters()):
@@ -177,7 +172,6 @@ class TD3:
             weight_decay=config.critic_weight_decay,
             fused=True,
         )
-        self.updates = 0
         self.reward_scale = 1.0
         self.normalization_fitted = False
 
@@ -194,10 +188,6 @@ class TD3:
         self.reward_scale = 1.0 / max(float(np.std(reward)), 1e-8)
         self.normalization_fitted = True
 
-    def view(self, obs: torch.Tensor) -> torch.Tensor:
-        """What the agent sees of an observation batch."""
-        return obs if self.observation_indices is None else obs[:, self.observation_indices]
-
     @torch.no_grad()
     def act(self, obs: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
         """Deterministic actions (deterministic gates), plus exploration noise if ``rng`` given.
@@ -209,9 +199,8 @@ class TD3:
         Returns:
             ``(n, act_dim)`` float32 actions in ``[-1, 1]``.
         """
-        self.actor.eval()
-        action = self.actor(self.view(torch.as_tensor(obs, dtype=torch.float32))).numpy()
-        self.actor.train()
+        with self.test_mode():
+            action = self.actor(self.view(torch.as_tensor(obs, dtype=torch.float32))).numpy()
         if rng is not None:
             action = action + rng.normal(0.0, self.config.exploration_noise, action.shape)
         return np.clip(action, -1.0, 1.0).astype(np.float32)

@@ -49,7 +49,8 @@ def observation_names(pde) -> list[str]:
 
 
 def build_agent(config: TrainConfig, pde):
-    """The agent of ``config.agent`` for ``pde`` (TD3, DDPG or SAC), seeded by ``config.seed``."""
+    """The agent of ``config.agent`` for ``pde`` (TD3, DDPG, SAC or PPO), seeded by
+    ``config.seed``."""
     spec = AGENTS[config.agent]
     names = observation_names(pde)
     seen = list(range(len(names))) if spec["observe_mu"] else list(range(pde.n_sensors))
@@ -178,7 +179,7 @@ class _Run:
             c1 += np.where(alive, info["state_cost"], 0.0)
             c2 += np.where(alive, info["action_cost"], 0.0)
             steps += alive
-            alive = alive & ~(terminated | truncated)
+            alive = alive & ~(terminated | truncated)  # a new array: the rollout keeps the old
             obs = next_obs
             if cfg.schedule == "step" and not warmup and not on_policy:
                 updates += [self._update() for _ in range(cfg.updates_per_step)]
