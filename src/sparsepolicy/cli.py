@@ -304,7 +304,10 @@ def _sweep_plan(args: argparse.Namespace) -> tuple[list[str], list[int], dict]:
         seeds = [int(s) for s in args.seeds.split(",") if s]
     except ValueError as err:
         raise ValueError(f"--seeds must be comma-separated integers; got {args.seeds!r}") from err
-    return agents, seeds, ({"episodes": args.episodes} if args.episodes else {})
+    overrides = {"episodes": args.episodes} if args.episodes else {}
+    if args.time_limit is not None:
+        overrides["time_limit"] = args.time_limit
+    return agents, seeds, overrides
 
 
 @contextlib.contextmanager
@@ -366,7 +369,7 @@ def reproduce_command(args: argparse.Namespace) -> int:
 
 def _sweep_flags(parser: argparse.ArgumentParser, out_help: str, out_required: bool) -> None:
     """The flags ``sweep`` and ``reproduce`` share."""
-    from sparsepolicy.experiments.config import PRESETS, REPRODUCE_AGENTS
+    from sparsepolicy.experiments.config import PRESETS, REPRODUCE_AGENTS, TIME_LIMITS
     from sparsepolicy.experiments.report import SEEDS
     from sparsepolicy.experiments.sweep import BACKENDS
 
@@ -379,6 +382,12 @@ def _sweep_flags(parser: argparse.ArgumentParser, out_help: str, out_required: b
     parser.add_argument("--seeds", default=",".join(map(str, SEEDS)), help="comma-separated seeds")
     parser.add_argument("--preset", choices=sorted(PRESETS), default="default")
     parser.add_argument("--episodes", type=int, default=None, help="override the preset's budget")
+    parser.add_argument(
+        "--time-limit",
+        choices=("auto", *TIME_LIMITS),
+        default=None,
+        help="how the learner treats the time limit (default: the preset's, 'auto')",
+    )
     parser.add_argument("--out", required=out_required, default=None, help=out_help)
     parser.add_argument("--backend", choices=BACKENDS, default="local")
     parser.add_argument("--workers", type=int, default=2, help="parallel runs (local backend)")

@@ -43,7 +43,7 @@ def test_clipped_objective_by_hand():
         log_prob, _ = agent.policy.log_prob(obs, action)
     old = log_prob + torch.linspace(-0.6, 0.6, 32)  # ratios exp(-+0.6): some outside 1 +- 0.2
     adv = torch.randn(32, generator=g)
-    batch = {"obs": obs, "action": action, "log_prob": old, "advantage": adv, "return": adv}
+    batch = {"obs": obs, "value_obs": obs, "action": action, "log_prob": old, "advantage": adv, "return": adv}
     metrics = agent.update(batch)
     ratio = (log_prob - old).exp()
     a = (adv - adv.mean()) / (adv.std() + 1e-8)
@@ -63,6 +63,7 @@ def test_regularizer_enters_the_policy_loss_at_the_seam():
         log_prob, _ = plain.policy.log_prob(obs, action)
     batch = {
         "obs": obs,
+        "value_obs": obs,
         "action": action,
         "log_prob": log_prob,
         "advantage": torch.randn(16, generator=g),

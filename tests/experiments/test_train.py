@@ -30,7 +30,9 @@ def test_run_directory_artefacts(uninterrupted):
         "eval.csv",
         "checkpoint.pt",
         "actor.safetensors",
+        "actor_selected.safetensors",
         "equations.txt",
+        "equations_selected.txt",
     ):
         assert (uninterrupted / name).is_file(), name
     metrics = rows(uninterrupted / "metrics.csv")
@@ -38,6 +40,7 @@ def test_run_directory_artefacts(uninterrupted):
     assert int(metrics[-1]["updates"]) == 2 * 8 * 10  # two rounds after warm-up, 10 per episode
     evals = rows(uninterrupted / "eval.csv")
     assert {(r["set"], r["noise"]) for r in evals} == {
+        ("validation", "0.0"),
         ("interpolation", "0.0"),
         ("interpolation", "0.25"),
         ("extrapolation", "0.0"),

@@ -26,6 +26,10 @@ class Agent:
             (``generator``).
         observation_indices: If given, the agent sees only these observation entries
             (``td3-no-param``: the sensors, not ``mu``).
+        time_feature: The learner's observations carry one more, last column, the fraction of
+            the episode left (``time_limit = "time-to-go"``): the critics (or the value network)
+            see it, the actor never does, so the policy stays a function of the env's
+            observation. Acting works on observations with or without that column.
     """
 
     def __init__(
@@ -36,9 +40,13 @@ class Agent:
         config: Any,
         seed: int = 0,
         observation_indices: Sequence[int] | None = None,
+        time_feature: bool = False,
     ):
         self.actor, self.config = actor, config
         self.obs_dim, self.act_dim = obs_dim, act_dim
+        self.time_feature = bool(time_feature)
+        if observation_indices is None and self.time_feature:
+            observation_indices = range(obs_dim)  # drop the time column
         self.observation_indices = (
             None if observation_indices is None else torch.as_tensor(list(observation_indices))
         )
@@ -52,9 +60,21 @@ class Agent:
             torch.manual_seed(self.seed)
             return build()
 
+    @property
+    def critic_obs_dim(self) -> int:
+        """Observation size of the critics' (or value network's) input."""
+        return self.obs_dim + self.time_feature
+
     def view(self, obs: torch.Tensor) -> torch.Tensor:
-        """What the agent sees of observations ``(..., env_obs_dim)``."""
+        """What the actor sees of observations ``(..., env_obs_dim[+1])``: ``(..., obs_dim)``."""
         return obs if self.observation_indices is None else obs[..., self.observation_indices]
+
+    def critic_view(self, obs: torch.Tensor) -> torch.Tensor:
+        """What the critics see: ``view(obs)``, then the time column if there is one,
+        ``(..., critic_obs_dim)``."""
+        if not self.time_feature:
+            return self.view(obs)
+        return torch.cat([self.view(obs), obs[..., -1:]], dim=-1)
 
     @contextlib.contextmanager
     def test_mode(self) -> Iterator[None]:

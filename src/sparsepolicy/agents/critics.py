@@ -95,11 +95,12 @@ def critic_step(
     action: torch.Tensor,
     target: torch.Tensor,
     max_grad_norm: float = 0.0,
-) -> float:
+) -> tuple[float, float]:
     """One optimiser step on the sum over critics of ``mean (Q_i(s, a) - target)^2``.
 
     Returns:
-        The loss before the step.
+        The loss before the step, and the mean Q over critics and batch (a diagnostic: it
+        tracks the value scale, which grows without bound when the targets have no fixed point).
     """
     q = critic(obs, action)
     loss = ((q - target) ** 2).mean(dim=1).sum()
@@ -108,7 +109,7 @@ def critic_step(
     if max_grad_norm:
         nn.utils.clip_grad_norm_(critic.parameters(), max_grad_norm)
     optimizer.step()
-    return loss.item()
+    return loss.item(), q.detach().mean().item()
 
 
 @torch.no_grad()

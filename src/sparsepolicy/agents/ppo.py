@@ -144,6 +144,7 @@ class PPO(Agent):
         config: Hyperparameters.
         seed: Seeds the value-network initialisation and the minibatch order.
         observation_indices: If given, actor and value see only these observation entries.
+        time_feature: The value network also sees the time-to-go column (``Agent``).
     """
 
     def __init__(
@@ -154,9 +155,10 @@ class PPO(Agent):
         config: PPOConfig,
         seed: int = 0,
         observation_indices: Sequence[int] | None = None,
+        time_feature: bool = False,
     ):
-        super().__init__(actor, obs_dim, act_dim, config, seed, observation_indices)
-        self.value = self.seeded(lambda: _value_network(obs_dim, config.value_hidden))
+        super().__init__(actor, obs_dim, act_dim, config, seed, observation_indices, time_feature)
+        self.value = self.seeded(lambda: _value_network(self.critic_obs_dim, config.value_hidden))
         self.policy = GaussianPolicy(actor, squash=False, init_log_std=config.init_log_std)
         self._params = [*self.policy.parameters(), *self.value.parameters()]
         self.optimizer = torch.optim.Adam(self._params, lr=config.lr, eps=1e-5)
@@ -194,11 +196,12 @@ class PPO(Agent):
         """``epochs`` passes of clipped-surrogate minibatch steps over one round's data."""
         cfg = self.config
         valid = rollout.valid.astype(bool)
-        obs = self.view(torch.as_tensor(rollout.obs, dtype=torch.float32))
-        next_obs = self.view(torch.as_tensor(rollout.next_obs, dtype=torch.float32))
+        all_obs = torch.as_tensor(rollout.obs, dtype=torch.float32)
+        obs, value_obs = self.view(all_obs), self.critic_view(all_obs)
+        next_value_obs = self.critic_view(torch.as_tensor(rollout.next_obs, dtype=torch.float32))
         with torch.no_grad():
-            value = self.value(obs).squeeze(-1).numpy()
-            next_value = self.value(next_obs).squeeze(-1).numpy()
+            value = self.value(value_obs).squeeze(-1).numpy()
+            next_value = self.value(next_value_obs).squeeze(-1).numpy()
         advantages = generalized_advantages(
             rollout.reward * valid,
             value * valid,
@@ -211,6 +214,7 @@ class PPO(Agent):
         returns = advantages + value
         flat = {
             "obs": obs[valid],
+            "value_obs": value_obs[valid],
             "action": torch.as_tensor(rollout.action[valid]),
             "log_prob": torch.as_tensor(rollout.log_prob[valid]),
             "advantage": torch.as_tensor(advantages[valid], dtype=torch.float32),
@@ -218,6 +222,10 @@ class PPO(Agent):
         }
         n = flat["obs"].shape[0]
         stats: dict[str, list[float]] = {"actor_loss": [], "critic_loss": [], "clip_fraction": []}
+        diagnostics = {
+            "q_mean": float(value[valid].mean()),  # the value network's scale
+            "target_mean": float(returns[valid].mean()),
+        }
         for _ in range(cfg.epochs):
             order = torch.randperm(n, generator=self.generator)
             for start in range(0, n, cfg.minibatch_size):
@@ -225,11 +233,11 @@ class PPO(Agent):
                 metrics = self.update({k: v[idx] for k, v in flat.items()})
                 for k in stats:
                     stats[k].append(metrics[k])
-        return {k: float(np.mean(v)) for k, v in stats.items()}
+        return {**{k: float(np.mean(v)) for k, v in stats.items()}, **diagnostics}
 
     def update(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
-        """One gradient step on a minibatch (``obs``, ``action``, ``log_prob``, ``advantage``,
-        ``return``)."""
+        """One gradient step on a minibatch (``obs``, ``value_obs``, ``action``, ``log_prob``,
+        ``advantage``, ``return``)."""
         cfg = self.config
         advantage = batch["advantage"]
         if advantage.numel() > 1:
@@ -238,7 +246,7 @@ class PPO(Agent):
         ratio = (log_prob - batch["log_prob"]).exp()
         clipped = ratio.clamp(1 - cfg.clip_range, 1 + cfg.clip_range)
         surrogate = torch.minimum(ratio * advantage, clipped * advantage).mean()
-        value_loss = (self.value(batch["obs"]).squeeze(-1) - batch["return"]).square().mean()
+        value_loss = (self.value(batch["value_obs"]).squeeze(-1) - batch["return"]).square().mean()
         # The single seam: the actor's own regulariser (L0 / L1 penalty, or zero).
         regularization = self.policy.regularization_loss()
         policy_loss = -surrogate - cfg.entropy_coef * entropy.mean() + regularization

@@ -90,6 +90,7 @@ class SAC(Agent):
         config: Hyperparameters.
         seed: Seeds the critic initialisation and the update noise.
         observation_indices: If given, actor and critic see only these observation entries.
+        time_feature: The critics also see the time-to-go column (``Agent``).
     """
 
     def __init__(
@@ -100,9 +101,12 @@ class SAC(Agent):
         config: SACConfig,
         seed: int = 0,
         observation_indices: Sequence[int] | None = None,
+        time_feature: bool = False,
     ):
-        super().__init__(actor, obs_dim, act_dim, config, seed, observation_indices)
-        self.critic = self.seeded(lambda: StackedQ(obs_dim, act_dim, config.critic_hidden))
+        super().__init__(actor, obs_dim, act_dim, config, seed, observation_indices, time_feature)
+        self.critic = self.seeded(
+            lambda: StackedQ(self.critic_obs_dim, act_dim, config.critic_hidden)
+        )
         self.policy = GaussianPolicy(actor, squash=True, init_log_std=config.init_log_std)
         self.critic_target = copy.deepcopy(self.critic)
         for p in self.critic_target.parameters():
@@ -137,26 +141,28 @@ class SAC(Agent):
     @torch.no_grad()
     def target_values(self, batch: Transitions) -> torch.Tensor:
         """``r + gamma (1 - terminated) (min_i Q_i'(s', a') - alpha log pi(a'|s'))``, (B,)."""
-        next_obs = self.view(batch.next_obs)
-        next_action, next_log_prob = self.policy.sample(next_obs, self.generator)
-        next_q = self.critic_target(next_obs, next_action).min(dim=0).values
+        next_action, next_log_prob = self.policy.sample(self.view(batch.next_obs), self.generator)
+        next_q = self.critic_target(self.critic_view(batch.next_obs), next_action)
+        next_q = next_q.min(dim=0).values
         soft_q = next_q - self.log_alpha.exp() * next_log_prob
         return batch.reward + self.config.gamma * (1.0 - batch.terminated) * soft_q
 
     def update(self, batch: Transitions) -> dict[str, float]:
         """One SAC step: critics, actor (with the actor's regulariser), temperature, targets."""
         cfg = self.config
-        obs = self.view(batch.obs)
+        obs, critic_obs = self.view(batch.obs), self.critic_view(batch.obs)
 
         # Targets: soft value of the next state under the current policy.
         target = self.target_values(batch)
 
         # Critic loss: both Q networks regress on the same target.
-        critic_loss = critic_step(self.critic, self.critic_optimizer, obs, batch.action, target)
+        critic_loss, q_mean = critic_step(
+            self.critic, self.critic_optimizer, critic_obs, batch.action, target
+        )
 
         # Actor loss: maximise soft Q under reparameterised samples.
         action, log_prob = self.policy.sample(obs, self.generator)
-        q = self.critic(obs, action).min(dim=0).values
+        q = self.critic(critic_obs, action).min(dim=0).values
         alpha = self.log_alpha.exp().detach()
         # The single seam: the actor's own regulariser (L0 / L1 penalty, or zero).
         regularization = self.policy.regularization_loss()
@@ -176,6 +182,8 @@ class SAC(Agent):
         self.updates += 1
         return {
             "critic_loss": critic_loss,
+            "q_mean": q_mean,
+            "target_mean": target.mean().item(),
             "actor_loss": actor_loss.item(),
             "regularization": float(regularization.detach()),
             "alpha": self.alpha,

@@ -137,6 +137,7 @@ class TD3(Agent):
         seed: Seeds the critic initialisation and the update noise.
         observation_indices: If given, actor and critic see only these observation entries
             (``td3-no-param``: the sensors, not ``mu``).
+        time_feature: The critics also see the time-to-go column (``Agent``).
     """
 
     def __init__(
@@ -147,11 +148,12 @@ class TD3(Agent):
         config: TD3Config,
         seed: int = 0,
         observation_indices: Sequence[int] | None = None,
+        time_feature: bool = False,
     ):
-        super().__init__(actor, obs_dim, act_dim, config, seed, observation_indices)
+        super().__init__(actor, obs_dim, act_dim, config, seed, observation_indices, time_feature)
         self.critic = self.seeded(
             lambda: StackedQ(
-                obs_dim,
+                self.critic_obs_dim,
                 act_dim,
                 config.critic_hidden,
                 config.critic_precision,
@@ -183,8 +185,9 @@ class TD3(Agent):
             obs: ``(N, env_obs_dim)`` observations, ``N >= 1``.
             reward: ``(N,)`` rewards.
         """
-        seen = self.view(torch.as_tensor(np.asarray(obs), dtype=torch.float32))
-        fit_normalizers((self.actor, self.actor_target, self.critic, self.critic_target), seen)
+        obs = torch.as_tensor(np.asarray(obs), dtype=torch.float32)
+        fit_normalizers((self.actor, self.actor_target), self.view(obs))
+        fit_normalizers((self.critic, self.critic_target), self.critic_view(obs))
         self.reward_scale = 1.0 / max(float(np.std(reward)), 1e-8)
         self.normalization_fitted = True
 
@@ -210,32 +213,42 @@ class TD3(Agent):
         """TD targets ``c r + gamma (1 - terminated) min_i Q_i'(s', pi'(s') + clip(eps))``, (B,),
         with ``c = reward_scale`` (1 unless normalised)."""
         cfg = self.config
-        next_obs = self.view(batch.next_obs)
         noise = torch.randn(batch.action.shape, generator=self.generator) * cfg.target_noise
         noise = noise.clamp(-cfg.target_noise_clip, cfg.target_noise_clip)
-        next_action = (self.actor_target(next_obs) + noise).clamp(-1.0, 1.0)
-        next_q = self.critic_target(next_obs, next_action).min(dim=0).values
+        next_action = (self.actor_target(self.view(batch.next_obs)) + noise).clamp(-1.0, 1.0)
+        next_q = self.critic_target(self.critic_view(batch.next_obs), next_action)
+        next_q = next_q.min(dim=0).values
         reward = batch.reward * self.reward_scale
         return reward + cfg.gamma * (1.0 - batch.terminated) * next_q
 
     def update(self, batch: Transitions) -> dict[str, float]:
-        """One TD3 gradient step on a batch; returns the losses (``actor_loss`` when updated)."""
+        """One TD3 gradient step on a batch.
+
+        Returns:
+            ``critic_loss``, the diagnostics ``q_mean`` and ``target_mean`` (the critics' mean
+            Q on the batch and the mean TD target), and, on actor steps, ``actor_loss`` and
+            ``regularization``.
+        """
         cfg = self.config
-        obs = self.view(batch.obs)
+        obs, critic_obs = self.view(batch.obs), self.critic_view(batch.obs)
 
         # Targets: smoothed target policy, clipped double Q, no bootstrap after a termination.
         target = self.target_values(batch)
 
         # Critic loss: every Q network regresses on the same target.
-        critic_loss = critic_step(
-            self.critic, self.critic_optimizer, obs, batch.action, target, cfg.max_grad_norm
+        critic_loss, q_mean = critic_step(
+            self.critic, self.critic_optimizer, critic_obs, batch.action, target, cfg.max_grad_norm
         )
         self.updates += 1
-        metrics = {"critic_loss": critic_loss}
+        metrics = {
+            "critic_loss": critic_loss,
+            "q_mean": q_mean,
+            "target_mean": target.mean().item(),
+        }
 
         # Delayed actor update, then Polyak averaging of both targets.
         if self.updates % cfg.policy_delay == 0:
-            q_actor = self.critic.q1(obs, self.actor(obs))
+            q_actor = self.critic.q1(critic_obs, self.actor(obs))
             # The single seam: the actor's own regulariser (L0 / L1 penalty, or zero).
             regularization = self.actor.regularization_loss()
             actor_loss = -q_actor.mean() + regularization

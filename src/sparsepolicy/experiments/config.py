@@ -20,6 +20,7 @@ __all__ = [
     "PRESETS",
     "REPRODUCE_AGENTS",
     "SECTIONS",
+    "TIME_LIMITS",
     "TrainConfig",
     "load_config",
     "preset",
@@ -30,6 +31,19 @@ ENVS = {
     "ks": "sparsepolicy/KuramotoSivashinsky-v0",
     "cdr": "sparsepolicy/ConvectionDiffusionReaction-v0",
 }
+
+#: How the learner may treat the episode's time limit (the env always reports a truncation):
+#:
+#: - ``"bootstrap"``: bootstrap through it, i.e. learn the infinite-horizon discounted value;
+#: - ``"terminal"``: no bootstrap at the time limit (the finite-horizon objective of the paper's
+#:   eq. 4), with a critic that does not see how much time is left;
+#: - ``"time-to-go"``: no bootstrap at the time limit, and the critics (or PPO's value) see the
+#:   fraction of the episode left, ``(T - t) / T``, as one more input (Pardo et al. 2018, "Time
+#:   limits in reinforcement learning"), so the finite-horizon value is a function of their input.
+TIME_LIMITS = ("bootstrap", "terminal", "time-to-go")
+
+#: What ``time_limit = "auto"`` means per PDE, chosen by measurement (README, "Time limits").
+AUTO_TIME_LIMIT = {"ks": "time-to-go", "cdr": "time-to-go"}
 
 #: The agents: algorithm, actor, whether it sees the parameter, and optionally ``overrides`` of
 #: the algorithm's hyperparameters and the actor's output-layer ``init_bound``.
@@ -128,8 +142,16 @@ class TrainConfig:
     """Parameters per evaluation set (interpolation, extrapolation)."""
     eval_noise: float = 0.25
     """Sensor-noise std of the noisy evaluation."""
+    validation_episodes: int = 8
+    """Parameters of the validation set (inside the training box, off the grid, disjoint from
+    the test sets); the run keeps the actor with the best clean validation return."""
     checkpoint_every: int = 40
     """Checkpoint every this many training episodes."""
+    time_limit: str = "auto"
+    """How the learner treats the time limit: "bootstrap" (infinite-horizon discounted value),
+    "terminal" (finite horizon: no bootstrap at the time limit), "time-to-go" (finite horizon,
+    and the critic sees the fraction of the episode left), or "auto" (the PDE's measured
+    default: ks and cdr time-to-go). The env always reports a truncation."""
     td3: TD3Config = field(default_factory=TD3Config)
     """TD3 hyperparameters (the td3 agents)."""
     ddpg: DDPGConfig = field(default_factory=DDPGConfig)
@@ -160,6 +182,12 @@ class TrainConfig:
         ):
             need(name, isinstance(getattr(self, name), int) and getattr(self, name) >= 0, ">= 0")
         need("eval_episodes", self.eval_episodes >= 1, ">= 1")
+        need("validation_episodes", self.validation_episodes >= 1, ">= 1")
+        need(
+            "time_limit",
+            self.time_limit in ("auto", *TIME_LIMITS),
+            f"'auto' or one of {list(TIME_LIMITS)}",
+        )
         need("seed", isinstance(self.seed, int) and self.seed >= 0, "an integer >= 0")
         need(
             "max_episode_steps",
@@ -181,6 +209,11 @@ class TrainConfig:
     def algorithm(self) -> str:
         """The agent's algorithm, a key of ``SECTIONS``."""
         return AGENTS[self.agent]["algorithm"]
+
+    @property
+    def learner_time_limit(self) -> str:
+        """``time_limit`` with ``"auto"`` resolved for the run's PDE (one of ``TIME_LIMITS``)."""
+        return AUTO_TIME_LIMIT[self.env] if self.time_limit == "auto" else self.time_limit
 
     @property
     def algorithm_config(self):
@@ -263,7 +296,7 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
             "episodes": 800,
             "warmup_episodes": 80,
             "num_envs": 16,
-            "eval_every": 160,
+            "eval_every": 80,
             "checkpoint_every": 160,
         },
     },

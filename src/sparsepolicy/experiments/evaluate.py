@@ -2,15 +2,18 @@
 
 Interpolation parameters are drawn inside the training box off the grid, extrapolation
 parameters inside the full range outside the box, both with fixed seeds, so every method is
-scored on the same parameters and initial conditions (the reset seeds are fixed too). Policies
-act deterministically (no exploration noise, deterministic L0 gates).
+scored on the same parameters and initial conditions (the reset seeds are fixed too). A third,
+*validation* set lies inside the training box off the grid with a seed of its own: model
+selection (the run's selected actor) uses it and never the two test sets. Policies act
+deterministically (no exploration noise, deterministic L0 gates).
 """
 
 from __future__ import annotations
 
 import json
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -19,18 +22,49 @@ from sparsepolicy.envs import PDES, make_vec
 from sparsepolicy.experiments.config import AGENTS, ENVS, TrainConfig
 from sparsepolicy.policies import load_actor
 
-__all__ = ["EVAL_SEED", "evaluate_run", "evaluation_sets", "load_run_policy", "run_policy"]
+__all__ = [
+    "EVAL_SEED",
+    "POLICY_FILES",
+    "VALIDATION_SEED",
+    "evaluate_policy",
+    "evaluate_run",
+    "evaluation_plan",
+    "evaluation_sets",
+    "load_run_policy",
+    "run_policy",
+    "selected_episode",
+    "zero_action_rows",
+]
 
-#: Seed of the evaluation parameter sets and of the evaluation resets.
+#: Seed of the test parameter sets and of every evaluation reset.
 EVAL_SEED = 12345
+#: Seed of the validation parameter set (model selection).
+VALIDATION_SEED = EVAL_SEED + 2
+#: A run's saved policies: the last one, and the one selected on the validation set.
+POLICY_FILES = {"final": "actor.safetensors", "selected": "actor_selected.safetensors"}
 
 
-def evaluation_sets(parameters, n: int) -> dict[str, np.ndarray]:
-    """``{"interpolation": (n, P), "extrapolation": (n, P)}`` with the fixed seed."""
-    return {
+def evaluation_sets(parameters, n: int, n_validation: int = 0) -> dict[str, np.ndarray]:
+    """``{"interpolation": (n, P), "extrapolation": (n, P)}`` with the fixed seeds, and
+    ``"validation": (n_validation, P)`` if ``n_validation`` (inside the training box, off the
+    grid, drawn with its own seed)."""
+    sets = {
         "interpolation": parameters.sample_interpolation(n, seed=EVAL_SEED),
         "extrapolation": parameters.sample_extrapolation(n, seed=EVAL_SEED + 1),
     }
+    if n_validation:
+        sets["validation"] = parameters.sample_interpolation(n_validation, seed=VALIDATION_SEED)
+    return sets
+
+
+def evaluation_plan(parameters, config: TrainConfig) -> list[tuple[str, np.ndarray, float]]:
+    """``(set, mu (n, P), sensor_noise)`` of one evaluation under ``config``: the validation set
+    clean (what selection reads), then each test set clean and with ``eval_noise``."""
+    sets = evaluation_sets(parameters, config.eval_episodes, config.validation_episodes)
+    plan = [("validation", sets.pop("validation"), 0.0)]
+    for set_name, mu in sets.items():
+        plan += [(set_name, mu, 0.0), (set_name, mu, config.eval_noise)]
+    return plan
 
 
 def run_policy(
@@ -79,16 +113,81 @@ def run_policy(
     return {"return": ret, "c1": c1 / steps, "alpha_c2": alpha * c2 / steps, "blowup": blowup}
 
 
-def load_run_policy(run_dir):
-    """The latest saved actor of a run and its config: ``(policy, actor, config)``.
+def evaluate_policy(
+    env_id: str,
+    policy: Callable[[np.ndarray], np.ndarray],
+    plan: Sequence[tuple[str, np.ndarray, float]],
+    max_episode_steps: int | None = None,
+) -> list[dict[str, Any]]:
+    """Run ``policy`` on every entry of an :func:`evaluation_plan`.
+
+    Returns:
+        One row per episode: ``{set, noise, index, mu, return, c1, alpha_c2, blowup}``.
+    """
+    rows = []
+    for set_name, mu, noise in plan:
+        result = run_policy(env_id, policy, mu, noise, max_episode_steps)
+        for i in range(mu.shape[0]):
+            rows.append(
+                {
+                    "set": set_name,
+                    "noise": noise,
+                    "index": i,
+                    "mu": " ".join(f"{m:.6g}" for m in mu[i]),
+                    **{k: float(result[k][i]) for k in ("return", "c1", "alpha_c2")},
+                    "blowup": int(result["blowup"][i]),
+                }
+            )
+    return rows
+
+
+def zero_action_rows(config: TrainConfig) -> list[dict[str, Any]]:
+    """The zero action (the uncontrolled PDE) on the evaluation plan of ``config``: the
+    reference row that gives every c1 its scale."""
+    pde = PDES[config.env]()
+
+    def zero(obs: np.ndarray) -> np.ndarray:
+        return np.zeros((obs.shape[0], pde.n_actuators), np.float32)
+
+    plan = evaluation_plan(pde.parameters, config)
+    return evaluate_policy(ENVS[config.env], zero, plan, config.max_episode_steps)
+
+
+def selected_episode(eval_rows: Sequence[dict[str, Any]], last_only: bool = False) -> int | None:
+    """The evaluation episode with the best mean clean validation return (the earliest of
+    ties), from ``eval.csv`` rows; ``None`` before the first evaluation. ``last_only``: the
+    last evaluation (agents whose earlier evaluations are of another policy, e.g. the teacher
+    of a distilled law)."""
+    scores: dict[int, list[float]] = {}
+    for r in eval_rows:
+        if r["set"] == "validation" and float(r["noise"]) == 0.0:
+            scores.setdefault(int(r["episode"]), []).append(float(r["return"]))
+    if not scores:
+        return None
+    if last_only:
+        return max(scores)
+    return max(sorted(scores), key=lambda e: np.mean(scores[e]))
+
+
+def load_run_policy(run_dir, which: str = "final"):
+    """A saved actor of a run and its config: ``(policy, actor, config)``.
+
+    Args:
+        run_dir: The run directory.
+        which: ``"final"`` (the last actor) or ``"selected"`` (best on the validation set).
 
     ``policy`` maps full env observations ``(n, obs_dim)`` to deterministic actions, hiding
     ``mu`` from agents that do not observe it.
     """
+    if which not in POLICY_FILES:
+        raise ValueError(f"which must be one of {sorted(POLICY_FILES)}; got {which!r}")
     run_dir = Path(run_dir)
-    config_path, actor_path = run_dir / "config.json", run_dir / "actor.safetensors"
+    config_path, actor_path = run_dir / "config.json", run_dir / POLICY_FILES[which]
     if not config_path.is_file() or not actor_path.is_file():
-        raise ValueError(f"{run_dir} is not a run directory with a saved actor (train first)")
+        raise ValueError(
+            f"{run_dir} is not a run directory with a saved {which} actor "
+            f"({POLICY_FILES[which]}; train first)"
+        )
     config = TrainConfig.from_dict(json.loads(config_path.read_text()))
     actor = load_actor(actor_path).eval()
     n_seen = None if AGENTS[config.agent]["observe_mu"] else actor.obs_dim
@@ -102,27 +201,20 @@ def load_run_policy(run_dir):
     return policy, actor, config
 
 
-def evaluate_run(run_dir, n: int | None = None) -> list[dict]:
-    """Evaluate a run's latest actor on the protocol's sets, clean and noisy.
+def evaluate_run(run_dir, n: int | None = None, which: str = "final") -> list[dict]:
+    """Evaluate a run's final or selected actor on the protocol's sets.
+
+    Args:
+        run_dir: The run directory.
+        n: Parameters per test set (default: the run's ``eval_episodes``).
+        which: ``"final"`` or ``"selected"``.
 
     Returns:
-        Rows ``{set, noise, index, mu, return, c1, alpha_c2, blowup}``.
+        Rows ``{set, noise, index, mu, return, c1, alpha_c2, blowup}`` (validation, then the
+        test sets clean and noisy).
     """
-    policy, _, config = load_run_policy(run_dir)
-    pde = PDES[config.env]()
-    rows = []
-    for set_name, mu in evaluation_sets(pde.parameters, n or config.eval_episodes).items():
-        for noise in (0.0, config.eval_noise):
-            result = run_policy(ENVS[config.env], policy, mu, noise, config.max_episode_steps)
-            for i in range(mu.shape[0]):
-                rows.append(
-                    {
-                        "set": set_name,
-                        "noise": noise,
-                        "index": i,
-                        "mu": " ".join(f"{m:.6g}" for m in mu[i]),
-                        **{k: float(result[k][i]) for k in ("return", "c1", "alpha_c2")},
-                        "blowup": int(result["blowup"][i]),
-                    }
-                )
-    return rows
+    policy, _, config = load_run_policy(run_dir, which)
+    if n is not None:
+        config = TrainConfig.from_dict({"eval_episodes": n}, config)
+    plan = evaluation_plan(PDES[config.env]().parameters, config)
+    return evaluate_policy(ENVS[config.env], policy, plan, config.max_episode_steps)

@@ -1,10 +1,15 @@
-"""Training runs: collection from the batched vector env, TD3 updates, logs, checkpoints, resume.
+"""Training runs: collection from the batched vector env, the agent's updates, evaluation and
+model selection, logs, checkpoints, resume.
 
 A run is a sequence of *rounds*: ``num_envs`` episodes collected in lockstep (random actions
-during warm-up, the deterministic policy plus Gaussian noise after), then the gradient steps of
-the schedule. Checkpoints are taken between rounds and hold everything the next round depends
-on (networks, optimisers, replay buffer, every RNG state), so a resumed run continues exactly as
-an uninterrupted one would: its metrics are bit-identical (tested).
+during warm-up, the behaviour policy after), then the learning of the round (the gradient steps
+of the schedule, or PPO's epochs). How the learner treats the time limit is the config's
+``time_limit`` (the env always reports a truncation). Every ``eval_every`` episodes the policy is
+evaluated on the validation and test sets; the actor with the best validation return is kept as
+``actor_selected.safetensors`` beside the final one. Checkpoints are taken between rounds and
+hold everything the next round depends on (networks, optimisers, replay buffer, every RNG
+state), so a resumed run continues exactly as an uninterrupted one would: its files are
+bit-identical (tested).
 """
 
 from __future__ import annotations
@@ -22,7 +27,13 @@ from sparsepolicy._atomic import atomic_write_text
 from sparsepolicy.agents import ALGORITHMS, OFF_POLICY, ReplayBuffer, Rollout
 from sparsepolicy.envs import make_vec
 from sparsepolicy.experiments.config import AGENTS, ENVS, TrainConfig
-from sparsepolicy.experiments.evaluate import EVAL_SEED, evaluation_sets, run_policy
+from sparsepolicy.experiments.evaluate import (
+    POLICY_FILES,
+    evaluate_policy,
+    evaluation_plan,
+    run_policy,
+    selected_episode,
+)
 from sparsepolicy.experiments.runs import CsvLog, load_checkpoint, save_checkpoint, write_json
 from sparsepolicy.policies import PolynomialLibrary, distill_policy, make_actor, save_actor
 
@@ -37,9 +48,16 @@ METRICS = [
     "active_terms",
     "critic_loss",
     "actor_loss",
+    "q_mean",
+    "target_mean",
+    "saturation",
     "updates",
     "env_steps",
 ]
+#: Means over the round's updates written to ``metrics.csv`` (empty when there were none).
+UPDATE_METRICS = ("critic_loss", "actor_loss", "q_mean", "target_mean")
+#: Fraction of executed action components with ``|a|`` at least this (clipped or saturated).
+SATURATED = 0.99
 EVAL_COLUMNS = ["episode", "set", "noise", "index", "mu", "return", "c1", "alpha_c2", "blowup"]
 
 
@@ -79,7 +97,15 @@ def build_agent(config: TrainConfig, pde):
         )
     indices = None if spec["observe_mu"] else seen
     agent_cls, _ = ALGORITHMS[config.algorithm]
-    return agent_cls(actor, obs_dim, act_dim, hyper, seed=config.seed, observation_indices=indices)
+    return agent_cls(
+        actor,
+        obs_dim,
+        act_dim,
+        hyper,
+        seed=config.seed,
+        observation_indices=indices,
+        time_feature=config.learner_time_limit == "time-to-go",
+    )
 
 
 class _Run:
@@ -96,15 +122,22 @@ class _Run:
         )
         self.pde = self.env.pde
         self.agent = build_agent(config, self.pde)
+        self.time_limit = config.learner_time_limit
+        self.horizon = self.env.control.max_episode_steps
         self.buffer = ReplayBuffer(
-            self.env.control.obs_dim, self.pde.n_actuators, config.buffer_size
+            self.env.control.obs_dim + self.agent.time_feature,
+            self.pde.n_actuators,
+            config.buffer_size,
         )
         self.rng = np.random.default_rng(config.seed)
         self.round = 0
         self.metrics = CsvLog(run_dir / "metrics.csv", METRICS)
         self.evals = CsvLog(run_dir / "eval.csv", EVAL_COLUMNS)
-        self.eval_sets = evaluation_sets(self.pde.parameters, config.eval_episodes)
+        self.eval_plan = evaluation_plan(self.pde.parameters, config)
         self.distilled: torch.nn.Module | None = None
+        # Distilled agents: earlier evaluations are of the teacher, so only the law is selected.
+        self.select_last_only = "distill" in AGENTS[config.agent]
+        self.selected: int | None = None  # episode of the selected actor
 
     @property
     def episodes_done(self) -> int:
@@ -136,13 +169,17 @@ class _Run:
         # Rows written after the checkpoint will be written again, identically.
         self.metrics.truncate_after("episode", self.episodes_done)
         self.evals.truncate_after("episode", self.episodes_done)
+        self.selected = selected_episode(self.evals.read(), self.select_last_only)
 
     # ---------------------------------------------------------------------------- rounds
     def collect(self) -> dict[str, float]:
         """One round of ``num_envs`` lockstep episodes, then the round's learning.
 
         Off-policy agents store the transitions in the replay buffer and take the schedule's
-        gradient steps; on-policy agents (PPO) learn from the round's rollout itself.
+        gradient steps; on-policy agents (PPO) learn from the round's rollout itself. Under a
+        finite horizon (``time_limit`` "terminal" or "time-to-go") the learner is told that the
+        time limit ends the episode; under "time-to-go" its observations carry the fraction of
+        the episode left as one more column (the actor ignores it).
         """
         cfg, env = self.config, self.env
         on_policy = cfg.algorithm not in OFF_POLICY
@@ -154,33 +191,38 @@ class _Run:
             n = len(self.buffer)
             self.agent.fit_normalization(self.buffer.obs[:n], self.buffer.reward[:n])
         alive = np.ones(cfg.num_envs, dtype=bool)
-        ret, c1, c2, steps = (np.zeros(cfg.num_envs) for _ in range(4))
+        ret, c1, c2, steps, saturated = (np.zeros(cfg.num_envs) for _ in range(5))
         updates: list[dict[str, float]] = []
         rollout: list[tuple[np.ndarray, ...]] = []
+        seen = self._learner_obs(obs, steps)
         while alive.any():
             if warmup:
                 action = self.rng.uniform(-1, 1, (cfg.num_envs, self.pde.n_actuators))
                 action = action.astype(np.float32)
             elif on_policy:
-                sample, log_prob = self.agent.explore(obs, self.rng)
+                sample, log_prob = self.agent.explore(seen, self.rng)
                 action = np.clip(sample, -1.0, 1.0)
             else:
-                action = self.agent.act(obs, self.rng)
+                action = self.agent.act(seen, self.rng)
             next_obs, reward, terminated, truncated, info = env.step(action)
+            ended = terminated | truncated
+            # What the learner takes as the episode's end (no bootstrap from next_obs).
+            terminal = terminated if self.time_limit == "bootstrap" else ended
+            seen_next = self._learner_obs(next_obs, steps + 1)
             if on_policy:
-                ended = terminated | truncated
-                rollout.append((obs, sample, log_prob, reward, next_obs, terminated, ended, alive))
+                rollout.append((seen, sample, log_prob, reward, seen_next, terminal, ended, alive))
             else:
                 rows = np.flatnonzero(alive)
                 self.buffer.add(
-                    obs[rows], action[rows], reward[rows], next_obs[rows], terminated[rows]
+                    seen[rows], action[rows], reward[rows], seen_next[rows], terminal[rows]
                 )
             ret += np.where(alive, reward, 0.0)
             c1 += np.where(alive, info["state_cost"], 0.0)
             c2 += np.where(alive, info["action_cost"], 0.0)
+            saturated += np.where(alive, (np.abs(action) >= SATURATED).mean(axis=1), 0.0)
             steps += alive
-            alive = alive & ~(terminated | truncated)  # a new array: the rollout keeps the old
-            obs = next_obs
+            alive = alive & ~ended  # a new array: the rollout keeps the old
+            seen = seen_next
             if cfg.schedule == "step" and not warmup and not on_policy:
                 updates += [self._update() for _ in range(cfg.updates_per_step)]
         if on_policy:
@@ -189,9 +231,9 @@ class _Run:
         elif cfg.schedule == "episode" and not warmup:
             updates += [self._update() for _ in range(cfg.updates_per_episode * cfg.num_envs)]
         self.round += 1
-        losses = {
+        means = {
             k: float(np.mean([u[k] for u in updates if k in u]))
-            for k in ("critic_loss", "actor_loss")
+            for k in UPDATE_METRICS
             if any(k in u for u in updates)
         }
         return {
@@ -201,44 +243,36 @@ class _Run:
             "c1": float((c1 / steps).mean()),
             "alpha_c2": float((self.pde.alpha * c2 / steps).mean()),
             "active_terms": int(self.agent.actor.active_terms().count),
-            "critic_loss": losses.get("critic_loss", ""),
-            "actor_loss": losses.get("actor_loss", ""),
+            **{k: means.get(k, "") for k in UPDATE_METRICS},
+            "saturation": float(saturated.sum() / steps.sum()),
             "updates": self.agent.updates,
             "env_steps": int(steps.sum()),
         }
+
+    def _learner_obs(self, obs: np.ndarray, steps: np.ndarray) -> np.ndarray:
+        """The observations as the learner stores them: with the time-to-go column
+        ``(T - steps) / T`` appended under ``time_limit = "time-to-go"``."""
+        if not self.agent.time_feature:
+            return obs
+        left = ((self.horizon - steps) / self.horizon).astype(np.float32)
+        return np.concatenate([obs, left[:, None]], axis=1)
 
     def _update(self) -> dict[str, float]:
         return self.agent.update(self.buffer.sample(self.agent.config.batch_size, self.rng))
 
     def evaluate(self) -> list[dict[str, Any]]:
-        """The protocol of SPEC section 4 on the current policy."""
-        rows = []
-        policy = self.policy  # deterministic: no rng, deterministic gates
-        for set_name, mu in self.eval_sets.items():
-            for noise in (0.0, self.config.eval_noise):
-                result = run_policy(
-                    ENVS[self.config.env],
-                    policy,
-                    mu,
-                    noise,
-                    self.config.max_episode_steps,
-                    EVAL_SEED,
-                )
-                for i in range(mu.shape[0]):
-                    rows.append(
-                        {
-                            "episode": self.episodes_done,
-                            "set": set_name,
-                            "noise": noise,
-                            "index": i,
-                            "mu": " ".join(f"{m:.6g}" for m in mu[i]),
-                            "return": float(result["return"][i]),
-                            "c1": float(result["c1"][i]),
-                            "alpha_c2": float(result["alpha_c2"][i]),
-                            "blowup": int(result["blowup"][i]),
-                        }
-                    )
+        """The protocol of SPEC section 4 on the current policy, then model selection: the
+        actor is kept as ``actor_selected`` when its clean validation return is the best so far
+        (validation only, never the test sets)."""
+        rows = evaluate_policy(
+            ENVS[self.config.env], self.policy, self.eval_plan, self.config.max_episode_steps
+        )
+        rows = [{"episode": self.episodes_done, **r} for r in rows]
         self.evals.append(rows)
+        selected = selected_episode(self.evals.read(), self.select_last_only)
+        if selected == self.episodes_done:
+            self.selected = selected
+            self.write_policy("selected")
         return rows
 
     def policy(self, obs: np.ndarray) -> np.ndarray:
@@ -273,12 +307,7 @@ class _Run:
 
         grid = pde.parameters.grid_points()
         run_policy(
-            ENVS[self.config.env],
-            recording_teacher,
-            grid,
-            0.0,
-            self.config.max_episode_steps,
-            EVAL_SEED,
+            ENVS[self.config.env], recording_teacher, grid, 0.0, self.config.max_episode_steps
         )
         save_actor(self.agent.actor, self.dir / "teacher.safetensors")
         library = PolynomialLibrary(
@@ -295,9 +324,12 @@ class _Run:
         self.distilled = law
         return int(law.active_terms().count)
 
-    def write_policy(self) -> None:
+    def write_policy(self, which: str = "final") -> None:
+        """Save the run's current policy as its ``final`` or ``selected`` actor (and, for a
+        polynomial law, ``equations.txt`` / ``equations_selected.txt``)."""
         actor = self.agent.actor if self.distilled is None else self.distilled
-        save_actor(actor, self.dir / "actor.safetensors")
+        path = self.dir / POLICY_FILES[which]
+        save_actor(actor, path)
         if hasattr(actor, "equations"):
             scales = dict(
                 zip(
@@ -306,9 +338,8 @@ class _Run:
                     strict=True,
                 )
             )
-            atomic_write_text(
-                self.dir / "equations.txt", str(actor.equations(physical=scales)) + "\n"
-            )
+            name = "equations.txt" if which == "final" else f"equations_{which}.txt"
+            atomic_write_text(self.dir / name, str(actor.equations(physical=scales)) + "\n")
 
 
 def train(
@@ -354,7 +385,7 @@ def train(
             row["active_terms"] = run.distill()
         run.metrics.append([row])
         if board is not None:
-            for key in ("return", "c1", "alpha_c2", "active_terms", "critic_loss", "actor_loss"):
+            for key in ("return", "c1", "alpha_c2", "active_terms", "saturation", *UPDATE_METRICS):
                 if row[key] != "":
                     board.add_scalar(f"train/{key}", row[key], row["episode"])
         if (config.eval_every and run.episodes_done % config.eval_every < config.num_envs) or done:
