@@ -254,21 +254,28 @@ def train_command(args: argparse.Namespace) -> int:
                 rate=f"{steps[0] / max(row['wall_time'], 1e-9):,.0f}",
             )
 
-        train(config, run_dir, resume=bool(args.resume), on_round=on_round)
+        train(
+            config,
+            run_dir,
+            resume=bool(args.resume),
+            on_round=on_round,
+            overwrite=args.overwrite,
+            strict_provenance=args.strict_provenance,
+        )
     print(f"run written to {run_dir}")
     return 0
 
 
 def evaluate_command(args: argparse.Namespace) -> int:
-    """Evaluate a run's latest actor on the interpolation/extrapolation sets."""
+    """Evaluate a run's final and selected actors on the validation and test sets."""
     from sparsepolicy.experiments.evaluate import evaluate_run
 
-    rows = evaluate_run(args.run_dir, args.n)
-    print(
-        f"{'set':<14}{'noise':>6}{'return':>12}{'c1':>10}{'alpha*c2':>10}  (means over parameters)"
-    )
-    for set_name in ("interpolation", "extrapolation"):
-        for noise in sorted({r["noise"] for r in rows}):
+    for which in ("final", "selected") if args.policy == "both" else (args.policy,):
+        rows = evaluate_run(args.run_dir, args.n, which)
+        print(f"{which} policy (means over parameters)")
+        print(f"{'set':<14}{'noise':>6}{'return':>12}{'c1':>10}{'alpha*c2':>10}")
+        groups = dict.fromkeys((r["set"], r["noise"]) for r in rows)
+        for set_name, noise in groups:
             sel = [r for r in rows if r["set"] == set_name and r["noise"] == noise]
             mean = {k: np.mean([r[k] for r in sel]) for k in ("return", "c1", "alpha_c2")}
             print(
@@ -283,7 +290,7 @@ def equations_command(args: argparse.Namespace) -> int:
     from sparsepolicy.envs import PDES
     from sparsepolicy.experiments.evaluate import load_run_policy
 
-    _, actor, config = load_run_policy(args.run_dir)
+    _, actor, config = load_run_policy(args.run_dir, args.policy)
     if not hasattr(actor, "equations"):
         raise ValueError(f"the {config.agent} agent is a neural network: it has no equations")
     params = PDES[config.env]().parameters
@@ -404,7 +411,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     commands = parser.add_subparsers(dest="command", required=True)
 
-    tr = commands.add_parser("train", help="train one agent (TD3 family) on a PDE")
+    tr = commands.add_parser("train", help="train one agent (any algorithm) on a PDE")
     tr.add_argument("--env", choices=sorted(ENV_IDS), default="ks")
     tr.add_argument("--agent", choices=sorted(AGENTS), default="l0-poly-td3")
     tr.add_argument("--seed", type=int, default=1)
@@ -413,6 +420,16 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--config", default=None, help="YAML/TOML/JSON file of config fields")
     tr.add_argument("--episodes", type=int, default=None, help="override the preset's budget")
     tr.add_argument("--resume", default=None, metavar="DIR", help="continue the run in DIR")
+    tr.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace another (or a finished) run found in --out",
+    )
+    tr.add_argument(
+        "--strict-provenance",
+        action="store_true",
+        help="with --resume: refuse a run begun by other code (default: warn)",
+    )
     tr.add_argument("--quiet", action="store_true", help="no progress display")
     _config_flags(tr)
     tr.set_defaults(run=train_command)
@@ -425,13 +442,25 @@ def build_parser() -> argparse.ArgumentParser:
     _sweep_flags(rp, "output directory (default runs/reproduce-ENV)", out_required=False)
     rp.set_defaults(run=reproduce_command)
 
-    ev = commands.add_parser("evaluate", help="evaluate a run's actor (SPEC section 4)")
+    ev = commands.add_parser("evaluate", help="evaluate a run's actors (SPEC section 4)")
     ev.add_argument("run_dir")
-    ev.add_argument("--n", type=int, default=None, help="parameters per set")
+    ev.add_argument("--n", type=int, default=None, help="parameters per test set")
+    ev.add_argument(
+        "--policy",
+        choices=("both", "final", "selected"),
+        default="both",
+        help="the final actor, the one selected on the validation set, or both",
+    )
     ev.set_defaults(run=evaluate_command)
 
     eq = commands.add_parser("equations", help="print a run's learned control laws")
     eq.add_argument("run_dir")
+    eq.add_argument(
+        "--policy",
+        choices=("final", "selected"),
+        default="final",
+        help="the final actor or the one selected on the validation set",
+    )
     eq.add_argument(
         "--observed",
         action="store_true",
@@ -463,11 +492,16 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.command == "reproduce" and args.out is None:
         args.out = f"runs/reproduce-{args.env}"
+    from sparsepolicy.experiments.sweep import SweepStopped
+
     try:
         return args.run(args)
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
+    except SweepStopped as err:
+        print(f"{err}: workers stopped; rerun the same command to resume", file=sys.stderr)
+        return 128 + err.signum
 
 
 if __name__ == "__main__":

@@ -43,7 +43,14 @@ def test_clipped_objective_by_hand():
         log_prob, _ = agent.policy.log_prob(obs, action)
     old = log_prob + torch.linspace(-0.6, 0.6, 32)  # ratios exp(-+0.6): some outside 1 +- 0.2
     adv = torch.randn(32, generator=g)
-    batch = {"obs": obs, "value_obs": obs, "action": action, "log_prob": old, "advantage": adv, "return": adv}
+    batch = {
+        "obs": obs,
+        "value_obs": obs,
+        "action": action,
+        "log_prob": old,
+        "advantage": adv,
+        "return": adv,
+    }
     metrics = agent.update(batch)
     ratio = (log_prob - old).exp()
     a = (adv - adv.mean()) / (adv.std() + 1e-8)

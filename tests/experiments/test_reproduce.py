@@ -34,26 +34,62 @@ def test_reproduce_smoke_writes_every_artefact_from_the_runs(tmp_path, env):
     for fig in ("training_curves", "space_time", "uncontrolled", "sparsity", "generalisation"):
         for suffix in (".png", ".pdf", ".csv"):
             assert (out / "figures" / f"{fig}{suffix}").stat().st_size > 0, fig + suffix
-    # every number of the report's table is the summary of the runs' own files
+    # every number of the report's two tables is the summary of the runs' own files (and of
+    # the zero-action reference), read back independently here from eval.csv
     summary = summarize(collect(out / "runs"))
     report = (out / "report.md").read_text()
-    table = [
-        line for line in report.splitlines() if line.startswith("| l0") or line.startswith("| td3")
-    ]
-    assert len(table) == len(summary) == 2 * 2 * 2  # agents x sets x noise
-    for line, s in zip(table, summary, strict=True):
-        cells = [c.strip() for c in line.strip("|").split("|")]
-        assert cells[:2] == [s["agent"], s["set"]]
-        mean, std = (float(v) for v in re.findall(r"-?\d+\.\d+", cells[4]))
-        assert mean == pytest.approx(s["return_mean"], abs=0.051)
-        assert std == pytest.approx(s["return_std"], abs=0.051)
+    selected_part, final_part = report.split("### Final policies")
+    reference = [s for s in summary if s["agent"] == "zero-action"]
+    assert len(reference) == 0  # collect() reads runs only; the reference is added by the report
+    for policy, part in (("selected", selected_part), ("final", final_part)):
+        lines = [line for line in part.splitlines() if line.startswith("| ")][1:]
+        assert [c.split("|")[1].strip() for c in lines[:4]] == ["zero-action"] * 4
+        agents = [s for s in summary if s["policy"] == policy]
+        assert len(lines) == 4 + len(agents) == 4 + 2 * 2 * 2  # reference + agents x sets x noise
+        for line, s in zip(lines[4:], agents, strict=True):
+            cells = [c.strip() for c in line.strip("|").split("|")]
+            assert cells[:2] == [s["agent"], s["set"]]
+            mean, std = (float(v) for v in re.findall(r"-?\d+\.\d+", cells[4]))
+            expected = _mean_over_seeds(out / "runs", env, s, policy)
+            assert mean == pytest.approx(expected[0], abs=0.051)
+            assert std == pytest.approx(expected[1], abs=0.051)
     assert (
         "a1 = tanh(" in report
         and '<img src="data:image/png;base64,' in (out / "report.html").read_text()
     )
-    # results.csv holds exactly the collected evaluation rows
+    # results.csv holds exactly the collected evaluation rows and the zero-action reference
     rows = list(csv.DictReader(open(out / "results.csv")))
-    assert len(rows) == len(collect(out / "runs"))
+    reference = [r for r in rows if r["agent"] == "zero-action"]
+    assert len(reference) == 2 * 2 * 2  # sets x noise x parameters (smoke: 2 per set)
+    assert len(rows) == len(collect(out / "runs")) + len(reference)
+    zero = [float(r["c1"]) for r in reference]
+    assert min(zero) > 0 and all(float(r["active_terms"]) == 0 for r in reference)
+
+
+def _mean_over_seeds(runs, env, summary_row, policy):
+    """Mean and std over seeds of the return of one (agent, set, noise) of one policy, straight
+    from each run's eval.csv: the final policy at the last episode, the selected one at the
+    episode of the best clean validation return."""
+    per_seed = []
+    for run in sorted((runs / env / summary_row["agent"]).iterdir()):
+        evals = list(csv.DictReader(open(run / "eval.csv")))
+        validation = {}
+        for r in evals:
+            if r["set"] == "validation":
+                validation.setdefault(int(r["episode"]), []).append(float(r["return"]))
+        last = max(int(r["episode"]) for r in evals)
+        best = max(sorted(validation), key=lambda e: sum(validation[e]) / len(validation[e]))
+        episode = last if policy == "final" else best
+        values = [
+            float(r["return"])
+            for r in evals
+            if int(r["episode"]) == episode
+            and r["set"] == summary_row["set"]
+            and float(r["noise"]) == summary_row["noise"]
+        ]
+        per_seed.append(sum(values) / len(values))
+    mean = sum(per_seed) / len(per_seed)
+    return mean, (sum((v - mean) ** 2 for v in per_seed) / len(per_seed)) ** 0.5
 
 
 def test_figure_data_equals_the_evaluation_table(tmp_path):
@@ -77,7 +113,11 @@ def test_figure_data_equals_the_evaluation_table(tmp_path):
         ]
     )
     curves = list(csv.DictReader(open(out / "figures" / "training_curves.csv")))
-    evals = [r for r in csv.DictReader(open(out / "results.csv"))]
+    evals = [
+        r
+        for r in csv.DictReader(open(out / "results.csv"))
+        if r["agent"] == "td3" and r["policy"] == "final"
+    ]
     clean = [float(r["return"]) for r in evals if float(r["noise"]) == 0.0]
     point = [r for r in curves if r["panel"] == "evaluation, clean" and r["metric"] == "return"]
     assert float(point[-1]["mean"]) == pytest.approx(sum(clean) / len(clean), rel=1e-9)

@@ -3,9 +3,11 @@
 import csv
 
 import pytest
+import torch
 
 from sparsepolicy.experiments import preset, train
 from sparsepolicy.experiments.runs import CsvLog, load_checkpoint
+from sparsepolicy.policies import load_actor
 
 
 def rows(path):
@@ -66,6 +68,13 @@ def test_resume_after_interruption_equals_the_uninterrupted_run(tmp_path, smoke,
     train(smoke, run_dir, resume=True)
     assert (run_dir / "metrics.csv").read_text() == (uninterrupted / "metrics.csv").read_text()
     assert (run_dir / "eval.csv").read_text() == (uninterrupted / "eval.csv").read_text()
+    for name in ("actor.safetensors", "actor_selected.safetensors"):
+        mine, theirs = load_actor(run_dir / name), load_actor(uninterrupted / name)
+        assert mine.config() == theirs.config()
+        for (key, a), (_, b) in zip(
+            mine.state_dict().items(), theirs.state_dict().items(), strict=True
+        ):
+            assert torch.equal(a, b), (name, key)
 
 
 def test_refuses_to_overwrite_or_resume_with_another_config(tmp_path, smoke, uninterrupted):
@@ -90,7 +99,6 @@ def test_tuned_td3_fits_its_normalisation_after_warmup_and_resumes_exactly(tmp_p
     import numpy as np
 
     from sparsepolicy.experiments.evaluate import evaluate_run
-    from sparsepolicy.policies import load_actor
 
     config = preset("smoke", "cdr", agent="td3-tuned", episodes=24, checkpoint_every=8)
     assert config.algorithm_config.normalize and config.algorithm_config.max_grad_norm == 10.0
@@ -115,3 +123,50 @@ def test_tuned_td3_fits_its_normalisation_after_warmup_and_resumes_exactly(tmp_p
 def test_normalising_agents_need_warmup():
     with pytest.raises(ValueError, match="warmup_episodes must be >= 1"):
         preset("smoke", "cdr", agent="td3-tuned", warmup_episodes=0)
+
+
+def test_the_selected_actor_is_the_best_on_validation_and_reproduces_its_rows(tmp_path):
+    from sparsepolicy.experiments.evaluate import evaluate_run, selected_episode
+
+    config = preset("smoke", "cdr", agent="l0-poly-td3", episodes=32, eval_every=8)
+    run = train(config, tmp_path / "run")
+    evals = rows(run / "eval.csv")
+    validation: dict[int, list[float]] = {}
+    for r in evals:
+        if r["set"] == "validation":
+            assert r["noise"] == "0.0"  # selection reads the clean validation set only
+            validation.setdefault(int(r["episode"]), []).append(float(r["return"]))
+    assert sorted(validation) == [8, 16, 24, 32]
+    means = {e: sum(v) / len(v) for e, v in validation.items()}
+    best = max(means, key=means.get)
+    assert selected_episode(evals) == best
+    # the saved selected actor is the policy of that evaluation, on every set
+    again = evaluate_run(run, which="selected")
+    at_best = [r for r in evals if int(r["episode"]) == best]
+    assert [(r["set"], r["noise"]) for r in again] == [
+        (r["set"], float(r["noise"])) for r in at_best
+    ]
+    for mine, logged in zip(again, at_best, strict=True):
+        assert mine["return"] == pytest.approx(float(logged["return"]), rel=1e-6)
+    if best != 32:  # the final actor is another one
+        final = evaluate_run(run)
+        assert final[0]["return"] != again[0]["return"]
+
+
+def test_validation_set_lies_in_the_training_box_off_the_grid_and_off_the_test_sets():
+    import numpy as np
+
+    from sparsepolicy.envs import PDES
+    from sparsepolicy.experiments.evaluate import evaluation_sets
+
+    for name, factory in PDES.items():
+        space = factory().parameters
+        sets = evaluation_sets(space, 8, 8)
+        val = sets["validation"]
+        assert val.shape == (8, space.dim)
+        assert np.all((val >= space.train_low) & (val <= space.train_high))
+        on_grid = np.all([np.isin(val[:, j], g) for j, g in enumerate(space.grid)], axis=0)
+        assert not on_grid.any(), name
+        for test in ("interpolation", "extrapolation"):
+            distance = np.abs(val[:, None, :] - sets[test][None, :, :]).max(axis=-1)
+            assert distance.min() > 0, (name, test)

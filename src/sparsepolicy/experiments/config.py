@@ -43,7 +43,7 @@ ENVS = {
 TIME_LIMITS = ("bootstrap", "terminal", "time-to-go")
 
 #: What ``time_limit = "auto"`` means per PDE, chosen by measurement (README, "Time limits").
-AUTO_TIME_LIMIT = {"ks": "time-to-go", "cdr": "time-to-go"}
+AUTO_TIME_LIMIT = {"ks": "bootstrap", "cdr": "time-to-go"}
 
 #: The agents: algorithm, actor, whether it sees the parameter, and optionally ``overrides`` of
 #: the algorithm's hyperparameters and the actor's output-layer ``init_bound``.
@@ -151,7 +151,7 @@ class TrainConfig:
     """How the learner treats the time limit: "bootstrap" (infinite-horizon discounted value),
     "terminal" (finite horizon: no bootstrap at the time limit), "time-to-go" (finite horizon,
     and the critic sees the fraction of the episode left), or "auto" (the PDE's measured
-    default: ks and cdr time-to-go). The env always reports a truncation."""
+    default: ks bootstrap, cdr time-to-go). The env always reports a truncation."""
     td3: TD3Config = field(default_factory=TD3Config)
     """TD3 hyperparameters (the td3 agents)."""
     ddpg: DDPGConfig = field(default_factory=DDPGConfig)

@@ -69,11 +69,17 @@ def _runs_by_agent(sweep_dir: Path, env: str) -> dict[str, list[Path]]:
 
 
 def training_curves(sweep_dir: str | Path, env: str, out: str | Path) -> list[Path]:
-    """Fig. 3 / 5: training and evaluation curves, mean +- std over seeds."""
+    """Fig. 3 / 5: training and evaluation curves, mean +- std over seeds; the last column is
+    the validation set that model selection reads."""
     sweep_dir, out = Path(sweep_dir), Path(out)
     runs = _runs_by_agent(sweep_dir, env)
-    panels = [("training", None), ("evaluation, clean", 0.0), ("evaluation, noisy", "noisy")]
-    fig, axes = plt.subplots(3, 3, figsize=(13, 8.5), sharex=True, constrained_layout=True)
+    panels = [
+        ("training", None),
+        ("evaluation, clean", "clean"),
+        ("evaluation, noisy", "noisy"),
+        ("validation (selection)", "validation"),
+    ]
+    fig, axes = plt.subplots(3, 4, figsize=(17, 8.5), sharex=True, constrained_layout=True)
     data: list[dict[str, Any]] = []
     for agent, dirs in runs.items():
         color = AGENT_COLORS.get(agent, "black")
@@ -130,15 +136,21 @@ def training_curves(sweep_dir: str | Path, env: str, out: str | Path) -> list[Pa
     return _save(fig, out)
 
 
-def _curve(run: Path, noise) -> dict[int, dict[str, float]]:
-    if noise is None:
+def _curve(run: Path, panel: str | None) -> dict[int, dict[str, float]]:
+    """Per episode, the means of one panel: training (``None``), the test sets ``"clean"`` or
+    ``"noisy"``, or the ``"validation"`` set."""
+    if panel is None:
         return {
             int(r["episode"]): {k: float(r[k]) for k in METRIC_LABELS}
             for r in CsvLog(run / "metrics.csv", []).read()
         }
     groups: dict[int, list[dict[str, str]]] = {}
     for r in CsvLog(run / "eval.csv", []).read():
-        if (float(r["noise"]) > 0) == (noise == "noisy"):
+        if r["set"] == "validation":
+            wanted = panel == "validation"
+        else:
+            wanted = panel == ("noisy" if float(r["noise"]) > 0 else "clean")
+        if wanted:
             groups.setdefault(int(r["episode"]), []).append(r)
     return {
         e: {k: float(np.mean([float(r[k]) for r in rows])) for k in METRIC_LABELS}

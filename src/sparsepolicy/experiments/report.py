@@ -20,13 +20,15 @@ import torch
 from sparsepolicy import __version__
 from sparsepolicy._atomic import atomic_write_text
 from sparsepolicy.envs import PDES
-from sparsepolicy.experiments import figures
-from sparsepolicy.experiments.config import REPRODUCE_AGENTS
+from sparsepolicy.experiments import figures, provenance
+from sparsepolicy.experiments.config import REPRODUCE_AGENTS, TrainConfig
 from sparsepolicy.experiments.evaluate import load_run_policy
 from sparsepolicy.experiments.results import (
     COLUMNS,
+    REFERENCE_AGENT,
     SUMMARY_COLUMNS,
     collect,
+    reference_rows,
     run_directories,
     summarize,
     write_table,
@@ -79,6 +81,9 @@ def write_report(
     """Tables, figures and ``report.md`` / ``report.html`` for the runs under ``out/runs``."""
     runs_dir, fig_dir = out / "runs", out / "figures"
     rows = [r for r in collect(runs_dir) if r["env"] == env]
+    first = _first_config(runs_dir, env)
+    if first:
+        rows += reference_rows(TrainConfig.from_dict(first))
     summary = summarize(rows)
     write_table(out / "results.csv", rows, COLUMNS)
     write_table(out / "results.json", rows, COLUMNS)
@@ -101,23 +106,34 @@ def write_report(
         ),
     }
     lines = [f"# sparsepolicy: {env.upper()} reproduction ({preset_name} preset)", ""]
+    time_limits = sorted(
+        {
+            TrainConfig.from_dict(json.loads((d / "config.json").read_text())).learner_time_limit
+            for d in run_directories(runs_dir)
+        }
+    )
     lines += [
         "Mean ± std over seeds of each seed's mean over the evaluation parameters "
-        "(SPEC section 4); deterministic policies; noise = sensor-noise std.",
+        "(SPEC section 4); deterministic policies; noise = sensor-noise std; "
+        f"`{REFERENCE_AGENT}` is the uncontrolled PDE. Time limit as the learner treats it: "
+        f'{", ".join(time_limits) or "n/a"} (README, "Time limits").',
+        "",
+        "### Selected policies (the headline)",
+        "",
+        "Each run's actor with the best clean return on the validation set (inside the training "
+        "box, off the grid, disjoint from both test sets); the test sets play no part in the "
+        "choice.",
         "",
     ]
+    lines += _summary_table(summary, "selected")
     lines += [
-        "| agent | set | noise | seeds | return | c1 | alpha c2 | active terms |",
-        "|---|---|---:|---:|---:|---:|---:|---:|",
+        "",
+        "### Final policies",
+        "",
+        "Each run's actor at the end of training.",
+        "",
     ]
-    for s in summary:
-        lines.append(
-            f"| {s['agent']} | {s['set']} | {s['noise']:g} | {s['n_seeds']} | "
-            f"{_fmt(s['return_mean'], s['return_std'], 1)} | "
-            f"{_fmt(s['c1_mean'], s['c1_std'], 4)} | "
-            f"{_fmt(s['alpha_c2_mean'], s['alpha_c2_std'], 4)} | "
-            f"{s['active_terms_mean']:.0f} |"
-        )
+    lines += _summary_table(summary, "final")
     if any(s["agent"] == "td3-tuned" for s in summary):
         lines += [
             "",
@@ -147,14 +163,35 @@ def write_report(
         f"- machine: {platform.platform()}, {platform.processor() or platform.machine()}",
         f"- wall time of this reproduce call: {wall_time:.0f} s",
         "- jobs: " + ", ".join(f"{r.name} {r.status} ({r.wall_time:.0f} s)" for r in results),
+        "- code that trained each run (its `provenance.json`): "
+        + "; ".join(_trained_by(d) for d in run_directories(runs_dir)),
         f"- config of every run: `runs/<env>/<agent>/seed-<seed>/config.json`; first: "
-        f"`{json.dumps(_first_config(runs_dir))}`",
+        f"`{json.dumps(first)}`",
         "",
     ]
     report = out / "report.md"
     atomic_write_text(report, "\n".join(lines))
     atomic_write_text(out / "report.html", _html(lines, out))
     return report
+
+
+def _summary_table(summary: Sequence[dict], policy: str) -> list[str]:
+    """The Markdown table of one policy's summary rows, the zero-action reference first."""
+    lines = [
+        "| agent | set | noise | seeds | return | c1 | alpha c2 | active terms |",
+        "|---|---|---:|---:|---:|---:|---:|---:|",
+    ]
+    rows = [s for s in summary if s["agent"] == REFERENCE_AGENT]
+    rows += [s for s in summary if s["policy"] == policy]
+    for s in rows:
+        lines.append(
+            f"| {s['agent']} | {s['set']} | {s['noise']:g} | {s['n_seeds']} | "
+            f"{_fmt(s['return_mean'], s['return_std'], 1)} | "
+            f"{_fmt(s['c1_mean'], s['c1_std'], 4)} | "
+            f"{_fmt(s['alpha_c2_mean'], s['alpha_c2_std'], 4)} | "
+            f"{s['active_terms_mean']:.0f} |"
+        )
+    return lines
 
 
 def _uncontrolled_mus(env: str) -> list[list[float]]:
@@ -199,9 +236,28 @@ def _equations(runs_dir: Path, env: str) -> list[str]:
     return lines
 
 
-def _first_config(runs_dir: Path) -> dict:
-    dirs = run_directories(runs_dir)
-    return json.loads((dirs[0] / "config.json").read_text()) if dirs else {}
+def _trained_by(run: Path) -> str:
+    """``<agent>/<seed>: sparsepolicy V (commit C[, dirty]), torch T`` of one run."""
+    data = provenance.read(run)
+    name = f"{run.parent.name}/{run.name}"
+    if data is None:
+        return f"{name}: unknown (no provenance.json)"
+    p = data["created"]
+    commit = f"commit {p['git_commit'][:10]}" if p.get("git_commit") else "no git commit"
+    dirty = ", dirty" if p.get("git_dirty") else ""
+    resumed = f", resumed {len(data['resumed'])}x" if data["resumed"] else ""
+    return (
+        f"{name}: sparsepolicy {p['sparsepolicy']} ({commit}{dirty}), torch {p['torch']}{resumed}"
+    )
+
+
+def _first_config(runs_dir: Path, env: str) -> dict:
+    """The config of the first run of ``env`` below ``runs_dir`` (``{}`` if none)."""
+    for run in run_directories(runs_dir):
+        config = json.loads((run / "config.json").read_text())
+        if config["env"] == env:
+            return config
+    return {}
 
 
 def _html(lines: Sequence[str], out: Path) -> str:

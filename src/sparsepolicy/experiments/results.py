@@ -1,8 +1,12 @@
-"""Results of a sweep as tidy tables: one row per (run, set, noise, parameter), and summaries.
+"""Results of a sweep as tidy tables: one row per (run, policy, set, noise, parameter), and
+summaries.
 
-Every number comes from the runs' own files: the final evaluation rows of ``eval.csv`` and the
-last row of ``metrics.csv`` (active terms). :func:`collect` reads them; :func:`summarize` gives
-mean and std over seeds per (env, agent, set, noise).
+Every number comes from the runs' own files. Each run contributes two policies: ``final`` (the
+evaluation rows of ``eval.csv`` at the last episode) and ``selected`` (the rows at the episode
+whose clean validation return was best, the actor kept as ``actor_selected.safetensors``); the
+active terms are those of ``metrics.csv`` at the same episode. :func:`collect` reads them,
+:func:`reference_rows` adds the zero action (the uncontrolled PDE) as agent ``zero-action``, and
+:func:`summarize` gives mean and std over seeds per (env, agent, policy, set, noise).
 """
 
 from __future__ import annotations
@@ -17,14 +21,29 @@ from typing import Any
 import numpy as np
 
 from sparsepolicy._atomic import atomic_write_text
+from sparsepolicy.experiments.config import AGENTS, TrainConfig
+from sparsepolicy.experiments.evaluate import selected_episode, zero_action_rows
 from sparsepolicy.experiments.runs import CsvLog
 
-__all__ = ["COLUMNS", "SUMMARY_COLUMNS", "collect", "summarize", "write_table"]
+__all__ = [
+    "COLUMNS",
+    "REFERENCE_AGENT",
+    "SUMMARY_COLUMNS",
+    "collect",
+    "reference_rows",
+    "summarize",
+    "write_table",
+]
+
+#: The agent name of the zero-action reference rows.
+REFERENCE_AGENT = "zero-action"
 
 COLUMNS = [
     "env",
     "agent",
     "seed",
+    "policy",
+    "episode",
     "set",
     "noise",
     "index",
@@ -37,6 +56,7 @@ COLUMNS = [
 SUMMARY_COLUMNS = [
     "env",
     "agent",
+    "policy",
     "set",
     "noise",
     "n_seeds",
@@ -58,7 +78,8 @@ def run_directories(sweep_dir: str | Path) -> list[Path]:
 
 
 def collect(sweep_dir: str | Path) -> list[dict[str, Any]]:
-    """The final evaluation of every run below ``sweep_dir``, one row per episode."""
+    """The ``final`` and ``selected`` policies' test-set evaluations of every run below
+    ``sweep_dir``, one row per episode (validation rows are for selection and stay out)."""
     rows = []
     for run in run_directories(sweep_dir):
         config = json.loads((run / "config.json").read_text())
@@ -66,37 +87,64 @@ def collect(sweep_dir: str | Path) -> list[dict[str, Any]]:
         metrics = CsvLog(run / "metrics.csv", []).read()
         if not evals or not metrics:
             continue
-        last = max(int(r["episode"]) for r in evals)
-        active = int(metrics[-1]["active_terms"])
-        for r in evals:
-            if int(r["episode"]) != last:
+        last_only = "distill" in AGENTS.get(config["agent"], {})
+        episodes = {
+            "final": max(int(r["episode"]) for r in evals),
+            "selected": selected_episode(evals, last_only),
+        }
+        active = {int(r["episode"]): int(r["active_terms"]) for r in metrics}
+        for policy, episode in episodes.items():
+            if episode is None:  # a run from before validation sets existed
                 continue
-            rows.append(
-                {
-                    "env": config["env"],
-                    "agent": config["agent"],
-                    "seed": config["seed"],
-                    "set": r["set"],
-                    "noise": float(r["noise"]),
-                    "index": int(r["index"]),
-                    "mu": r["mu"],
-                    "return": float(r["return"]),
-                    "c1": float(r["c1"]),
-                    "alpha_c2": float(r["alpha_c2"]),
-                    "active_terms": active,
-                }
-            )
+            for r in evals:
+                if int(r["episode"]) != episode or r["set"] == "validation":
+                    continue
+                rows.append(
+                    {
+                        "env": config["env"],
+                        "agent": config["agent"],
+                        "seed": config["seed"],
+                        "policy": policy,
+                        "episode": episode,
+                        "set": r["set"],
+                        "noise": float(r["noise"]),
+                        "index": int(r["index"]),
+                        "mu": r["mu"],
+                        "return": float(r["return"]),
+                        "c1": float(r["c1"]),
+                        "alpha_c2": float(r["alpha_c2"]),
+                        "active_terms": active[episode],
+                    }
+                )
     return rows
+
+
+def reference_rows(config: TrainConfig) -> list[dict[str, Any]]:
+    """The zero action on the test sets of ``config`` as result rows (agent ``zero-action``,
+    policy ``none``, no seed, no active terms), so that every table gives c1 its scale."""
+    return [
+        {
+            "env": config.env,
+            "agent": REFERENCE_AGENT,
+            "seed": "",
+            "policy": "none",
+            "episode": "",
+            **{k: r[k] for k in ("set", "noise", "index", "mu", "return", "c1", "alpha_c2")},
+            "active_terms": 0,
+        }
+        for r in zero_action_rows(config)
+        if r["set"] != "validation"
+    ]
 
 
 def summarize(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     """Mean and std over seeds (of each seed's mean over parameters)."""
     groups: dict[tuple, dict[int, list[dict[str, Any]]]] = {}
     for r in rows:
-        key = (r["env"], r["agent"], r["set"], r["noise"])
+        key = (r["env"], r["agent"], r["policy"], r["set"], r["noise"])
         groups.setdefault(key, {}).setdefault(r["seed"], []).append(r)
     out = []
-    for (env, agent, set_name, noise), by_seed in sorted(groups.items()):
+    for (env, agent, policy, set_name, noise), by_seed in sorted(groups.items()):
         per_seed = {
             k: np.array([np.mean([r[k] for r in v]) for v in by_seed.values()])
             for k in ("return", "c1", "alpha_c2", "active_terms")
@@ -105,6 +153,7 @@ def summarize(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
             {
                 "env": env,
                 "agent": agent,
+                "policy": policy,
                 "set": set_name,
                 "noise": noise,
                 "n_seeds": len(by_seed),

@@ -3,21 +3,32 @@
 Layout of a run directory::
 
     config.json       the resolved TrainConfig
+    provenance.json   the code that began the run and each that resumed it
     metrics.csv       one row per collected batch of episodes
     eval.csv          one row per (evaluation, set, noise, parameter)
     checkpoint.pt     latest checkpoint (torch.save, loaded with weights_only=True)
     actor.safetensors the final actor (sparsepolicy.policies.save_actor)
     equations.txt     the current control laws (polynomial agents)
+    actor_selected.safetensors, equations_selected.txt
+                      the actor selected on the validation set
     tb/               TensorBoard event files (if tensorboard is installed)
+    .lock             held (flock) by the one process that writes the directory
+
+A run directory is owned by one process at a time (:func:`run_lock`), and its logs always say
+what its checkpoint says happened: a run that starts without a checkpoint starts from empty
+logs (:func:`clear_run`), a resumed one drops the rows written after its checkpoint.
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import fcntl
 import io
 import json
 import os
-from collections.abc import Mapping, Sequence
+import shutil
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -26,12 +37,75 @@ import torch
 from sparsepolicy._atomic import atomic_write_bytes, atomic_write_text
 
 __all__ = [
+    "RUN_FILES",
     "CsvLog",
+    "RunDirectoryBusy",
     "atomic_write_bytes",
     "atomic_write_text",
+    "clear_run",
     "load_checkpoint",
+    "run_lock",
     "save_checkpoint",
 ]
+
+#: What a run writes into its directory (besides ``config.json`` and the lock).
+RUN_FILES = (
+    "metrics.csv",
+    "eval.csv",
+    "checkpoint.pt",
+    "actor.safetensors",
+    "actor_selected.safetensors",
+    "equations.txt",
+    "equations_selected.txt",
+    "teacher.safetensors",
+    "distillation.json",
+    "provenance.json",
+    "tb",
+)
+
+
+class RunDirectoryBusy(ValueError):
+    """The run directory is being written by another process."""
+
+
+@contextlib.contextmanager
+def run_lock(run_dir: Path) -> Iterator[None]:
+    """Own ``run_dir`` for the block: an exclusive ``flock`` on ``run_dir/.lock``.
+
+    The lock belongs to the open file, so the OS releases it when the process dies, however it
+    dies (no stale locks after ``kill -9``).
+
+    Raises:
+        RunDirectoryBusy: another process holds it (its pid is in the message).
+    """
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    fd = os.open(run_dir / ".lock", os.O_RDWR | os.O_CREAT, 0o666)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        holder = os.read(fd, 32).decode(errors="replace").strip() or "unknown"
+        os.close(fd)
+        raise RunDirectoryBusy(
+            f"{run_dir} is being written by another process (pid {holder}); wait for it to "
+            "finish or pick another --out"
+        ) from None
+    try:
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
+
+
+def clear_run(run_dir: Path) -> None:
+    """Remove everything a run wrote into ``run_dir`` (``RUN_FILES``), before a fresh start."""
+    for name in RUN_FILES:
+        path = Path(run_dir) / name
+        if path.is_dir():
+            shutil.rmtree(path)
+        elif path.exists():
+            path.unlink()
 
 
 def save_checkpoint(path: Path, payload: Mapping[str, Any]) -> None:
@@ -73,7 +147,8 @@ class CsvLog:
     def append(self, rows: Sequence[Mapping[str, Any]]) -> None:
         """Append rows (missing keys are written empty)."""
         with open(self.path, "a", newline="") as f:
-            writer = csv.DictWriter(f, self.columns, extrasaction="raise")
+            # "\n", as truncate_after writes: a resumed file is byte-identical to a fresh one
+            writer = csv.DictWriter(f, self.columns, extrasaction="raise", lineterminator="\n")
             for row in rows:
                 writer.writerow({k: _fmt(row.get(k, "")) for k in self.columns})
             f.flush()

@@ -8,12 +8,21 @@ resumes interrupted ones. A failing job is reported with its error and does not 
 Backends run the same function :func:`run_job`: ``"local"`` in a pool of processes with one
 torch thread each, ``"ray"`` as Ray tasks (``ray.init(address=...)`` for a cluster, a local Ray
 instance by default; ``pip install sparsepolicy[ray]``).
+
+A job's run directory is locked by the process that trains it (``runs.run_lock``): a second
+sweep over the same directory reports such jobs as "busy" and leaves them alone, and repeated
+agents or seeds in one plan are merged. SIGTERM (what a batch scheduler sends) and SIGINT stop
+the sweep *and its workers* (processes terminated, Ray tasks cancelled); every run stays
+resumable from its last checkpoint, so rerunning the sweep continues it.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import multiprocessing
+import signal
+import threading
 import time
 import traceback
 from collections.abc import Callable, Sequence
@@ -23,9 +32,18 @@ from pathlib import Path
 from typing import Any
 
 from sparsepolicy.experiments.config import TrainConfig, preset
-from sparsepolicy.experiments.runs import load_checkpoint
+from sparsepolicy.experiments.runs import RunDirectoryBusy, load_checkpoint
 
-__all__ = ["BACKENDS", "Job", "JobResult", "job_state", "plan_jobs", "run_job", "run_sweep"]
+__all__ = [
+    "BACKENDS",
+    "Job",
+    "JobResult",
+    "SweepStopped",
+    "job_state",
+    "plan_jobs",
+    "run_job",
+    "run_sweep",
+]
 
 BACKENDS = ("local", "ray")
 
@@ -44,7 +62,8 @@ class Job:
 
 @dataclass(frozen=True)
 class JobResult:
-    """What became of a job: ``status`` is "trained", "resumed", "skipped" or "failed"."""
+    """What became of a job: ``status`` is "trained", "resumed", "skipped" (finished before),
+    "busy" (another process owns its directory) or "failed"."""
 
     name: str
     run_dir: str
@@ -65,8 +84,9 @@ def plan_jobs(
     if not agents or not seeds:
         raise ValueError("a sweep needs at least one agent and one seed")
     jobs = []
-    for agent in agents:
-        for seed in seeds:
+    # one job per run directory: a repeated agent or seed would train the same run twice
+    for agent in dict.fromkeys(agents):
+        for seed in dict.fromkeys(seeds):
             config = preset(preset_name, env, agent=agent, seed=seed, **(overrides or {}))
             jobs.append(Job(config, str(Path(out) / env / agent / f"seed-{seed}")))
     return jobs
@@ -102,6 +122,8 @@ def run_job(job: Job) -> JobResult:
         train(job.config, job.run_dir, resume=state == "partial")
         status = "resumed" if state == "partial" else "trained"
         return JobResult(job.name, job.run_dir, status, time.perf_counter() - start)
+    except RunDirectoryBusy as err:  # another sweep (or train) owns it: leave it to them
+        return JobResult(job.name, job.run_dir, "busy", time.perf_counter() - start, str(err))
     except Exception as err:  # a failed job is reported, the sweep goes on
         message = f"{type(err).__name__}: {err}\n{traceback.format_exc(limit=3)}"
         return JobResult(job.name, job.run_dir, "failed", time.perf_counter() - start, message)
@@ -138,28 +160,74 @@ def run_sweep(
     return sorted(results, key=lambda r: [j.run_dir for j in jobs].index(r.run_dir))
 
 
+class SweepStopped(Exception):
+    """The sweep was stopped by a signal (SIGTERM or SIGINT); its workers are stopped too.
+
+    Attributes:
+        signum: The signal's number.
+    """
+
+    def __init__(self, signum: int):
+        super().__init__(f"stopped by {signal.Signals(signum).name}")
+        self.signum = signum
+
+
+@contextlib.contextmanager
+def _stopped_by_signals():
+    """Inside the block, SIGTERM and SIGINT raise :class:`SweepStopped` in the main thread (a
+    no-op elsewhere: Python delivers signals to the main thread only)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def stop(signum, frame):
+        raise SweepStopped(signum)
+
+    previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
 def _run_local(jobs, workers, address, on_result) -> list[JobResult]:
     if address is not None:
         raise ValueError("--address is for the ray backend")
     results = []
     context = multiprocessing.get_context("spawn")  # fresh interpreters: no forked threads
-    with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
-        futures = {pool.submit(run_job, job): job for job in jobs}
-        for future in as_completed(futures):
-            job = futures[future]
-            try:
-                result = future.result()
-            except Exception as err:  # the worker process died (killed, out of memory, ...)
-                result = JobResult(
-                    job.name,
-                    job.run_dir,
-                    "failed",
-                    0.0,
-                    f"worker process died: {type(err).__name__}: {err}",
-                )
-            on_result(result)
-            results.append(result)
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=context)
+    try:
+        with _stopped_by_signals():
+            _collect_local(pool, jobs, on_result, results)
+    except BaseException:
+        # Stop the workers with the sweep (the executor has no public call for it before
+        # Python 3.14): SIGTERM ends a training process at once; its run resumes from its
+        # last checkpoint.
+        for process in list(getattr(pool, "_processes", {}).values()):
+            process.terminate()
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
+    pool.shutdown(wait=True)
     return results
+
+
+def _collect_local(pool, jobs, on_result, results) -> None:
+    futures = {pool.submit(run_job, job): job for job in jobs}
+    for future in as_completed(futures):
+        job = futures[future]
+        try:
+            result = future.result()
+        except Exception as err:  # the worker process died (killed, out of memory, ...)
+            result = JobResult(
+                job.name,
+                job.run_dir,
+                "failed",
+                0.0,
+                f"worker process died: {type(err).__name__}: {err}",
+            )
+        on_result(result)
+        results.append(result)
 
 
 def _run_ray(jobs, workers, address, on_result) -> list[JobResult]:
@@ -171,18 +239,24 @@ def _run_ray(jobs, workers, address, on_result) -> list[JobResult]:
     if started_here:
         kwargs = {"address": address} if address else {"num_cpus": workers}
         ray.init(include_dashboard=False, log_to_driver=False, **kwargs)
+    pending: dict = {}
     try:
         task = ray.remote(num_cpus=1)(run_job)
-        pending = {task.remote(job): job for job in jobs}
         results = []
-        while pending:
-            done, _ = ray.wait(list(pending), num_returns=1)
-            for ref in done:
-                pending.pop(ref)
-                result = ray.get(ref)
-                on_result(result)
-                results.append(result)
+        with _stopped_by_signals():
+            pending = {task.remote(job): job for job in jobs}
+            while pending:
+                done, _ = ray.wait(list(pending), num_returns=1)
+                for ref in done:
+                    pending.pop(ref)
+                    result = ray.get(ref)
+                    on_result(result)
+                    results.append(result)
         return results
+    except BaseException:
+        for ref in pending:  # stop the tasks with the sweep
+            ray.cancel(ref, force=True)
+        raise
     finally:
         if started_here:
             ray.shutdown()

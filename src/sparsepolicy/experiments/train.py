@@ -26,6 +26,7 @@ import torch
 from sparsepolicy._atomic import atomic_write_text
 from sparsepolicy.agents import ALGORITHMS, OFF_POLICY, ReplayBuffer, Rollout
 from sparsepolicy.envs import make_vec
+from sparsepolicy.experiments import provenance
 from sparsepolicy.experiments.config import AGENTS, ENVS, TrainConfig
 from sparsepolicy.experiments.evaluate import (
     POLICY_FILES,
@@ -34,7 +35,14 @@ from sparsepolicy.experiments.evaluate import (
     run_policy,
     selected_episode,
 )
-from sparsepolicy.experiments.runs import CsvLog, load_checkpoint, save_checkpoint, write_json
+from sparsepolicy.experiments.runs import (
+    CsvLog,
+    clear_run,
+    load_checkpoint,
+    run_lock,
+    save_checkpoint,
+    write_json,
+)
 from sparsepolicy.policies import PolynomialLibrary, distill_policy, make_actor, save_actor
 
 __all__ = ["METRICS", "build_agent", "observation_names", "train"]
@@ -348,31 +356,88 @@ def train(
     resume: bool = False,
     on_round: Callable[[dict[str, Any]], None] | None = None,
     stop_after_rounds: int | None = None,
+    overwrite: bool = False,
+    strict_provenance: bool = False,
 ) -> Path:
-    """Train (or resume) one run in ``run_dir``.
+    """Train (or resume) one run in ``run_dir``, owning the directory while it runs.
 
     Args:
         config: The run's configuration.
         run_dir: Output directory (created).
-        resume: Continue from ``run_dir/checkpoint.pt`` (the config must match).
+        resume: Continue from ``run_dir/checkpoint.pt`` (the config must match); without a
+            checkpoint the run starts over from empty logs.
         on_round: Called with each round's metrics row (progress display).
         stop_after_rounds: Stop after this many rounds in this call (tests of resume).
+        overwrite: Replace a run of another config (or a finished one) found in ``run_dir``.
+        strict_provenance: Refuse to resume a run begun by other code (``provenance.json``;
+            otherwise a warning).
 
     Returns:
         The run directory.
+
+    Raises:
+        RunDirectoryBusy: another process is writing ``run_dir``.
+        ValueError: ``run_dir`` holds another run (and not ``overwrite``), or the run to resume
+            has another config.
     """
     run_dir = Path(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(1)
+    with run_lock(run_dir):
+        resuming = _prepare(config, run_dir, resume, overwrite)
+        provenance.record(run_dir, resumed=resuming, strict=strict_provenance)
+        _train_rounds(config, run_dir, on_round, stop_after_rounds)
+    return run_dir
+
+
+def _prepare(config: TrainConfig, run_dir: Path, resume: bool, overwrite: bool) -> bool:
+    """Check what ``run_dir`` holds against the request; clear it unless a checkpoint of this
+    very run is resumed, so the logs never hold rows that no checkpoint accounts for.
+
+    Returns:
+        Whether a checkpoint is resumed.
+    """
+    config_path, checkpoint = run_dir / "config.json", run_dir / "checkpoint.pt"
+    stored = _stored_config(config_path)
     if resume:
-        stored = TrainConfig.from_dict(json.loads((run_dir / "config.json").read_text()))
+        if stored is None:
+            raise ValueError(f"{run_dir} holds no run to resume (no config.json)")
         if stored != config:
             raise ValueError(f"{run_dir} holds a run with a different config; resume with its own")
-    elif (run_dir / "checkpoint.pt").exists():
-        raise ValueError(f"{run_dir} already holds a run; pass resume=True or pick a new --out")
-    write_json(run_dir / "config.json", config.to_dict())
+    elif not overwrite:
+        if stored is not None and stored != config:
+            raise ValueError(
+                f"{run_dir} holds another run ({stored.env}, {stored.agent}, seed "
+                f"{stored.seed}); pick a new --out, or pass --overwrite to replace it"
+            )
+        if checkpoint.exists():
+            raise ValueError(
+                f"{run_dir} already holds a run; pass resume=True (--resume) or pick a new --out"
+            )
+    resuming = resume and checkpoint.exists()
+    if not resuming:
+        clear_run(run_dir)
+    write_json(config_path, config.to_dict())
+    return resuming
+
+
+def _stored_config(path: Path) -> TrainConfig | None:
+    if not path.exists():
+        return None
+    try:
+        return TrainConfig.from_dict(json.loads(path.read_text()))
+    except (ValueError, TypeError) as err:
+        raise ValueError(f"{path} is not a valid run config: {err}") from err
+
+
+def _train_rounds(
+    config: TrainConfig,
+    run_dir: Path,
+    on_round: Callable[[dict[str, Any]], None] | None,
+    stop_after_rounds: int | None,
+) -> None:
+    """The training loop: collect and learn, log, evaluate and select, checkpoint."""
     run = _Run(config, run_dir)
-    if resume and (run_dir / "checkpoint.pt").exists():
+    if (run_dir / "checkpoint.pt").exists():
         run.restore()
     total_rounds = -(-config.episodes // config.num_envs)
     rounds_this_call = 0
@@ -409,7 +474,6 @@ def train(
             break
     if board is not None:
         board.close()
-    return run_dir
 
 
 def _groups(rows: list[dict[str, Any]]) -> dict[tuple[str, float], list[dict[str, Any]]]:

@@ -1,0 +1,110 @@
+"""What code trained a run: the package version, the git commit of its source, the versions of
+the libraries that decide the numbers, the interpreter and the machine.
+
+A run writes ``provenance.json`` when it starts and appends an entry each time it is resumed;
+resuming with other code warns (or, with ``strict``, refuses), so a run is never silently
+finished by code other than the code that began it.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import platform
+import subprocess
+import warnings
+from pathlib import Path
+from typing import Any
+
+from sparsepolicy.experiments.runs import write_json
+
+__all__ = ["CODE_KEYS", "ProvenanceMismatch", "current", "read", "record"]
+
+#: The entries that identify the code; the machine may change between sessions of one run.
+CODE_KEYS = ("sparsepolicy", "git_commit", "git_dirty", "torch", "numpy", "gymnasium", "python")
+
+
+class ProvenanceMismatch(ValueError):
+    """A run would be resumed by other code than the code that began it."""
+
+
+@functools.cache
+def current() -> dict[str, Any]:
+    """The provenance of this process (computed once)."""
+    import gymnasium
+    import numpy
+    import torch
+
+    from sparsepolicy import __version__
+
+    commit, dirty = _git_state(Path(__file__).resolve().parent)
+    return {
+        "sparsepolicy": __version__,
+        "git_commit": commit,
+        "git_dirty": dirty,
+        "torch": torch.__version__,
+        "numpy": numpy.__version__,
+        "gymnasium": gymnasium.__version__,
+        "python": platform.python_version(),
+        "machine": f"{platform.platform()} {platform.processor() or platform.machine()}",
+    }
+
+
+def _git_state(source: Path) -> tuple[str | None, bool | None]:
+    """``(commit, dirty)`` of the git checkout holding ``source``, or ``(None, None)``."""
+    try:
+        commit = subprocess.run(
+            ["git", "-C", str(source), "rev-parse", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+        )
+        if commit.returncode != 0:
+            return None, None
+        status = subprocess.run(
+            ["git", "-C", str(source), "status", "--porcelain", "--untracked-files=no", "."],
+            capture_output=True,
+            text=True,
+            timeout=10,
+        )
+    except (OSError, subprocess.TimeoutExpired):
+        return None, None
+    return commit.stdout.strip(), bool(status.stdout.strip())
+
+
+def read(run_dir: str | Path) -> dict[str, Any] | None:
+    """A run's ``provenance.json`` (``{"created": ..., "resumed": [...]}``), or ``None``."""
+    path = Path(run_dir) / "provenance.json"
+    if not path.exists():
+        return None
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError as err:
+        raise ValueError(f"{path} is not valid JSON: {err}") from err
+    if not isinstance(data, dict) or not isinstance(data.get("created"), dict):
+        raise ValueError(f"{path} must hold a mapping with a 'created' entry")
+    return data
+
+
+def record(run_dir: str | Path, resumed: bool, strict: bool = False) -> None:
+    """Write this process's provenance into the run: ``created`` on a fresh start, one more
+    ``resumed`` entry on a resume.
+
+    Raises:
+        ProvenanceMismatch: ``strict`` and the run was begun by other code.
+    """
+    now = current()
+    data = read(run_dir) if resumed else None
+    if data is None:
+        data = {"created": now, "resumed": []}
+    else:
+        began = data["created"]
+        changed = {k: (began.get(k), now[k]) for k in CODE_KEYS if began.get(k) != now[k]}
+        if changed:
+            what = ", ".join(f"{k} {old} -> {new}" for k, (old, new) in changed.items())
+            message = f"{run_dir} was begun by other code than this ({what})"
+            if strict:
+                raise ProvenanceMismatch(message + "; resume it with that code or start anew")
+            warnings.warn(message + "; resuming anyway", stacklevel=3)
+        data["resumed"].append(now)
+    write_json(Path(run_dir) / "provenance.json", data)
