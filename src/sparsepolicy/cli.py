@@ -39,6 +39,9 @@ def simulate(args: argparse.Namespace) -> int:
 
     if args.num_envs < 1:
         raise ValueError(f"--num-envs must be >= 1; got {args.num_envs}")
+    if args.threads < 1:
+        raise ValueError(f"--threads must be >= 1; got {args.threads}")
+    out = None if args.out is None else _output_directory(args.out)
 
     from sparsepolicy.envs import make_vec
 
@@ -77,10 +80,7 @@ def simulate(args: argparse.Namespace) -> int:
             f"{i:>4} {mu:>24} {ret[i]:>12.3f} {c1[i] / horizon:>10.4f} "
             f"{pde.alpha * c2[i] / horizon:>14.4f}"
         )
-    if args.out:
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-
+    if out is not None:
         text = io.StringIO()
         writer = csv.writer(text, lineterminator="\n")
         writer.writerow(["env", *pde.parameters.names, "return", "mean_c1", "mean_alpha_c2"])
@@ -94,6 +94,17 @@ def simulate(args: argparse.Namespace) -> int:
         )
         print(f"wrote {out / 'episodes.csv'} and {out / 'space_time.png'}")
     return 0
+
+
+def _output_directory(path: str) -> Path:
+    """``path`` as a directory, created now: a clear error before any work if it cannot be."""
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out} is a file, not a directory")
+    out.mkdir(parents=True, exist_ok=True)
+    if not os.access(out, os.W_OK):
+        raise ValueError(f"--out {out} is not writable")
+    return out
 
 
 def _space_time_figure(path: Path, pde, states: np.ndarray, actions: np.ndarray, mu) -> None:
@@ -181,6 +192,26 @@ def _int_list(text: str) -> list[int]:
         ) from err
 
 
+def _config_flags_given(args: argparse.Namespace) -> list[str]:
+    """The config flags set on the command line (``--agent``, ``--td3-actor-lr``, ...)."""
+    from sparsepolicy.experiments.config import SECTIONS, TrainConfig
+
+    defaults = {"env": "ks", "agent": "l0-poly-td3", "seed": 1, "preset": "default"}
+    given = [f"--{k}" for k, v in defaults.items() if getattr(args, k) != v]
+    if args.config:
+        given.append("--config")
+    for f in dataclasses.fields(TrainConfig):
+        if f.name in SECTIONS or f.name in defaults:
+            continue
+        if getattr(args, f.name, None) is not None:
+            given.append(f"--{f.name.replace('_', '-')}")
+    for section, config_cls in SECTIONS.items():
+        for f in dataclasses.fields(config_cls):
+            if getattr(args, f"{section}_{f.name}", None) is not None:
+                given.append(f"--{section}-{f.name.replace('_', '-')}")
+    return given
+
+
 def _train_config(args: argparse.Namespace):
     from sparsepolicy.experiments.config import SECTIONS, TrainConfig, load_config, preset
 
@@ -205,22 +236,25 @@ def _train_config(args: argparse.Namespace):
 
 def train_command(args: argparse.Namespace) -> int:
     """Train one agent (or resume a run), with a progress display."""
-    import json
 
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from sparsepolicy.experiments.config import TrainConfig
+    from sparsepolicy.experiments.config import read_run_config
     from sparsepolicy.experiments.train import train
 
     if args.resume:
+        given = _config_flags_given(args)
+        if given:
+            raise ValueError(
+                f"--resume continues the run with its own config; drop {', '.join(given)} "
+                "(to change a run, train a new one with --out)"
+            )
         run_dir = Path(args.resume)
-        if not (run_dir / "config.json").is_file():
-            raise ValueError(f"--resume {run_dir}: no run there (config.json missing)")
-        config = TrainConfig.from_dict(json.loads((run_dir / "config.json").read_text()))
+        config = read_run_config(run_dir)
     else:
         if not args.out:
             raise ValueError("--out DIR is required (or --resume DIR)")
-        config, run_dir = _train_config(args), Path(args.out)
+        config, run_dir = _train_config(args), _output_directory(args.out)
     columns = (
         TextColumn("[bold]{task.description}"),
         BarColumn(),
@@ -311,7 +345,7 @@ def _sweep_plan(args: argparse.Namespace) -> tuple[list[str], list[int], dict]:
         seeds = [int(s) for s in args.seeds.split(",") if s]
     except ValueError as err:
         raise ValueError(f"--seeds must be comma-separated integers; got {args.seeds!r}") from err
-    overrides = {"episodes": args.episodes} if args.episodes else {}
+    overrides = {"episodes": args.episodes} if args.episodes is not None else {}
     if args.time_limit is not None:
         overrides["time_limit"] = args.time_limit
     return agents, seeds, overrides
@@ -497,6 +531,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return args.run(args)
     except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    except OSError as err:  # a file that cannot be written: read-only, full, missing
         print(f"error: {err}", file=sys.stderr)
         return 2
     except SweepStopped as err:

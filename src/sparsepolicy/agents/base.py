@@ -9,9 +9,18 @@ from typing import Any, TypeVar
 import torch
 from torch import nn
 
-__all__ = ["Agent"]
+from sparsepolicy.policies.actors import MAX_HIDDEN_WIDTH
+
+__all__ = ["WIDTHS", "Agent", "valid_widths"]
 
 T = TypeVar("T")
+
+WIDTHS = f"a non-empty list of layer widths in [1, {MAX_HIDDEN_WIDTH}]"
+
+
+def valid_widths(value: tuple[int, ...]) -> bool:
+    """Hidden layer sizes: at least one, each in ``[1, MAX_WIDTH]``."""
+    return len(value) >= 1 and all(1 <= w <= MAX_HIDDEN_WIDTH for w in value)
 
 
 class Agent:

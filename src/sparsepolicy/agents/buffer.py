@@ -7,6 +7,7 @@ real last observation of the episode (gymnasium's ``final_obs`` under same-step 
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,6 +29,14 @@ class Transitions:
     terminated: torch.Tensor
 
 
+def _physical_memory() -> int | None:
+    """Bytes of physical memory, if the OS tells."""
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
 class ReplayBuffer:
     """Ring buffer of ``capacity`` transitions, preallocated as float32 numpy arrays.
 
@@ -42,6 +51,13 @@ class ReplayBuffer:
     def __init__(self, obs_dim: int, act_dim: int, capacity: int):
         if capacity < 1:
             raise ValueError(f"capacity must be >= 1; got {capacity}")
+        needed = 4 * capacity * (2 * obs_dim + act_dim + 2)  # float32 fields
+        available = _physical_memory()
+        if available is not None and needed > 0.8 * available:
+            raise ValueError(
+                f"a replay buffer of {capacity:,} transitions needs {needed / 2**30:.1f} GiB; "
+                f"this machine has {available / 2**30:.1f} GiB (lower buffer_size)"
+            )
         self.capacity = int(capacity)
         self.obs = np.zeros((capacity, obs_dim), np.float32)
         self.action = np.zeros((capacity, act_dim), np.float32)

@@ -19,7 +19,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from sparsepolicy.agents.base import Agent
+from sparsepolicy._fields import check_fields
+from sparsepolicy.agents.base import WIDTHS, Agent, valid_widths
 from sparsepolicy.policies.stochastic import GaussianPolicy
 
 __all__ = ["PPO", "PPOConfig", "Rollout", "generalized_advantages"]
@@ -58,29 +59,24 @@ class PPOConfig:
     """Global gradient-norm clip (0: none)."""
 
     def __post_init__(self) -> None:
-        checks = {
-            "gamma": (0 <= self.gamma <= 1, "[0, 1]"),
-            "gae_lambda": (0 <= self.gae_lambda <= 1, "[0, 1]"),
-            "clip_range": (self.clip_range > 0, "> 0"),
-            "lr": (self.lr > 0, "> 0"),
-            "epochs": (self.epochs >= 1, ">= 1"),
-            "minibatch_size": (self.minibatch_size >= 1, ">= 1"),
-            "actor_hidden": (
-                len(self.actor_hidden) >= 1 and min(self.actor_hidden) >= 1,
-                "non-empty, sizes >= 1",
-            ),
-            "value_hidden": (
-                len(self.value_hidden) >= 1 and min(self.value_hidden) >= 1,
-                "non-empty, sizes >= 1",
-            ),
-            "init_log_std": (-5 <= self.init_log_std <= 2, "in [-5, 2]"),
-            "value_coef": (self.value_coef >= 0, ">= 0"),
-            "entropy_coef": (self.entropy_coef >= 0, ">= 0"),
-            "max_grad_norm": (self.max_grad_norm >= 0, ">= 0"),
-        }
-        for name, (ok, allowed) in checks.items():
-            if not ok:
-                raise ValueError(f"ppo.{name} must be {allowed}; got {getattr(self, name)!r}")
+        check_fields(
+            self,
+            "ppo.",
+            {
+                "gamma": (lambda v: 0 <= v <= 1, "in [0, 1]"),
+                "gae_lambda": (lambda v: 0 <= v <= 1, "in [0, 1]"),
+                "clip_range": (lambda v: v > 0, "> 0"),
+                "lr": (lambda v: v > 0, "> 0"),
+                "epochs": (lambda v: v >= 1, ">= 1"),
+                "minibatch_size": (lambda v: v >= 1, ">= 1"),
+                "actor_hidden": (valid_widths, WIDTHS),
+                "value_hidden": (valid_widths, WIDTHS),
+                "init_log_std": (lambda v: -5 <= v <= 2, "in [-5, 2]"),
+                "value_coef": (lambda v: v >= 0, ">= 0"),
+                "entropy_coef": (lambda v: v >= 0, ">= 0"),
+                "max_grad_norm": (lambda v: v >= 0, ">= 0"),
+            },
+        )
 
 
 class Rollout(NamedTuple):

@@ -18,7 +18,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from sparsepolicy.agents.base import Agent
+from sparsepolicy._fields import check_fields
+from sparsepolicy.agents.base import WIDTHS, Agent, valid_widths
 from sparsepolicy.agents.buffer import Transitions
 from sparsepolicy.agents.critics import StackedQ, critic_step, polyak
 from sparsepolicy.policies.stochastic import GaussianPolicy
@@ -56,27 +57,22 @@ class SACConfig:
     """Initial log-std of the Gaussian (state-independent, learned)."""
 
     def __post_init__(self) -> None:
-        checks = {
-            "gamma": (0 <= self.gamma <= 1, "[0, 1]"),
-            "tau": (0 < self.tau <= 1, "(0, 1]"),
-            "actor_lr": (self.actor_lr > 0, "> 0"),
-            "critic_lr": (self.critic_lr > 0, "> 0"),
-            "alpha_lr": (self.alpha_lr > 0, "> 0"),
-            "batch_size": (self.batch_size >= 1, ">= 1"),
-            "critic_hidden": (
-                len(self.critic_hidden) >= 1 and min(self.critic_hidden) >= 1,
-                "non-empty, sizes >= 1",
-            ),
-            "actor_hidden": (
-                len(self.actor_hidden) >= 1 and min(self.actor_hidden) >= 1,
-                "non-empty, sizes >= 1",
-            ),
-            "initial_alpha": (self.initial_alpha > 0, "> 0"),
-            "init_log_std": (-5 <= self.init_log_std <= 2, "in [-5, 2]"),
-        }
-        for name, (ok, allowed) in checks.items():
-            if not ok:
-                raise ValueError(f"sac.{name} must be {allowed}; got {getattr(self, name)!r}")
+        check_fields(
+            self,
+            "sac.",
+            {
+                "gamma": (lambda v: 0 <= v <= 1, "in [0, 1]"),
+                "tau": (lambda v: 0 < v <= 1, "in (0, 1]"),
+                "actor_lr": (lambda v: v > 0, "> 0"),
+                "critic_lr": (lambda v: v > 0, "> 0"),
+                "alpha_lr": (lambda v: v > 0, "> 0"),
+                "batch_size": (lambda v: v >= 1, ">= 1"),
+                "critic_hidden": (valid_widths, WIDTHS),
+                "actor_hidden": (valid_widths, WIDTHS),
+                "initial_alpha": (lambda v: v > 0, "> 0"),
+                "init_log_std": (lambda v: -5 <= v <= 2, "in [-5, 2]"),
+            },
+        )
 
 
 class SAC(Agent):

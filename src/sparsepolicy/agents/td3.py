@@ -20,7 +20,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from sparsepolicy.agents.base import Agent
+from sparsepolicy._fields import check_fields
+from sparsepolicy.agents.base import WIDTHS, Agent, valid_widths
 from sparsepolicy.agents.buffer import Transitions
 from sparsepolicy.agents.critics import StackedQ, critic_step, fit_normalizers, polyak
 
@@ -70,39 +71,30 @@ class TD3Config:
     """Clip the global gradient norm of the critics and of the actor to this (0: no clipping)."""
 
     def __post_init__(self) -> None:
-        checks = {
-            "gamma": 0 <= self.gamma <= 1,
-            "tau": 0 < self.tau <= 1,
-            "actor_lr": self.actor_lr > 0,
-            "critic_lr": self.critic_lr > 0,
-            "batch_size": self.batch_size >= 1,
-            "policy_delay": self.policy_delay >= 1,
-            "target_noise": self.target_noise >= 0,
-            "target_noise_clip": self.target_noise_clip >= 0,
-            "exploration_noise": self.exploration_noise >= 0,
-            "critic_hidden": len(self.critic_hidden) >= 1 and min(self.critic_hidden) >= 1,
-            "actor_hidden": len(self.actor_hidden) >= 1 and min(self.actor_hidden) >= 1,
-            "n_critics": self.n_critics >= 1,
-            "critic_weight_decay": self.critic_weight_decay >= 0,
-            "critic_precision": self.critic_precision in ("float32", "bfloat16"),
-            "max_grad_norm": self.max_grad_norm >= 0,
-        }
-        ranges = {
-            "gamma": "[0, 1]",
-            "tau": "(0, 1]",
-            "batch_size": ">= 1",
-            "policy_delay": ">= 1",
-            "critic_hidden": "non-empty, sizes >= 1",
-            "actor_hidden": "non-empty, sizes >= 1",
-            "n_critics": ">= 1",
-            "critic_precision": "'float32' or 'bfloat16'",
-        }
-        for name, ok in checks.items():
-            if not ok:
-                allowed = ranges.get(name, "> 0" if name.endswith("lr") else ">= 0")
-                raise ValueError(
-                    f"{self.section}.{name} must be {allowed}; got {getattr(self, name)!r}"
-                )
+        check_fields(
+            self,
+            f"{self.section}.",
+            {
+                "gamma": (lambda v: 0 <= v <= 1, "in [0, 1]"),
+                "tau": (lambda v: 0 < v <= 1, "in (0, 1]"),
+                "actor_lr": (lambda v: v > 0, "> 0"),
+                "critic_lr": (lambda v: v > 0, "> 0"),
+                "batch_size": (lambda v: v >= 1, ">= 1"),
+                "policy_delay": (lambda v: v >= 1, ">= 1"),
+                "target_noise": (lambda v: v >= 0, ">= 0"),
+                "target_noise_clip": (lambda v: v >= 0, ">= 0"),
+                "exploration_noise": (lambda v: v >= 0, ">= 0"),
+                "critic_hidden": (valid_widths, WIDTHS),
+                "actor_hidden": (valid_widths, WIDTHS),
+                "n_critics": (lambda v: 1 <= v <= 16, "in [1, 16]"),
+                "critic_weight_decay": (lambda v: v >= 0, ">= 0"),
+                "critic_precision": (
+                    lambda v: v in ("float32", "bfloat16"),
+                    "'float32' or 'bfloat16'",
+                ),
+                "max_grad_norm": (lambda v: v >= 0, ">= 0"),
+            },
+        )
 
 
 @dataclass(frozen=True)

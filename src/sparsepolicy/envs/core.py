@@ -153,10 +153,14 @@ class BatchedControl:
         """Check normalised actions of shape ``expected`` and return them as float64.
 
         Raises:
-            ValueError: wrong shape, non-finite entries, or entries outside ``[-1, 1]``.
+            ValueError: complex or non-numeric, wrong shape, non-finite entries, or entries
+                outside ``[-1, 1]``.
         """
+        raw = np.asarray(actions)
+        if np.iscomplexobj(raw):  # numpy would drop the imaginary part with only a warning
+            raise ValueError(f"action must be real; got complex entries of dtype {raw.dtype}")
         try:
-            a = np.asarray(actions, dtype=np.float64)
+            a = np.asarray(raw, dtype=np.float64)
         except (TypeError, ValueError) as err:
             raise ValueError(f"action must be a numeric array of shape {expected}") from err
         if a.shape != expected:

@@ -12,6 +12,7 @@ from typing import Any
 
 import yaml
 
+from sparsepolicy._fields import Rule, check_fields
 from sparsepolicy.agents import ALGORITHMS, DDPGConfig, PPOConfig, SACConfig, TD3Config
 
 __all__ = [
@@ -24,6 +25,7 @@ __all__ = [
     "TrainConfig",
     "load_config",
     "preset",
+    "read_run_config",
 ]
 
 #: CLI names of the PDEs -> registered gymnasium ids.
@@ -31,6 +33,13 @@ ENVS = {
     "ks": "sparsepolicy/KuramotoSivashinsky-v0",
     "cdr": "sparsepolicy/ConvectionDiffusionReaction-v0",
 }
+
+#: Bounds against mistyped or forged configs (checked before anything is built). A polynomial
+#: dictionary of degree d in n inputs has C(n + d, d) features: degree 6 in 11 inputs is 12,376.
+MAX_DEGREE = 6
+MAX_NUM_ENVS = 65_536
+MAX_EPISODES = 10_000_000
+MAX_BUFFER = 100_000_000
 
 #: How the learner may treat the episode's time limit (the env always reports a truncation):
 #:
@@ -163,42 +172,40 @@ class TrainConfig:
     it learns from each round's episodes)."""
 
     def __post_init__(self) -> None:
-        def need(name: str, ok: bool, allowed: str) -> None:
-            if not ok:
-                raise ValueError(f"{name} must be {allowed}; got {getattr(self, name)!r}")
+        def at_least(low: int, high: int | None = None) -> Rule:
+            if high is None:
+                return (lambda v: v >= low, f">= {low}")
+            return (lambda v: low <= v <= high, f"in [{low}, {high}]")
 
-        need("env", self.env in ENVS, f"one of {sorted(ENVS)}")
-        need("agent", self.agent in AGENTS, f"one of {sorted(AGENTS)}")
-        need("schedule", self.schedule in ("episode", "step"), "'episode' or 'step'")
-        for name in ("episodes", "num_envs", "buffer_size"):
-            need(name, isinstance(getattr(self, name), int) and getattr(self, name) >= 1, ">= 1")
-        for name in (
-            "warmup_episodes",
-            "updates_per_episode",
-            "updates_per_step",
-            "degree",
-            "eval_every",
-            "checkpoint_every",
-        ):
-            need(name, isinstance(getattr(self, name), int) and getattr(self, name) >= 0, ">= 0")
-        need("eval_episodes", self.eval_episodes >= 1, ">= 1")
-        need("validation_episodes", self.validation_episodes >= 1, ">= 1")
-        need(
-            "time_limit",
-            self.time_limit in ("auto", *TIME_LIMITS),
-            f"'auto' or one of {list(TIME_LIMITS)}",
+        check_fields(
+            self,
+            "",
+            {
+                "env": (lambda v: v in ENVS, f"one of {sorted(ENVS)}"),
+                "agent": (lambda v: v in AGENTS, f"one of {sorted(AGENTS)}"),
+                "seed": at_least(0, 2**32 - 1),
+                "schedule": (lambda v: v in ("episode", "step"), "'episode' or 'step'"),
+                "episodes": at_least(1, MAX_EPISODES),
+                "warmup_episodes": at_least(0, MAX_EPISODES),
+                "num_envs": at_least(1, MAX_NUM_ENVS),
+                "updates_per_episode": at_least(0, 10_000),
+                "updates_per_step": at_least(0, 10_000),
+                "max_episode_steps": (lambda v: v is None or 1 <= v <= 10**6, "None or >= 1"),
+                "buffer_size": at_least(1, MAX_BUFFER),
+                "degree": at_least(0, MAX_DEGREE),
+                "l0_penalty": (lambda v: v >= 0, ">= 0"),
+                "l1_penalty": (lambda v: v >= 0, ">= 0"),
+                "eval_every": at_least(0),
+                "eval_episodes": at_least(1, 10_000),
+                "eval_noise": (lambda v: v >= 0, ">= 0"),
+                "validation_episodes": at_least(1, 10_000),
+                "checkpoint_every": at_least(0),
+                "time_limit": (
+                    lambda v: v in ("auto", *TIME_LIMITS),
+                    f"'auto' or one of {list(TIME_LIMITS)}",
+                ),
+            },
         )
-        need("seed", isinstance(self.seed, int) and self.seed >= 0, "an integer >= 0")
-        need(
-            "max_episode_steps",
-            self.max_episode_steps is None or self.max_episode_steps >= 1,
-            "None or >= 1",
-        )
-        for name in ("l0_penalty", "l1_penalty", "eval_noise"):
-            need(name, getattr(self, name) >= 0, ">= 0")
-        for name, config_cls in SECTIONS.items():
-            if not isinstance(getattr(self, name), config_cls):
-                raise ValueError(f"{name} must be a {config_cls.__name__}")
         if getattr(self.algorithm_config, "normalize", False) and self.warmup_episodes == 0:
             raise ValueError(
                 "warmup_episodes must be >= 1 when normalize is on (agent "
@@ -233,8 +240,10 @@ class TrainConfig:
         """Build from a (possibly partial) mapping over ``base`` (default: the defaults).
 
         Raises:
-            ValueError: unknown keys (named) or invalid values.
+            ValueError: not a mapping, unknown keys (named) or invalid values.
         """
+        if not isinstance(data, Mapping):
+            raise ValueError(f"a config must be a mapping of fields; got {type(data).__name__}")
         base = base or cls()
         known = {f.name for f in fields(cls)}
         unknown = set(data) - known
@@ -328,9 +337,33 @@ def preset(name: str, env: str, **overrides: Any) -> TrainConfig:
     return TrainConfig.from_dict({"env": env, **PRESETS[name][env], **overrides})
 
 
+def read_run_config(run_dir: str | Path) -> TrainConfig:
+    """The config a run stored in ``run_dir/config.json``: a complete, valid ``TrainConfig``.
+
+    Raises:
+        ValueError: the file is missing, not JSON, or not a mapping of every field (a
+            ``config.json`` of ``{}`` or ``[]`` is refused, never read as the defaults).
+    """
+    path = Path(run_dir) / "config.json"
+    if not path.is_file():
+        raise ValueError(f"{run_dir} is not a run directory (no config.json)")
+    try:
+        data = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise ValueError(f"{path} is not valid JSON: {err}") from err
+    if not isinstance(data, Mapping):
+        raise ValueError(f"{path} must hold a mapping of config fields; got {type(data).__name__}")
+    missing = sorted({f.name for f in fields(TrainConfig)} - set(data))
+    if missing:
+        raise ValueError(f"{path} lacks the config fields {missing}")
+    return TrainConfig.from_dict(data)
+
+
 def load_config(path: str | Path, base: TrainConfig | None = None) -> TrainConfig:
     """Read a YAML (``.yaml``/``.yml``), TOML (``.toml``) or JSON (``.json``) config file."""
     path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"config file {path} does not exist")
     text = path.read_text()
     try:
         if path.suffix in (".yaml", ".yml"):

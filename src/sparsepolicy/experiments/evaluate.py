@@ -10,7 +10,6 @@ deterministically (no exploration noise, deterministic L0 gates).
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -19,7 +18,7 @@ import numpy as np
 import torch
 
 from sparsepolicy.envs import PDES, make_vec
-from sparsepolicy.experiments.config import AGENTS, ENVS, TrainConfig
+from sparsepolicy.experiments.config import AGENTS, ENVS, TrainConfig, read_run_config
 from sparsepolicy.policies import load_actor
 
 __all__ = [
@@ -182,13 +181,11 @@ def load_run_policy(run_dir, which: str = "final"):
     if which not in POLICY_FILES:
         raise ValueError(f"which must be one of {sorted(POLICY_FILES)}; got {which!r}")
     run_dir = Path(run_dir)
-    config_path, actor_path = run_dir / "config.json", run_dir / POLICY_FILES[which]
-    if not config_path.is_file() or not actor_path.is_file():
+    config, actor_path = read_run_config(run_dir), run_dir / POLICY_FILES[which]
+    if not actor_path.is_file():
         raise ValueError(
-            f"{run_dir} is not a run directory with a saved {which} actor "
-            f"({POLICY_FILES[which]}; train first)"
+            f"{run_dir} has no saved {which} actor ({POLICY_FILES[which]}; train first)"
         )
-    config = TrainConfig.from_dict(json.loads(config_path.read_text()))
     actor = load_actor(actor_path).eval()
     n_seen = None if AGENTS[config.agent]["observe_mu"] else actor.obs_dim
     dtype = next(actor.parameters()).dtype

@@ -11,7 +11,6 @@
 
 from __future__ import annotations
 
-import json
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -23,7 +22,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from sparsepolicy.envs import PDES, make_vec
-from sparsepolicy.experiments.config import AGENTS, ENVS
+from sparsepolicy.experiments.config import AGENTS, ENVS, read_run_config
 from sparsepolicy.experiments.evaluate import load_run_policy, run_policy
 from sparsepolicy.experiments.results import run_directories, write_table
 from sparsepolicy.experiments.runs import CsvLog
@@ -60,9 +59,9 @@ def _save(fig, path: Path) -> list[Path]:
 def _runs_by_agent(sweep_dir: Path, env: str) -> dict[str, list[Path]]:
     out: dict[str, list[Path]] = {}
     for run in run_directories(sweep_dir):
-        config = json.loads((run / "config.json").read_text())
-        if config["env"] == env:
-            out.setdefault(config["agent"], []).append(run)
+        config = read_run_config(run)
+        if config.env == env:
+            out.setdefault(config.agent, []).append(run)
     return {a: out[a] for a in AGENT_COLORS if a in out} | {
         a: r for a, r in out.items() if a not in AGENT_COLORS
     }

@@ -21,7 +21,7 @@ from sparsepolicy import __version__
 from sparsepolicy._atomic import atomic_write_text
 from sparsepolicy.envs import PDES
 from sparsepolicy.experiments import figures, provenance
-from sparsepolicy.experiments.config import REPRODUCE_AGENTS, TrainConfig
+from sparsepolicy.experiments.config import REPRODUCE_AGENTS, TrainConfig, read_run_config
 from sparsepolicy.experiments.evaluate import load_run_policy
 from sparsepolicy.experiments.results import (
     COLUMNS,
@@ -106,12 +106,7 @@ def write_report(
         ),
     }
     lines = [f"# sparsepolicy: {env.upper()} reproduction ({preset_name} preset)", ""]
-    time_limits = sorted(
-        {
-            TrainConfig.from_dict(json.loads((d / "config.json").read_text())).learner_time_limit
-            for d in run_directories(runs_dir)
-        }
-    )
+    time_limits = sorted({read_run_config(d).learner_time_limit for d in run_directories(runs_dir)})
     lines += [
         "Mean ± std over seeds of each seed's mean over the evaluation parameters "
         "(SPEC section 4); deterministic policies; noise = sensor-noise std; "
@@ -214,7 +209,7 @@ def _equations(runs_dir: Path, env: str) -> list[str]:
     physical = {n: 1.0 / s for n, s in zip(params.names, params.obs_scale, strict=True)}
     by_agent: dict[str, list[Path]] = {}
     for run in run_directories(runs_dir):
-        if json.loads((run / "config.json").read_text())["env"] == env:
+        if read_run_config(run).env == env:
             by_agent.setdefault(run.parent.name, []).append(run)
     lines = []
     for agent, dirs in by_agent.items():
@@ -254,9 +249,9 @@ def _trained_by(run: Path) -> str:
 def _first_config(runs_dir: Path, env: str) -> dict:
     """The config of the first run of ``env`` below ``runs_dir`` (``{}`` if none)."""
     for run in run_directories(runs_dir):
-        config = json.loads((run / "config.json").read_text())
-        if config["env"] == env:
-            return config
+        config = read_run_config(run)
+        if config.env == env:
+            return config.to_dict()
     return {}
 
 

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from sparsepolicy._atomic import atomic_write_text
-from sparsepolicy.experiments.config import AGENTS, TrainConfig
+from sparsepolicy.experiments.config import AGENTS, TrainConfig, read_run_config
 from sparsepolicy.experiments.evaluate import selected_episode, zero_action_rows
 from sparsepolicy.experiments.runs import CsvLog
 
@@ -82,12 +82,12 @@ def collect(sweep_dir: str | Path) -> list[dict[str, Any]]:
     ``sweep_dir``, one row per episode (validation rows are for selection and stay out)."""
     rows = []
     for run in run_directories(sweep_dir):
-        config = json.loads((run / "config.json").read_text())
+        config = read_run_config(run)
         evals = CsvLog(run / "eval.csv", []).read()
         metrics = CsvLog(run / "metrics.csv", []).read()
         if not evals or not metrics:
             continue
-        last_only = "distill" in AGENTS.get(config["agent"], {})
+        last_only = "distill" in AGENTS[config.agent]
         episodes = {
             "final": max(int(r["episode"]) for r in evals),
             "selected": selected_episode(evals, last_only),
@@ -101,9 +101,9 @@ def collect(sweep_dir: str | Path) -> list[dict[str, Any]]:
                     continue
                 rows.append(
                     {
-                        "env": config["env"],
-                        "agent": config["agent"],
-                        "seed": config["seed"],
+                        "env": config.env,
+                        "agent": config.agent,
+                        "seed": config.seed,
                         "policy": policy,
                         "episode": episode,
                         "set": r["set"],

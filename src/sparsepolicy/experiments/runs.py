@@ -79,6 +79,8 @@ def run_lock(run_dir: Path) -> Iterator[None]:
         RunDirectoryBusy: another process holds it (its pid is in the message).
     """
     run_dir = Path(run_dir)
+    if run_dir.exists() and not run_dir.is_dir():
+        raise ValueError(f"{run_dir} is a file, not a run directory")
     run_dir.mkdir(parents=True, exist_ok=True)
     fd = os.open(run_dir / ".lock", os.O_RDWR | os.O_CREAT, 0o666)
     try:

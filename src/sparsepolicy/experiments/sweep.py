@@ -19,7 +19,6 @@ resumable from its last checkpoint, so rerunning the sweep continues it.
 from __future__ import annotations
 
 import contextlib
-import json
 import multiprocessing
 import signal
 import threading
@@ -31,7 +30,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from sparsepolicy.experiments.config import TrainConfig, preset
+from sparsepolicy.experiments.config import TrainConfig, preset, read_run_config
 from sparsepolicy.experiments.runs import RunDirectoryBusy, load_checkpoint
 
 __all__ = [
@@ -130,8 +129,7 @@ def run_job(job: Job) -> JobResult:
 
 
 def _check_config(job: Job) -> None:
-    stored = json.loads((Path(job.run_dir) / "config.json").read_text())
-    if TrainConfig.from_dict(stored) != job.config:
+    if read_run_config(job.run_dir) != job.config:
         raise ValueError(f"{job.run_dir} holds a finished run with a different config")
 
 

@@ -14,7 +14,6 @@ bit-identical (tested).
 
 from __future__ import annotations
 
-import json
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -27,7 +26,7 @@ from sparsepolicy._atomic import atomic_write_text
 from sparsepolicy.agents import ALGORITHMS, OFF_POLICY, ReplayBuffer, Rollout
 from sparsepolicy.envs import make_vec
 from sparsepolicy.experiments import provenance
-from sparsepolicy.experiments.config import AGENTS, ENVS, TrainConfig
+from sparsepolicy.experiments.config import AGENTS, ENVS, TrainConfig, read_run_config
 from sparsepolicy.experiments.evaluate import (
     POLICY_FILES,
     evaluate_policy,
@@ -44,6 +43,7 @@ from sparsepolicy.experiments.runs import (
     write_json,
 )
 from sparsepolicy.policies import PolynomialLibrary, distill_policy, make_actor, save_actor
+from sparsepolicy.policies.distill import require_method
 
 __all__ = ["METRICS", "build_agent", "observation_names", "train"]
 
@@ -62,6 +62,8 @@ METRICS = [
     "updates",
     "env_steps",
 ]
+#: What a checkpoint holds.
+CHECKPOINT_KEYS = ("round", "agent", "buffer", "numpy_rng", "torch_rng", "config")
 #: Means over the round's updates written to ``metrics.csv`` (empty when there were none).
 UPDATE_METRICS = ("critic_loss", "actor_loss", "q_mean", "target_mean")
 #: Fraction of executed action components with ``|a|`` at least this (clipped or saturated).
@@ -155,7 +157,7 @@ class _Run:
     def checkpoint(self) -> None:
         save_checkpoint(
             self.dir / "checkpoint.pt",
-            {
+            {  # the keys of CHECKPOINT_KEYS
                 "round": self.round,
                 "agent": self.agent.state_dict(),
                 "buffer": {k: torch.from_numpy(v) for k, v in self.buffer.state_dict().items()},
@@ -166,9 +168,18 @@ class _Run:
         )
 
     def restore(self) -> None:
-        state = load_checkpoint(self.dir / "checkpoint.pt")
+        path = self.dir / "checkpoint.pt"
+        state = load_checkpoint(path)
+        missing = sorted(set(CHECKPOINT_KEYS) - set(state))
+        if missing:
+            raise ValueError(f"{path} is not a training checkpoint: it lacks {missing}")
         if state["config"] != self.config.to_dict():
             raise ValueError(f"checkpoint in {self.dir} was written with a different config")
+        total_rounds = -(-self.config.episodes // self.config.num_envs)
+        if not isinstance(state["round"], int) or not 1 <= state["round"] <= total_rounds:
+            raise ValueError(
+                f"{path}: round {state['round']!r} is not a round of this run (1..{total_rounds})"
+            )
         self.round = int(state["round"])
         self.agent.load_state_dict(state["agent"])
         self.buffer.load_state_dict({k: v.numpy() for k, v in state["buffer"].items()})
@@ -396,8 +407,14 @@ def _prepare(config: TrainConfig, run_dir: Path, resume: bool, overwrite: bool) 
     Returns:
         Whether a checkpoint is resumed.
     """
+    method = AGENTS[config.agent].get("distill")
+    if method is not None:
+        try:  # before the teacher is trained, not after
+            require_method(method)
+        except ImportError as err:
+            raise ValueError(f"agent {config.agent!r}: {err}") from err
     config_path, checkpoint = run_dir / "config.json", run_dir / "checkpoint.pt"
-    stored = _stored_config(config_path)
+    stored = read_run_config(run_dir) if config_path.exists() else None
     if resume:
         if stored is None:
             raise ValueError(f"{run_dir} holds no run to resume (no config.json)")
@@ -418,15 +435,6 @@ def _prepare(config: TrainConfig, run_dir: Path, resume: bool, overwrite: bool) 
         clear_run(run_dir)
     write_json(config_path, config.to_dict())
     return resuming
-
-
-def _stored_config(path: Path) -> TrainConfig | None:
-    if not path.exists():
-        return None
-    try:
-        return TrainConfig.from_dict(json.loads(path.read_text()))
-    except (ValueError, TypeError) as err:
-        raise ValueError(f"{path} is not a valid run config: {err}") from err
 
 
 def _train_rounds(

@@ -8,10 +8,12 @@ from typing import Any
 import numpy as np
 
 
-def check_int(name: str, value: Any, minimum: int) -> int:
-    """``value`` as an int, or ValueError unless it is an integer ``>= minimum``."""
+def check_int(name: str, value: Any, minimum: int, maximum: int | None = None) -> int:
+    """``value`` as an int, or ValueError unless it is an integer in ``[minimum, maximum]``."""
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
         raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    if maximum is not None and value > maximum:
+        raise ValueError(f"{name} must be an integer in [{minimum}, {maximum}], got {value!r}")
     return int(value)
 
 

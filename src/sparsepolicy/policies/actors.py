@@ -25,7 +25,17 @@ from sparsepolicy.policies.equations import Equations
 from sparsepolicy.policies.libraries import Library, PolynomialLibrary
 from sparsepolicy.policies.normalization import InputNormalizer
 
-__all__ = ["ACTORS", "MLPActor", "SparsePolynomialActor", "make_actor"]
+__all__ = [
+    "ACTORS",
+    "MAX_HIDDEN_WIDTH",
+    "MLPActor",
+    "SparsePolynomialActor",
+    "make_actor",
+]
+
+#: Widest hidden layer an MLP actor may have (checked before building: two layers of this
+#: width are 256 MB of fp32 weights); the agents' configs use the same bound.
+MAX_HIDDEN_WIDTH = 8192
 
 
 class SparsePolynomialActor(nn.Module):
@@ -171,7 +181,9 @@ class MLPActor(nn.Module):
         super().__init__()
         self.obs_dim = check_int("obs_dim", obs_dim, 1)
         self.act_dim = check_int("act_dim", act_dim, 1)
-        self.hidden_sizes = tuple(check_int("hidden_sizes entries", h, 1) for h in hidden_sizes)
+        self.hidden_sizes = tuple(
+            check_int("hidden_sizes entries", h, 1, MAX_HIDDEN_WIDTH) for h in hidden_sizes
+        )
         self.action_scale = check_number("action_scale", action_scale, positive=True)
         self.normalize_inputs = bool(normalize_inputs)
         self.init_bound = init_bound

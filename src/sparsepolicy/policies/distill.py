@@ -13,6 +13,7 @@ uses) and this package's L0 ``SparsePolynomialRegressor``.
 
 from __future__ import annotations
 
+import importlib.util
 import math
 import warnings
 from collections.abc import Mapping
@@ -27,7 +28,7 @@ from sparsepolicy.policies.actors import SparsePolynomialActor
 from sparsepolicy.policies.libraries import Library, PolynomialLibrary, library_from_config
 from sparsepolicy.policies.regression import SparsePolynomialRegressor
 
-__all__ = ["DISTILL_METHODS", "DistillationReport", "distill_policy"]
+__all__ = ["DISTILL_METHODS", "DistillationReport", "distill_policy", "require_method"]
 
 DISTILL_METHODS = ("stlsq", "l0")
 
@@ -121,14 +122,26 @@ def _action_metrics(
     return tuple(map(float, r2)), tuple(map(float, rmse)), overall
 
 
-def _fit_stlsq(theta: np.ndarray, target: np.ndarray, threshold: float, alpha: float) -> np.ndarray:
-    """STLSQ on column-normalised features and targets; coefficients ``(n_features, n_act)``."""
-    try:
-        from pysindy.optimizers import STLSQ
-    except ImportError as err:
+def require_method(method: str) -> None:
+    """Fail now, not after training a teacher, if ``method`` cannot run here.
+
+    Raises:
+        ValueError: an unknown method.
+        ImportError: ``"stlsq"`` without pysindy.
+    """
+    if method not in DISTILL_METHODS:
+        raise ValueError(f"method must be one of {list(DISTILL_METHODS)}; got {method!r}")
+    if method == "stlsq" and importlib.util.find_spec("pysindy") is None:
         raise ImportError(
             "method='stlsq' needs pysindy; install it with `pip install sparsepolicy[distill]`"
-        ) from err
+        )
+
+
+def _fit_stlsq(theta: np.ndarray, target: np.ndarray, threshold: float, alpha: float) -> np.ndarray:
+    """STLSQ on column-normalised features and targets; coefficients ``(n_features, n_act)``."""
+    require_method("stlsq")
+    from pysindy.optimizers import STLSQ
+
     n = len(theta)
     # Scale so that the threshold means the same on any data: features to unit RMS and each
     # target to unit standard deviation, making a normalised coefficient the RMS contribution of

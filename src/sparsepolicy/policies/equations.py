@@ -199,7 +199,9 @@ class Equations:
             ``f(s)`` mapping ``(..., n_inputs)`` arrays (columns in ``symbols`` order, physical
             values in the ``physical`` columns) to ``(..., n_outputs)`` float64 arrays.
         """
-        fn = sympy.lambdify(self.symbols, self.sympy, modules="numpy")
+        # dummify: the arguments are renamed, so an input called `tanh` or `exp` stays a symbol
+        # and never shadows the numpy function of the same name
+        fn = sympy.lambdify(self.symbols, self.sympy, modules="numpy", dummify=True)
         n_inputs = len(self.symbols)
 
         def law(s: np.ndarray) -> np.ndarray:

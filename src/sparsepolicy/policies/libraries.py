@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import itertools
 import keyword
+import math
 from collections.abc import Mapping, Sequence
 from typing import Any, ClassVar
 
@@ -29,6 +30,10 @@ __all__ = [
     "PolynomialLibrary",
     "library_from_config",
 ]
+
+#: Most features a library may have (a bound checked before building: 100,000 monomials of a
+#: batch of 256 are 100 MB of fp32 features).
+MAX_FEATURES = 100_000
 
 
 def _check_input_names(input_names: Sequence[str] | None, n_inputs: int) -> tuple[str, ...]:
@@ -153,6 +158,13 @@ class PolynomialLibrary(Library):
         self.include_bias = bool(include_bias)
         if not self.include_bias and self.degree == 0:
             raise ValueError("degree must be >= 1 when include_bias=False (no features left)")
+        # Counted before anything is built: a forged or mistyped config must not allocate GBs.
+        n_features = math.comb(self.n_inputs + self.degree, self.degree)
+        if n_features > MAX_FEATURES:
+            raise ValueError(
+                f"a degree-{self.degree} library in {self.n_inputs} inputs has {n_features:,} "
+                f"features; at most {MAX_FEATURES:,} are allowed"
+            )
         rows = [
             np.bincount(np.asarray(combo, dtype=np.int64), minlength=self.n_inputs)
             for d in range(0 if self.include_bias else 1, self.degree + 1)
