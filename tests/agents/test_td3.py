@@ -46,19 +46,26 @@ def test_targets_by_hand_without_smoothing_noise():
 
 
 def test_target_smoothing_noise_is_clipped():
-    agent = make_agent(target_noise=1e6, target_noise_clip=0.5)
+    # The agent's own targets: with huge noise every clipped perturbation is exactly +-clip
+    # before the action clamp, so the target equals the critic at one of those few actions.
+    clip = 0.5
+    agent = make_agent(target_noise=1e6, target_noise_clip=clip)
     b = batch(n=64)
-    with torch.no_grad():
-        base = agent.actor_target(b.next_obs)
-    # with huge noise every clipped perturbation is exactly +-0.5 before the action clamp
-    g_state = agent.generator.get_state()
-    agent.target_values(b)
-    agent.generator.set_state(g_state)
-    noise = torch.randn(b.action.shape, generator=agent.generator) * 1e6
-    perturbed = (base + noise.clamp(-0.5, 0.5)).clamp(-1, 1)
-    assert torch.all((perturbed - base).abs() <= 0.5 + 1e-6)
-    at_clip = ((perturbed - base).abs() - 0.5).abs() < 1e-6
-    assert torch.all(at_clip | (perturbed.abs() == 1))
+    target = agent.target_values(b).numpy()
+    next_obs = b.next_obs.numpy()
+    base = np.tanh(next_obs @ agent.actor_target.linear.weight.detach().numpy().T)
+    # every sign pattern of +-clip on the 2 action dimensions, clamped to [-1, 1]
+    candidates = []
+    for signs in ((1, 1), (1, -1), (-1, 1), (-1, -1)):
+        a = np.clip(base + clip * np.array(signs), -1, 1)
+        q = np.minimum(*(numpy_q(agent.critic_target, next_obs, a, i) for i in (0, 1)))
+        candidates.append(b.reward.numpy() + 0.99 * q)
+    candidates = np.stack(candidates)
+    assert np.all(np.abs(candidates - target).min(axis=0) < 1e-4)
+    # and unclipped noise would not be: the same targets without the clip differ
+    unclipped = make_agent(target_noise=1e6, target_noise_clip=1e9)
+    far = unclipped.target_values(b).numpy()
+    assert np.abs(candidates - far).min(axis=0).max() > 1e-3
 
 
 def test_policy_delay_and_polyak():

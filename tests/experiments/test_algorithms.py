@@ -1,4 +1,5 @@
-"""DDPG, SAC and PPO (DNN and sparse actors) and the distilled baseline, end to end on CDR/KS.
+"""The paper's TD3 agents besides l0-poly-td3 (which has its KS test), DDPG, SAC and PPO (DNN
+and sparse actors) and the distilled baseline, end to end on CDR/KS.
 
 The learning tests follow the TD3 one: a short CDR run must beat the zero-action policy on the
 same evaluation parameters by a clear margin (return at most 0.7x the zero policy's).
@@ -50,7 +51,17 @@ def assert_beats_zero_action(run):
 # (agent, training episodes). PPO learns from each round's episodes only, so it gets more (cheap)
 # episodes; the DNN and L1 DDPG actors need 480 (with Lillicrap's lr 1e-4 and tau 1e-3 they are
 # still worse than the zero action after 96 and, for the DNN, 192 episodes).
-FAST = [("l0-poly-ddpg", 96), ("l0-poly-sac", 96), ("l0-poly-ppo", 320), ("ppo", 320)]
+# The DNN td3 is not here: at these budgets it beats the zero action or not depending on the
+# update ratio (measured, seed 1: 96 episodes x 60 updates passes; 96, 192 and 288 x 20 and
+# 128 x 50 fail), which would make a flaky test, not a learning test.
+FAST = [
+    ("l1-poly-td3", 96),
+    ("td3-no-param", 96),
+    ("l0-poly-ddpg", 96),
+    ("l0-poly-sac", 96),
+    ("l0-poly-ppo", 320),
+    ("ppo", 320),
+]
 SLOW = [
     ("ddpg", 480),
     ("l1-poly-ddpg", 480),
@@ -87,7 +98,7 @@ def test_distilled_run_evaluates_the_fitted_law(tmp_path, agent):
     law = load_actor(run / "actor.safetensors")
     teacher = load_actor(run / "teacher.safetensors")
     assert type(law).__name__ == "SparsePolynomialActor" and type(teacher).__name__ == "MLPActor"
-    assert report["method"] == agent.removeprefix("td3-distilled").strip("-") or "stlsq"
+    assert report["method"] == {"td3-distilled": "stlsq", "td3-distilled-l0": "l0"}[agent]
     assert report["n_samples"] == 9 * 60  # one rollout per training-grid parameter
     assert int(rows(run / "metrics.csv")[-1]["active_terms"]) == law.active_terms().count
     assert report["active_terms"] == law.active_terms().count

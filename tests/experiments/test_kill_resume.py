@@ -9,7 +9,7 @@ import pytest
 from sparsepolicy.experiments import preset, train
 from sparsepolicy.experiments.runs import load_checkpoint
 
-ARGS = ["--env", "cdr", "--preset", "smoke", "--episodes", "40", "--checkpoint-every", "8"]
+ARGS = ["--env", "cdr", "--preset", "smoke", "--episodes", "160", "--checkpoint-every", "8"]
 
 
 def cli(*args):
@@ -27,11 +27,14 @@ def test_sigkill_then_resume_equals_uninterrupted(tmp_path, delay):
     time.sleep(delay)  # kill right after the first checkpoint, or somewhere later
     proc.kill()
     proc.wait()
+    # the kill landed mid-run: a checkpoint exists, and it is not the last one
+    assert proc.returncode == -9
+    assert load_checkpoint(out / "checkpoint.pt")["round"] < 20
     subprocess.run(cli("--resume", str(out)), check=True)
-    reference = train(preset("smoke", "cdr", episodes=40, checkpoint_every=8), tmp_path / "ref")
+    reference = train(preset("smoke", "cdr", episodes=160, checkpoint_every=8), tmp_path / "ref")
     assert (out / "metrics.csv").read_text() == (reference / "metrics.csv").read_text()
     assert (out / "eval.csv").read_text() == (reference / "eval.csv").read_text()
-    assert load_checkpoint(out / "checkpoint.pt")["round"] == 5
+    assert load_checkpoint(out / "checkpoint.pt")["round"] == 20
 
 
 def test_a_torn_checkpoint_gives_a_clear_error(tmp_path):

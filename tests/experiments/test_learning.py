@@ -31,5 +31,7 @@ def test_l0_poly_td3_beats_zero_action_and_prunes(tmp_path):
         )
         learned = np.mean([r["c1"] for r in rows if r["set"] == set_name and r["noise"] == 0.0])
         assert learned < 0.7 * zero["c1"].mean(), (set_name, learned, zero["c1"].mean())
+    # real pruning, not one closed gate: measured 340 of the 1,760 terms left at episode 80
+    # (seed 1), so at least half of the gates must be closed
     actor = load_actor(run / "actor.safetensors")
-    assert actor.active_terms().count < 220 * 8
+    assert actor.active_terms().count < 0.5 * 220 * 8
