@@ -65,7 +65,7 @@ def test_train_evaluate_equations_and_resume_through_the_cli(tmp_path, capsys):
 
 def test_train_refuses_bad_flags_with_the_field_name(tmp_path, capsys):
     assert main(["train", "--out", str(tmp_path / "r"), "--episodes", "0", "--quiet"]) == 2
-    assert "episodes must be >= 1" in capsys.readouterr().err
+    assert "episodes must be in [1, " in capsys.readouterr().err
     assert main(["train", "--out", str(tmp_path / "r"), "--td3-tau", "2", "--quiet"]) == 2
     assert "td3.tau" in capsys.readouterr().err
     assert main(["evaluate", str(tmp_path / "missing")]) == 2

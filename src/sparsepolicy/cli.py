@@ -44,6 +44,7 @@ def simulate(args: argparse.Namespace) -> int:
     out = None if args.out is None else _output_directory(args.out)
 
     from sparsepolicy.envs import make_vec
+    from sparsepolicy.experiments.rollout import run_episodes
 
     torch.set_num_threads(args.threads)
     env = make_vec(
@@ -53,32 +54,24 @@ def simulate(args: argparse.Namespace) -> int:
         sensor_noise=args.noise,
         autoreset_mode="Disabled",
     )
-    obs, info = env.reset(seed=args.seed)
     rng = np.random.default_rng(args.seed)
-    n, horizon = args.num_envs, env.control.max_episode_steps
-    states = [info["state"][0]]
-    c1, c2, ret = np.zeros(n), np.zeros(n), np.zeros(n)
-    actions_0 = []
-    for _ in range(horizon):
-        shape = (n, env.pde.n_actuators)
-        if args.policy == "zero":
-            action = np.zeros(shape, np.float32)
-        elif args.policy == "random":
-            action = rng.uniform(-1, 1, shape).astype(np.float32)
-        else:
-            action = np.ones(shape, np.float32)
-        obs, reward, terminated, truncated, info = env.step(action)
-        c1, c2, ret = c1 + info["state_cost"], c2 + info["action_cost"], ret + reward
-        states.append(info["state"][0])
-        actions_0.append(action[0])
-    pde = env.pde
-    print(f"{args.env}: {n} episode(s) of {horizon} control steps, policy {args.policy!r}")
+    shape = (args.num_envs, env.pde.n_actuators)
+
+    def policy(obs: np.ndarray) -> np.ndarray:
+        if args.policy == "random":
+            return rng.uniform(-1, 1, shape).astype(np.float32)
+        return np.full(shape, 0.0 if args.policy == "zero" else 1.0, np.float32)
+
+    episodes = run_episodes(env, policy, seed=args.seed, record=True)
+    pde, n = env.pde, args.num_envs
+    steps = int(episodes.steps.max())
+    print(f"{args.env}: {n} episode(s) of up to {steps} control steps, policy {args.policy!r}")
     print(f"{'env':>4} {'mu':>24} {'return':>12} {'mean c1':>10} {'mean alpha*c2':>14}")
     for i in range(n):
-        mu = ", ".join(f"{m:.4g}" for m in info["mu"][i])
+        mu = ", ".join(f"{m:.4g}" for m in episodes.mu[i])
         print(
-            f"{i:>4} {mu:>24} {ret[i]:>12.3f} {c1[i] / horizon:>10.4f} "
-            f"{pde.alpha * c2[i] / horizon:>14.4f}"
+            f"{i:>4} {mu:>24} {episodes.returns[i]:>12.3f} {episodes.c1[i]:>10.4f} "
+            f"{episodes.alpha_c2[i]:>14.4f}"
         )
     if out is not None:
         text = io.StringIO()
@@ -86,11 +79,16 @@ def simulate(args: argparse.Namespace) -> int:
         writer.writerow(["env", *pde.parameters.names, "return", "mean_c1", "mean_alpha_c2"])
         for i in range(n):
             writer.writerow(
-                [i, *info["mu"][i], ret[i], c1[i] / horizon, pde.alpha * c2[i] / horizon]
+                [i, *episodes.mu[i], episodes.returns[i], episodes.c1[i], episodes.alpha_c2[i]]
             )
         atomic_write_text(out / "episodes.csv", text.getvalue())
+        first = int(episodes.steps[0])
         _space_time_figure(
-            out / "space_time.png", pde, np.array(states), np.array(actions_0), info["mu"][0]
+            out / "space_time.png",
+            pde,
+            episodes.states[: first + 1, 0],
+            episodes.actions[:first, 0],
+            episodes.mu[0],
         )
         print(f"wrote {out / 'episodes.csv'} and {out / 'space_time.png'}")
     return 0
@@ -328,11 +326,7 @@ def equations_command(args: argparse.Namespace) -> int:
     if not hasattr(actor, "equations"):
         raise ValueError(f"the {config.agent} agent is a neural network: it has no equations")
     params = PDES[config.env]().parameters
-    physical = (
-        None
-        if args.observed
-        else {name: 1.0 / scale for name, scale in zip(params.names, params.obs_scale, strict=True)}
-    )
+    physical = None if args.observed else params.physical_scales
     equations = actor.equations(precision=args.precision, physical=physical)
     print(equations.latex() if args.latex else equations)
     return 0

@@ -129,7 +129,7 @@ def test_observation_indices_hide_mu():
 
 
 def test_bad_config_is_refused_with_the_field_name():
-    with pytest.raises(ValueError, match=r"td3\.gamma must be \[0, 1\]"):
+    with pytest.raises(ValueError, match=r"td3\.gamma must be in \[0, 1\]"):
         TD3Config(gamma=1.5)
     with pytest.raises(ValueError, match=r"td3\.batch_size"):
         TD3Config(batch_size=0)
@@ -225,3 +225,14 @@ def test_bf16_critic_matches_fp32_within_bf16_precision_and_trains_fp32_weights(
     assert not torch.equal(q16, q32)  # the bf16 path is really taken
     q16.sum().backward()
     assert all(p.grad is not None and p.grad.dtype == torch.float32 for p in bf16.parameters())
+
+
+def test_test_mode_restores_the_mode_it_found():
+    agent = make_agent()
+    agent.actor.eval()
+    with agent.test_mode():
+        assert not agent.actor.training
+    assert not agent.actor.training  # it was in eval mode: it stays there
+    agent.actor.train()
+    agent.act(np.zeros((2, 3), np.float32))
+    assert agent.actor.training

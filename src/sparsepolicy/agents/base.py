@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import contextlib
+import copy
 from collections.abc import Callable, Iterator, Sequence
-from typing import Any, TypeVar
+from dataclasses import asdict
+from typing import Any, ClassVar, TypeVar
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -40,6 +43,13 @@ class Agent:
             see it, the actor never does, so the policy stays a function of the env's
             observation. Acting works on observations with or without that column.
     """
+
+    #: What :meth:`state_dict` holds, by attribute name (each algorithm names its own): modules
+    #: and optimisers (their state dicts), tensors (copied) and plain numbers.
+    checkpointed_modules: ClassVar[tuple[str, ...]] = ("actor",)
+    checkpointed_optimizers: ClassVar[tuple[str, ...]] = ()
+    checkpointed_tensors: ClassVar[tuple[str, ...]] = ()
+    checkpointed_numbers: ClassVar[tuple[str, ...]] = ("updates",)
 
     def __init__(
         self,
@@ -87,9 +97,60 @@ class Agent:
 
     @contextlib.contextmanager
     def test_mode(self) -> Iterator[None]:
-        """The actor in eval mode (deterministic gates) inside the block, training mode after."""
+        """The actor in eval mode (deterministic gates) inside the block; the mode it was in
+        after."""
+        was_training = self.actor.training
         self.actor.eval()
         try:
             yield
         finally:
-            self.actor.train()
+            self.actor.train(was_training)
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
+        """The deterministic policy (deterministic gates), or with ``rng`` the algorithm's
+        behaviour policy (:meth:`explore_action`).
+
+        Args:
+            obs: ``(n, env_obs_dim)`` float32 (a trailing time column is ignored).
+            rng: Generator of the exploration; ``None`` for evaluation.
+
+        Returns:
+            ``(n, act_dim)`` float32 actions in ``[-1, 1]``.
+        """
+        if rng is None:
+            with self.test_mode():
+                action = self.actor(self.view(torch.as_tensor(obs, dtype=torch.float32)))
+            action = action.numpy()
+        else:
+            action = self.explore_action(obs, rng)
+        return np.clip(action, -1.0, 1.0).astype(np.float32)
+
+    def explore_action(self, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """The behaviour policy's actions ``(n, act_dim)`` (clipped by :meth:`act`)."""
+        raise NotImplementedError
+
+    def state_dict(self) -> dict:
+        """The checkpointed attributes, the update-noise generator state and the config."""
+        names = (*self.checkpointed_modules, *self.checkpointed_optimizers)
+        state: dict[str, Any] = {name: getattr(self, name).state_dict() for name in names}
+        for name in self.checkpointed_tensors:
+            state[name] = getattr(self, name).detach().clone()
+        for name in self.checkpointed_numbers:
+            state[name] = getattr(self, name)
+        state["generator"] = self.generator.get_state()
+        state["config"] = asdict(self.config)
+        return state
+
+    def load_state_dict(self, state: dict) -> None:
+        """Restore from :meth:`state_dict` (copied: the optimisers would otherwise share their
+        moment tensors with ``state``'s owner)."""
+        state = copy.deepcopy(state)
+        for name in (*self.checkpointed_modules, *self.checkpointed_optimizers):
+            getattr(self, name).load_state_dict(state[name])
+        with torch.no_grad():
+            for name in self.checkpointed_tensors:
+                getattr(self, name).copy_(state[name])
+        for name in self.checkpointed_numbers:
+            setattr(self, name, type(getattr(self, name))(state[name]))
+        self.generator.set_state(state["generator"])

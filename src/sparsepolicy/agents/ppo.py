@@ -9,10 +9,9 @@ itself, so a sparse polynomial actor exports the same ``tanh`` law as under TD3.
 
 from __future__ import annotations
 
-import copy
 import itertools
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import ClassVar, NamedTuple
 
 import numpy as np
@@ -143,6 +142,9 @@ class PPO(Agent):
         time_feature: The value network also sees the time-to-go column (``Agent``).
     """
 
+    checkpointed_modules = ("policy", "value")
+    checkpointed_optimizers = ("optimizer",)
+
     def __init__(
         self,
         actor: nn.Module,
@@ -159,14 +161,9 @@ class PPO(Agent):
         self._params = [*self.policy.parameters(), *self.value.parameters()]
         self.optimizer = torch.optim.Adam(self._params, lr=config.lr, eps=1e-5)
 
-    @torch.no_grad()
-    def act(self, obs: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
-        """Deterministic actions ``(n, act_dim)`` in ``[-1, 1]`` (the Gaussian's mean)."""
-        if rng is not None:
-            return np.clip(self.explore(obs, rng)[0], -1.0, 1.0).astype(np.float32)
-        with self.test_mode():
-            action = self.actor(self.view(torch.as_tensor(obs, dtype=torch.float32))).numpy()
-        return np.clip(action, -1.0, 1.0).astype(np.float32)
+    def explore_action(self, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """A sample of the behaviour policy (:meth:`explore`)."""
+        return self.explore(obs, rng)[0]
 
     @torch.no_grad()
     def explore(self, obs: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -258,23 +255,3 @@ class PPO(Agent):
             "critic_loss": value_loss.item(),
             "clip_fraction": float(((ratio - 1).abs() > cfg.clip_range).float().mean()),
         }
-
-    def state_dict(self) -> dict:
-        """Networks, optimiser, update count and the minibatch-order generator state."""
-        return {
-            "policy": self.policy.state_dict(),
-            "value": self.value.state_dict(),
-            "optimizer": self.optimizer.state_dict(),
-            "updates": self.updates,
-            "generator": self.generator.get_state(),
-            "config": asdict(self.config),
-        }
-
-    def load_state_dict(self, state: dict) -> None:
-        """Restore from :meth:`state_dict` (copied, see ``TD3.load_state_dict``)."""
-        state = copy.deepcopy(state)
-        self.policy.load_state_dict(state["policy"])
-        self.value.load_state_dict(state["value"])
-        self.optimizer.load_state_dict(state["optimizer"])
-        self.updates = int(state["updates"])
-        self.generator.set_state(state["generator"])

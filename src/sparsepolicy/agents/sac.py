@@ -11,7 +11,7 @@ from __future__ import annotations
 import copy
 import math
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
@@ -89,6 +89,10 @@ class SAC(Agent):
         time_feature: The critics also see the time-to-go column (``Agent``).
     """
 
+    checkpointed_modules = ("policy", "critic", "critic_target")
+    checkpointed_optimizers = ("actor_optimizer", "critic_optimizer", "alpha_optimizer")
+    checkpointed_tensors = ("log_alpha",)
+
     def __init__(
         self,
         actor: nn.Module,
@@ -117,18 +121,13 @@ class SAC(Agent):
         self.alpha_optimizer = torch.optim.Adam([self.log_alpha], lr=config.alpha_lr)
 
     @torch.no_grad()
-    def act(self, obs: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
-        """Actions ``(n, act_dim)`` in ``[-1, 1]``: ``tanh(mean)`` (deterministic gates), or with
-        ``rng`` a sample ``tanh(mean + std * eps)`` for exploration."""
+    def explore_action(self, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """A sample ``tanh(mean + std * eps)`` of the squashed Gaussian (deterministic gates)."""
         x = self.view(torch.as_tensor(obs, dtype=torch.float32))
         with self.test_mode():
-            if rng is None:
-                action = self.actor(x).numpy()
-            else:
-                mean = self.policy.mean(x).numpy()
-                eps = rng.normal(0.0, 1.0, mean.shape)
-                action = np.tanh(mean + self.policy.std().numpy() * eps)
-        return np.clip(action, -1.0, 1.0).astype(np.float32)
+            mean = self.policy.mean(x).numpy()
+        eps = rng.normal(0.0, 1.0, mean.shape)
+        return np.tanh(mean + self.policy.std().numpy() * eps)
 
     @property
     def alpha(self) -> float:
@@ -185,32 +184,3 @@ class SAC(Agent):
             "alpha": self.alpha,
             "entropy": float(-log_prob.detach().mean()),
         }
-
-    def state_dict(self) -> dict:
-        """Networks, optimisers, temperature, update count and the noise generator state."""
-        return {
-            "policy": self.policy.state_dict(),
-            "critic": self.critic.state_dict(),
-            "critic_target": self.critic_target.state_dict(),
-            "log_alpha": self.log_alpha.detach().clone(),
-            "actor_optimizer": self.actor_optimizer.state_dict(),
-            "critic_optimizer": self.critic_optimizer.state_dict(),
-            "alpha_optimizer": self.alpha_optimizer.state_dict(),
-            "updates": self.updates,
-            "generator": self.generator.get_state(),
-            "config": asdict(self.config),
-        }
-
-    def load_state_dict(self, state: dict) -> None:
-        """Restore from :meth:`state_dict` (copied: the optimisers would otherwise share their
-        moment tensors with ``state``'s owner)."""
-        state = copy.deepcopy(state)
-        for name in ("policy", "critic", "critic_target"):
-            getattr(self, name).load_state_dict(state[name])
-        with torch.no_grad():
-            self.log_alpha.copy_(state["log_alpha"])
-        self.actor_optimizer.load_state_dict(state["actor_optimizer"])
-        self.critic_optimizer.load_state_dict(state["critic_optimizer"])
-        self.alpha_optimizer.load_state_dict(state["alpha_optimizer"])
-        self.updates = int(state["updates"])
-        self.generator.set_state(state["generator"])

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import copy
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
@@ -132,6 +132,10 @@ class TD3(Agent):
         time_feature: The critics also see the time-to-go column (``Agent``).
     """
 
+    checkpointed_modules = ("actor", "actor_target", "critic", "critic_target")
+    checkpointed_optimizers = ("actor_optimizer", "critic_optimizer")
+    checkpointed_numbers = ("updates", "reward_scale", "normalization_fitted")
+
     def __init__(
         self,
         actor: nn.Module,
@@ -184,21 +188,10 @@ class TD3(Agent):
         self.normalization_fitted = True
 
     @torch.no_grad()
-    def act(self, obs: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
-        """Deterministic actions (deterministic gates), plus exploration noise if ``rng`` given.
-
-        Args:
-            obs: ``(n, env_obs_dim)`` float32.
-            rng: Generator of the exploration noise; ``None`` for evaluation.
-
-        Returns:
-            ``(n, act_dim)`` float32 actions in ``[-1, 1]``.
-        """
-        with self.test_mode():
-            action = self.actor(self.view(torch.as_tensor(obs, dtype=torch.float32))).numpy()
-        if rng is not None:
-            action = action + rng.normal(0.0, self.config.exploration_noise, action.shape)
-        return np.clip(action, -1.0, 1.0).astype(np.float32)
+    def explore_action(self, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """The deterministic action plus Gaussian noise of std ``exploration_noise``."""
+        action = self.act(obs)
+        return action + rng.normal(0.0, self.config.exploration_noise, action.shape)
 
     @torch.no_grad()
     def target_values(self, batch: Transitions) -> torch.Tensor:
@@ -256,35 +249,6 @@ class TD3(Agent):
             metrics["actor_loss"] = actor_loss.item()
             metrics["regularization"] = float(regularization.detach())
         return metrics
-
-    def state_dict(self) -> dict:
-        """Networks, optimisers, update count and the update-noise generator state."""
-        return {
-            "actor": self.actor.state_dict(),
-            "actor_target": self.actor_target.state_dict(),
-            "critic": self.critic.state_dict(),
-            "critic_target": self.critic_target.state_dict(),
-            "actor_optimizer": self.actor_optimizer.state_dict(),
-            "critic_optimizer": self.critic_optimizer.state_dict(),
-            "updates": self.updates,
-            "reward_scale": self.reward_scale,
-            "normalization_fitted": self.normalization_fitted,
-            "generator": self.generator.get_state(),
-            "config": asdict(self.config),
-        }
-
-    def load_state_dict(self, state: dict) -> None:
-        """Restore from :meth:`state_dict` (copied: the optimisers would otherwise share their
-        moment tensors with ``state``'s owner)."""
-        state = copy.deepcopy(state)
-        for name in ("actor", "actor_target", "critic", "critic_target"):
-            getattr(self, name).load_state_dict(state[name])
-        self.actor_optimizer.load_state_dict(state["actor_optimizer"])
-        self.critic_optimizer.load_state_dict(state["critic_optimizer"])
-        self.updates = int(state["updates"])
-        self.reward_scale = float(state["reward_scale"])
-        self.normalization_fitted = bool(state["normalization_fitted"])
-        self.generator.set_state(state["generator"])
 
 
 class DDPG(TD3):

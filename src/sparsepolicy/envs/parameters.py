@@ -102,6 +102,13 @@ class ParameterSpace:
             )
         return arr
 
+    @property
+    def physical_scales(self) -> dict[str, float]:
+        """``{name: 1 / obs_scale}``: the factor from an observed parameter to the physical one
+        (what a law's ``physical=`` argument takes to be written in ``mu`` instead of
+        ``mu / obs_scale``)."""
+        return {n: 1.0 / s for n, s in zip(self.names, self.obs_scale, strict=True)}
+
     def observe(self, mu: np.ndarray) -> np.ndarray:
         """Scale physical parameters to their observed form ``mu / obs_scale`` (any shape)."""
         return np.asarray(mu, dtype=np.float64) / np.array(self.obs_scale)

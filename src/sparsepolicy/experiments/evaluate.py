@@ -19,6 +19,7 @@ import torch
 
 from sparsepolicy.envs import PDES, make_vec
 from sparsepolicy.experiments.config import AGENTS, ENVS, TrainConfig, read_run_config
+from sparsepolicy.experiments.rollout import run_episodes
 from sparsepolicy.policies import load_actor
 
 __all__ = [
@@ -87,29 +88,20 @@ def run_policy(
     Returns:
         Per-episode ``return``, mean ``c1``, mean ``alpha_c2`` (each ``(n,)``) and ``blowup``.
     """
-    n = mu.shape[0]
     env = make_vec(
         env_id,
-        n,
+        mu.shape[0],
         sensor_noise=sensor_noise,
         autoreset_mode="Disabled",
         max_episode_steps=max_episode_steps,
     )
-    obs, _ = env.reset(seed=seed, options={"mu": mu})
-    alive = np.ones(n, dtype=bool)
-    ret, c1, c2, steps = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
-    blowup = np.zeros(n, dtype=bool)
-    while alive.any():
-        action = np.asarray(policy(obs), np.float32)
-        obs, reward, terminated, truncated, info = env.step(action)
-        ret += np.where(alive, reward, 0.0)
-        c1 += np.where(alive, info["state_cost"], 0.0)
-        c2 += np.where(alive, info["action_cost"], 0.0)
-        steps += alive
-        blowup |= alive & terminated
-        alive &= ~(terminated | truncated)
-    alpha = env.pde.alpha
-    return {"return": ret, "c1": c1 / steps, "alpha_c2": alpha * c2 / steps, "blowup": blowup}
+    episodes = run_episodes(env, policy, seed=seed, mu=mu)
+    return {
+        "return": episodes.returns,
+        "c1": episodes.c1,
+        "alpha_c2": episodes.alpha_c2,
+        "blowup": episodes.blowup,
+    }
 
 
 def evaluate_policy(

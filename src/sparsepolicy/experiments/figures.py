@@ -23,8 +23,9 @@ import numpy as np
 
 from sparsepolicy.envs import PDES, make_vec
 from sparsepolicy.experiments.config import AGENTS, ENVS, read_run_config
-from sparsepolicy.experiments.evaluate import load_run_policy, run_policy
+from sparsepolicy.experiments.evaluate import EVAL_SEED, load_run_policy, run_policy
 from sparsepolicy.experiments.results import run_directories, write_table
+from sparsepolicy.experiments.rollout import run_episodes
 from sparsepolicy.experiments.runs import CsvLog
 
 __all__ = ["AGENT_COLORS", "generalisation", "space_time", "sparsity", "training_curves"]
@@ -158,30 +159,27 @@ def _curve(run: Path, panel: str | None) -> dict[int, dict[str, float]]:
 
 
 def _rollout(env: str, policy, mu: np.ndarray) -> dict[str, np.ndarray]:
-    """States ``(T + 1, Nx)`` and actuation ``(T, Nx)`` of one deterministic episode."""
+    """States ``(T + 1, Nx)`` and actuation ``(T, Nx)`` of one deterministic episode (the
+    evaluation's reset seed)."""
     vec = make_vec(ENVS[env], 1, autoreset_mode="Disabled")
-    obs, info = vec.reset(seed=12345, options={"mu": mu[None]})
-    pde = vec.pde
-    states, actuation, c1, c2 = [info["state"][0]], [], [], []
-    for _ in range(vec.control.max_episode_steps):
-        action = np.asarray(policy(obs), np.float32)
-        obs, _, terminated, _, info = vec.step(action)
-        states.append(info["state"][0])
-        actuation.append((pde.action_scale * action[0].astype(np.float64)) @ pde.actuators)
-        c1.append(info["state_cost"][0])
-        c2.append(info["action_cost"][0])
-        if terminated[0]:
-            break
+    episodes = run_episodes(vec, policy, seed=EVAL_SEED, mu=mu[None], record=True)
+    pde, steps = vec.pde, int(episodes.steps[0])
+    actions = episodes.actions[:steps, 0].astype(np.float64)
     return {
-        "y": np.array(states),
-        "u": np.array(actuation),
-        "c1": float(np.mean(c1)),
-        "alpha_c2": pde.alpha * float(np.mean(c2)),
+        "y": episodes.states[: steps + 1, 0],
+        "u": (pde.action_scale * actions) @ pde.actuators,
+        "c1": float(episodes.c1[0]),
+        "alpha_c2": float(episodes.alpha_c2[0]),
     }
 
 
-def _zero_policy(obs: np.ndarray) -> np.ndarray:
-    return np.zeros((obs.shape[0], 8), np.float32)
+def _zero_policy(n_actuators: int):
+    """The zero action for a PDE with ``n_actuators``."""
+
+    def zero(obs: np.ndarray) -> np.ndarray:
+        return np.zeros((obs.shape[0], n_actuators), np.float32)
+
+    return zero
 
 
 def space_time(
@@ -191,7 +189,8 @@ def space_time(
     mus: Sequence[Sequence[float]] | None = None,
     agents: Sequence[str] | None = None,
 ) -> list[Path]:
-    """Fig. 4 / 6: y(x, t) and u(x, t) per agent (first seed) at each parameter.
+    """Fig. 4 / 6: y(x, t) and u(x, t) per agent (first seed, selected policy) at each
+    parameter.
 
     Args:
         sweep_dir: The sweep (``None`` with ``agents=()``: uncontrolled only).
@@ -204,8 +203,8 @@ def space_time(
     mus = [np.array(m, float) for m in (mus or pde.parameters.test_points.values())]
     runs = _runs_by_agent(Path(sweep_dir), env) if sweep_dir else {}
     names = list(runs) if agents is None else list(agents)
-    policies = {a: load_run_policy(sorted(runs[a])[0])[0] for a in names} or {
-        "uncontrolled": _zero_policy
+    policies = {a: load_run_policy(sorted(runs[a])[0], "selected")[0] for a in names} or {
+        "uncontrolled": _zero_policy(pde.n_actuators)
     }
     rows = len(policies) * (1 if agents == () else 2)
     fig, axes = plt.subplots(
@@ -254,10 +253,11 @@ def space_time(
 
 
 def sparsity(sweep_dir: str | Path, env: str, out: str | Path) -> list[Path]:
-    """The coefficient pattern of the polynomial agents (first seed) and active terms over time."""
+    """The coefficient pattern of the polynomial agents (first seed, selected policy) and the
+    active terms over training."""
     runs, actors = {}, {}
     for agent, dirs in _runs_by_agent(Path(sweep_dir), env).items():
-        _, actor, _ = load_run_policy(sorted(dirs)[0])
+        _, actor, _ = load_run_policy(sorted(dirs)[0], "selected")
         if hasattr(actor, "dictionary"):  # polynomial laws, learned or distilled
             runs[agent], actors[agent] = dirs, actor
     ncols = min(4, len(runs) + 1)
@@ -310,7 +310,8 @@ def sparsity(sweep_dir: str | Path, env: str, out: str | Path) -> list[Path]:
 
 
 def generalisation(sweep_dir: str | Path, env: str, out: str | Path, n: int = 11) -> list[Path]:
-    """Return against the parameter across its full range (first parameter varied for CDR)."""
+    """Return of the selected policies against the parameter across its full range (first
+    parameter varied for CDR)."""
     pde = PDES[env]()
     space = pde.parameters
     grid = np.linspace(space.low[0], space.high[0], n)
@@ -321,7 +322,7 @@ def generalisation(sweep_dir: str | Path, env: str, out: str | Path, n: int = 11
     data = []
     for agent, dirs in _runs_by_agent(Path(sweep_dir), env).items():
         returns = np.array(
-            [run_policy(ENVS[env], load_run_policy(d)[0], mus)["return"] for d in dirs]
+            [run_policy(ENVS[env], load_run_policy(d, "selected")[0], mus)["return"] for d in dirs]
         )
         mean, std = returns.mean(axis=0), returns.std(axis=0)
         color = AGENT_COLORS.get(agent, "black")

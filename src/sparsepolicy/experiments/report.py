@@ -92,7 +92,7 @@ def write_report(
         "Training and evaluation curves": figures.training_curves(
             runs_dir, env, fig_dir / "training_curves"
         ),
-        "Control at the named test points": figures.space_time(
+        "Control at the named test points, selected policies": figures.space_time(
             runs_dir, env, fig_dir / "space_time"
         ),
         "Uncontrolled solutions": figures.space_time(
@@ -149,7 +149,7 @@ def write_report(
             f" [data]({png.with_suffix('.csv')}))",
             "",
         ]
-    lines += ["## Learned control laws (first seed, physical parameters)", ""]
+    lines += ["## Learned control laws (first seed, selected policy, physical parameters)", ""]
     lines += _equations(runs_dir, env)
     lines += ["## Provenance", ""]
     lines += [
@@ -206,7 +206,7 @@ def _uncontrolled_mus(env: str) -> list[list[float]]:
 def _equations(runs_dir: Path, env: str) -> list[str]:
     """The first seed's law of every agent whose policy is a sparse polynomial."""
     params = PDES[env]().parameters
-    physical = {n: 1.0 / s for n, s in zip(params.names, params.obs_scale, strict=True)}
+    physical = params.physical_scales
     by_agent: dict[str, list[Path]] = {}
     for run in run_directories(runs_dir):
         if read_run_config(run).env == env:
@@ -214,7 +214,7 @@ def _equations(runs_dir: Path, env: str) -> list[str]:
     lines = []
     for agent, dirs in by_agent.items():
         first = sorted(dirs)[0]
-        _, actor, _ = load_run_policy(first)
+        _, actor, _ = load_run_policy(first, "selected")
         if not hasattr(actor, "equations"):
             continue
         lines += [f"**{agent}** ({first.name}):", ""]

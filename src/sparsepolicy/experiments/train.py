@@ -34,6 +34,7 @@ from sparsepolicy.experiments.evaluate import (
     run_policy,
     selected_episode,
 )
+from sparsepolicy.experiments.rollout import Step, run_episodes
 from sparsepolicy.experiments.runs import (
     CsvLog,
     clear_run,
@@ -200,55 +201,61 @@ class _Run:
         time limit ends the episode; under "time-to-go" its observations carry the fraction of
         the episode left as one more column (the actor ignores it).
         """
-        cfg, env = self.config, self.env
+        cfg, n = self.config, self.config.num_envs
         on_policy = cfg.algorithm not in OFF_POLICY
         warmup = not on_policy and self.episodes_done < cfg.warmup_episodes
-        seed = cfg.seed * 1_000_003 + self.round * cfg.num_envs
-        obs, _ = env.reset(seed=seed)
         normalize = getattr(cfg.algorithm_config, "normalize", False)
         if normalize and not warmup and not self.agent.normalization_fitted:
-            n = len(self.buffer)
-            self.agent.fit_normalization(self.buffer.obs[:n], self.buffer.reward[:n])
-        alive = np.ones(cfg.num_envs, dtype=bool)
-        ret, c1, c2, steps, saturated = (np.zeros(cfg.num_envs) for _ in range(5))
+            size = len(self.buffer)
+            self.agent.fit_normalization(self.buffer.obs[:size], self.buffer.reward[:size])
         updates: list[dict[str, float]] = []
         rollout: list[tuple[np.ndarray, ...]] = []
-        seen = self._learner_obs(obs, steps)
-        while alive.any():
+        behaviour: dict[str, np.ndarray] = {}  # PPO: the unclipped sample and its log-density
+        taken = np.zeros(n)  # control steps each sub-env has taken
+        saturated = np.zeros(n)
+
+        def act(obs: np.ndarray) -> np.ndarray:
             if warmup:
-                action = self.rng.uniform(-1, 1, (cfg.num_envs, self.pde.n_actuators))
-                action = action.astype(np.float32)
-            elif on_policy:
-                sample, log_prob = self.agent.explore(seen, self.rng)
-                action = np.clip(sample, -1.0, 1.0)
-            else:
-                action = self.agent.act(seen, self.rng)
-            next_obs, reward, terminated, truncated, info = env.step(action)
-            ended = terminated | truncated
-            # What the learner takes as the episode's end (no bootstrap from next_obs).
-            terminal = terminated if self.time_limit == "bootstrap" else ended
-            seen_next = self._learner_obs(next_obs, steps + 1)
+                return self.rng.uniform(-1, 1, (n, self.pde.n_actuators)).astype(np.float32)
+            seen = self._learner_obs(obs, taken)
             if on_policy:
-                rollout.append((seen, sample, log_prob, reward, seen_next, terminal, ended, alive))
-            else:
-                rows = np.flatnonzero(alive)
-                self.buffer.add(
-                    seen[rows], action[rows], reward[rows], seen_next[rows], terminal[rows]
+                behaviour["sample"], behaviour["log_prob"] = self.agent.explore(seen, self.rng)
+                return np.clip(behaviour["sample"], -1.0, 1.0)
+            return self.agent.act(seen, self.rng)
+
+        def learn_from(step: Step) -> None:
+            ended = step.terminated | step.truncated
+            # What the learner takes as the episode's end (no bootstrap from next_obs).
+            terminal = step.terminated if self.time_limit == "bootstrap" else ended
+            seen = self._learner_obs(step.obs, step.steps)
+            seen_next = self._learner_obs(step.next_obs, step.steps + 1)
+            if on_policy:
+                sample, log_prob = behaviour["sample"], behaviour["log_prob"]
+                rollout.append(
+                    (seen, sample, log_prob, step.reward, seen_next, terminal, ended, step.alive)
                 )
-            ret += np.where(alive, reward, 0.0)
-            c1 += np.where(alive, info["state_cost"], 0.0)
-            c2 += np.where(alive, info["action_cost"], 0.0)
-            saturated += np.where(alive, (np.abs(action) >= SATURATED).mean(axis=1), 0.0)
-            steps += alive
-            alive = alive & ~ended  # a new array: the rollout keeps the old
-            seen = seen_next
+            else:
+                rows = np.flatnonzero(step.alive)
+                self.buffer.add(
+                    seen[rows],
+                    step.action[rows],
+                    step.reward[rows],
+                    seen_next[rows],
+                    terminal[rows],
+                )
+            near_bound = (np.abs(step.action) >= SATURATED).mean(axis=1)
+            saturated[:] += np.where(step.alive, near_bound, 0.0)
+            taken[:] = step.steps + step.alive
             if cfg.schedule == "step" and not warmup and not on_policy:
-                updates += [self._update() for _ in range(cfg.updates_per_step)]
+                updates.extend(self._update() for _ in range(cfg.updates_per_step))
+
+        seed = cfg.seed * 1_000_003 + self.round * n
+        episodes = run_episodes(self.env, act, seed=seed, on_step=learn_from)
         if on_policy:
             columns = (np.stack(column) for column in zip(*rollout, strict=True))
             updates.append(self.agent.learn(Rollout(*columns)))
         elif cfg.schedule == "episode" and not warmup:
-            updates += [self._update() for _ in range(cfg.updates_per_episode * cfg.num_envs)]
+            updates += [self._update() for _ in range(cfg.updates_per_episode * n)]
         self.round += 1
         means = {
             k: float(np.mean([u[k] for u in updates if k in u]))
@@ -258,14 +265,14 @@ class _Run:
         return {
             "episode": self.episodes_done,
             "round": self.round,
-            "return": float(ret.mean()),
-            "c1": float((c1 / steps).mean()),
-            "alpha_c2": float((self.pde.alpha * c2 / steps).mean()),
+            "return": float(episodes.returns.mean()),
+            "c1": float(episodes.c1.mean()),
+            "alpha_c2": float(episodes.alpha_c2.mean()),
             "active_terms": int(self.agent.actor.active_terms().count),
             **{k: means.get(k, "") for k in UPDATE_METRICS},
-            "saturation": float(saturated.sum() / steps.sum()),
+            "saturation": float(saturated.sum() / episodes.steps.sum()),
             "updates": self.agent.updates,
-            "env_steps": int(steps.sum()),
+            "env_steps": int(episodes.steps.sum()),
         }
 
     def _learner_obs(self, obs: np.ndarray, steps: np.ndarray) -> np.ndarray:
@@ -350,13 +357,7 @@ class _Run:
         path = self.dir / POLICY_FILES[which]
         save_actor(actor, path)
         if hasattr(actor, "equations"):
-            scales = dict(
-                zip(
-                    self.pde.parameters.names,
-                    (1 / s for s in self.pde.parameters.obs_scale),
-                    strict=True,
-                )
-            )
+            scales = self.pde.parameters.physical_scales
             name = "equations.txt" if which == "final" else f"equations_{which}.txt"
             atomic_write_text(self.dir / name, str(actor.equations(physical=scales)) + "\n")
 
