@@ -18,7 +18,7 @@ def test_presets_exist_for_both_pdes_and_validate():
 @pytest.mark.parametrize(
     "field, value, message",
     [
-        ("episodes", 0, "episodes must be >= 1"),
+        ("episodes", 0, r"episodes must be in \[1, "),
         ("agent", "a2c", "agent must be one of"),
         ("env", "navier-stokes", "env must be one of"),
         ("schedule", "sometimes", "schedule must be"),

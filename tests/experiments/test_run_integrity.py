@@ -86,9 +86,10 @@ def test_repeated_agents_or_seeds_make_one_job_each(tmp_path):
     assert [j.name for j in jobs] == ["cdr/td3/seed-1", "cdr/td3/seed-7"]
 
 
-def _children(pid: int) -> set[int]:
+def _descendants(pid: int) -> set[int]:
     out = subprocess.run(["ps", "-o", "pid=", "--ppid", str(pid)], capture_output=True, text=True)
-    return {int(p) for p in out.stdout.split()}
+    children = {int(p) for p in out.stdout.split()}
+    return children.union(*(_descendants(c) for c in children))
 
 
 def _alive(pid: int) -> bool:
@@ -99,11 +100,12 @@ def _alive(pid: int) -> bool:
     return state != "Z"
 
 
-def test_sigterm_stops_the_sweep_and_its_workers_and_leaves_runs_resumable(tmp_path):
+@pytest.mark.parametrize("backend", ["local", pytest.param("ray", marks=pytest.mark.slow)])
+def test_sigterm_stops_the_sweep_and_its_workers_and_leaves_runs_resumable(tmp_path, backend):
     out = tmp_path / "sweep"
     argv = [sys.executable, "-m", "sparsepolicy.cli", "sweep", "--env", "cdr", "--preset"]
     argv += ["smoke", "--agents", "l0-poly-td3,td3", "--seeds", "1", "--episodes", "4000"]
-    argv += ["--out", str(out), "--quiet"]
+    argv += ["--out", str(out), "--backend", backend, "--quiet"]
     sweep = subprocess.Popen(argv, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 180
     checkpoints = list(out.rglob("checkpoint.pt"))
@@ -111,13 +113,12 @@ def test_sigterm_stops_the_sweep_and_its_workers_and_leaves_runs_resumable(tmp_p
         assert time.time() < deadline and sweep.poll() is None, "the sweep did not start"
         time.sleep(0.2)
         checkpoints = list(out.rglob("checkpoint.pt"))
-    workers = {w for c in _children(sweep.pid) for w in {c} | _children(c)}
-    training = [w for w in workers if _alive(w)]
+    training = [w for w in _descendants(sweep.pid) if _alive(w)]
     assert len(training) >= 2
     sweep.send_signal(signal.SIGTERM)
-    assert sweep.wait(timeout=60) == 128 + signal.SIGTERM
+    assert sweep.wait(timeout=120) == 128 + signal.SIGTERM
     assert "rerun the same command to resume" in sweep.stderr.read()
-    deadline = time.time() + 30
+    deadline = time.time() + 60
     while any(_alive(w) for w in training):
         assert time.time() < deadline, "workers outlived the sweep"
         time.sleep(0.1)

@@ -122,6 +122,9 @@ def _action_metrics(
     return tuple(map(float, r2)), tuple(map(float, rmse)), overall
 
 
+_NEEDS_PYSINDY = "method='stlsq' needs pysindy; install it with `pip install sparsepolicy[distill]`"
+
+
 def require_method(method: str) -> None:
     """Fail now, not after training a teacher, if ``method`` cannot run here.
 
@@ -132,15 +135,16 @@ def require_method(method: str) -> None:
     if method not in DISTILL_METHODS:
         raise ValueError(f"method must be one of {list(DISTILL_METHODS)}; got {method!r}")
     if method == "stlsq" and importlib.util.find_spec("pysindy") is None:
-        raise ImportError(
-            "method='stlsq' needs pysindy; install it with `pip install sparsepolicy[distill]`"
-        )
+        raise ImportError(_NEEDS_PYSINDY)
 
 
 def _fit_stlsq(theta: np.ndarray, target: np.ndarray, threshold: float, alpha: float) -> np.ndarray:
     """STLSQ on column-normalised features and targets; coefficients ``(n_features, n_act)``."""
     require_method("stlsq")
-    from pysindy.optimizers import STLSQ
+    try:
+        from pysindy.optimizers import STLSQ
+    except ImportError as err:  # installed but broken
+        raise ImportError(_NEEDS_PYSINDY) from err
 
     n = len(theta)
     # Scale so that the threshold means the same on any data: features to unit RMS and each
