@@ -171,19 +171,28 @@ class SweepStopped(Exception):
 
 
 @contextlib.contextmanager
-def _stopped_by_signals():
-    """Inside the block, SIGTERM and SIGINT raise :class:`SweepStopped` in the main thread (a
-    no-op elsewhere: Python delivers signals to the main thread only)."""
+def _stopped_by_signals(raise_in_handler: bool = True):
+    """Inside the block, SIGTERM and SIGINT stop the sweep (a no-op outside the main thread:
+    Python delivers signals to the main thread only).
+
+    Yields:
+        A list that receives the signal's number. With ``raise_in_handler`` the handler raises
+        :class:`SweepStopped` at once (fine in pure-Python waits); without, the caller polls the
+        list (a raise inside a compiled call such as ``ray.wait`` would be mangled).
+    """
+    received: list[int] = []
     if threading.current_thread() is not threading.main_thread():
-        yield
+        yield received
         return
 
     def stop(signum, frame):
-        raise SweepStopped(signum)
+        received.append(signum)
+        if raise_in_handler:
+            raise SweepStopped(signum)
 
     previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGTERM, signal.SIGINT)}
     try:
-        yield
+        yield received
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
@@ -241,10 +250,13 @@ def _run_ray(jobs, workers, address, on_result) -> list[JobResult]:
     try:
         task = ray.remote(num_cpus=1)(run_job)
         results = []
-        with _stopped_by_signals():
+        with _stopped_by_signals(raise_in_handler=False) as received:
             pending = {task.remote(job): job for job in jobs}
             while pending:
-                done, _ = ray.wait(list(pending), num_returns=1)
+                if received:
+                    raise SweepStopped(received[0])
+                # poll, so that a signal is acted on within a second
+                done, _ = ray.wait(list(pending), num_returns=1, timeout=1.0)
                 for ref in done:
                     pending.pop(ref)
                     result = ray.get(ref)
