@@ -218,6 +218,11 @@ class TrainConfig:
         return AGENTS[self.agent]["algorithm"]
 
     @property
+    def rounds(self) -> int:
+        """Collection rounds of the run: ``episodes / num_envs``, rounded up."""
+        return -(-self.episodes // self.num_envs)
+
+    @property
     def learner_time_limit(self) -> str:
         """``time_limit`` with ``"auto"`` resolved for the run's PDE (one of ``TIME_LIMITS``)."""
         return AUTO_TIME_LIMIT[self.env] if self.time_limit == "auto" else self.time_limit

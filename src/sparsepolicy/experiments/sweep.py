@@ -97,12 +97,11 @@ def job_state(job: Job) -> str:
     checkpoint = run_dir / "checkpoint.pt"
     if not checkpoint.exists():
         return "new"
-    total_rounds = -(-job.config.episodes // job.config.num_envs)
     try:
         rounds = int(load_checkpoint(checkpoint)["round"])
     except ValueError:
         return "partial"
-    return "done" if rounds >= total_rounds else "partial"
+    return "done" if rounds >= job.config.rounds else "partial"
 
 
 def run_job(job: Job) -> JobResult:

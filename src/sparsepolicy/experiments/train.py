@@ -148,7 +148,6 @@ class _Run:
         self.distilled: torch.nn.Module | None = None
         # Distilled agents: earlier evaluations are of the teacher, so only the law is selected.
         self.select_last_only = "distill" in AGENTS[config.agent]
-        self.selected: int | None = None  # episode of the selected actor
 
     @property
     def episodes_done(self) -> int:
@@ -176,10 +175,10 @@ class _Run:
             raise ValueError(f"{path} is not a training checkpoint: it lacks {missing}")
         if state["config"] != self.config.to_dict():
             raise ValueError(f"checkpoint in {self.dir} was written with a different config")
-        total_rounds = -(-self.config.episodes // self.config.num_envs)
-        if not isinstance(state["round"], int) or not 1 <= state["round"] <= total_rounds:
+        rounds = self.config.rounds
+        if not isinstance(state["round"], int) or not 1 <= state["round"] <= rounds:
             raise ValueError(
-                f"{path}: round {state['round']!r} is not a round of this run (1..{total_rounds})"
+                f"{path}: round {state['round']!r} is not a round of this run (1..{rounds})"
             )
         self.round = int(state["round"])
         self.agent.load_state_dict(state["agent"])
@@ -189,7 +188,6 @@ class _Run:
         # Rows written after the checkpoint will be written again, identically.
         self.metrics.truncate_after("episode", self.episodes_done)
         self.evals.truncate_after("episode", self.episodes_done)
-        self.selected = selected_episode(self.evals.read(), self.select_last_only)
 
     # ---------------------------------------------------------------------------- rounds
     def collect(self) -> dict[str, float]:
@@ -295,9 +293,7 @@ class _Run:
         )
         rows = [{"episode": self.episodes_done, **r} for r in rows]
         self.evals.append(rows)
-        selected = selected_episode(self.evals.read(), self.select_last_only)
-        if selected == self.episodes_done:
-            self.selected = selected
+        if selected_episode(self.evals.read(), self.select_last_only) == self.episodes_done:
             self.write_policy("selected")
         return rows
 
@@ -448,13 +444,12 @@ def _train_rounds(
     run = _Run(config, run_dir)
     if (run_dir / "checkpoint.pt").exists():
         run.restore()
-    total_rounds = -(-config.episodes // config.num_envs)
     rounds_this_call = 0
     start = time.perf_counter()
     board = _tensorboard(run_dir / "tb", purge_step=run.episodes_done)
-    while run.round < total_rounds:
+    while run.round < config.rounds:
         row = run.collect()
-        done = run.round == total_rounds
+        done = run.round == config.rounds
         if done and "distill" in AGENTS[config.agent]:
             row["active_terms"] = run.distill()
         run.metrics.append([row])
