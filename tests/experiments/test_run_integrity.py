@@ -151,3 +151,18 @@ def test_provenance_is_recorded_and_a_resume_by_other_code_warns_or_refuses(tmp_
         train(config, run_dir, resume=True)
     data = provenance.read(run_dir)
     assert data["created"]["sparsepolicy"] == "0.0.1" and len(data["resumed"]) == 1
+
+
+def test_a_sweep_says_when_a_finished_run_was_trained_by_other_code(tmp_path):
+    import json
+
+    config = preset("smoke", "cdr", episodes=8)
+    job = Job(config, str(tmp_path / "run"))
+    assert run_job(job).status == "trained"
+    again = run_job(job)
+    assert again.status == "skipped" and again.error == ""
+    data = json.loads((tmp_path / "run" / "provenance.json").read_text())
+    data["created"]["torch"] = "1.0.0"
+    (tmp_path / "run" / "provenance.json").write_text(json.dumps(data))
+    noted = run_job(job)
+    assert noted.status == "skipped" and "trained by other code (torch 1.0.0 -> " in noted.error

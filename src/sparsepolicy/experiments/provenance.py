@@ -18,7 +18,7 @@ from typing import Any
 
 from sparsepolicy.experiments.runs import write_json
 
-__all__ = ["CODE_KEYS", "ProvenanceMismatch", "current", "read", "record"]
+__all__ = ["CODE_KEYS", "ProvenanceMismatch", "code_changes", "current", "read", "record"]
 
 #: The entries that identify the code; the machine may change between sessions of one run.
 CODE_KEYS = ("sparsepolicy", "git_commit", "git_dirty", "torch", "numpy", "gymnasium", "python")
@@ -86,6 +86,16 @@ def read(run_dir: str | Path) -> dict[str, Any] | None:
     return data
 
 
+def code_changes(run_dir: str | Path) -> str:
+    """How the code that began the run differs from this process's (``""``: the same, or the
+    run has no ``provenance.json``), e.g. ``"sparsepolicy 0.1.0 -> 0.2.0"``."""
+    data = read(run_dir)
+    if data is None:
+        return ""
+    began, now = data["created"], current()
+    return ", ".join(f"{k} {began.get(k)} -> {now[k]}" for k in CODE_KEYS if began.get(k) != now[k])
+
+
 def record(run_dir: str | Path, resumed: bool, strict: bool = False) -> None:
     """Write this process's provenance into the run: ``created`` on a fresh start, one more
     ``resumed`` entry on a resume.
@@ -98,10 +108,8 @@ def record(run_dir: str | Path, resumed: bool, strict: bool = False) -> None:
     if data is None:
         data = {"created": now, "resumed": []}
     else:
-        began = data["created"]
-        changed = {k: (began.get(k), now[k]) for k in CODE_KEYS if began.get(k) != now[k]}
-        if changed:
-            what = ", ".join(f"{k} {old} -> {new}" for k, (old, new) in changed.items())
+        what = code_changes(run_dir)
+        if what:
             message = f"{run_dir} was begun by other code than this ({what})"
             if strict:
                 raise ProvenanceMismatch(message + "; resume it with that code or start anew")

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from sparsepolicy.experiments import provenance
 from sparsepolicy.experiments.config import TrainConfig, preset, read_run_config
 from sparsepolicy.experiments.runs import RunDirectoryBusy, load_checkpoint
 
@@ -62,7 +63,8 @@ class Job:
 @dataclass(frozen=True)
 class JobResult:
     """What became of a job: ``status`` is "trained", "resumed", "skipped" (finished before),
-    "busy" (another process owns its directory) or "failed"."""
+    "busy" (another process owns its directory) or "failed"; ``error`` holds the failure, or
+    a note (a skipped run trained by other code than this)."""
 
     name: str
     run_dir: str
@@ -116,7 +118,9 @@ def run_job(job: Job) -> JobResult:
         state = job_state(job)
         if state == "done":
             _check_config(job)
-            return JobResult(job.name, job.run_dir, "skipped", 0.0)
+            changed = provenance.code_changes(job.run_dir)
+            note = f"note: trained by other code ({changed})" if changed else ""
+            return JobResult(job.name, job.run_dir, "skipped", 0.0, note)
         train(job.config, job.run_dir, resume=state == "partial")
         status = "resumed" if state == "partial" else "trained"
         return JobResult(job.name, job.run_dir, status, time.perf_counter() - start)
