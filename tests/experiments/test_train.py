@@ -139,7 +139,7 @@ def test_the_selected_actor_is_the_best_on_validation_and_reproduces_its_rows(tm
     assert sorted(validation) == [8, 16, 24, 32]
     means = {e: sum(v) / len(v) for e, v in validation.items()}
     best = max(means, key=means.get)
-    assert selected_episode(evals) == best
+    assert selected_episode(evals, config) == best
     # the saved selected actor is the policy of that evaluation, on every set
     again = evaluate_run(run, which="selected")
     at_best = [r for r in evals if int(r["episode"]) == best]

@@ -144,18 +144,17 @@ def zero_action_rows(config: TrainConfig) -> list[dict[str, Any]]:
     return evaluate_policy(ENVS[config.env], zero, plan, config.max_episode_steps)
 
 
-def selected_episode(eval_rows: Sequence[dict[str, Any]], last_only: bool = False) -> int | None:
+def selected_episode(eval_rows: Sequence[dict[str, Any]], config: TrainConfig) -> int | None:
     """The evaluation episode with the best mean clean validation return (the earliest of
-    ties), from ``eval.csv`` rows; ``None`` before the first evaluation. ``last_only``: the
-    last evaluation (agents whose earlier evaluations are of another policy, e.g. the teacher
-    of a distilled law)."""
+    ties), from a run's ``eval.csv`` rows; ``None`` before the first evaluation. For distilled
+    agents the last evaluation: their earlier evaluations are of the teacher, not the law."""
     scores: dict[int, list[float]] = {}
     for r in eval_rows:
         if r["set"] == "validation" and float(r["noise"]) == 0.0:
             scores.setdefault(int(r["episode"]), []).append(float(r["return"]))
     if not scores:
         return None
-    if last_only:
+    if "distill" in AGENTS[config.agent]:
         return max(scores)
     return max(sorted(scores), key=lambda e: np.mean(scores[e]))
 

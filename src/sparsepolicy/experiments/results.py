@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from sparsepolicy._atomic import atomic_write_text
-from sparsepolicy.experiments.config import AGENTS, TrainConfig, read_run_config
+from sparsepolicy.experiments.config import TrainConfig, read_run_config
 from sparsepolicy.experiments.evaluate import selected_episode, zero_action_rows
 from sparsepolicy.experiments.runs import CsvLog
 
@@ -87,10 +87,9 @@ def collect(sweep_dir: str | Path) -> list[dict[str, Any]]:
         metrics = CsvLog(run / "metrics.csv", []).read()
         if not evals or not metrics:
             continue
-        last_only = "distill" in AGENTS[config.agent]
         episodes = {
             "final": max(int(r["episode"]) for r in evals),
-            "selected": selected_episode(evals, last_only),
+            "selected": selected_episode(evals, config),
         }
         active = {int(r["episode"]): int(r["active_terms"]) for r in metrics}
         for policy, episode in episodes.items():

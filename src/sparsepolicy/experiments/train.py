@@ -146,8 +146,6 @@ class _Run:
         self.evals = CsvLog(run_dir / "eval.csv", EVAL_COLUMNS)
         self.eval_plan = evaluation_plan(self.pde.parameters, config)
         self.distilled: torch.nn.Module | None = None
-        # Distilled agents: earlier evaluations are of the teacher, so only the law is selected.
-        self.select_last_only = "distill" in AGENTS[config.agent]
 
     @property
     def episodes_done(self) -> int:
@@ -293,7 +291,7 @@ class _Run:
         )
         rows = [{"episode": self.episodes_done, **r} for r in rows]
         self.evals.append(rows)
-        if selected_episode(self.evals.read(), self.select_last_only) == self.episodes_done:
+        if selected_episode(self.evals.read(), self.config) == self.episodes_done:
             self.write_policy("selected")
         return rows
 
