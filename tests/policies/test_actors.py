@@ -109,13 +109,11 @@ def test_pruned_gates_are_inactive_terms():
     assert not terms.mask[:4, 0].any() and terms.mask[4:, 0].all()
 
 
-def test_l1_threshold():
+def test_l1_counts_every_nonzero_coefficient_the_policy_uses():
     actor = SparsePolynomialActor(3, 1, PolynomialLibrary(3, 1), sparsity="l1")
     with torch.no_grad():
         actor.dictionary.xi.copy_(torch.tensor([[0.5], [0.005], [-0.02], [0.0]]))
-    assert actor.active_terms().count == 2  # default L1 threshold 1e-2
-    assert actor.active_terms(threshold=0.0).count == 3
-    assert actor.active_terms(threshold=0.1).count == 1
+    assert actor.active_terms().count == 3  # no display threshold: 0.005 acts on the output
 
 
 def test_gradients_reach_coefficients_and_gates():

@@ -49,7 +49,7 @@ def actor_with(coefficients: dict[str, float], names=("m1", "m3", "mu"), **kwarg
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
 def test_callable_equals_the_torch_actor(sparsity, dtype):
     actor = random_actor(sparsity, names=SMALL_NAMES, dtype=dtype)
-    eqs = actor.equations(threshold=0.0)
+    eqs = actor.equations()
     obs = np.random.default_rng(1).normal(0, 0.7, size=(256, 4))
     with torch.no_grad():
         expected = actor(torch.from_numpy(obs).to(dtype)).double().numpy()
@@ -138,11 +138,10 @@ def test_physical_substitution_cdr():
     np.testing.assert_allclose(eqs.to_callable()(physical), expected, atol=1e-6)
 
 
-def test_l1_threshold_drops_small_terms():
+def test_l1_law_keeps_the_small_terms_its_policy_uses():
     actor = actor_with({"m1": 0.5, "m3": 0.004, "mu": -0.03})
     actor.dictionary.sparsity = "l1"  # same coefficients read as an L1 policy
-    assert str(actor.equations()) == "a1 = tanh(0.500 m1 - 0.030 mu)"
-    assert str(actor.equations(threshold=0.1)) == "a1 = tanh(0.500 m1)"
+    assert str(actor.equations()) == "a1 = tanh(0.500 m1 - 0.030 mu + 0.004 m3)"
 
 
 def test_fourier_and_polynomial_library():
@@ -173,7 +172,6 @@ def test_regressor_equations_have_no_tanh():
         ({"physical": {"lambda_": 10.0}}, "physical keys"),
         ({"physical": {"mu": 0.0}}, "nonzero"),
         ({"precision": -1}, "precision"),
-        ({"threshold": -1.0}, "threshold"),
         ({"action_names": ["a"]}, "action_names"),
     ],
 )

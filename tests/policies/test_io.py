@@ -68,7 +68,7 @@ def test_exported_law_survives_the_round_trip(tmp_path, sparsity):
     with torch.no_grad():
         expected = actor(torch.from_numpy(obs)).numpy()
     for policy in (actor, loaded):
-        law = policy.equations(threshold=0.0).to_callable()
+        law = policy.equations().to_callable()
         np.testing.assert_allclose(law(obs), expected, atol=1e-6)
     assert str(loaded.equations()) == str(actor.equations())
 
@@ -77,7 +77,12 @@ def test_file_holds_json_config_and_tensors(tmp_path):
     path = save_actor(trained_like("sparse_polynomial"), tmp_path / "a.safetensors")
     with safe_open(path, framework="pt") as f:
         metadata = f.metadata()
-        assert sorted(f.keys()) == ["dictionary.gate.log_alpha", "dictionary.xi"]
+        assert sorted(f.keys()) == [
+            "dictionary.gate.log_alpha",
+            "dictionary.mask",
+            "dictionary.mask_fixed",
+            "dictionary.xi",
+        ]
     config = json.loads(metadata["config"])
     assert config["name"] == "sparse_polynomial"
     assert config["config"]["library"]["input_names"] == NAMES

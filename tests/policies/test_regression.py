@@ -1,4 +1,4 @@
-"""Sparse recovery with the supervised front end: L0 finds the support, L1 finds it shrunk."""
+"""Sparse recovery with the supervised front end: exact supports, refitted coefficients."""
 
 import numpy as np
 import pytest
@@ -45,16 +45,39 @@ def test_least_squares_gives_no_exact_zeros(data):
     assert np.count_nonzero(lstsq) == 35  # dense: sparsity has to come from the penalty
 
 
-def test_l1_with_threshold_recovers_support_shrunk(data):
+def test_l1_ends_with_the_exact_support_and_unshrunk_coefficients(data):
     x, y, _, coef = data
     model = SparsePolynomialRegressor(degree=3, sparsity="l1").fit(x, y)
     fitted = model.coef_[:, 0]
     support = coef != 0
-    np.testing.assert_array_equal(fitted != 0, support)  # after the default threshold 1e-2
-    assert (np.abs(fitted[support]) < np.abs(coef[support])).all()  # the L1 bias toward 0
-    assert np.sign(fitted[support]).tolist() == np.sign(coef[support]).tolist()
-    dense = SparsePolynomialRegressor(degree=3, sparsity="l1", threshold=0.0).fit(x, y)
-    assert np.count_nonzero(dense.coef_) > 5  # without the threshold L1 leaves small terms
+    np.testing.assert_array_equal(fitted != 0, support)
+    # the least-squares refit of the support removes L1's bias toward zero
+    np.testing.assert_allclose(fitted[support], coef[support], rtol=0.02)
+    dense = SparsePolynomialRegressor(degree=3, sparsity="l1", prune_tolerance=0.0).fit(x, y)
+    assert np.count_nonzero(dense.coef_) > 5  # without the pruning L1 leaves small terms
+
+
+def test_clean_two_output_problem_gives_exactly_the_true_support():
+    """Three inputs in [-1, 1], degree 3, two outputs with intercepts, pure powers and
+    products, 1% noise, 3000 samples: the support is exact and every coefficient within 2%."""
+    rng = np.random.default_rng(3)
+    x = rng.uniform(-1, 1, size=(3000, 3))
+    library = PolynomialLibrary(3, 3)
+    names = library.feature_names()
+    true = np.zeros((len(names), 2))
+    for (name, output), value in {
+        ("1", 0): 0.4, ("x1", 0): 1.2, ("x2^2", 0): -0.8, ("x1 x3", 0): 0.6,
+        ("1", 1): -0.3, ("x3^3", 1): 0.9, ("x1 x2", 1): -1.1, ("x2", 1): 0.5,
+    }.items():  # fmt: skip
+        true[names.index(name), output] = value
+    clean = library(torch.from_numpy(x)).numpy() @ true
+    y = clean + 0.01 * clean.std(axis=0) * rng.normal(size=clean.shape)
+    for sparsity in ("l0", "l1"):
+        model = SparsePolynomialRegressor(degree=3, sparsity=sparsity).fit(x, y)
+        np.testing.assert_array_equal(model.coef_ != 0, true != 0, err_msg=sparsity)
+        support = true != 0
+        np.testing.assert_allclose(model.coef_[support], true[support], rtol=0.02)
+        np.testing.assert_allclose(model.predict(x), model.equations().to_callable()(x), atol=1e-12)
 
 
 def test_predict_and_equations(data, l0_model):
@@ -73,12 +96,12 @@ def test_fit_is_deterministic_and_leaves_global_rng_alone():
     rng = np.random.default_rng(1)
     x, y = rng.normal(size=(60, 2)), rng.normal(size=(60, 2))
     state = torch.get_rng_state()
-    first = SparsePolynomialRegressor(degree=2, max_iter=200, refit_iter=20).fit(x, y)
+    first = SparsePolynomialRegressor(degree=2, max_iter=200).fit(x, y)
     assert torch.equal(torch.get_rng_state(), state)
-    second = SparsePolynomialRegressor(degree=2, max_iter=200, refit_iter=20).fit(x, y)
+    second = SparsePolynomialRegressor(degree=2, max_iter=200).fit(x, y)
     np.testing.assert_array_equal(first.coef_, second.coef_)
-    other = SparsePolynomialRegressor(degree=2, max_iter=200, refit_iter=20, random_state=1)
-    assert not np.array_equal(other.fit(x, y).coef_, first.coef_)
+    other = SparsePolynomialRegressor(degree=2, max_iter=200, random_state=1).fit(x, y)
+    assert not torch.equal(other.model_.gate.log_alpha, first.model_.gate.log_alpha)
     assert first.predict(x).shape == (60, 2)
 
 
@@ -90,7 +113,7 @@ def test_fit_is_deterministic_and_leaves_global_rng_alone():
         ({"l0_penalty": -1.0}, "l0_penalty"),
         ({"lr": 0.0}, "lr"),
         ({"max_iter": 0}, "max_iter"),
-        ({"threshold": -0.1}, "threshold"),
+        ({"prune_tolerance": -0.1}, "prune_tolerance"),
     ],
 )
 def test_argument_validation(kwargs, match):

@@ -129,9 +129,9 @@ class SparsePolyActor(Actor):
         if penalty.requires_grad:
             penalty.backward()
 
-    def active_terms(self, threshold: float | None = None) -> ActiveTerms:
+    def active_terms(self) -> ActiveTerms:
         """Active coefficients at test time (see ``SparsePolynomialActor.active_terms``)."""
-        return self.mu.active_terms(threshold)
+        return self.mu.active_terms()
 
     def equations(self, **kwargs: Any) -> Equations:
         """The test-time law (see ``SparsePolynomialActor.equations`` and :func:`equations`)."""
@@ -330,14 +330,14 @@ def equations(
     ``(..., obs_dim)`` as the policy sees them (after any ``VecNormalize``, which SB3 applies
     outside the policy). Its outputs ``(..., act_dim)`` are SB3's NORMALISED actions in
     ``[-1, 1]``; ``predict`` hands the env ``low + (a + 1) (high - low) / 2``, which is ``a``
-    itself for a ``[-1, 1]`` action space such as our environments'. With ``sparsity="l1"``
-    the default ``threshold`` drops terms below ``DEFAULT_L1_THRESHOLD``, which ``predict`` keeps;
-    pass ``threshold=0.0`` for the exact law.
+    itself for a ``[-1, 1]`` action space such as our environments'. The law is the policy for
+    every sparsity: an L1 law keeps every nonzero coefficient (fix a mask with
+    ``policies.prune_actor`` for a short one).
 
     Args:
         model_or_policy: An SB3 model (``TD3``) built with ``SparsePolyTD3Policy``, the policy,
             or its actor.
-        **kwargs: ``precision``, ``threshold``, ``physical`` and ``action_names`` of
+        **kwargs: ``precision``, ``physical`` and ``action_names`` of
             ``SparsePolynomialActor.equations``.
 
     Raises:

@@ -7,6 +7,7 @@ The paper's policy ``a = tanh(Theta(s) (Xi . Z))`` (Botteghi & Fasel, eq. 13) in
 - ``dictionary``: the shared linear-in-features model ``Theta(s) (Xi . Z)``;
 - ``actors``: ``SparsePolynomialActor`` and ``MLPActor`` behind one registry (``make_actor``);
 - ``normalization``: frozen input standardisation saved with a network;
+- ``pruning``: term contributions, budgets, and fixing a model's support (``prune``);
 - ``equations``: learned laws as sympy data, text, LaTeX and numpy callables;
 - ``regression``: ``SparsePolynomialRegressor``, the sklearn-style supervised front end;
 - ``distill``: ``distill_policy``, post-hoc fitting of a sparse law to a trained policy's actions
@@ -16,7 +17,6 @@ The paper's policy ``a = tanh(Theta(s) (Xi . Z))`` (Botteghi & Fasel, eq. 13) in
 
 from sparsepolicy.policies.actors import ACTORS, MLPActor, SparsePolynomialActor, make_actor
 from sparsepolicy.policies.dictionary import (
-    DEFAULT_L1_THRESHOLD,
     SPARSITIES,
     ActiveTerms,
     SparseDictionary,
@@ -34,11 +34,12 @@ from sparsepolicy.policies.libraries import (
     library_from_config,
 )
 from sparsepolicy.policies.normalization import InputNormalizer
+from sparsepolicy.policies.pruning import BUDGET_SCOPES, budget_mask, prune, term_contributions
 from sparsepolicy.policies.regression import SparsePolynomialRegressor
 
 __all__ = [
     "ACTORS",
-    "DEFAULT_L1_THRESHOLD",
+    "BUDGET_SCOPES",
     "LIBRARIES",
     "LOG_ALPHA_BOUNDS",
     "SPARSITIES",
@@ -57,12 +58,15 @@ __all__ = [
     "SparsePolynomialActor",
     "SparsePolynomialRegressor",
     "Term",
+    "budget_mask",
     "build_equations",
     "distill_policy",
     "library_from_config",
     "load_actor",
     "load_regressor",
     "make_actor",
+    "prune",
     "save_actor",
     "save_regressor",
+    "term_contributions",
 ]

@@ -104,24 +104,31 @@ class SparsePolynomialActor(nn.Module):
         """``l0_penalty * E[L0]`` (L0), ``l1_penalty * ||Xi||_1`` (L1) or 0, a scalar tensor."""
         return self.dictionary.regularization_loss()
 
-    def active_terms(self, threshold: float | None = None) -> ActiveTerms:
+    def active_terms(self) -> ActiveTerms:
         """Active coefficients at test time (see ``SparseDictionary.coefficients``)."""
-        return self.dictionary.active_terms(threshold)
+        return self.dictionary.active_terms()
+
+    @property
+    def is_pruned(self) -> bool:
+        """Whether the support is fixed (:meth:`fix_mask`)."""
+        return self.dictionary.is_pruned
+
+    def fix_mask(self, keep: torch.Tensor) -> None:
+        """Fix the support to the bool ``keep`` ``(n_features, act_dim)``: gates off, no
+        penalty, the kept coefficients go on training (see ``SparseDictionary.fix_mask``)."""
+        self.dictionary.fix_mask(keep)
 
     def equations(
         self,
         precision: int = 3,
-        threshold: float | None = None,
         physical: Mapping[str, float] | None = None,
         action_names: Sequence[str] | None = None,
     ) -> Equations:
-        """The test-time policy as closed-form laws, one per actuator.
+        """The test-time policy as closed-form laws, one per actuator: the same function as the
+        eval-mode ``forward`` (every nonzero coefficient is a term, nothing is hidden).
 
         Args:
             precision: Decimals shown in text and LaTeX.
-            threshold: Coefficients of smaller magnitude count as zero; ``None``: 0 for L0 and
-                ``"none"``, ``DEFAULT_L1_THRESHOLD`` for L1. Applied to the observed-variable
-                coefficients, before any physical substitution.
             physical: ``{input_name: s}`` where the observation carries ``s * physical``, e.g.
                 ``{"mu": 10.0}`` for KS: the laws (and the callable's inputs) use physical ``mu``.
             action_names: Output names, default ``a1..a{act_dim}``.
@@ -134,7 +141,6 @@ class SparsePolynomialActor(nn.Module):
             squash=True,
             scale=self.action_scale,
             precision=precision,
-            threshold=threshold,
             physical=physical,
         )
 

@@ -14,13 +14,9 @@ from sparsepolicy.policies.equations import Equations, build_equations
 from sparsepolicy.policies.gates import HardConcreteGate
 from sparsepolicy.policies.libraries import Library, library_from_config
 
-__all__ = ["DEFAULT_L1_THRESHOLD", "SPARSITIES", "ActiveTerms", "SparseDictionary"]
+__all__ = ["SPARSITIES", "ActiveTerms", "SparseDictionary"]
 
 SPARSITIES = ("l0", "l1", "none")
-
-# L1 drives coefficients towards zero but Adam leaves them jittering around it at about the
-# learning rate (3e-4 in TD3); terms below this magnitude are read as zero by default.
-DEFAULT_L1_THRESHOLD = 1e-2
 
 
 class ActiveTerms(NamedTuple):
@@ -40,6 +36,15 @@ class SparseDictionary(nn.Module):
 
     One hard-concrete gate per coefficient with ``sparsity="l0"`` (sampled in training mode,
     deterministic in eval mode), none with ``"l1"`` or ``"none"``.
+
+    Once :meth:`fix_mask` has been called the support is fixed: ``y = Theta(x) (Xi . M)`` with
+    the bool ``mask`` ``M`` in both modes, the gates off and no penalty (the kept coefficients
+    go on training, the others stay exactly zero). ``mask`` and ``mask_fixed`` are buffers, so
+    a saved or checkpointed model keeps its support.
+
+    The test-time coefficients (:meth:`coefficients`) are exactly what the eval-mode forward
+    pass multiplies by ``Theta``, so the law read from them is the policy: an L1 model is as
+    dense as its coefficients until its mask is fixed (L1 gives no exact zeros by itself).
 
     Args:
         library: The feature library, or its ``config()``.
@@ -77,13 +82,23 @@ class SparseDictionary(nn.Module):
         check_number("init_bound", bound)
         self.xi = nn.Parameter(torch.empty(n_features, n_outputs).uniform_(-bound, bound))
         self.gate = HardConcreteGate((n_features, n_outputs)) if sparsity == "l0" else None
+        self.register_buffer("mask", torch.ones(n_features, n_outputs, dtype=torch.bool))
+        self.register_buffer("mask_fixed", torch.zeros((), dtype=torch.bool))
 
     @property
     def n_outputs(self) -> int:
         return self.xi.shape[1]
 
+    @property
+    def is_pruned(self) -> bool:
+        """Whether the support is fixed (:meth:`fix_mask`)."""
+        return bool(self.mask_fixed)
+
     def weight(self) -> torch.Tensor:
-        """The coefficients the forward pass uses: ``Xi . Z`` with the mode's gates, or ``Xi``."""
+        """The coefficients the forward pass uses: ``Xi . M`` once the mask is fixed, else
+        ``Xi . Z`` with the mode's gates (L0) or ``Xi``."""
+        if self.is_pruned:
+            return self.xi * self.mask
         return self.xi if self.gate is None else self.xi * self.gate()
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -91,32 +106,58 @@ class SparseDictionary(nn.Module):
         return self.library(x) @ self.weight()
 
     def regularization_loss(self) -> torch.Tensor:
-        """The weighted penalty (a scalar tensor): ``l0_penalty * E[L0]``, ``l1_penalty * ||Xi||_1``
-        or 0."""
+        """The weighted penalty (a scalar tensor): ``l0_penalty * E[L0]``, ``l1_penalty * ||Xi||_1``,
+        or 0 (``"none"``, or a fixed mask: the support is no longer searched)."""
+        if self.is_pruned or self.sparsity == "none":
+            return self.xi.new_zeros(())
         if self.sparsity == "l0":
             return self.l0_penalty * self.gate.expected_l0()
-        if self.sparsity == "l1":
-            return self.l1_penalty * self.xi.abs().sum()
-        return self.xi.new_zeros(())
+        return self.l1_penalty * self.xi.abs().sum()
 
-    def coefficients(self, threshold: float | None = None) -> torch.Tensor:
-        """The test-time coefficient matrix ``(n_features, n_outputs)``, detached.
-
-        ``Xi`` times the deterministic gates, with entries of magnitude below ``threshold`` set to
-        zero. ``threshold=None`` means ``DEFAULT_L1_THRESHOLD`` for L1 and 0 otherwise (L0 gives
-        exact zeros by itself).
-        """
-        if threshold is None:
-            threshold = DEFAULT_L1_THRESHOLD if self.sparsity == "l1" else 0.0
-        threshold = check_number("threshold", threshold)
+    def coefficients(self) -> torch.Tensor:
+        """The test-time coefficient matrix ``(n_features, n_outputs)``, detached: what the
+        eval-mode forward pass uses (``Xi . M``, ``Xi`` times the deterministic gates, or ``Xi``)."""
         with torch.no_grad():
-            w = self.xi if self.gate is None else self.xi * self.gate.deterministic()
-            return w.masked_fill(w.abs() < threshold, 0.0)
+            if self.is_pruned:
+                return self.xi * self.mask
+            return self.xi.clone() if self.gate is None else self.xi * self.gate.deterministic()
 
-    def active_terms(self, threshold: float | None = None) -> ActiveTerms:
-        """Count and mask of the nonzero entries of ``coefficients(threshold)``."""
-        mask = self.coefficients(threshold) != 0
+    def active_terms(self) -> ActiveTerms:
+        """Count and mask of the nonzero entries of ``coefficients()``."""
+        mask = self.coefficients() != 0
         return ActiveTerms(int(mask.sum()), mask)
+
+    def fix_mask(self, keep: torch.Tensor) -> None:
+        """Fix the support to ``keep`` (a bool ``(n_features, n_outputs)``) from now on.
+
+        The kept coefficients take their test-time values (L0: ``Xi`` times the deterministic
+        gates, so the eval-mode function on the kept terms is unchanged), the others become
+        exact zeros, the gates are switched off and the penalty is zero. Terms that are already
+        zero stay out of the mask. Fixing again narrows the support (never revives a term).
+
+        Raises:
+            ValueError: If ``keep`` is not a bool tensor of the coefficients' shape.
+        """
+        keep = torch.as_tensor(keep)
+        if keep.dtype != torch.bool or keep.shape != self.xi.shape:
+            raise ValueError(
+                f"keep must be a bool tensor of shape {tuple(self.xi.shape)}, got "
+                f"{keep.dtype} {tuple(keep.shape)}"
+            )
+        with torch.no_grad():
+            w = self.coefficients()
+            keep = keep.to(self.mask.device) & (w != 0)
+            self.xi.copy_(w * keep)
+            self.mask.copy_(keep)
+            self.mask_fixed.fill_(True)
+
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
+        # Files written before the mask existed hold no mask: they are unpruned models.
+        if f"{prefix}xi" in state_dict and f"{prefix}mask" not in state_dict:
+            state_dict = dict(state_dict)
+            state_dict[f"{prefix}mask"] = torch.ones_like(self.mask)
+            state_dict[f"{prefix}mask_fixed"] = torch.zeros_like(self.mask_fixed)
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     def equations(
         self,
@@ -125,13 +166,12 @@ class SparseDictionary(nn.Module):
         squash: bool,
         scale: float = 1.0,
         precision: int = 3,
-        threshold: float | None = None,
         physical: Mapping[str, float] | None = None,
     ) -> Equations:
         """The test-time model as closed-form laws (see ``build_equations``)."""
         return build_equations(
             self.library,
-            self.coefficients(threshold).cpu().double().numpy(),
+            self.coefficients().cpu().double().numpy(),
             output_names,
             squash=squash,
             scale=scale,

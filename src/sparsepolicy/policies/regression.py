@@ -47,10 +47,14 @@ class SparsePolynomialRegressor:
 
     i.e. the squared error relative to each output's variance, so that the penalty weights mean
     the same for data of any scale (with L0 a term must explain about ``l0_penalty`` of the
-    variance to stay). With L0 a second phase of ``refit_iter`` steps then fits ``Xi`` alone, with
-    the test-time (deterministic) gates and no penalty: the stochastic gates bias the
-    coefficients, and this removes that bias without changing the support. ``coef_`` has exact
-    zeros where gates are off. Fitting is deterministic for a given ``random_state`` and leaves
+    variance to stay). The fit then ends as SINDy's thresholded least squares does: terms whose
+    RMS contribution ``|xi_f| rms(Theta_f)`` is below ``prune_tolerance`` times the output's
+    standard deviation are dropped (by contribution, not raw magnitude: monomials have different
+    scales), the kept support is refitted by least squares without penalty, and the two repeat
+    until the support is stable. That removes the bias of the penalty and of the stochastic
+    gates, and the tiny terms that L1 (and an L0 gate left open) would otherwise keep; the
+    model's mask is then fixed, so ``coef_`` has exact zeros and ``predict`` and the equations
+    are the same function. Fitting is deterministic for a given ``random_state`` and leaves
     torch's global random state untouched.
 
     Args:
@@ -63,9 +67,8 @@ class SparsePolynomialRegressor:
         output_names: Names of the columns of ``Y`` (default ``y1..``).
         lr: Adam learning rate, > 0.
         max_iter: Number of full-batch Adam steps on the penalised objective, >= 1.
-        refit_iter: Number of steps of the L0 refit phase, >= 0 (ignored for L1 and ``"none"``).
-        threshold: Coefficients of smaller magnitude count as zero; ``None``: 0 for L0 and
-            ``"none"``, ``DEFAULT_L1_THRESHOLD`` for L1.
+        prune_tolerance: Smallest RMS contribution of a kept term, relative to the output's
+            standard deviation, >= 0 (0: no pruning, only the least-squares refit).
         random_state: Seed of the initial coefficients and the gate samples.
 
     Attributes:
@@ -85,8 +88,7 @@ class SparsePolynomialRegressor:
         output_names: Sequence[str] | None = None,
         lr: float = 3e-2,
         max_iter: int = 3000,
-        refit_iter: int = 500,
-        threshold: float | None = None,
+        prune_tolerance: float = 0.01,
         random_state: int = 0,
     ) -> None:
         if sparsity not in SPARSITIES:
@@ -100,8 +102,7 @@ class SparsePolynomialRegressor:
         self.output_names = None if output_names is None else list(output_names)
         self.lr = check_number("lr", lr, positive=True)
         self.max_iter = check_int("max_iter", max_iter, 1)
-        self.refit_iter = check_int("refit_iter", refit_iter, 0)
-        self.threshold = None if threshold is None else check_number("threshold", threshold)
+        self.prune_tolerance = check_number("prune_tolerance", prune_tolerance)
         self.random_state = check_int("random_state", random_state, 0)
 
     def get_params(self) -> dict[str, Any]:
@@ -122,7 +123,7 @@ class SparsePolynomialRegressor:
 
     def _set_model(self, model: SparseDictionary, y_1d: bool) -> SparsePolynomialRegressor:
         self.model_ = model.eval()
-        self.coef_ = model.coefficients(self.threshold).numpy()
+        self.coef_ = model.coefficients().numpy()
         self.feature_names_ = model.library.feature_names()
         self.y_1d_ = y_1d
         return self
@@ -160,10 +161,33 @@ class SparsePolynomialRegressor:
                 self.max_iter,
                 lambda: data_loss() + model.regularization_loss(),
             )
-            if self.sparsity == "l0" and self.refit_iter:
-                model.eval()
-                _adam([model.xi], self.lr, self.refit_iter, data_loss)
+        model.eval()
+        with torch.no_grad():
+            theta = model.library(x_t).numpy()
+        self._prune_and_refit(model, theta, y)
         return self._set_model(model, y_1d)
+
+    def _prune_and_refit(self, model: SparseDictionary, theta: np.ndarray, y: np.ndarray) -> None:
+        """Drop the terms below ``prune_tolerance`` (by contribution), refit the rest by least
+        squares, repeat until the support is stable; then fix the model's mask."""
+        coef = model.coefficients().numpy()
+        rms = np.sqrt(np.square(theta).mean(axis=0))
+        std = y.std(axis=0)
+        floor = self.prune_tolerance * np.where(std > 0, std, 1.0)
+        keep = coef != 0
+        for _ in range(theta.shape[1] + 1):  # each pass drops a term or stops
+            keep = keep & (np.abs(coef) * rms[:, None] >= floor)
+            coef = np.zeros_like(coef)
+            for j in range(y.shape[1]):
+                columns = np.flatnonzero(keep[:, j])
+                if len(columns):
+                    coef[columns, j] = np.linalg.lstsq(theta[:, columns], y[:, j], rcond=None)[0]
+            if not (keep & (np.abs(coef) * rms[:, None] < floor)).any():
+                break
+        keep &= coef != 0
+        model.fix_mask(torch.from_numpy(keep))
+        with torch.no_grad():
+            model.xi.copy_(torch.from_numpy(coef * keep))
 
     def _check_fitted(self) -> None:
         if not hasattr(self, "model_"):

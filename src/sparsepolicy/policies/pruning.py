@@ -1,0 +1,106 @@
+"""Pruning a sparse dictionary model to a term budget, by each term's contribution.
+
+A term's *contribution* to output ``j`` is ``|xi_fj| * rms(Theta_f)``: the RMS size of the term
+on a set of states. Monomials have very different scales (``m^3`` on a state of size 3 is 27
+times ``m``), so raw ``|xi|`` would rank them wrongly; the contribution is the term's share of
+the output, in the output's units (SINDy's normalised thresholding, and what the L0 policy's
+dominant terms look like in the few-term issue's table).
+
+Pruning ranks the active terms by contribution, keeps a budget (per output or in total) and
+fixes the model's mask (``SparseDictionary.fix_mask``): from then on the law has exactly those
+terms, its coefficients can be fine-tuned, and the pruned ones never come back.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+
+from sparsepolicy.policies._validation import check_int
+from sparsepolicy.policies.dictionary import SparseDictionary
+
+__all__ = ["BUDGET_SCOPES", "budget_mask", "prune", "term_contributions"]
+
+#: Where a term budget applies: to each output (actuator) or to the whole law.
+BUDGET_SCOPES = ("actuator", "total")
+
+
+def _dictionary(model: Any) -> SparseDictionary:
+    dictionary = model if isinstance(model, SparseDictionary) else getattr(model, "dictionary", None)
+    if not isinstance(dictionary, SparseDictionary):
+        raise ValueError(
+            "model must be a SparseDictionary or have one as .dictionary (a sparse "
+            f"polynomial actor); got {type(model).__name__}"
+        )
+    return dictionary
+
+
+def term_contributions(model: Any, states: torch.Tensor) -> torch.Tensor:
+    """``|coefficients| * rms(Theta(states))``, one per term, ``(n_features, n_outputs)``.
+
+    Args:
+        model: A ``SparseDictionary`` or a model holding one as ``.dictionary``.
+        states: ``(N, n_inputs)`` inputs the model sees, ``N >= 1`` (on-policy states for a
+            policy: the states its own closed loop visits).
+
+    Returns:
+        Float64 contributions; exactly zero for inactive terms.
+    """
+    dictionary = _dictionary(model)
+    states = torch.as_tensor(states)
+    if states.ndim != 2 or len(states) == 0 or states.shape[1] != dictionary.library.n_inputs:
+        raise ValueError(
+            f"states must have shape (N >= 1, {dictionary.library.n_inputs}), "
+            f"got {tuple(states.shape)}"
+        )
+    with torch.no_grad():
+        theta = dictionary.library(states.to(dictionary.xi.dtype)).double()
+        rms = theta.square().mean(dim=0).sqrt()
+        return dictionary.coefficients().double().abs() * rms[:, None]
+
+
+def budget_mask(contributions: torch.Tensor, terms: int, per: str = "actuator") -> torch.Tensor:
+    """The ``terms`` largest positive contributions, per output column or in total.
+
+    Ties are broken by feature order (stable sort), so the mask is deterministic. Entries with
+    zero contribution are never kept, so a column may keep fewer than ``terms``.
+
+    Args:
+        contributions: ``(n_features, n_outputs)``, non-negative.
+        terms: The budget, >= 1.
+        per: ``"actuator"`` (each column keeps ``terms``) or ``"total"``.
+
+    Returns:
+        Bool mask ``(n_features, n_outputs)``.
+    """
+    terms = check_int("terms", terms, 1)
+    if per not in BUDGET_SCOPES:
+        raise ValueError(f"per must be one of {BUDGET_SCOPES}, got {per!r}")
+    if contributions.ndim != 2:
+        raise ValueError(f"contributions must be 2-D, got shape {tuple(contributions.shape)}")
+    flat = contributions if per == "actuator" else contributions.reshape(-1, 1)
+    order = torch.argsort(flat, dim=0, descending=True, stable=True)
+    rank = torch.empty_like(order)
+    positions = torch.arange(len(flat)).unsqueeze(1).expand_as(order)
+    rank.scatter_(0, order, positions)
+    keep = (rank < terms) & (flat > 0)
+    return keep.reshape(contributions.shape)
+
+
+def prune(model: Any, states: torch.Tensor, terms: int, per: str = "actuator") -> torch.Tensor:
+    """Rank the terms of ``model`` by contribution on ``states``, keep ``terms`` (per actuator or
+    in total) and fix the mask (gates off, no penalty from then on).
+
+    Args:
+        model: A sparse polynomial actor or a ``SparseDictionary``.
+        states: ``(N, n_inputs)`` on-policy states.
+        terms: Term budget, >= 1.
+        per: ``"actuator"`` or ``"total"``.
+
+    Returns:
+        The contributions ``(n_features, n_outputs)`` the ranking used (before pruning).
+    """
+    contributions = term_contributions(model, states)
+    _dictionary(model).fix_mask(budget_mask(contributions, terms, per))
+    return contributions
