@@ -9,6 +9,7 @@ import dataclasses
 import io
 import os
 import sys
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -232,11 +233,49 @@ def _train_config(args: argparse.Namespace):
     return TrainConfig.from_dict(overrides, base)
 
 
-def train_command(args: argparse.Namespace) -> int:
-    """Train one agent (or resume a run), with a progress display."""
-
+@contextlib.contextmanager
+def _training_progress(config, quiet: bool) -> Iterator[Callable[[dict], None]]:
+    """A progress bar over the run's episodes; yields the ``on_round`` callback of ``train``."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
+    columns = (
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        TextColumn(
+            "{task.completed}/{task.total} ep  return {task.fields[ret]}  c1 {task.fields[c1]}  "
+            "c2 {task.fields[c2]}  terms {task.fields[terms]}  {task.fields[rate]} steps/s"
+        ),
+        TimeElapsedColumn(),
+    )
+    with Progress(*columns, disable=quiet) as progress:
+        task = progress.add_task(
+            f"{config.agent} on {config.env}",
+            total=config.episodes,
+            ret="-",
+            c1="-",
+            c2="-",
+            terms="-",
+            rate="-",
+        )
+        steps = [0]
+
+        def on_round(row: dict) -> None:
+            steps[0] += row["env_steps"]
+            progress.update(
+                task,
+                completed=min(row["episode"], config.episodes),
+                ret=f"{row['return']:.1f}",
+                c1=f"{row['c1']:.3f}",
+                c2=f"{row['alpha_c2'] / 0.1:.3f}",
+                terms=row["active_terms"],
+                rate=f"{steps[0] / max(row['wall_time'], 1e-9):,.0f}",
+            )
+
+        yield on_round
+
+
+def train_command(args: argparse.Namespace) -> int:
+    """Train one agent (or resume a run), with a progress display."""
     from sparsepolicy.experiments.config import read_run_config
     from sparsepolicy.experiments.train import train
 
@@ -253,39 +292,7 @@ def train_command(args: argparse.Namespace) -> int:
         if not args.out:
             raise ValueError("--out DIR is required (or --resume DIR)")
         config, run_dir = _train_config(args), _output_directory(args.out)
-    columns = (
-        TextColumn("[bold]{task.description}"),
-        BarColumn(),
-        TextColumn(
-            "{task.completed}/{task.total} ep  return {task.fields[ret]}  c1 {task.fields[c1]}  "
-            "c2 {task.fields[c2]}  terms {task.fields[terms]}  {task.fields[rate]} steps/s"
-        ),
-        TimeElapsedColumn(),
-    )
-    with Progress(*columns, disable=args.quiet) as progress:
-        task = progress.add_task(
-            f"{config.agent} on {config.env}",
-            total=config.episodes,
-            ret="-",
-            c1="-",
-            c2="-",
-            terms="-",
-            rate="-",
-        )
-        steps = [0]
-
-        def on_round(row):
-            steps[0] += row["env_steps"]
-            progress.update(
-                task,
-                completed=min(row["episode"], config.episodes),
-                ret=f"{row['return']:.1f}",
-                c1=f"{row['c1']:.3f}",
-                c2=f"{row['alpha_c2'] / 0.1:.3f}",
-                terms=row["active_terms"],
-                rate=f"{steps[0] / max(row['wall_time'], 1e-9):,.0f}",
-            )
-
+    with _training_progress(config, args.quiet) as on_round:
         train(
             config,
             run_dir,
@@ -296,6 +303,36 @@ def train_command(args: argparse.Namespace) -> int:
         )
     print(f"run written to {run_dir}")
     return 0
+
+
+def prune_command(args: argparse.Namespace) -> int:
+    """Prune a finished run to a term budget and fine-tune it into a new run directory."""
+    from sparsepolicy.experiments.config import read_run_config
+    from sparsepolicy.experiments.train import prune_run, pruned_config
+
+    source = read_run_config(args.run_dir)
+    episodes = args.episodes if args.episodes is not None else _default_fine_tuning(source)
+    run_dir = _output_directory(args.out)
+    target = pruned_config(source, args.terms, episodes, args.per)
+    with _training_progress(target, args.quiet) as on_round:
+        prune_run(
+            args.run_dir,
+            run_dir,
+            args.terms,
+            episodes,
+            per=args.per,
+            resume=args.resume,
+            overwrite=args.overwrite,
+            on_round=on_round,
+        )
+    print(f"pruned run written to {run_dir}")
+    return 0
+
+
+def _default_fine_tuning(config) -> int:
+    """A quarter of the source's episodes, in whole rounds (README, "Few-term laws")."""
+    rounds = max(1, round(config.rounds / 4))
+    return rounds * config.num_envs
 
 
 def evaluate_command(args: argparse.Namespace) -> int:
@@ -497,6 +534,29 @@ def build_parser() -> argparse.ArgumentParser:
     eq.add_argument("--latex", action="store_true")
     eq.add_argument("--precision", type=int, default=3)
     eq.set_defaults(run=equations_command)
+
+    pr = commands.add_parser(
+        "prune", help="prune a finished run to a term budget and fine-tune it into a new run"
+    )
+    pr.add_argument("run_dir", help="a finished l0-poly-* or l1-poly-* run")
+    pr.add_argument("--terms", type=int, required=True, help="term budget (see --per)")
+    pr.add_argument(
+        "--per",
+        choices=("actuator", "total"),
+        default="actuator",
+        help="the budget applies to each actuator's law or to the whole law",
+    )
+    pr.add_argument(
+        "--episodes",
+        type=int,
+        default=None,
+        help="fine-tuning episodes (default: a quarter of the source run's)",
+    )
+    pr.add_argument("--out", required=True, help="the new run directory")
+    pr.add_argument("--resume", action="store_true", help="continue an interrupted prune")
+    pr.add_argument("--overwrite", action="store_true", help="replace another run in --out")
+    pr.add_argument("--quiet", action="store_true", help="no progress display")
+    pr.set_defaults(run=prune_command)
 
     sim = commands.add_parser("simulate", help="run a fixed policy on a PDE env, report costs")
     sim.add_argument("--env", choices=sorted(ENV_IDS), default="ks")

@@ -130,6 +130,21 @@ class Agent:
         """The behaviour policy's actions ``(n, act_dim)`` (clipped by :meth:`act`)."""
         raise NotImplementedError
 
+    def fix_actor_mask(self, keep: torch.Tensor) -> None:
+        """Fix the sparse actor's support to the bool ``keep`` (pruning; gates off, no penalty):
+        in the actor and in every copy of it the algorithm keeps (TD3's target actor), so the
+        target policy is the same law. The optimiser state carries on.
+
+        Raises:
+            ValueError: If the actor has no fixable support (a dense network).
+        """
+        if not hasattr(self.actor, "fix_mask"):
+            raise ValueError(f"the actor ({type(self.actor).__name__}) has no support to fix")
+        # fix_mask is idempotent, so the actor may also be one of the checkpointed modules
+        for module in (self.actor, *(getattr(self, n) for n in self.checkpointed_modules)):
+            if hasattr(module, "fix_mask"):
+                module.fix_mask(keep)
+
     def state_dict(self) -> dict:
         """The checkpointed attributes, the update-noise generator state and the config."""
         names = (*self.checkpointed_modules, *self.checkpointed_optimizers)

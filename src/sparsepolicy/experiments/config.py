@@ -8,7 +8,7 @@ import tomllib
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import yaml
 
@@ -19,9 +19,11 @@ __all__ = [
     "AGENTS",
     "ENVS",
     "PRESETS",
+    "PRUNE_SCOPES",
     "REPRODUCE_AGENTS",
     "SECTIONS",
     "TIME_LIMITS",
+    "PruneConfig",
     "TrainConfig",
     "load_config",
     "preset",
@@ -108,8 +110,49 @@ for _algorithm in ("ddpg", "sac", "ppo"):
 #: What ``reproduce`` runs by default: the paper's four agents and the tuned DNN baseline.
 REPRODUCE_AGENTS = ("td3", "td3-no-param", "l0-poly-td3", "l1-poly-td3", "td3-tuned")
 
-#: Hyperparameter sections of ``TrainConfig``, one per algorithm.
-SECTIONS = {name: config_cls for name, (_, config_cls) in ALGORITHMS.items()}
+#: Where a term budget applies (``policies.pruning.BUDGET_SCOPES``).
+PRUNE_SCOPES = ("actuator", "total")
+
+
+@dataclass(frozen=True)
+class PruneConfig:
+    """Pruning to a term budget, then fine-tuning (polynomial agents).
+
+    Before the round that starts at ``at_episode`` (rounded up to whole rounds of ``num_envs``
+    episodes) the terms are ranked by their contribution ``|xi| rms(Theta)`` on the states of
+    deterministic rollouts of the current policy on the training grid; ``terms`` are kept (per
+    actuator or in total), the mask is fixed and the gates are switched off. The remaining
+    episodes fine-tune the kept coefficients with the same critic and algorithm, and model
+    selection only considers the pruned law.
+    """
+
+    section: ClassVar[str] = "prune"
+
+    terms: int = 0
+    """Term budget (0: no pruning)."""
+    per: str = "actuator"
+    """Where the budget applies: "actuator" (each actuator's law) or "total"."""
+    at_episode: int = 0
+    """Prune once this many training episodes are done (>= 1 and below episodes when terms
+    > 0)."""
+
+    def __post_init__(self) -> None:
+        check_fields(
+            self,
+            f"{self.section}.",
+            {
+                "terms": (lambda v: 0 <= v <= 10_000_000, "in [0, 10000000]"),
+                "per": (lambda v: v in PRUNE_SCOPES, f"one of {list(PRUNE_SCOPES)}"),
+                "at_episode": (lambda v: 0 <= v <= MAX_EPISODES, f"in [0, {MAX_EPISODES}]"),
+            },
+        )
+
+
+#: Sections of ``TrainConfig``: one of hyperparameters per algorithm, and pruning.
+SECTIONS = {
+    **{name: config_cls for name, (_, config_cls) in ALGORITHMS.items()},
+    "prune": PruneConfig,
+}
 
 
 @dataclass(frozen=True)
@@ -170,6 +213,8 @@ class TrainConfig:
     ppo: PPOConfig = field(default_factory=PPOConfig)
     """PPO hyperparameters (the ppo agents; PPO has no warm-up, replay or update schedule:
     it learns from each round's episodes)."""
+    prune: PruneConfig = field(default_factory=PruneConfig)
+    """Pruning to a term budget and fine-tuning (polynomial agents; off by default)."""
 
     def __post_init__(self) -> None:
         def at_least(low: int, high: int | None = None) -> Rule:
@@ -206,6 +251,19 @@ class TrainConfig:
                 ),
             },
         )
+        if self.prune.terms:
+            spec = AGENTS[self.agent]
+            if spec["actor"] != "sparse_polynomial":
+                raise ValueError(
+                    f"prune.terms: agent {self.agent!r} has no sparse polynomial actor to prune "
+                    "(pruning needs an l0-poly-* or l1-poly-* agent)"
+                )
+            if not 1 <= self.prune.at_episode or self.prune_round >= self.rounds:
+                raise ValueError(
+                    f"prune.at_episode must be >= 1 and leave at least one round of fine-tuning "
+                    f"before episodes={self.episodes} (rounds of num_envs={self.num_envs}); got "
+                    f"{self.prune.at_episode}"
+                )
         if getattr(self.algorithm_config, "normalize", False) and self.warmup_episodes == 0:
             raise ValueError(
                 "warmup_episodes must be >= 1 when normalize is on (agent "
@@ -221,6 +279,11 @@ class TrainConfig:
     def rounds(self) -> int:
         """Collection rounds of the run: ``episodes / num_envs``, rounded up."""
         return -(-self.episodes // self.num_envs)
+
+    @property
+    def prune_round(self) -> int | None:
+        """The round before which the actor is pruned (rounds done), ``None`` without pruning."""
+        return -(-self.prune.at_episode // self.num_envs) if self.prune.terms else None
 
     @property
     def learner_time_limit(self) -> str:

@@ -147,10 +147,12 @@ def zero_action_rows(config: TrainConfig) -> list[dict[str, Any]]:
 def selected_episode(eval_rows: Sequence[dict[str, Any]], config: TrainConfig) -> int | None:
     """The evaluation episode with the best mean clean validation return (the earliest of
     ties), from a run's ``eval.csv`` rows; ``None`` before the first evaluation. For distilled
-    agents the last evaluation: their earlier evaluations are of the teacher, not the law."""
+    agents the last evaluation: their earlier evaluations are of the teacher, not the law. A
+    pruned run selects among the evaluations after the pruning (of the pruned law) only."""
+    first = 0 if config.prune_round is None else config.prune_round * config.num_envs + 1
     scores: dict[int, list[float]] = {}
     for r in eval_rows:
-        if r["set"] == "validation" and float(r["noise"]) == 0.0:
+        if r["set"] == "validation" and float(r["noise"]) == 0.0 and int(r["episode"]) >= first:
             scores.setdefault(int(r["episode"]), []).append(float(r["return"]))
     if not scores:
         return None

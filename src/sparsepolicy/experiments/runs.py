@@ -59,6 +59,7 @@ RUN_FILES = (
     "equations_selected.txt",
     "teacher.safetensors",
     "distillation.json",
+    "pruning.json",
     "provenance.json",
     "tb",
 )

@@ -6,16 +6,20 @@ during warm-up, the behaviour policy after), then the learning of the round (the
 of the schedule, or PPO's epochs). How the learner treats the time limit is the config's
 ``time_limit`` (the env always reports a truncation). Every ``eval_every`` episodes the policy is
 evaluated on the validation and test sets; the actor with the best validation return is kept as
-``actor_selected.safetensors`` beside the final one. Checkpoints are taken between rounds and
-hold everything the next round depends on (networks, optimisers, replay buffer, every RNG
-state), so a resumed run continues exactly as an uninterrupted one would: its files are
-bit-identical (tested).
+``actor_selected.safetensors`` beside the final one. With ``prune.terms`` a polynomial actor is
+pruned to that term budget before the round at ``prune.at_episode`` and fine-tuned for the rest
+of the run (``prune_run`` does the same to a finished run, into a new directory). Checkpoints
+are taken between rounds and hold everything the next round depends on (networks, optimisers,
+replay buffer, every RNG state), so a resumed run continues exactly as an uninterrupted one
+would: its files are bit-identical (tested).
 """
 
 from __future__ import annotations
 
+import shutil
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -26,7 +30,13 @@ from sparsepolicy._atomic import atomic_write_text
 from sparsepolicy.agents import ALGORITHMS, OFF_POLICY, ReplayBuffer, Rollout
 from sparsepolicy.envs import make_vec
 from sparsepolicy.experiments import provenance
-from sparsepolicy.experiments.config import AGENTS, ENVS, TrainConfig, read_run_config
+from sparsepolicy.experiments.config import (
+    AGENTS,
+    ENVS,
+    PruneConfig,
+    TrainConfig,
+    read_run_config,
+)
 from sparsepolicy.experiments.evaluate import (
     POLICY_FILES,
     evaluate_policy,
@@ -43,10 +53,17 @@ from sparsepolicy.experiments.runs import (
     save_checkpoint,
     write_json,
 )
-from sparsepolicy.policies import PolynomialLibrary, distill_policy, make_actor, save_actor
+from sparsepolicy.policies import (
+    PolynomialLibrary,
+    budget_mask,
+    distill_policy,
+    make_actor,
+    save_actor,
+    term_contributions,
+)
 from sparsepolicy.policies.distill import require_method
 
-__all__ = ["METRICS", "build_agent", "observation_names", "train"]
+__all__ = ["METRICS", "build_agent", "observation_names", "prune_run", "pruned_config", "train"]
 
 METRICS = [
     "episode",
@@ -165,14 +182,22 @@ class _Run:
             },
         )
 
-    def restore(self) -> None:
-        path = self.dir / "checkpoint.pt"
+    def restore(self, source: tuple[Path, TrainConfig] | None = None) -> None:
+        """Load ``checkpoint.pt`` of this run, or with ``source = (run_dir, config)`` the final
+        checkpoint of that finished run, which this run continues (``prune_run``)."""
+        path = (self.dir if source is None else source[0]) / "checkpoint.pt"
+        source_config = None if source is None else source[1]
         state = load_checkpoint(path)
         missing = sorted(set(CHECKPOINT_KEYS) - set(state))
         if missing:
             raise ValueError(f"{path} is not a training checkpoint: it lacks {missing}")
-        if state["config"] != self.config.to_dict():
-            raise ValueError(f"checkpoint in {self.dir} was written with a different config")
+        if state["config"] != (source_config or self.config).to_dict():
+            raise ValueError(f"checkpoint {path} was written with a different config")
+        if source_config is not None and state["round"] != source_config.rounds:
+            raise ValueError(
+                f"{path}: the source run is not finished (round {state['round']!r} of "
+                f"{source_config.rounds}); resume it first"
+            )
         rounds = self.config.rounds
         if not isinstance(state["round"], int) or not 1 <= state["round"] <= rounds:
             raise ValueError(
@@ -302,6 +327,55 @@ class _Run:
         with torch.no_grad():
             return self.distilled(torch.as_tensor(obs, dtype=torch.float32)).numpy()
 
+    def on_policy_pairs(self) -> tuple[np.ndarray, np.ndarray]:
+        """(observation, action) pairs ``(N, obs_dim)``, ``(N, act_dim)`` of the agent's
+        deterministic policy, one clean episode on every training-grid parameter."""
+        observations, actions = [], []
+
+        def recording_policy(obs: np.ndarray) -> np.ndarray:
+            action = self.agent.act(obs)
+            observations.append(obs)
+            actions.append(action)
+            return action
+
+        grid = self.pde.parameters.grid_points()
+        run_policy(
+            ENVS[self.config.env], recording_policy, grid, 0.0, self.config.max_episode_steps
+        )
+        return np.concatenate(observations), np.concatenate(actions)
+
+    def prune(self) -> None:
+        """Keep ``prune.terms`` terms of the actor, ranked by contribution on its own on-policy
+        states (``on_policy_pairs``), and fix the mask in the actor and its copies; the report
+        (budget, terms before and after, each kept term's contribution) is ``pruning.json``."""
+        cfg = self.config.prune
+        actor = self.agent.actor
+        observations, _ = self.on_policy_pairs()
+        with self.agent.test_mode():
+            before = actor.active_terms().count
+            states = self.agent.view(torch.as_tensor(observations))
+            contributions = term_contributions(actor, states)
+            keep = budget_mask(contributions, cfg.terms, cfg.per)
+            self.agent.fix_actor_mask(keep)
+            laws = actor.equations(physical=self.pde.parameters.physical_scales).laws
+        names = actor.library.feature_names()
+        kept = {
+            law.name: {names[f]: float(contributions[f, j]) for f in np.flatnonzero(keep[:, j])}
+            for j, law in enumerate(laws)
+        }
+        write_json(
+            self.dir / "pruning.json",
+            {
+                "episode": self.episodes_done,
+                "terms": cfg.terms,
+                "per": cfg.per,
+                "active_before": before,
+                "active_after": actor.active_terms().count,
+                "states": len(observations),
+                "contributions": kept,
+            },
+        )
+
     def distill(self) -> int:
         """Fit the trained (teacher) policy with a sparse polynomial law (SINDy-RL's recipe).
 
@@ -317,25 +391,14 @@ class _Run:
         spec, pde = AGENTS[self.config.agent], self.pde
         if not spec["observe_mu"]:
             raise ValueError("distillation needs a teacher that observes mu")
-        observations, actions = [], []
-
-        def recording_teacher(obs: np.ndarray) -> np.ndarray:
-            action = self.agent.act(obs)
-            observations.append(obs)
-            actions.append(action)
-            return action
-
-        grid = pde.parameters.grid_points()
-        run_policy(
-            ENVS[self.config.env], recording_teacher, grid, 0.0, self.config.max_episode_steps
-        )
+        observations, actions = self.on_policy_pairs()
         save_actor(self.agent.actor, self.dir / "teacher.safetensors")
         library = PolynomialLibrary(
             self.agent.obs_dim, degree=self.config.degree, input_names=observation_names(pde)
         )
         law, report = distill_policy(
-            np.concatenate(observations),
-            np.concatenate(actions),
+            observations,
+            actions,
             library,
             spec["distill"],
             seed=self.config.seed,
@@ -364,6 +427,7 @@ def train(
     stop_after_rounds: int | None = None,
     overwrite: bool = False,
     strict_provenance: bool = False,
+    source: str | Path | None = None,
 ) -> Path:
     """Train (or resume) one run in ``run_dir``, owning the directory while it runs.
 
@@ -377,6 +441,9 @@ def train(
         overwrite: Replace a run of another config (or a finished one) found in ``run_dir``.
         strict_provenance: Refuse to resume a run begun by other code (``provenance.json``;
             otherwise a warning).
+        source: A finished run that this one continues from its final checkpoint (its logs are
+            copied first); its config must be ``config`` up to ``episodes`` and ``prune``
+            (``prune_run``).
 
     Returns:
         The run directory.
@@ -388,11 +455,100 @@ def train(
     """
     run_dir = Path(run_dir)
     torch.set_num_threads(1)
+    origin = None if source is None else _source_run(config, Path(source))
     with run_lock(run_dir):
         resuming = _prepare(config, run_dir, resume, overwrite)
+        if origin is not None and not resuming:
+            for name in ("metrics.csv", "eval.csv"):
+                shutil.copyfile(origin[0] / name, run_dir / name)
         provenance.record(run_dir, resumed=resuming, strict=strict_provenance)
-        _train_rounds(config, run_dir, on_round, stop_after_rounds)
+        _train_rounds(config, run_dir, on_round, stop_after_rounds, origin)
     return run_dir
+
+
+def _source_run(config: TrainConfig, source: Path) -> tuple[Path, TrainConfig]:
+    """``(source, its config)`` after checking that ``config`` continues it: the same run up to
+    ``episodes`` and ``prune``, with at least as many episodes."""
+    stored = read_run_config(source)
+    same = replace(config, episodes=stored.episodes, prune=stored.prune)
+    if same != stored or config.episodes < stored.episodes:
+        raise ValueError(f"{source} holds another run than the one {config.agent!r} continues")
+    return source, stored
+
+
+def prune_run(
+    source: str | Path,
+    run_dir: str | Path,
+    terms: int,
+    episodes: int,
+    per: str = "actuator",
+    resume: bool = False,
+    overwrite: bool = False,
+    on_round: Callable[[dict[str, Any]], None] | None = None,
+) -> Path:
+    """Prune a finished run's actor to ``terms`` terms and fine-tune it into a new run.
+
+    The new run is the run ``source`` would have been with ``episodes`` more episodes and
+    ``prune = PruneConfig(terms, per, at_episode=source episodes)``: it starts from the source's
+    final checkpoint (actor, critics, optimisers, replay buffer, RNG states) and logs, prunes,
+    and trains ``episodes`` more, with its own ``eval.csv``, selected and final actors,
+    ``equations.txt``, ``pruning.json`` and checkpoints (so it resumes like any run).
+
+    Args:
+        source: A finished run of a polynomial agent, not pruned.
+        run_dir: The new run's directory.
+        terms: Term budget, >= 1.
+        episodes: Fine-tuning episodes, >= 1.
+        per: ``"actuator"`` or ``"total"``.
+        resume: Continue an interrupted ``prune_run`` in ``run_dir``.
+        overwrite: Replace another run found in ``run_dir``.
+        on_round: Called with each round's metrics row.
+
+    Raises:
+        ValueError: The source is not a finished, unpruned polynomial run, or bad arguments.
+    """
+    source = Path(source)
+    config = pruned_config(read_run_config(source), terms, episodes, per, source)
+    resume = resume and (Path(run_dir) / "checkpoint.pt").exists()
+    return train(
+        config, run_dir, resume=resume, overwrite=overwrite, on_round=on_round, source=source
+    )
+
+
+def pruned_config(
+    stored: TrainConfig,
+    terms: int,
+    episodes: int,
+    per: str = "actuator",
+    source: Path | None = None,
+) -> TrainConfig:
+    """The config of ``prune_run``: ``stored`` with ``episodes`` more episodes, pruned to
+    ``terms`` (``per``) once its own episodes are done.
+
+    Raises:
+        ValueError: ``stored`` is not an unpruned polynomial run, or bad arguments (named).
+    """
+    source = source or f"run {stored.agent} seed {stored.seed}"
+    if AGENTS[stored.agent]["actor"] != "sparse_polynomial":
+        raise ValueError(
+            f"{source}: agent {stored.agent!r} has no sparse polynomial actor to prune "
+            "(prune needs an l0-poly-* or l1-poly-* run; a distilled law is pruned by its "
+            "regressor)"
+        )
+    if stored.prune.terms:
+        raise ValueError(
+            f"{source} is pruned already (prune.terms={stored.prune.terms}); prune the run it "
+            "came from"
+        )
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+        raise ValueError(f"episodes must be an integer >= 1, got {episodes!r}")
+    if isinstance(terms, bool) or not isinstance(terms, int) or terms < 1:
+        raise ValueError(f"terms must be an integer >= 1, got {terms!r}")
+    return replace(
+        stored,
+        episodes=stored.episodes + episodes,
+        prune=PruneConfig(terms=terms, per=per, at_episode=stored.episodes),
+    )
 
 
 def _prepare(config: TrainConfig, run_dir: Path, resume: bool, overwrite: bool) -> bool:
@@ -437,15 +593,21 @@ def _train_rounds(
     run_dir: Path,
     on_round: Callable[[dict[str, Any]], None] | None,
     stop_after_rounds: int | None,
+    source: tuple[Path, TrainConfig] | None = None,
 ) -> None:
-    """The training loop: collect and learn, log, evaluate and select, checkpoint."""
+    """The training loop: (prune,) collect and learn, log, evaluate and select, checkpoint."""
     run = _Run(config, run_dir)
     if (run_dir / "checkpoint.pt").exists():
         run.restore()
+    elif source is not None:
+        run.restore(source)
     rounds_this_call = 0
     start = time.perf_counter()
     board = _tensorboard(run_dir / "tb", purge_step=run.episodes_done)
     while run.round < config.rounds:
+        if config.prune_round is not None and run.round >= config.prune_round:
+            if not run.agent.actor.is_pruned:
+                run.prune()
         row = run.collect()
         done = run.round == config.rounds
         if done and "distill" in AGENTS[config.agent]:

@@ -106,8 +106,8 @@ class SparseDictionary(nn.Module):
         return self.library(x) @ self.weight()
 
     def regularization_loss(self) -> torch.Tensor:
-        """The weighted penalty (a scalar tensor): ``l0_penalty * E[L0]``, ``l1_penalty * ||Xi||_1``,
-        or 0 (``"none"``, or a fixed mask: the support is no longer searched)."""
+        """The weighted penalty (a scalar tensor): ``l0_penalty * E[L0]``,
+        ``l1_penalty * ||Xi||_1``, or 0 (``"none"``, or a fixed mask: the support is fixed)."""
         if self.is_pruned or self.sparsity == "none":
             return self.xi.new_zeros(())
         if self.sparsity == "l0":
@@ -116,7 +116,8 @@ class SparseDictionary(nn.Module):
 
     def coefficients(self) -> torch.Tensor:
         """The test-time coefficient matrix ``(n_features, n_outputs)``, detached: what the
-        eval-mode forward pass uses (``Xi . M``, ``Xi`` times the deterministic gates, or ``Xi``)."""
+        eval-mode forward pass uses (``Xi . M``, ``Xi`` times the deterministic gates, or
+        ``Xi``)."""
         with torch.no_grad():
             if self.is_pruned:
                 return self.xi * self.mask

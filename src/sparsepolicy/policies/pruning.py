@@ -27,7 +27,9 @@ BUDGET_SCOPES = ("actuator", "total")
 
 
 def _dictionary(model: Any) -> SparseDictionary:
-    dictionary = model if isinstance(model, SparseDictionary) else getattr(model, "dictionary", None)
+    dictionary = (
+        model if isinstance(model, SparseDictionary) else getattr(model, "dictionary", None)
+    )
     if not isinstance(dictionary, SparseDictionary):
         raise ValueError(
             "model must be a SparseDictionary or have one as .dictionary (a sparse "
