@@ -362,6 +362,12 @@ def equations_command(args: argparse.Namespace) -> int:
     _, actor, config = load_run_policy(args.run_dir, args.policy)
     if not hasattr(actor, "equations"):
         raise ValueError(f"the {config.agent} agent is a neural network: it has no equations")
+    if args.card:
+        from sparsepolicy.experiments.laws import run_law_cards
+
+        cards = run_law_cards(args.run_dir, args.policy, args.precision)
+        print("\n\n".join(card.markdown(args.precision) for card in cards))
+        return 0
     params = PDES[config.env]().parameters
     physical = None if args.observed else params.physical_scales
     equations = actor.equations(precision=args.precision, physical=physical)
@@ -532,6 +538,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="in the observed (scaled) parameter instead of the physical one",
     )
     eq.add_argument("--latex", action="store_true")
+    eq.add_argument(
+        "--card",
+        action="store_true",
+        help="each actuator's law with its terms' contributions on on-policy states, by kind "
+        "(Markdown)",
+    )
     eq.add_argument("--precision", type=int, default=3)
     eq.set_defaults(run=equations_command)
 

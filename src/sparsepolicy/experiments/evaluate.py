@@ -31,6 +31,7 @@ __all__ = [
     "evaluation_plan",
     "evaluation_sets",
     "load_run_policy",
+    "on_policy_observations",
     "run_policy",
     "selected_episode",
     "zero_action_rows",
@@ -102,6 +103,30 @@ def run_policy(
         "alpha_c2": episodes.alpha_c2,
         "blowup": episodes.blowup,
     }
+
+
+def on_policy_observations(
+    env_id: str,
+    policy: Callable[[np.ndarray], np.ndarray],
+    mu: np.ndarray,
+    max_episode_steps: int | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Every (observation, action) pair of one clean deterministic episode per parameter row
+    (:func:`run_policy`): the states the policy's own closed loop visits.
+
+    Returns:
+        ``(N, obs_dim)`` observations and ``(N, act_dim)`` actions.
+    """
+    observations, actions = [], []
+
+    def recording_policy(obs: np.ndarray) -> np.ndarray:
+        action = policy(obs)
+        observations.append(obs)
+        actions.append(action)
+        return action
+
+    run_policy(env_id, recording_policy, mu, 0.0, max_episode_steps)
+    return np.concatenate(observations), np.concatenate(actions)
 
 
 def evaluate_policy(

@@ -41,7 +41,7 @@ from sparsepolicy.experiments.evaluate import (
     POLICY_FILES,
     evaluate_policy,
     evaluation_plan,
-    run_policy,
+    on_policy_observations,
     selected_episode,
 )
 from sparsepolicy.experiments.rollout import Step, run_episodes
@@ -330,19 +330,9 @@ class _Run:
     def on_policy_pairs(self) -> tuple[np.ndarray, np.ndarray]:
         """(observation, action) pairs ``(N, obs_dim)``, ``(N, act_dim)`` of the agent's
         deterministic policy, one clean episode on every training-grid parameter."""
-        observations, actions = [], []
-
-        def recording_policy(obs: np.ndarray) -> np.ndarray:
-            action = self.agent.act(obs)
-            observations.append(obs)
-            actions.append(action)
-            return action
-
         grid = self.pde.parameters.grid_points()
-        run_policy(
-            ENVS[self.config.env], recording_policy, grid, 0.0, self.config.max_episode_steps
-        )
-        return np.concatenate(observations), np.concatenate(actions)
+        env_id, steps = ENVS[self.config.env], self.config.max_episode_steps
+        return on_policy_observations(env_id, self.agent.act, grid, steps)
 
     def prune(self) -> None:
         """Keep ``prune.terms`` terms of the actor, ranked by contribution on its own on-policy

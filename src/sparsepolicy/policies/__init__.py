@@ -8,6 +8,7 @@ The paper's policy ``a = tanh(Theta(s) (Xi . Z))`` (Botteghi & Fasel, eq. 13) in
 - ``actors``: ``SparsePolynomialActor`` and ``MLPActor`` behind one registry (``make_actor``);
 - ``normalization``: frozen input standardisation saved with a network;
 - ``pruning``: term contributions, budgets, and fixing a model's support (``prune``);
+- ``cards``: law cards, each term's contribution and kind (feedback, feed-forward, mixed);
 - ``equations``: learned laws as sympy data, text, LaTeX and numpy callables;
 - ``regression``: ``SparsePolynomialRegressor``, the sklearn-style supervised front end;
 - ``distill``: ``distill_policy``, post-hoc fitting of a sparse law to a trained policy's actions

@@ -1,0 +1,115 @@
+"""What a run's law is made of: law cards, and the sparsity-performance frontier.
+
+Both rank terms by their contribution on the run's own on-policy states: one clean
+deterministic episode of the run's policy on every training-grid parameter.
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from sparsepolicy.envs import PDES
+from sparsepolicy.experiments.config import ENVS
+from sparsepolicy.experiments.evaluate import (
+    evaluate_policy,
+    evaluation_plan,
+    load_run_policy,
+    on_policy_observations,
+)
+from sparsepolicy.policies import prune, term_contributions
+from sparsepolicy.policies.cards import LawCard, law_cards
+
+__all__ = ["FRONTIER_BUDGETS", "frontier", "own_sensors", "run_law_cards"]
+
+#: Terms per actuator of the frontier (and every active term, ``None``).
+FRONTIER_BUDGETS: tuple[int | None, ...] = (1, 2, 3, 5, 8, 10, 20, None)
+
+
+def own_sensors(pde) -> list[int]:
+    """Per actuator, the index of the nearest sensor (periodic grid distance to the peak of the
+    actuator's shape): its collocated sensor on KS, the upstream neighbour on CDR."""
+    n_points = pde.actuators.shape[1]
+    centres = np.argmax(pde.actuators, axis=1)
+    distance = np.abs(centres[:, None] - np.asarray(pde.sensor_indices)[None, :])
+    distance = np.minimum(distance, n_points - distance)
+    return [int(i) for i in np.argmin(distance, axis=1)]
+
+
+def _sparse_run(run_dir: Path, which: str):
+    policy, actor, config = load_run_policy(run_dir, which)
+    if not hasattr(actor, "dictionary"):
+        raise ValueError(
+            f"{run_dir}: agent {config.agent!r} is a neural network; it has no law (train a "
+            "polynomial or distilled agent)"
+        )
+    pde = PDES[config.env]()
+    observations, _ = on_policy_observations(
+        ENVS[config.env], policy, pde.parameters.grid_points(), config.max_episode_steps
+    )
+    states = torch.as_tensor(observations[:, : actor.obs_dim])
+    return actor, config, pde, states
+
+
+def run_law_cards(run_dir: str | Path, which: str = "selected", precision: int = 3) -> list[LawCard]:
+    """The law card of each actuator of a run's ``final`` or ``selected`` law, in the physical
+    parameter, with contributions on the run's on-policy states.
+
+    Raises:
+        ValueError: The run's policy is a neural network.
+    """
+    actor, _, pde, states = _sparse_run(Path(run_dir), which)
+    names = [f"m{i + 1}" for i in range(pde.n_sensors)]
+    own = [names[i] for i in own_sensors(pde)]
+    return law_cards(
+        actor.library,
+        actor.dictionary.coefficients().double().numpy(),
+        term_contributions(actor, states).numpy(),
+        [f"a{j + 1}" for j in range(actor.act_dim)],
+        own,
+        list(pde.parameters.names),
+        scale=actor.action_scale,
+        physical=pde.parameters.physical_scales,
+        precision=precision,
+    )
+
+
+def frontier(
+    run_dir: str | Path,
+    budgets: Sequence[int | None] = FRONTIER_BUDGETS,
+    which: str = "selected",
+) -> list[dict[str, Any]]:
+    """The run's law pruned to each budget of terms per actuator, without retraining, on the
+    evaluation plan (validation, and the test sets clean and noisy).
+
+    Args:
+        run_dir: A run of a polynomial or distilled agent.
+        budgets: Terms per actuator; ``None`` keeps every active term.
+        which: ``"selected"`` or ``"final"``.
+
+    Returns:
+        Evaluation rows with ``budget`` (``"all"`` for ``None``) and ``terms`` (the pruned
+        law's active terms in total).
+    """
+    actor, config, pde, states = _sparse_run(Path(run_dir), which)
+    plan = evaluation_plan(pde.parameters, config)
+    rows = []
+    for budget in budgets:
+        law = copy.deepcopy(actor)
+        if budget is not None:
+            prune(law, states, budget)
+        dtype = law.dictionary.xi.dtype
+
+        @torch.no_grad()
+        def policy(obs: np.ndarray, law=law, dtype=dtype) -> np.ndarray:
+            return law(torch.as_tensor(obs[:, : law.obs_dim], dtype=dtype)).numpy()
+
+        terms = law.active_terms().count
+        for row in evaluate_policy(ENVS[config.env], policy, plan, config.max_episode_steps):
+            rows.append({"budget": "all" if budget is None else budget, "terms": terms, **row})
+    return rows
