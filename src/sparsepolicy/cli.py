@@ -308,10 +308,16 @@ def train_command(args: argparse.Namespace) -> int:
 def prune_command(args: argparse.Namespace) -> int:
     """Prune a finished run to a term budget and fine-tune it into a new run directory."""
     from sparsepolicy.experiments.config import read_run_config
-    from sparsepolicy.experiments.train import prune_run, pruned_config
+    from sparsepolicy.experiments.train import (
+        default_fine_tuning_episodes,
+        prune_run,
+        pruned_config,
+    )
 
     source = read_run_config(args.run_dir)
-    episodes = args.episodes if args.episodes is not None else _default_fine_tuning(source)
+    episodes = args.episodes
+    if episodes is None:
+        episodes = default_fine_tuning_episodes(source)
     run_dir = _output_directory(args.out)
     target = pruned_config(source, args.terms, episodes, args.per)
     with _training_progress(target, args.quiet) as on_round:
@@ -327,12 +333,6 @@ def prune_command(args: argparse.Namespace) -> int:
         )
     print(f"pruned run written to {run_dir}")
     return 0
-
-
-def _default_fine_tuning(config) -> int:
-    """A quarter of the source's episodes, in whole rounds (README, "Few-term laws")."""
-    rounds = max(1, round(config.rounds / 4))
-    return rounds * config.num_envs
 
 
 def evaluate_command(args: argparse.Namespace) -> int:
@@ -440,6 +440,7 @@ def reproduce_command(args: argparse.Namespace) -> int:
             args.address,
             overrides,
             on_result,
+            prune_terms=args.prune,
         )
     print(f"report: {report} (and {report.with_suffix('.html')})")
     return 0
@@ -511,6 +512,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     rp = commands.add_parser("reproduce", help="sweep + evaluation + figures + report")
     _sweep_flags(rp, "output directory (default runs/reproduce-ENV)", out_required=False)
+    rp.add_argument(
+        "--prune",
+        type=int,
+        default=0,
+        metavar="K",
+        help="also prune every polynomial run to K terms per actuator and fine-tune it for a "
+        "quarter of its episodes (reported as <agent>+pruneK; 0: no pruned runs)",
+    )
     rp.set_defaults(run=reproduce_command)
 
     ev = commands.add_parser("evaluate", help="evaluate a run's actors (SPEC section 4)")

@@ -1,6 +1,7 @@
 """reproduce on the smoke preset: every artefact exists, every number comes from the runs."""
 
 import csv
+import json
 import re
 
 import pytest
@@ -24,6 +25,8 @@ def test_reproduce_smoke_writes_every_artefact_from_the_runs(tmp_path, env):
         "1,7",
         "--episodes",
         "16",
+        "--prune",
+        "2",
         "--out",
         str(out),
         "--quiet",
@@ -31,7 +34,8 @@ def test_reproduce_smoke_writes_every_artefact_from_the_runs(tmp_path, env):
     assert main(argv) == 0
     for name in ("report.md", "report.html", "results.csv", "results.json", "summary.csv"):
         assert (out / name).stat().st_size > 0, name
-    for fig in ("training_curves", "space_time", "uncontrolled", "sparsity", "generalisation"):
+    figures = ("training_curves", "space_time", "uncontrolled", "sparsity", "generalisation")
+    for fig in (*figures, "frontier"):
         for suffix in (".png", ".pdf", ".csv"):
             assert (out / "figures" / f"{fig}{suffix}").stat().st_size > 0, fig + suffix
     # every number of the report's two tables is the summary of the runs' own files (and of
@@ -39,13 +43,15 @@ def test_reproduce_smoke_writes_every_artefact_from_the_runs(tmp_path, env):
     summary = summarize(collect(out / "runs"))
     report = (out / "report.md").read_text()
     selected_part, final_part = report.split("### Final policies")
+    final_part = final_part.split("\n## ")[0]  # up to the next section (frontier, laws)
     reference = [s for s in summary if s["agent"] == "zero-action"]
     assert len(reference) == 0  # collect() reads runs only; the reference is added by the report
     for policy, part in (("selected", selected_part), ("final", final_part)):
         lines = [line for line in part.splitlines() if line.startswith("| ")][1:]
         assert [c.split("|")[1].strip() for c in lines[:4]] == ["zero-action"] * 4
         agents = [s for s in summary if s["policy"] == policy]
-        assert len(lines) == 4 + len(agents) == 4 + 2 * 2 * 2  # reference + agents x sets x noise
+        # reference + (2 agents and the pruned one) x sets x noise
+        assert len(lines) == 4 + len(agents) == 4 + 3 * 2 * 2
         for line, s in zip(lines[4:], agents, strict=True):
             cells = [c.strip() for c in line.strip("|").split("|")]
             assert cells[:2] == [s["agent"], s["set"]]
@@ -64,6 +70,17 @@ def test_reproduce_smoke_writes_every_artefact_from_the_runs(tmp_path, env):
     assert len(rows) == len(collect(out / "runs")) + len(reference)
     zero = [float(r["c1"]) for r in reference]
     assert min(zero) > 0 and all(float(r["active_terms"]) == 0 for r in reference)
+    # the pruned runs are their own agent, with at most 2 terms per actuator
+    pruned = [r for r in rows if r["agent"] == "l0-poly-td3+prune2"]
+    assert pruned and all(int(r["active_terms"]) <= 2 * 8 for r in pruned)
+    assert "### Law card: l0-poly-td3+prune2 (seed-1)" in report
+    # the frontier: every budget of both seeds' unpruned law, and the fine-tuned pruned runs
+    frontier = list(csv.DictReader(open(out / "frontier.csv")))
+    cut = {(r["seed"], r["budget"]) for r in frontier if r["kind"] == "pruned, no retraining"}
+    budgets = ["1", "2", "3", "5", "8", "10", "20", "all"]
+    assert cut == {(seed, b) for seed in ("1", "7") for b in budgets}
+    assert {r["agent"] for r in frontier if r["kind"] == "fine-tuned"} == {"l0-poly-td3+prune2"}
+    assert "## Sparsity-performance frontier" in report
 
 
 def _mean_over_seeds(runs, env, summary_row, policy):
@@ -73,9 +90,10 @@ def _mean_over_seeds(runs, env, summary_row, policy):
     per_seed = []
     for run in sorted((runs / env / summary_row["agent"]).iterdir()):
         evals = list(csv.DictReader(open(run / "eval.csv")))
+        pruned_at = json.loads((run / "config.json").read_text())["prune"]["at_episode"]
         validation = {}
         for r in evals:
-            if r["set"] == "validation":
+            if r["set"] == "validation" and int(r["episode"]) > pruned_at:
                 validation.setdefault(int(r["episode"]), []).append(float(r["return"]))
         last = max(int(r["episode"]) for r in evals)
         best = max(sorted(validation), key=lambda e: sum(validation[e]) / len(validation[e]))

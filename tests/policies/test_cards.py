@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 import torch
+from tests.policies.test_equations import actor_with
 
 from sparsepolicy.policies import PolynomialLibrary, term_contributions
 from sparsepolicy.policies.cards import law_cards, term_kind
-from tests.policies.test_equations import actor_with
 
 
 @pytest.mark.parametrize(
@@ -50,7 +50,7 @@ def test_card_of_a_known_law():
     assert by_text["mu"].coefficient == pytest.approx(2.5)  # in the physical mu = observed / 10
     assert by_text["m1"].contribution == pytest.approx(1 / np.sqrt(3), rel=0.02)
     assert sum(t.share for t in card.terms) == pytest.approx(1.0)
-    assert list(card.shares())[0] == "collocated"
+    assert next(iter(card.shares())) == "collocated"
     text = card.markdown()
     assert "| collocated |" in text and "$$a_{1} = " in text and "(own sensor `m1`)" in text
 

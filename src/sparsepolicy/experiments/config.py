@@ -28,6 +28,7 @@ __all__ = [
     "load_config",
     "preset",
     "read_run_config",
+    "run_label",
 ]
 
 #: CLI names of the PDEs -> registered gymnasium ids.
@@ -403,6 +404,15 @@ def preset(name: str, env: str, **overrides: Any) -> TrainConfig:
     if env not in ENVS:
         raise ValueError(f"env must be one of {sorted(ENVS)}; got {env!r}")
     return TrainConfig.from_dict({"env": env, **PRESETS[name][env], **overrides})
+
+
+def run_label(config: TrainConfig) -> str:
+    """The agent, with ``+prune<K>`` (``+prune<K>total``) for a run pruned to a term budget:
+    how results, reports and sweep directories tell the variants apart."""
+    if not config.prune.terms:
+        return config.agent
+    scope = "" if config.prune.per == "actuator" else "total"
+    return f"{config.agent}+prune{config.prune.terms}{scope}"
 
 
 def read_run_config(run_dir: str | Path) -> TrainConfig:

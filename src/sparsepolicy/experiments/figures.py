@@ -22,13 +22,20 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from sparsepolicy.envs import PDES, make_vec
-from sparsepolicy.experiments.config import AGENTS, ENVS, read_run_config
+from sparsepolicy.experiments.config import AGENTS, ENVS, read_run_config, run_label
 from sparsepolicy.experiments.evaluate import EVAL_SEED, load_run_policy, run_policy
 from sparsepolicy.experiments.results import run_directories, write_table
 from sparsepolicy.experiments.rollout import run_episodes
 from sparsepolicy.experiments.runs import CsvLog
 
-__all__ = ["AGENT_COLORS", "generalisation", "space_time", "sparsity", "training_curves"]
+__all__ = [
+    "AGENT_COLORS",
+    "frontier",
+    "generalisation",
+    "space_time",
+    "sparsity",
+    "training_curves",
+]
 
 #: One colour per agent, used by every figure: the reproduction's agents fixed, the others
 #: from tab20 in registry order.
@@ -42,6 +49,11 @@ AGENT_COLORS = {
 _OTHERS = [a for a in AGENTS if a not in AGENT_COLORS]
 AGENT_COLORS |= {a: plt.get_cmap("tab20")(i % 20) for i, a in enumerate(_OTHERS)}
 METRIC_LABELS = {"return": "episode return", "c1": "mean c1", "alpha_c2": "mean alpha c2"}
+
+
+def _color(label: str):
+    """The colour of an agent, or of the agent a pruned variant (``agent+pruneK``) came from."""
+    return AGENT_COLORS.get(label.split("+")[0], "black")
 
 
 def _save(fig, path: Path) -> list[Path]:
@@ -62,7 +74,7 @@ def _runs_by_agent(sweep_dir: Path, env: str) -> dict[str, list[Path]]:
     for run in run_directories(sweep_dir):
         config = read_run_config(run)
         if config.env == env:
-            out.setdefault(config.agent, []).append(run)
+            out.setdefault(run_label(config), []).append(run)
     return {a: out[a] for a in AGENT_COLORS if a in out} | {
         a: r for a, r in out.items() if a not in AGENT_COLORS
     }
@@ -82,7 +94,7 @@ def training_curves(sweep_dir: str | Path, env: str, out: str | Path) -> list[Pa
     fig, axes = plt.subplots(3, 4, figsize=(17, 8.5), sharex=True, constrained_layout=True)
     data: list[dict[str, Any]] = []
     for agent, dirs in runs.items():
-        color = AGENT_COLORS.get(agent, "black")
+        color = _color(agent)
         for col, (title, noise) in enumerate(panels):
             series = [_curve(d, noise) for d in dirs]
             episodes = sorted(set.intersection(*(set(s) for s in series)))
@@ -284,7 +296,7 @@ def sparsity(sweep_dir: str | Path, env: str, out: str | Path) -> list[Path]:
             curves.plot(
                 [int(r["episode"]) for r in metrics],
                 [int(r["active_terms"]) for r in metrics],
-                color=AGENT_COLORS.get(agent, "black"),
+                color=_color(agent),
                 alpha=0.7,
                 label=agent if d == sorted(dirs)[0] else None,
             )
@@ -325,7 +337,7 @@ def generalisation(sweep_dir: str | Path, env: str, out: str | Path, n: int = 11
             [run_policy(ENVS[env], load_run_policy(d, "selected")[0], mus)["return"] for d in dirs]
         )
         mean, std = returns.mean(axis=0), returns.std(axis=0)
-        color = AGENT_COLORS.get(agent, "black")
+        color = _color(agent)
         ax.plot(grid, mean, "o-", color=color, label=agent, ms=3)
         ax.fill_between(grid, mean - std, mean + std, color=color, alpha=0.2, lw=0)
         data += [
@@ -340,3 +352,42 @@ def generalisation(sweep_dir: str | Path, env: str, out: str | Path, n: int = 11
     ax.grid(alpha=0.3)
     write_table(Path(out).with_suffix(".csv"), data, ["agent", "mu", "return_mean", "return_std"])
     return _save(fig, Path(out))
+
+
+def frontier(summary: Sequence[dict[str, Any]], out: str | Path) -> list[Path]:
+    """c1 against the terms per actuator of the laws pruned without retraining (solid: clean,
+    dashed: noisy), one panel per test set, mean +- std over seeds; fine-tuned pruned runs as
+    stars. ``summary`` rows are those of ``report.frontier_summary``."""
+    sets = ("interpolation", "extrapolation")
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4), constrained_layout=True, sharey=True)
+    for ax, set_name in zip(axes, sets, strict=True):
+        rows = [r for r in summary if r["set"] == set_name]
+        for (agent, noise), group in _by(rows, ("agent", "noise")).items():
+            group = sorted(group, key=lambda r: r["terms_per_actuator"])
+            x = [r["terms_per_actuator"] for r in group]
+            y = np.array([r["c1_mean"] for r in group])
+            err = np.array([r["c1_std"] for r in group])
+            style = "-" if noise == 0 else "--"
+            marker = "*" if "+prune" in agent else "o"
+            label = f"{agent}{' (noisy)' if noise else ''}"
+            ax.errorbar(x, y, err, fmt=marker + style, color=_color(agent), ms=4, label=label)
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("active terms per actuator")
+        ax.set_title(set_name)
+        ax.grid(alpha=0.3, which="both")
+    axes[0].set_ylabel("mean c1")
+    if summary:
+        axes[1].legend(frameon=False, fontsize=7)
+    else:
+        axes[0].text(0.5, 0.5, "no laws in this sweep", ha="center", transform=axes[0].transAxes)
+    columns = ["agent", "kind", "budget", "set", "noise", "terms_per_actuator", "c1_mean", "c1_std"]
+    write_table(Path(out).with_suffix(".csv"), summary, columns)
+    return _save(fig, Path(out))
+
+
+def _by(rows: Sequence[dict[str, Any]], keys: Sequence[str]) -> dict[tuple, list[dict]]:
+    out: dict[tuple, list[dict]] = {}
+    for r in rows:
+        out.setdefault(tuple(r[k] for k in keys), []).append(r)
+    return out

@@ -15,17 +15,18 @@ import numpy as np
 import torch
 
 from sparsepolicy.envs import PDES
-from sparsepolicy.experiments.config import ENVS
+from sparsepolicy.experiments.config import ENVS, read_run_config, run_label
 from sparsepolicy.experiments.evaluate import (
     evaluate_policy,
     evaluation_plan,
     load_run_policy,
     on_policy_observations,
 )
+from sparsepolicy.experiments.results import run_directories
 from sparsepolicy.policies import prune, term_contributions
 from sparsepolicy.policies.cards import LawCard, law_cards
 
-__all__ = ["FRONTIER_BUDGETS", "frontier", "own_sensors", "run_law_cards"]
+__all__ = ["FRONTIER_BUDGETS", "frontier", "frontier_rows", "own_sensors", "run_law_cards"]
 
 #: Terms per actuator of the frontier (and every active term, ``None``).
 FRONTIER_BUDGETS: tuple[int | None, ...] = (1, 2, 3, 5, 8, 10, 20, None)
@@ -56,7 +57,9 @@ def _sparse_run(run_dir: Path, which: str):
     return actor, config, pde, states
 
 
-def run_law_cards(run_dir: str | Path, which: str = "selected", precision: int = 3) -> list[LawCard]:
+def run_law_cards(
+    run_dir: str | Path, which: str = "selected", precision: int = 3
+) -> list[LawCard]:
     """The law card of each actuator of a run's ``final`` or ``selected`` law, in the physical
     parameter, with contributions on the run's on-policy states.
 
@@ -113,3 +116,32 @@ def frontier(
         for row in evaluate_policy(ENVS[config.env], policy, plan, config.max_episode_steps):
             rows.append({"budget": "all" if budget is None else budget, "terms": terms, **row})
     return rows
+
+
+def frontier_rows(
+    runs_dir: str | Path, env: str, budgets: Sequence[int | None] = FRONTIER_BUDGETS
+) -> list[dict[str, Any]]:
+    """The :func:`frontier` of the selected law of every unpruned run of ``env`` below
+    ``runs_dir`` that has a law (polynomial and distilled agents), on the test sets: rows of
+    ``results.FRONTIER_COLUMNS`` with kind ``"pruned, no retraining"``."""
+    rows = []
+    for run in run_directories(runs_dir):
+        config = read_run_config(run)
+        if config.env != env or config.prune.terms or not _has_law(run):
+            continue
+        for r in frontier(run, budgets):
+            if r["set"] == "validation":
+                continue
+            rows.append(
+                {
+                    "agent": run_label(config),
+                    "seed": config.seed,
+                    "kind": "pruned, no retraining",
+                    **{k: r[k] for k in ("budget", "terms", "set", "noise", "index", "c1")},
+                }
+            )
+    return rows
+
+
+def _has_law(run: Path) -> bool:
+    return hasattr(load_run_policy(run, "selected")[1], "dictionary")

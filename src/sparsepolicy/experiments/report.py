@@ -23,17 +23,20 @@ from sparsepolicy.envs import PDES
 from sparsepolicy.experiments import figures, provenance
 from sparsepolicy.experiments.config import REPRODUCE_AGENTS, TrainConfig, read_run_config
 from sparsepolicy.experiments.evaluate import load_run_policy
+from sparsepolicy.experiments.laws import frontier_rows, run_law_cards
 from sparsepolicy.experiments.results import (
     COLUMNS,
+    FRONTIER_COLUMNS,
     REFERENCE_AGENT,
     SUMMARY_COLUMNS,
     collect,
     reference_rows,
     run_directories,
     summarize,
+    summarize_frontier,
     write_table,
 )
-from sparsepolicy.experiments.sweep import JobResult, plan_jobs, run_sweep
+from sparsepolicy.experiments.sweep import JobResult, plan_jobs, plan_prune_jobs, run_sweep
 
 __all__ = ["SEEDS", "reproduce", "write_report"]
 
@@ -52,8 +55,13 @@ def reproduce(
     address: str | None = None,
     overrides: dict | None = None,
     on_result: Callable[[JobResult], None] | None = None,
+    prune_terms: int | None = None,
 ) -> Path:
     """Sweep every agent x seed, then write the tables, figures and report under ``out``.
+
+    Args:
+        prune_terms: Also prune every polynomial run to this many terms per actuator and
+            fine-tune it (``sweep.plan_prune_jobs``), reported as ``<agent>+prune<K>``.
 
     Returns:
         The path of ``report.md``.
@@ -62,6 +70,11 @@ def reproduce(
     start = time.perf_counter()
     jobs = plan_jobs(env, agents, seeds, preset_name, out / "runs", overrides)
     results = run_sweep(jobs, backend, workers, address, on_result)
+    if prune_terms:
+        done = {r.run_dir for r in results if r.status != "failed"}
+        sources = [j for j in jobs if j.run_dir in done]
+        pruned = plan_prune_jobs(sources, prune_terms, out / "runs")
+        results += run_sweep(pruned, backend, workers, address, on_result)
     failed = [r for r in results if r.status == "failed"]
     return write_report(out, env, preset_name, results, time.perf_counter() - start, failed)
 
@@ -85,6 +98,15 @@ def write_report(
     if first:
         rows += reference_rows(TrainConfig.from_dict(first))
     summary = summarize(rows)
+    n_actuators = PDES[env]().n_actuators
+    frontier = frontier_rows(runs_dir, env) + [
+        {"kind": "fine-tuned", "budget": r["agent"].split("+prune")[1], "terms": r["active_terms"]}
+        | {k: r[k] for k in ("agent", "seed", "set", "noise", "index", "c1")}
+        for r in rows
+        if "+prune" in r["agent"] and r["policy"] == "selected"
+    ]
+    frontier_summary = summarize_frontier(frontier, n_actuators)
+    write_table(out / "frontier.csv", frontier, FRONTIER_COLUMNS)
     write_table(out / "results.csv", rows, COLUMNS)
     write_table(out / "results.json", rows, COLUMNS)
     write_table(out / "summary.csv", summary, SUMMARY_COLUMNS)
@@ -104,6 +126,7 @@ def write_report(
         "Return across the parameter range": figures.generalisation(
             runs_dir, env, fig_dir / "generalisation"
         ),
+        "Sparsity-performance frontier": figures.frontier(frontier_summary, fig_dir / "frontier"),
     }
     lines = [f"# sparsepolicy: {env.upper()} reproduction ({preset_name} preset)", ""]
     time_limits = sorted({read_run_config(d).learner_time_limit for d in run_directories(runs_dir)})
@@ -149,8 +172,10 @@ def write_report(
             f" [data]({png.with_suffix('.csv')}))",
             "",
         ]
+    lines += _frontier_table(frontier_summary)
     lines += ["## Learned control laws (first seed, selected policy, physical parameters)", ""]
     lines += _equations(runs_dir, env)
+    lines += _law_cards(runs_dir, env)
     lines += ["## Provenance", ""]
     lines += [
         f"- sparsepolicy {__version__}, torch {torch.__version__}, numpy {np.__version__}, "
@@ -189,6 +214,62 @@ def _summary_table(summary: Sequence[dict], policy: str) -> list[str]:
     return lines
 
 
+def _frontier_table(summary: Sequence[dict]) -> list[str]:
+    """c1 of each law against its terms per actuator: pruned without retraining, and the
+    fine-tuned pruned runs."""
+    if not summary:
+        return []
+    lines = [
+        "## Sparsity-performance frontier",
+        "",
+        "Each run's selected law cut to its largest terms per actuator (contribution on its "
+        "own on-policy states) *without retraining*, and the pruned runs fine-tuned after "
+        "pruning (`+prune<K>`, their selected law); mean ± std over seeds of c1.",
+        "",
+        "| agent | kind | budget | terms/actuator | interp. clean | interp. noisy | "
+        "extrap. clean | extrap. noisy |",
+        "|---|---|---:|---:|---:|---:|---:|---:|",
+    ]
+    cells: dict[tuple, dict[tuple, str]] = {}
+    terms: dict[tuple, float] = {}
+    for s in summary:
+        key = (s["agent"], s["kind"], str(s["budget"]))
+        cells.setdefault(key, {})[(s["set"], s["noise"] > 0)] = _fmt(s["c1_mean"], s["c1_std"], 3)
+        terms[key] = s["terms_per_actuator"]
+
+    def order(key: tuple) -> tuple:
+        budget = key[2]
+        return key[0], key[1], int(budget) if budget.isdigit() else 10**9
+
+    for key in sorted(cells, key=order):
+        c = cells[key]
+        values = [
+            c.get((set_name, noisy), "-")
+            for set_name in ("interpolation", "extrapolation")
+            for noisy in (False, True)
+        ]
+        lines.append(
+            f"| {key[0]} | {key[1]} | {key[2]} | {terms[key]:.1f} | " + " | ".join(values) + " |"
+        )
+    return [*lines, ""]
+
+
+def _law_cards(runs_dir: Path, env: str, max_terms: int = 20) -> list[str]:
+    """The law cards of the first seed of every agent whose selected law has at most
+    ``max_terms`` terms per actuator (longer laws are only printed above)."""
+    lines = []
+    for run in _first_runs(runs_dir, env).values():
+        _, actor, config = load_run_policy(run, "selected")
+        if not hasattr(actor, "dictionary"):
+            continue
+        if int(actor.active_terms().mask.sum(dim=0).max()) > max_terms:
+            continue
+        label = f"{run.parent.name} ({run.name})"
+        lines += [f"### Law card: {label}", ""]
+        lines += [card.markdown() + "\n" for card in run_law_cards(run, "selected")]
+    return lines
+
+
 def _uncontrolled_mus(env: str) -> list[list[float]]:
     space = PDES[env]().parameters
     if env == "ks":
@@ -203,17 +284,20 @@ def _uncontrolled_mus(env: str) -> list[list[float]]:
     ]
 
 
-def _equations(runs_dir: Path, env: str) -> list[str]:
-    """The first seed's law of every agent whose policy is a sparse polynomial."""
-    params = PDES[env]().parameters
-    physical = params.physical_scales
+def _first_runs(runs_dir: Path, env: str) -> dict[str, Path]:
+    """The first seed's run directory of every agent (and pruned variant) of ``env``."""
     by_agent: dict[str, list[Path]] = {}
     for run in run_directories(runs_dir):
         if read_run_config(run).env == env:
             by_agent.setdefault(run.parent.name, []).append(run)
+    return {agent: sorted(dirs)[0] for agent, dirs in by_agent.items()}
+
+
+def _equations(runs_dir: Path, env: str) -> list[str]:
+    """The first seed's law of every agent whose policy is a sparse polynomial."""
+    physical = PDES[env]().parameters.physical_scales
     lines = []
-    for agent, dirs in by_agent.items():
-        first = sorted(dirs)[0]
+    for agent, first in _first_runs(runs_dir, env).items():
         _, actor, _ = load_run_policy(first, "selected")
         if not hasattr(actor, "equations"):
             continue

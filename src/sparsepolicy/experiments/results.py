@@ -21,17 +21,19 @@ from typing import Any
 import numpy as np
 
 from sparsepolicy._atomic import atomic_write_text
-from sparsepolicy.experiments.config import TrainConfig, read_run_config
+from sparsepolicy.experiments.config import TrainConfig, read_run_config, run_label
 from sparsepolicy.experiments.evaluate import selected_episode, zero_action_rows
 from sparsepolicy.experiments.runs import CsvLog
 
 __all__ = [
     "COLUMNS",
+    "FRONTIER_COLUMNS",
     "REFERENCE_AGENT",
     "SUMMARY_COLUMNS",
     "collect",
     "reference_rows",
     "summarize",
+    "summarize_frontier",
     "write_table",
 ]
 
@@ -101,7 +103,7 @@ def collect(sweep_dir: str | Path) -> list[dict[str, Any]]:
                 rows.append(
                     {
                         "env": config.env,
-                        "agent": config.agent,
+                        "agent": run_label(config),
                         "seed": config.seed,
                         "policy": policy,
                         "episode": episode,
@@ -162,6 +164,37 @@ def summarize(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
                     for stat in ("mean", "std")
                 },
                 "active_terms_mean": float(per_seed["active_terms"].mean()),
+            }
+        )
+    return out
+
+
+#: Columns of ``frontier.csv`` (one row per run, budget and evaluation episode).
+FRONTIER_COLUMNS = ["agent", "seed", "kind", "budget", "terms", "set", "noise", "index", "c1"]
+
+
+def summarize_frontier(rows: Sequence[dict[str, Any]], n_actuators: int) -> list[dict[str, Any]]:
+    """Per agent, kind, budget, test set and noise: the mean terms per actuator and c1 (mean
+    and std over seeds of each seed's mean over parameters)."""
+    groups: dict[tuple, dict[Any, list[dict[str, Any]]]] = {}
+    for r in rows:
+        key = (r["agent"], r["kind"], r["budget"], r["set"], r["noise"])
+        groups.setdefault(key, {}).setdefault(r["seed"], []).append(r)
+    out = []
+    for (agent, kind, budget, set_name, noise), by_seed in groups.items():
+        c1 = np.array([np.mean([r["c1"] for r in v]) for v in by_seed.values()])
+        terms = np.mean([v[0]["terms"] for v in by_seed.values()])
+        out.append(
+            {
+                "agent": agent,
+                "kind": kind,
+                "budget": budget,
+                "set": set_name,
+                "noise": noise,
+                "n_seeds": len(by_seed),
+                "terms_per_actuator": float(terms / n_actuators),
+                "c1_mean": float(c1.mean()),
+                "c1_std": float(c1.std()),
             }
         )
     return out

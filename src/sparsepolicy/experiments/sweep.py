@@ -1,9 +1,11 @@
 """Sweeps: many training runs, on local processes or as Ray tasks, idempotent and resumable.
 
 A sweep is a list of :class:`Job` (env, agent, seed, config). Each job owns the run directory
-``out/<env>/<agent>/seed-<seed>``; running a job trains it from scratch, resumes it from its
-checkpoint, or does nothing if it is finished, so rerunning a sweep skips finished runs and
-resumes interrupted ones. A failing job is reported with its error and does not stop the others.
+``out/<env>/<agent>/seed-<seed>``; a prune job (:func:`plan_prune_jobs`) continues a finished
+run of a polynomial agent in ``out/<env>/<agent>+prune<K>/seed-<seed>``. Running a job trains
+it from scratch, resumes it from its checkpoint, or does nothing if it is finished, so rerunning
+a sweep skips finished runs and resumes interrupted ones. A failing job is reported with its
+error and does not stop the others.
 
 Backends run the same function :func:`run_job`: ``"local"`` in a pool of processes with one
 torch thread each, ``"ray"`` as Ray tasks (``ray.init(address=...)`` for a cluster, a local Ray
@@ -31,7 +33,13 @@ from pathlib import Path
 from typing import Any
 
 from sparsepolicy.experiments import provenance
-from sparsepolicy.experiments.config import TrainConfig, preset, read_run_config
+from sparsepolicy.experiments.config import (
+    AGENTS,
+    TrainConfig,
+    preset,
+    read_run_config,
+    run_label,
+)
 from sparsepolicy.experiments.runs import RunDirectoryBusy, load_checkpoint
 
 __all__ = [
@@ -41,6 +49,7 @@ __all__ = [
     "SweepStopped",
     "job_state",
     "plan_jobs",
+    "plan_prune_jobs",
     "run_job",
     "run_sweep",
 ]
@@ -50,14 +59,16 @@ BACKENDS = ("local", "ray")
 
 @dataclass(frozen=True)
 class Job:
-    """One training run of a sweep."""
+    """One training run of a sweep; with ``source``, the run continues that finished run
+    (``train(..., source=)``: pruning and fine-tuning)."""
 
     config: TrainConfig
     run_dir: str
+    source: str | None = None
 
     @property
     def name(self) -> str:
-        return f"{self.config.env}/{self.config.agent}/seed-{self.config.seed}"
+        return f"{self.config.env}/{run_label(self.config)}/seed-{self.config.seed}"
 
 
 @dataclass(frozen=True)
@@ -93,6 +104,25 @@ def plan_jobs(
     return jobs
 
 
+def plan_prune_jobs(
+    jobs: Sequence[Job], terms: int, out: str | Path, per: str = "actuator"
+) -> list[Job]:
+    """For every job of a polynomial agent, a job that prunes its finished run to ``terms``
+    and fine-tunes it for a quarter of its episodes (``default_fine_tuning_episodes``), in
+    ``out/<env>/<agent>+prune<K>/seed-<seed>``."""
+    from sparsepolicy.experiments.train import default_fine_tuning_episodes, pruned_config
+
+    pruned = []
+    for job in jobs:
+        if AGENTS[job.config.agent]["actor"] != "sparse_polynomial" or job.config.prune.terms:
+            continue
+        episodes = default_fine_tuning_episodes(job.config)
+        config = pruned_config(job.config, terms, episodes, per)
+        run_dir = Path(out) / config.env / run_label(config) / f"seed-{config.seed}"
+        pruned.append(Job(config, str(run_dir), source=job.run_dir))
+    return pruned
+
+
 def job_state(job: Job) -> str:
     """``"new"``, ``"partial"`` (has a checkpoint, not finished) or ``"done"``."""
     run_dir = Path(job.run_dir)
@@ -121,7 +151,7 @@ def run_job(job: Job) -> JobResult:
             changed = provenance.code_changes(job.run_dir)
             note = f"note: trained by other code ({changed})" if changed else ""
             return JobResult(job.name, job.run_dir, "skipped", 0.0, note)
-        train(job.config, job.run_dir, resume=state == "partial")
+        train(job.config, job.run_dir, resume=state == "partial", source=job.source)
         status = "resumed" if state == "partial" else "trained"
         return JobResult(job.name, job.run_dir, status, time.perf_counter() - start)
     except RunDirectoryBusy as err:  # another sweep (or train) owns it: leave it to them

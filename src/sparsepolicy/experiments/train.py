@@ -63,7 +63,15 @@ from sparsepolicy.policies import (
 )
 from sparsepolicy.policies.distill import require_method
 
-__all__ = ["METRICS", "build_agent", "observation_names", "prune_run", "pruned_config", "train"]
+__all__ = [
+    "METRICS",
+    "build_agent",
+    "default_fine_tuning_episodes",
+    "observation_names",
+    "prune_run",
+    "pruned_config",
+    "train",
+]
 
 METRICS = [
     "episode",
@@ -503,6 +511,12 @@ def prune_run(
     return train(
         config, run_dir, resume=resume, overwrite=overwrite, on_round=on_round, source=source
     )
+
+
+def default_fine_tuning_episodes(config: TrainConfig) -> int:
+    """Fine-tuning episodes of a pruned run: a quarter of ``config``'s rounds (at least one),
+    in whole rounds (README, "Few-term laws")."""
+    return max(1, round(config.rounds / 4)) * config.num_envs
 
 
 def pruned_config(
