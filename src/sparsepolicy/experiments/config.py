@@ -136,6 +136,10 @@ class PruneConfig:
     at_episode: int = 0
     """Prune once this many training episodes are done (>= 1 and below episodes when terms
     > 0)."""
+    refit: bool = False
+    """Refit the kept coefficients by least squares to the unpruned actor's pre-activation on
+    the ranking states before fine-tuning (the kept terms then also carry what correlated
+    dropped terms did)."""
 
     def __post_init__(self) -> None:
         check_fields(

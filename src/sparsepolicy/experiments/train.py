@@ -55,11 +55,10 @@ from sparsepolicy.experiments.runs import (
 )
 from sparsepolicy.policies import (
     PolynomialLibrary,
-    budget_mask,
     distill_policy,
     make_actor,
+    prune,
     save_actor,
-    term_contributions,
 )
 from sparsepolicy.policies.distill import require_method
 
@@ -344,7 +343,8 @@ class _Run:
 
     def prune(self) -> None:
         """Keep ``prune.terms`` terms of the actor, ranked by contribution on its own on-policy
-        states (``on_policy_pairs``), and fix the mask in the actor and its copies; the report
+        states (``on_policy_pairs``), optionally refit them to the unpruned actor on those states
+        (``prune.refit``), and fix the mask in the actor and its copies; the report
         (budget, terms before and after, each kept term's contribution) is ``pruning.json``."""
         cfg = self.config.prune
         actor = self.agent.actor
@@ -352,9 +352,9 @@ class _Run:
         with self.agent.test_mode():
             before = actor.active_terms().count
             states = self.agent.view(torch.as_tensor(observations))
-            contributions = term_contributions(actor, states)
-            keep = budget_mask(contributions, cfg.terms, cfg.per)
-            self.agent.fix_actor_mask(keep)
+            contributions = prune(actor, states, cfg.terms, cfg.per, refit=cfg.refit)
+            keep = actor.dictionary.mask
+            self.agent.fix_actor_mask(keep)  # and in the target actor
             laws = actor.equations(physical=self.pde.parameters.physical_scales).laws
         names = actor.library.feature_names()
         kept = {
@@ -480,6 +480,7 @@ def prune_run(
     terms: int,
     episodes: int,
     per: str = "actuator",
+    refit: bool = False,
     resume: bool = False,
     overwrite: bool = False,
     on_round: Callable[[dict[str, Any]], None] | None = None,
@@ -498,6 +499,7 @@ def prune_run(
         terms: Term budget, >= 1.
         episodes: Fine-tuning episodes, >= 1.
         per: ``"actuator"`` or ``"total"``.
+        refit: Refit the kept terms to the unpruned actor first (``PruneConfig.refit``).
         resume: Continue an interrupted ``prune_run`` in ``run_dir``.
         overwrite: Replace another run found in ``run_dir``.
         on_round: Called with each round's metrics row.
@@ -506,7 +508,7 @@ def prune_run(
         ValueError: The source is not a finished, unpruned polynomial run, or bad arguments.
     """
     source = Path(source)
-    config = pruned_config(read_run_config(source), terms, episodes, per, source)
+    config = pruned_config(read_run_config(source), terms, episodes, per, refit, source)
     resume = resume and (Path(run_dir) / "checkpoint.pt").exists()
     return train(
         config, run_dir, resume=resume, overwrite=overwrite, on_round=on_round, source=source
@@ -524,6 +526,7 @@ def pruned_config(
     terms: int,
     episodes: int,
     per: str = "actuator",
+    refit: bool = False,
     source: Path | None = None,
 ) -> TrainConfig:
     """The config of ``prune_run``: ``stored`` with ``episodes`` more episodes, pruned to
@@ -551,7 +554,7 @@ def pruned_config(
     return replace(
         stored,
         episodes=stored.episodes + episodes,
-        prune=PruneConfig(terms=terms, per=per, at_episode=stored.episodes),
+        prune=PruneConfig(terms=terms, per=per, at_episode=stored.episodes, refit=refit),
     )
 
 

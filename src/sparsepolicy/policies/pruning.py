@@ -20,7 +20,7 @@ import torch
 from sparsepolicy.policies._validation import check_int
 from sparsepolicy.policies.dictionary import SparseDictionary
 
-__all__ = ["BUDGET_SCOPES", "budget_mask", "prune", "term_contributions"]
+__all__ = ["BUDGET_SCOPES", "REFIT_CLIP", "budget_mask", "prune", "term_contributions"]
 
 #: Where a term budget applies: to each output (actuator) or to the whole law.
 BUDGET_SCOPES = ("actuator", "total")
@@ -90,7 +90,18 @@ def budget_mask(contributions: torch.Tensor, terms: int, per: str = "actuator") 
     return keep.reshape(contributions.shape)
 
 
-def prune(model: Any, states: torch.Tensor, terms: int, per: str = "actuator") -> torch.Tensor:
+#: The refit's target is the pre-activation clipped to this: beyond it ``tanh`` is within 0.5%
+#: of +-1, and a saturated law's huge pre-activations would otherwise dominate the fit.
+REFIT_CLIP = 3.0
+
+
+def prune(
+    model: Any,
+    states: torch.Tensor,
+    terms: int,
+    per: str = "actuator",
+    refit: bool = False,
+) -> torch.Tensor:
     """Rank the terms of ``model`` by contribution on ``states``, keep ``terms`` (per actuator or
     in total) and fix the mask (gates off, no penalty from then on).
 
@@ -99,10 +110,29 @@ def prune(model: Any, states: torch.Tensor, terms: int, per: str = "actuator") -
         states: ``(N, n_inputs)`` on-policy states.
         terms: Term budget, >= 1.
         per: ``"actuator"`` or ``"total"``.
+        refit: Refit the kept coefficients by least squares to the unpruned model's output on
+            ``states`` (clipped to ``+-REFIT_CLIP``), so that the kept terms also carry what
+            the dropped terms correlated with them did; otherwise they keep their values.
 
     Returns:
         The contributions ``(n_features, n_outputs)`` the ranking used (before pruning).
     """
+    dictionary = _dictionary(model)
     contributions = term_contributions(model, states)
-    _dictionary(model).fix_mask(budget_mask(contributions, terms, per))
+    keep = budget_mask(contributions, terms, per)
+    if refit:
+        with torch.no_grad():
+            theta = dictionary.library(torch.as_tensor(states).to(dictionary.xi.dtype)).double()
+            target = (theta @ dictionary.coefficients().double()).clamp(-REFIT_CLIP, REFIT_CLIP)
+    dictionary.fix_mask(keep)
+    if refit:
+        keep = dictionary.mask
+        coef = torch.zeros_like(target.new_empty(keep.shape))
+        for j in range(keep.shape[1]):
+            columns = torch.flatnonzero(keep[:, j])
+            if len(columns):
+                solution = torch.linalg.lstsq(theta[:, columns], target[:, j : j + 1]).solution
+                coef[columns, j] = solution[:, 0]
+        with torch.no_grad():
+            dictionary.xi.copy_(coef.to(dictionary.xi.dtype))
     return contributions
