@@ -147,3 +147,22 @@ def test_a_file_written_before_masks_existed_loads_unpruned(tmp_path):
     loaded = load_actor(path)
     assert not loaded.is_pruned
     assert torch.equal(loaded.dictionary.coefficients(), actor.dictionary.coefficients())
+
+
+def test_refit_lets_the_kept_terms_carry_what_correlated_dropped_terms_did():
+    library = PolynomialLibrary(1, 3, ["m"])
+    states = torch.linspace(-1, 1, 201).unsqueeze(1)
+    outputs = []
+    for refit in (False, True):
+        actor = SparsePolynomialActor(1, 1, library, sparsity="none", init_bound=0.0)
+        with torch.no_grad():  # m and m^3 correlate strongly on [-1, 1]
+            actor.dictionary.xi[:, 0] = torch.tensor([0.0, 1.0, 0.0, 0.5])
+        with torch.no_grad():
+            full = actor.preactivation(states)
+        prune(actor, states, terms=1, refit=refit)
+        assert str(actor.equations()).startswith("a1 = tanh(") and actor.active_terms().count == 1
+        with torch.no_grad():
+            outputs.append((actor.preactivation(states) - full).square().mean().item())
+        if refit:  # least squares of m + 0.5 m^3 on m over [-1, 1]: 1 + 0.5 * 3/5 = 1.3
+            assert actor.dictionary.xi[1, 0].item() == pytest.approx(1.3, rel=0.01)
+    assert outputs[1] < 0.2 * outputs[0]

@@ -129,7 +129,7 @@ def prune(
         keep = dictionary.mask
         coef = torch.zeros_like(target.new_empty(keep.shape))
         for j in range(keep.shape[1]):
-            columns = torch.flatnonzero(keep[:, j])
+            columns = torch.nonzero(keep[:, j]).flatten()
             if len(columns):
                 solution = torch.linalg.lstsq(theta[:, columns], target[:, j : j + 1]).solution
                 coef[columns, j] = solution[:, 0]
