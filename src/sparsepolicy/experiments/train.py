@@ -198,7 +198,8 @@ class _Run:
         missing = sorted(set(CHECKPOINT_KEYS) - set(state))
         if missing:
             raise ValueError(f"{path} is not a training checkpoint: it lacks {missing}")
-        if state["config"] != (source_config or self.config).to_dict():
+        # compared as configs, so a field added since (with its default) is no difference
+        if TrainConfig.from_dict(state["config"]) != (source_config or self.config):
             raise ValueError(f"checkpoint {path} was written with a different config")
         if source_config is not None and state["round"] != source_config.rounds:
             raise ValueError(
