@@ -10,7 +10,7 @@ from sparsepolicy.cli import main
 from sparsepolicy.experiments import preset, train
 from sparsepolicy.experiments.config import read_run_config
 from sparsepolicy.experiments.evaluate import load_run_policy, selected_episode
-from sparsepolicy.experiments.runs import CsvLog
+from sparsepolicy.experiments.runs import CsvLog, load_checkpoint, save_checkpoint
 from sparsepolicy.experiments.train import EVAL_COLUMNS, prune_run, pruned_config
 from sparsepolicy.policies import load_actor
 
@@ -104,3 +104,14 @@ def test_prune_refuses_what_it_cannot_prune(tmp_path, capsys, pruned):
         preset("smoke", "ks", prune={"terms": 3, "at_episode": 16})  # no round left
     with pytest.raises(ValueError, match=r"prune\.per"):
         preset("smoke", "ks", prune={"terms": 3, "at_episode": 8, "per": "sensor"})
+
+
+def test_a_checkpoint_from_before_a_config_field_existed_still_resumes(tmp_path, pruned):
+    config = preset("smoke", "ks", **PRUNED)
+    train(config, tmp_path / "run", stop_after_rounds=3)
+    path = tmp_path / "run" / "checkpoint.pt"
+    state = load_checkpoint(path)
+    del state["config"]["prune"]["refit"]  # as written before prune.refit existed
+    save_checkpoint(path, state)
+    train(config, tmp_path / "run", resume=True)
+    assert (tmp_path / "run" / "eval.csv").read_bytes() == (pruned / "eval.csv").read_bytes()
