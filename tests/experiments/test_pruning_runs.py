@@ -111,7 +111,7 @@ def test_a_checkpoint_from_before_a_config_field_existed_still_resumes(tmp_path,
     train(config, tmp_path / "run", stop_after_rounds=3)
     path = tmp_path / "run" / "checkpoint.pt"
     state = load_checkpoint(path)
-    del state["config"]["prune"]["refit"]  # as written before prune.refit existed
+    del state["config"]["prune"]["selection"]  # as written before prune.selection existed
     save_checkpoint(path, state)
     train(config, tmp_path / "run", resume=True)
     assert (tmp_path / "run" / "eval.csv").read_bytes() == (pruned / "eval.csv").read_bytes()

@@ -12,6 +12,7 @@ from sparsepolicy.policies import (
     SparsePolynomialActor,
     budget_mask,
     distill_policy,
+    greedy_mask,
     load_actor,
     prune,
     save_actor,
@@ -149,20 +150,41 @@ def test_a_file_written_before_masks_existed_loads_unpruned(tmp_path):
     assert torch.equal(loaded.dictionary.coefficients(), actor.dictionary.coefficients())
 
 
-def test_refit_lets_the_kept_terms_carry_what_correlated_dropped_terms_did():
+def test_greedy_refit_lets_the_kept_terms_carry_what_correlated_dropped_terms_did():
     library = PolynomialLibrary(1, 3, ["m"])
     states = torch.linspace(-1, 1, 201).unsqueeze(1)
     outputs = []
-    for refit in (False, True):
+    for selection in ("contribution", "greedy"):
         actor = SparsePolynomialActor(1, 1, library, sparsity="none", init_bound=0.0)
         with torch.no_grad():  # m and m^3 correlate strongly on [-1, 1]
             actor.dictionary.xi[:, 0] = torch.tensor([0.0, 1.0, 0.0, 0.5])
         with torch.no_grad():
             full = actor.preactivation(states)
-        prune(actor, states, terms=1, refit=refit)
+        prune(actor, states, terms=1, selection=selection)
         assert str(actor.equations()).startswith("a1 = tanh(") and actor.active_terms().count == 1
         with torch.no_grad():
             outputs.append((actor.preactivation(states) - full).square().mean().item())
-        if refit:  # least squares of m + 0.5 m^3 on m over [-1, 1]: 1 + 0.5 * 3/5 = 1.3
+        if selection == "greedy":  # least squares of m + 0.5 m^3 on m over [-1, 1]: 1.3
             assert actor.dictionary.xi[1, 0].item() == pytest.approx(1.3, rel=0.01)
     assert outputs[1] < 0.2 * outputs[0]
+
+
+def test_greedy_selection_skips_a_redundant_term():
+    """On m, mu uniform in [-1, 1], m - 0.8 m^3 + 0.3 mu: m^3 has the larger share of the two
+    smaller terms (0.30 against 0.17), but it correlates with m at 0.92, so once m is in it
+    explains less of the rest (variance 0.015) than mu (0.03)."""
+    library = PolynomialLibrary(2, 3, ["m", "mu"])
+    names = library.feature_names()
+    actor = SparsePolynomialActor(2, 1, library, sparsity="none", init_bound=0.0)
+    with torch.no_grad():
+        for name, value in {"m": 1.0, "m^3": -0.8, "mu": 0.3}.items():
+            actor.dictionary.xi[names.index(name), 0] = value
+    rng = np.random.default_rng(0)
+    states = torch.from_numpy(rng.uniform(-1, 1, (2000, 2)))
+    assert budget_mask(term_contributions(actor, states), 2)[names.index("m^3"), 0]
+    keep = greedy_mask(actor, states, 2)
+    assert {names[f] for f in torch.nonzero(keep[:, 0]).flatten()} == {"m", "mu"}
+    with pytest.raises(ValueError, match="per actuator"):
+        prune(actor, states, 2, per="total", selection="greedy")
+    with pytest.raises(ValueError, match="selection"):
+        prune(actor, states, 2, selection="best")

@@ -20,6 +20,7 @@ __all__ = [
     "ENVS",
     "PRESETS",
     "PRUNE_SCOPES",
+    "PRUNE_SELECTIONS",
     "REPRODUCE_AGENTS",
     "SECTIONS",
     "TIME_LIMITS",
@@ -113,6 +114,8 @@ REPRODUCE_AGENTS = ("td3", "td3-no-param", "l0-poly-td3", "l1-poly-td3", "td3-tu
 
 #: Where a term budget applies (``policies.pruning.BUDGET_SCOPES``).
 PRUNE_SCOPES = ("actuator", "total")
+#: How pruning chooses the kept terms (``policies.pruning.SELECTIONS``).
+PRUNE_SELECTIONS = ("contribution", "greedy")
 
 
 @dataclass(frozen=True)
@@ -136,10 +139,10 @@ class PruneConfig:
     at_episode: int = 0
     """Prune once this many training episodes are done (>= 1 and below episodes when terms
     > 0)."""
-    refit: bool = False
-    """Refit the kept coefficients by least squares to the unpruned actor's pre-activation on
-    the ranking states before fine-tuning (the kept terms then also carry what correlated
-    dropped terms did)."""
+    selection: str = "contribution"
+    """How the kept terms are chosen: "contribution" (the largest |xi| rms(Theta) on the
+    ranking states, keeping their values) or "greedy" (forward selection on the unpruned
+    actor's pre-activation on those states, then a least-squares refit; per actuator)."""
 
     def __post_init__(self) -> None:
         check_fields(
@@ -149,8 +152,11 @@ class PruneConfig:
                 "terms": (lambda v: 0 <= v <= 10_000_000, "in [0, 10000000]"),
                 "per": (lambda v: v in PRUNE_SCOPES, f"one of {list(PRUNE_SCOPES)}"),
                 "at_episode": (lambda v: 0 <= v <= MAX_EPISODES, f"in [0, {MAX_EPISODES}]"),
+                "selection": (lambda v: v in PRUNE_SELECTIONS, f"one of {list(PRUNE_SELECTIONS)}"),
             },
         )
+        if self.selection == "greedy" and self.per != "actuator":
+            raise ValueError("prune.selection 'greedy' chooses terms per actuator: set prune.per")
 
 
 #: Sections of ``TrainConfig``: one of hyperparameters per algorithm, and pruning.

@@ -344,8 +344,8 @@ class _Run:
 
     def prune(self) -> None:
         """Keep ``prune.terms`` terms of the actor, ranked by contribution on its own on-policy
-        states (``on_policy_pairs``), optionally refit them to the unpruned actor on those states
-        (``prune.refit``), and fix the mask in the actor and its copies; the report
+        states (``on_policy_pairs``) as ``prune.selection`` says, and fix the mask in the actor
+        and its copies; the report
         (budget, terms before and after, each kept term's contribution) is ``pruning.json``."""
         cfg = self.config.prune
         actor = self.agent.actor
@@ -353,7 +353,7 @@ class _Run:
         with self.agent.test_mode():
             before = actor.active_terms().count
             states = self.agent.view(torch.as_tensor(observations))
-            contributions = prune(actor, states, cfg.terms, cfg.per, refit=cfg.refit)
+            contributions = prune(actor, states, cfg.terms, cfg.per, cfg.selection)
             keep = actor.dictionary.mask
             self.agent.fix_actor_mask(keep)  # and in the target actor
             laws = actor.equations(physical=self.pde.parameters.physical_scales).laws
@@ -481,7 +481,7 @@ def prune_run(
     terms: int,
     episodes: int,
     per: str = "actuator",
-    refit: bool = False,
+    selection: str = "contribution",
     resume: bool = False,
     overwrite: bool = False,
     on_round: Callable[[dict[str, Any]], None] | None = None,
@@ -500,7 +500,7 @@ def prune_run(
         terms: Term budget, >= 1.
         episodes: Fine-tuning episodes, >= 1.
         per: ``"actuator"`` or ``"total"``.
-        refit: Refit the kept terms to the unpruned actor first (``PruneConfig.refit``).
+        selection: How the kept terms are chosen (``PruneConfig.selection``).
         resume: Continue an interrupted ``prune_run`` in ``run_dir``.
         overwrite: Replace another run found in ``run_dir``.
         on_round: Called with each round's metrics row.
@@ -509,7 +509,7 @@ def prune_run(
         ValueError: The source is not a finished, unpruned polynomial run, or bad arguments.
     """
     source = Path(source)
-    config = pruned_config(read_run_config(source), terms, episodes, per, refit, source)
+    config = pruned_config(read_run_config(source), terms, episodes, per, selection, source)
     resume = resume and (Path(run_dir) / "checkpoint.pt").exists()
     return train(
         config, run_dir, resume=resume, overwrite=overwrite, on_round=on_round, source=source
@@ -527,7 +527,7 @@ def pruned_config(
     terms: int,
     episodes: int,
     per: str = "actuator",
-    refit: bool = False,
+    selection: str = "contribution",
     source: Path | None = None,
 ) -> TrainConfig:
     """The config of ``prune_run``: ``stored`` with ``episodes`` more episodes, pruned to
@@ -555,7 +555,7 @@ def pruned_config(
     return replace(
         stored,
         episodes=stored.episodes + episodes,
-        prune=PruneConfig(terms=terms, per=per, at_episode=stored.episodes, refit=refit),
+        prune=PruneConfig(terms, per, stored.episodes, selection),
     )
 
 

@@ -35,7 +35,13 @@ from sparsepolicy.policies.libraries import (
     library_from_config,
 )
 from sparsepolicy.policies.normalization import InputNormalizer
-from sparsepolicy.policies.pruning import BUDGET_SCOPES, budget_mask, prune, term_contributions
+from sparsepolicy.policies.pruning import (
+    BUDGET_SCOPES,
+    budget_mask,
+    greedy_mask,
+    prune,
+    term_contributions,
+)
 from sparsepolicy.policies.regression import SparsePolynomialRegressor
 
 __all__ = [
@@ -62,6 +68,7 @@ __all__ = [
     "budget_mask",
     "build_equations",
     "distill_policy",
+    "greedy_mask",
     "library_from_config",
     "load_actor",
     "load_regressor",

@@ -20,7 +20,15 @@ import torch
 from sparsepolicy.policies._validation import check_int
 from sparsepolicy.policies.dictionary import SparseDictionary
 
-__all__ = ["BUDGET_SCOPES", "REFIT_CLIP", "budget_mask", "prune", "term_contributions"]
+__all__ = [
+    "BUDGET_SCOPES",
+    "REFIT_CLIP",
+    "SELECTIONS",
+    "budget_mask",
+    "greedy_mask",
+    "prune",
+    "term_contributions",
+]
 
 #: Where a term budget applies: to each output (actuator) or to the whole law.
 BUDGET_SCOPES = ("actuator", "total")
@@ -90,9 +98,53 @@ def budget_mask(contributions: torch.Tensor, terms: int, per: str = "actuator") 
     return keep.reshape(contributions.shape)
 
 
+#: How the kept terms are chosen (see :func:`prune`).
+SELECTIONS = ("contribution", "greedy")
+
 #: The refit's target is the pre-activation clipped to this: beyond it ``tanh`` is within 0.5%
 #: of +-1, and a saturated law's huge pre-activations would otherwise dominate the fit.
 REFIT_CLIP = 3.0
+
+
+def greedy_mask(
+    model: Any, states: torch.Tensor, terms: int, clip: float | None = None
+) -> torch.Tensor:
+    """Forward selection (orthogonal matching pursuit) of ``terms`` active terms per output:
+    each step adds the term that most reduces the least-squares residual of the model's own
+    output on ``states`` (clipped to ``+-clip``) given the terms already chosen, so redundant,
+    correlated terms (``mu`` and ``mu^3`` on a small range) are not both taken.
+
+    Returns:
+        Bool mask ``(n_features, n_outputs)``, a subset of the active terms.
+    """
+    dictionary = _dictionary(model)
+    terms = check_int("terms", terms, 1)
+    with torch.no_grad():
+        theta = dictionary.library(torch.as_tensor(states).to(dictionary.xi.dtype)).double()
+        coefficients = dictionary.coefficients().double()
+        target = theta @ coefficients
+        if clip is not None:
+            target = target.clamp(-clip, clip)
+    keep = torch.zeros(coefficients.shape, dtype=torch.bool)
+    for j in range(coefficients.shape[1]):
+        candidates = coefficients[:, j] != 0
+        residual = target[:, j].clone()
+        basis = theta.new_zeros((theta.shape[0], 0))
+        for _ in range(min(terms, int(candidates.sum()))):
+            # candidates orthogonalised against the chosen terms (Gram-Schmidt on the fly)
+            q = theta - basis @ (basis.T @ theta)
+            norm = q.square().sum(dim=0)
+            score = torch.where(
+                candidates & (norm > 1e-12 * norm.max()), (q.T @ residual) ** 2 / norm, -1.0
+            )
+            best = int(torch.argmax(score))
+            if score[best] < 0:
+                break
+            keep[best, j], candidates[best] = True, False
+            unit = q[:, best] / norm[best].sqrt()
+            basis = torch.cat([basis, unit[:, None]], dim=1)
+            residual = residual - unit * (unit @ residual)
+    return keep
 
 
 def prune(
@@ -100,7 +152,7 @@ def prune(
     states: torch.Tensor,
     terms: int,
     per: str = "actuator",
-    refit: bool = False,
+    selection: str = "contribution",
 ) -> torch.Tensor:
     """Rank the terms of ``model`` by contribution on ``states``, keep ``terms`` (per actuator or
     in total) and fix the mask (gates off, no penalty from then on).
@@ -110,16 +162,26 @@ def prune(
         states: ``(N, n_inputs)`` on-policy states.
         terms: Term budget, >= 1.
         per: ``"actuator"`` or ``"total"``.
-        refit: Refit the kept coefficients by least squares to the unpruned model's output on
-            ``states`` (clipped to ``+-REFIT_CLIP``), so that the kept terms also carry what
-            the dropped terms correlated with them did; otherwise they keep their values.
+        selection: ``"contribution"``: the largest ``|xi| rms(Theta)``, which keep their
+            values; ``"greedy"`` (per actuator only): forward selection on the unpruned
+            model's output on ``states`` (clipped to ``+-REFIT_CLIP``, :func:`greedy_mask`),
+            and the kept coefficients refitted to it by least squares, so that they also carry
+            what the dropped terms correlated with them did.
 
     Returns:
         The contributions ``(n_features, n_outputs)`` the ranking used (before pruning).
     """
     dictionary = _dictionary(model)
     contributions = term_contributions(model, states)
-    keep = budget_mask(contributions, terms, per)
+    if selection not in SELECTIONS:
+        raise ValueError(f"selection must be one of {SELECTIONS}, got {selection!r}")
+    refit = selection == "greedy"
+    if refit:
+        if per != "actuator":
+            raise ValueError("selection 'greedy' chooses terms per actuator; use per='actuator'")
+        keep = greedy_mask(model, states, terms, REFIT_CLIP)
+    else:
+        keep = budget_mask(contributions, terms, per)
     if refit:
         with torch.no_grad():
             theta = dictionary.library(torch.as_tensor(states).to(dictionary.xi.dtype)).double()
