@@ -319,7 +319,7 @@ def prune_command(args: argparse.Namespace) -> int:
     if episodes is None:
         episodes = default_fine_tuning_episodes(source)
     run_dir = _output_directory(args.out)
-    target = pruned_config(source, args.terms, episodes, args.per)
+    target = pruned_config(source, args.terms, episodes, args.per, args.selection)
     with _training_progress(target, args.quiet) as on_round:
         prune_run(
             args.run_dir,
@@ -327,6 +327,7 @@ def prune_command(args: argparse.Namespace) -> int:
             args.terms,
             episodes,
             per=args.per,
+            selection=args.selection,
             resume=args.resume,
             overwrite=args.overwrite,
             on_round=on_round,
@@ -475,7 +476,7 @@ def _sweep_flags(parser: argparse.ArgumentParser, out_help: str, out_required: b
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from sparsepolicy.experiments.config import AGENTS, PRESETS
+    from sparsepolicy.experiments.config import AGENTS, PRESETS, PruneConfig
 
     parser = argparse.ArgumentParser(
         prog="sparsepolicy",
@@ -566,6 +567,13 @@ def build_parser() -> argparse.ArgumentParser:
         choices=("actuator", "total"),
         default="actuator",
         help="the budget applies to each actuator's law or to the whole law",
+    )
+    pr.add_argument(
+        "--selection",
+        choices=("contribution", "greedy"),
+        default=PruneConfig.selection,
+        help="the largest terms by contribution, or forward selection with a least-squares "
+        "refit (README, 'Few-term laws')",
     )
     pr.add_argument(
         "--episodes",

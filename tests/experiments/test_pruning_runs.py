@@ -115,3 +115,14 @@ def test_a_checkpoint_from_before_a_config_field_existed_still_resumes(tmp_path,
     save_checkpoint(path, state)
     train(config, tmp_path / "run", resume=True)
     assert (tmp_path / "run" / "eval.csv").read_bytes() == (pruned / "eval.csv").read_bytes()
+
+
+@pytest.mark.parametrize("agent", ["l0-poly-ddpg", "l0-poly-sac", "l1-poly-ppo"])
+def test_every_algorithm_prunes_through_the_same_seam(tmp_path, agent):
+    config = preset("smoke", "ks", agent=agent, prune={"terms": 2, "at_episode": 8})
+    run = train(config, tmp_path / agent)
+    actor, per_actuator = law_terms(run)
+    assert actor.is_pruned and max(per_actuator) <= 2
+    assert float(actor.regularization_loss()) == 0.0
+    report = json.loads((run / "pruning.json").read_text())
+    assert report["active_after"] == sum(per_actuator)
