@@ -343,10 +343,10 @@ class _Run:
         return on_policy_observations(env_id, self.agent.act, grid, steps)
 
     def prune(self) -> None:
-        """Keep ``prune.terms`` terms of the actor, ranked by contribution on its own on-policy
-        states (``on_policy_pairs``) as ``prune.selection`` says, and fix the mask in the actor
-        and its copies; the report
-        (budget, terms before and after, each kept term's contribution) is ``pruning.json``."""
+        """Keep ``prune.terms`` terms of the actor, chosen as ``prune.selection`` says on its own
+        on-policy states (``on_policy_pairs``), and fix the mask in the actor and its copies.
+        ``pruning.json`` reports the budget, the terms before and after, and each kept term's
+        contribution (before pruning)."""
         cfg = self.config.prune
         actor = self.agent.actor
         observations, _ = self.on_policy_pairs()
@@ -354,13 +354,12 @@ class _Run:
             before = actor.active_terms().count
             states = self.agent.view(torch.as_tensor(observations))
             contributions = prune(actor, states, cfg.terms, cfg.per, cfg.selection)
-            keep = actor.dictionary.mask
-            self.agent.fix_actor_mask(keep)  # and in the target actor
-            laws = actor.equations(physical=self.pde.parameters.physical_scales).laws
+            self.agent.fix_actor_mask(actor.dictionary.mask)  # the target actor too
+        keep = actor.dictionary.mask
         names = actor.library.feature_names()
         kept = {
-            law.name: {names[f]: float(contributions[f, j]) for f in np.flatnonzero(keep[:, j])}
-            for j, law in enumerate(laws)
+            f"a{j + 1}": {names[f]: float(contributions[f, j]) for f in np.flatnonzero(keep[:, j])}
+            for j in range(actor.act_dim)
         }
         write_json(
             self.dir / "pruning.json",
@@ -368,6 +367,7 @@ class _Run:
                 "episode": self.episodes_done,
                 "terms": cfg.terms,
                 "per": cfg.per,
+                "selection": cfg.selection,
                 "active_before": before,
                 "active_after": actor.active_terms().count,
                 "states": len(observations),
