@@ -426,6 +426,7 @@ def sweep_command(args: argparse.Namespace) -> int:
 
 def reproduce_command(args: argparse.Namespace) -> int:
     """Sweep + evaluation + figures + report; the README's main job."""
+    from sparsepolicy.experiments.config import REPRODUCE_PRUNE_TERMS
     from sparsepolicy.experiments.report import reproduce
 
     agents, seeds, overrides = _sweep_plan(args)
@@ -441,7 +442,7 @@ def reproduce_command(args: argparse.Namespace) -> int:
             args.address,
             overrides,
             on_result,
-            prune_terms=args.prune,
+            prune_terms=REPRODUCE_PRUNE_TERMS[args.env] if args.prune is None else args.prune,
         )
     print(f"report: {report} (and {report.with_suffix('.html')})")
     return 0
@@ -516,10 +517,10 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument(
         "--prune",
         type=int,
-        default=0,
+        default=None,
         metavar="K",
-        help="also prune every polynomial run to K terms per actuator and fine-tune it for a "
-        "quarter of its episodes (reported as <agent>+pruneK; 0: no pruned runs)",
+        help="prune every polynomial run to K terms per actuator and fine-tune it for a "
+        "quarter of its episodes, reported as <agent>+pruneK (default: ks 5, cdr 10; 0: none)",
     )
     rp.set_defaults(run=reproduce_command)
 
@@ -570,10 +571,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     pr.add_argument(
         "--selection",
-        choices=("contribution", "greedy"),
+        choices=("auto", "contribution", "greedy"),
         default=PruneConfig.selection,
-        help="the largest terms by contribution, or forward selection with a least-squares "
-        "refit (README, 'Few-term laws')",
+        help="the largest terms by contribution, forward selection with a least-squares "
+        "refit, or the PDE's measured default (README, 'Few-term laws')",
     )
     pr.add_argument(
         "--episodes",

@@ -126,3 +126,11 @@ def test_every_algorithm_prunes_through_the_same_seam(tmp_path, agent):
     assert float(actor.regularization_loss()) == 0.0
     report = json.loads((run / "pruning.json").read_text())
     assert report["active_after"] == sum(per_actuator)
+
+
+def test_auto_selection_is_the_measured_choice_per_pde(pruned):
+    assert preset("smoke", "ks").prune_selection == "contribution"
+    assert preset("smoke", "cdr").prune_selection == "greedy"
+    assert json.loads((pruned / "pruning.json").read_text())["selection"] == "contribution"
+    with pytest.raises(ValueError, match=r"prune\.per must be 'actuator' with the greedy"):
+        preset("smoke", "cdr", prune={"terms": 3, "at_episode": 8, "per": "total"})

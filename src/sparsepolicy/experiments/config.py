@@ -22,6 +22,7 @@ __all__ = [
     "PRUNE_SCOPES",
     "PRUNE_SELECTIONS",
     "REPRODUCE_AGENTS",
+    "REPRODUCE_PRUNE_TERMS",
     "SECTIONS",
     "TIME_LIMITS",
     "PruneConfig",
@@ -116,6 +117,12 @@ REPRODUCE_AGENTS = ("td3", "td3-no-param", "l0-poly-td3", "l1-poly-td3", "td3-tu
 PRUNE_SCOPES = ("actuator", "total")
 #: How pruning chooses the kept terms (``policies.pruning.SELECTIONS``).
 PRUNE_SELECTIONS = ("contribution", "greedy")
+#: What ``prune.selection = "auto"`` means per PDE, chosen by measurement (README, "Few-term
+#: laws"): on KS the greedy refit fits the training box and loses extrapolation, on CDR it
+#: keeps both.
+AUTO_PRUNE_SELECTION = {"ks": "contribution", "cdr": "greedy"}
+#: Terms per actuator of the pruned runs ``reproduce`` adds (README, "Few-term laws").
+REPRODUCE_PRUNE_TERMS = {"ks": 5, "cdr": 10}
 
 
 @dataclass(frozen=True)
@@ -139,10 +146,11 @@ class PruneConfig:
     at_episode: int = 0
     """Prune once this many training episodes are done (>= 1 and below episodes when terms
     > 0)."""
-    selection: str = "contribution"
+    selection: str = "auto"
     """How the kept terms are chosen: "contribution" (the largest |xi| rms(Theta) on the
-    ranking states, keeping their values) or "greedy" (forward selection on the unpruned
-    actor's pre-activation on those states, then a least-squares refit; per actuator)."""
+    ranking states, keeping their values), "greedy" (forward selection on the unpruned
+    actor's pre-activation on those states, then a least-squares refit; per actuator), or
+    "auto" (the PDE's measured default: ks contribution, cdr greedy)."""
 
     def __post_init__(self) -> None:
         check_fields(
@@ -152,11 +160,12 @@ class PruneConfig:
                 "terms": (lambda v: 0 <= v <= 10_000_000, "in [0, 10000000]"),
                 "per": (lambda v: v in PRUNE_SCOPES, f"one of {list(PRUNE_SCOPES)}"),
                 "at_episode": (lambda v: 0 <= v <= MAX_EPISODES, f"in [0, {MAX_EPISODES}]"),
-                "selection": (lambda v: v in PRUNE_SELECTIONS, f"one of {list(PRUNE_SELECTIONS)}"),
+                "selection": (
+                    lambda v: v in ("auto", *PRUNE_SELECTIONS),
+                    f"'auto' or one of {list(PRUNE_SELECTIONS)}",
+                ),
             },
         )
-        if self.selection == "greedy" and self.per != "actuator":
-            raise ValueError("prune.selection 'greedy' chooses terms per actuator: set prune.per")
 
 
 #: Sections of ``TrainConfig``: one of hyperparameters per algorithm, and pruning.
@@ -269,6 +278,11 @@ class TrainConfig:
                     f"prune.terms: agent {self.agent!r} has no sparse polynomial actor to prune "
                     "(pruning needs an l0-poly-* or l1-poly-* agent)"
                 )
+            if self.prune_selection == "greedy" and self.prune.per != "actuator":
+                raise ValueError(
+                    "prune.per must be 'actuator' with the greedy selection (it chooses terms "
+                    f"per actuator); got {self.prune.per!r}"
+                )
             if not 1 <= self.prune.at_episode or self.prune_round >= self.rounds:
                 raise ValueError(
                     f"prune.at_episode must be >= 1 and leave at least one round of fine-tuning "
@@ -295,6 +309,12 @@ class TrainConfig:
     def prune_round(self) -> int | None:
         """The round before which the actor is pruned (rounds done), ``None`` without pruning."""
         return -(-self.prune.at_episode // self.num_envs) if self.prune.terms else None
+
+    @property
+    def prune_selection(self) -> str:
+        """``prune.selection`` with ``"auto"`` resolved for the run's PDE."""
+        auto = self.prune.selection == "auto"
+        return AUTO_PRUNE_SELECTION[self.env] if auto else self.prune.selection
 
     @property
     def learner_time_limit(self) -> str:

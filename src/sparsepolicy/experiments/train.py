@@ -353,7 +353,8 @@ class _Run:
         with self.agent.test_mode():
             before = actor.active_terms().count
             states = self.agent.view(torch.as_tensor(observations))
-            contributions = prune(actor, states, cfg.terms, cfg.per, cfg.selection)
+            selection = self.config.prune_selection
+            contributions = prune(actor, states, cfg.terms, cfg.per, selection)
             self.agent.fix_actor_mask(actor.dictionary.mask)  # the target actor too
         keep = actor.dictionary.mask
         names = actor.library.feature_names()
@@ -367,7 +368,7 @@ class _Run:
                 "episode": self.episodes_done,
                 "terms": cfg.terms,
                 "per": cfg.per,
-                "selection": cfg.selection,
+                "selection": selection,
                 "active_before": before,
                 "active_after": actor.active_terms().count,
                 "states": len(observations),
@@ -481,7 +482,7 @@ def prune_run(
     terms: int,
     episodes: int,
     per: str = "actuator",
-    selection: str = "contribution",
+    selection: str = "auto",
     resume: bool = False,
     overwrite: bool = False,
     on_round: Callable[[dict[str, Any]], None] | None = None,
@@ -527,7 +528,7 @@ def pruned_config(
     terms: int,
     episodes: int,
     per: str = "actuator",
-    selection: str = "contribution",
+    selection: str = "auto",
     source: Path | None = None,
 ) -> TrainConfig:
     """The config of ``prune_run``: ``stored`` with ``episodes`` more episodes, pruned to
