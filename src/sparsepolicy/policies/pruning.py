@@ -106,6 +106,17 @@ SELECTIONS = ("contribution", "greedy")
 REFIT_CLIP = 3.0
 
 
+def _features_and_output(
+    dictionary: SparseDictionary, states: torch.Tensor, clip: float | None
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """``Theta(states)`` ``(N, n_features)`` and the test-time output ``(N, n_outputs)``,
+    clipped to ``+-clip``, in float64."""
+    with torch.no_grad():
+        theta = dictionary.library(torch.as_tensor(states).to(dictionary.xi.dtype)).double()
+        output = theta @ dictionary.coefficients().double()
+    return theta, output if clip is None else output.clamp(-clip, clip)
+
+
 def greedy_mask(
     model: Any, states: torch.Tensor, terms: int, clip: float | None = None
 ) -> torch.Tensor:
@@ -119,26 +130,21 @@ def greedy_mask(
     """
     dictionary = _dictionary(model)
     terms = check_int("terms", terms, 1)
-    with torch.no_grad():
-        theta = dictionary.library(torch.as_tensor(states).to(dictionary.xi.dtype)).double()
-        coefficients = dictionary.coefficients().double()
-        target = theta @ coefficients
-        if clip is not None:
-            target = target.clamp(-clip, clip)
-    keep = torch.zeros(coefficients.shape, dtype=torch.bool)
-    for j in range(coefficients.shape[1]):
-        candidates = coefficients[:, j] != 0
+    theta, target = _features_and_output(dictionary, states, clip)
+    active = dictionary.coefficients() != 0
+    keep = torch.zeros(active.shape, dtype=torch.bool)
+    for j in range(active.shape[1]):
+        candidates = active[:, j].clone()
         residual = target[:, j].clone()
         basis = theta.new_zeros((theta.shape[0], 0))
         for _ in range(min(terms, int(candidates.sum()))):
             # candidates orthogonalised against the chosen terms (Gram-Schmidt on the fly)
             q = theta - basis @ (basis.T @ theta)
             norm = q.square().sum(dim=0)
-            score = torch.where(
-                candidates & (norm > 1e-12 * norm.max()), (q.T @ residual) ** 2 / norm, -1.0
-            )
+            usable = candidates & (norm > 1e-12 * norm.max())
+            score = torch.where(usable, (q.T @ residual) ** 2 / norm, -1.0)
             best = int(torch.argmax(score))
-            if score[best] < 0:
+            if score[best] < 0:  # the rest lie in the span of the chosen terms
                 break
             keep[best, j], candidates[best] = True, False
             unit = q[:, best] / norm[best].sqrt()
@@ -154,8 +160,8 @@ def prune(
     per: str = "actuator",
     selection: str = "contribution",
 ) -> torch.Tensor:
-    """Rank the terms of ``model`` by contribution on ``states``, keep ``terms`` (per actuator or
-    in total) and fix the mask (gates off, no penalty from then on).
+    """Keep ``terms`` terms of ``model`` (per actuator or in total), chosen on ``states``, and
+    fix the mask (gates off, no penalty from then on).
 
     Args:
         model: A sparse polynomial actor or a ``SparseDictionary``.
@@ -169,32 +175,25 @@ def prune(
             what the dropped terms correlated with them did.
 
     Returns:
-        The contributions ``(n_features, n_outputs)`` the ranking used (before pruning).
+        The contributions ``(n_features, n_outputs)`` of the terms before pruning.
     """
     dictionary = _dictionary(model)
-    contributions = term_contributions(model, states)
     if selection not in SELECTIONS:
         raise ValueError(f"selection must be one of {SELECTIONS}, got {selection!r}")
-    refit = selection == "greedy"
-    if refit:
-        if per != "actuator":
-            raise ValueError("selection 'greedy' chooses terms per actuator; use per='actuator'")
-        keep = greedy_mask(model, states, terms, REFIT_CLIP)
-    else:
-        keep = budget_mask(contributions, terms, per)
-    if refit:
-        with torch.no_grad():
-            theta = dictionary.library(torch.as_tensor(states).to(dictionary.xi.dtype)).double()
-            target = (theta @ dictionary.coefficients().double()).clamp(-REFIT_CLIP, REFIT_CLIP)
-    dictionary.fix_mask(keep)
-    if refit:
-        keep = dictionary.mask
-        coef = torch.zeros_like(target.new_empty(keep.shape))
-        for j in range(keep.shape[1]):
-            columns = torch.nonzero(keep[:, j]).flatten()
-            if len(columns):
-                solution = torch.linalg.lstsq(theta[:, columns], target[:, j : j + 1]).solution
-                coef[columns, j] = solution[:, 0]
-        with torch.no_grad():
-            dictionary.xi.copy_(coef.to(dictionary.xi.dtype))
+    contributions = term_contributions(model, states)
+    if selection == "contribution":
+        dictionary.fix_mask(budget_mask(contributions, terms, per))
+        return contributions
+    if per != "actuator":
+        raise ValueError("selection 'greedy' chooses terms per actuator; use per='actuator'")
+    theta, target = _features_and_output(dictionary, states, REFIT_CLIP)
+    dictionary.fix_mask(greedy_mask(model, states, terms, REFIT_CLIP))
+    refit = torch.zeros_like(contributions)
+    for j, kept in enumerate(dictionary.mask.T):
+        columns = torch.nonzero(kept).flatten()
+        if len(columns):
+            fit = torch.linalg.lstsq(theta[:, columns], target[:, j : j + 1]).solution
+            refit[columns, j] = fit[:, 0]
+    with torch.no_grad():
+        dictionary.xi.copy_(refit.to(dictionary.xi.dtype))
     return contributions
