@@ -426,11 +426,14 @@ def sweep_command(args: argparse.Namespace) -> int:
 
 def reproduce_command(args: argparse.Namespace) -> int:
     """Sweep + evaluation + figures + report; the README's main job."""
-    from sparsepolicy.experiments.config import REPRODUCE_PRUNE_TERMS
+    from sparsepolicy.experiments.config import AGENTS, REPRODUCE_PRUNE_TERMS
     from sparsepolicy.experiments.report import reproduce
 
     agents, seeds, overrides = _sweep_plan(args)
-    with _job_progress("reproduce", len(agents) * len(seeds), args.quiet) as on_result:
+    prune = REPRODUCE_PRUNE_TERMS[args.env] if args.prune is None else args.prune
+    polynomial = [a for a in agents if AGENTS[a]["actor"] == "sparse_polynomial"]
+    jobs = (len(agents) + (len(polynomial) if prune else 0)) * len(seeds)
+    with _job_progress("reproduce", jobs, args.quiet) as on_result:
         report = reproduce(
             args.env,
             args.preset,
@@ -442,7 +445,7 @@ def reproduce_command(args: argparse.Namespace) -> int:
             args.address,
             overrides,
             on_result,
-            prune_terms=REPRODUCE_PRUNE_TERMS[args.env] if args.prune is None else args.prune,
+            prune_terms=prune,
         )
     print(f"report: {report} (and {report.with_suffix('.html')})")
     return 0

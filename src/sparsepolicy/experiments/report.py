@@ -71,7 +71,7 @@ def reproduce(
     jobs = plan_jobs(env, agents, seeds, preset_name, out / "runs", overrides)
     results = run_sweep(jobs, backend, workers, address, on_result)
     if prune_terms:
-        done = {r.run_dir for r in results if r.status != "failed"}
+        done = {r.run_dir for r in results if r.status in ("trained", "resumed", "skipped")}
         sources = [j for j in jobs if j.run_dir in done]
         pruned = plan_prune_jobs(sources, prune_terms, out / "runs")
         results += run_sweep(pruned, backend, workers, address, on_result)
