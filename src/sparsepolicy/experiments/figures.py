@@ -367,10 +367,13 @@ def frontier(summary: Sequence[dict[str, Any]], out: str | Path) -> list[Path]:
             x = [r["terms_per_actuator"] for r in group]
             y = np.array([r["c1_mean"] for r in group])
             err = np.array([r["c1_std"] for r in group])
-            style = "-" if noise == 0 else "--"
-            marker = "*" if "+prune" in agent else "o"
             label = f"{agent}{' (noisy)' if noise else ''}"
-            ax.errorbar(x, y, err, fmt=marker + style, color=_color(agent), ms=4, label=label)
+            if "+prune" in agent:  # fine-tuned runs: big stars, open when noisy
+                face = "none" if noise else _color(agent)
+                ax.errorbar(x, y, err, fmt="*", color=_color(agent), ms=12, mfc=face, label=label)
+            else:
+                fmt = "o-" if noise == 0 else "o--"
+                ax.errorbar(x, y, err, fmt=fmt, color=_color(agent), ms=4, label=label)
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel("active terms per actuator")
