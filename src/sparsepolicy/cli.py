@@ -574,7 +574,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     pr.add_argument(
         "--selection",
-        choices=("auto", "contribution", "greedy", "anchored"),
+        choices=("auto", "contribution", "greedy"),
         default=PruneConfig.selection,
         help="the largest terms by contribution, forward selection with a least-squares "
         "refit, or the PDE's measured default (README, 'Few-term laws')",

@@ -116,7 +116,7 @@ REPRODUCE_AGENTS = ("td3", "td3-no-param", "l0-poly-td3", "l1-poly-td3", "td3-tu
 #: Where a term budget applies (``policies.pruning.BUDGET_SCOPES``).
 PRUNE_SCOPES = ("actuator", "total")
 #: How pruning chooses the kept terms (``policies.pruning.SELECTIONS``).
-PRUNE_SELECTIONS = ("contribution", "greedy", "anchored")
+PRUNE_SELECTIONS = ("contribution", "greedy")
 #: What ``prune.selection = "auto"`` means per PDE, chosen by measurement (README, "Few-term
 #: laws"): on KS the greedy refit fits the training box and loses extrapolation, on CDR it
 #: keeps both.
@@ -278,7 +278,7 @@ class TrainConfig:
                     f"prune.terms: agent {self.agent!r} has no sparse polynomial actor to prune "
                     "(pruning needs an l0-poly-* or l1-poly-* agent)"
                 )
-            if self.prune_selection != "contribution" and self.prune.per != "actuator":
+            if self.prune_selection == "greedy" and self.prune.per != "actuator":
                 raise ValueError(
                     "prune.per must be 'actuator' with the greedy selection (it chooses terms "
                     f"per actuator); got {self.prune.per!r}"

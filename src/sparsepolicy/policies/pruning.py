@@ -21,7 +21,6 @@ from sparsepolicy.policies._validation import check_int
 from sparsepolicy.policies.dictionary import SparseDictionary
 
 __all__ = [
-    "ANCHOR",
     "BUDGET_SCOPES",
     "REFIT_CLIP",
     "SELECTIONS",
@@ -100,13 +99,7 @@ def budget_mask(contributions: torch.Tensor, terms: int, per: str = "actuator") 
 
 
 #: How the kept terms are chosen (see :func:`prune`).
-SELECTIONS = ("contribution", "greedy", "anchored")
-
-#: Weight of the pull toward the learned coefficients in the ``"anchored"`` refit, relative to
-#: the fit's mean squared error, on feature-RMS-scaled coefficients. Chosen on KS (README,
-#: "Few-term laws"): 0 is the plain least squares of ``"greedy"``, 1 keeps the terms near their
-#: learned values; 0.1 kept the greedy law's interpolation and the learned law's extrapolation.
-ANCHOR = 0.1
+SELECTIONS = ("contribution", "greedy")
 
 #: The refit's target is the pre-activation clipped to this: beyond it ``tanh`` is within 0.5%
 #: of +-1, and a saturated law's huge pre-activations would otherwise dominate the fit.
@@ -179,10 +172,7 @@ def prune(
             values; ``"greedy"`` (per actuator only): forward selection on the unpruned
             model's output on ``states`` (clipped to ``+-REFIT_CLIP``, :func:`greedy_mask`),
             and the kept coefficients refitted to it by least squares, so that they also carry
-            what the dropped terms correlated with them did; ``"anchored"``: the same terms,
-            refitted by least squares plus ``ANCHOR`` times the squared distance of the
-            RMS-scaled coefficients to their learned values (a fit that stays near the learned
-            law off the states, where least squares alone may not).
+            what the dropped terms correlated with them did.
 
     Returns:
         The contributions ``(n_features, n_outputs)`` of the terms before pruning.
@@ -195,26 +185,15 @@ def prune(
         dictionary.fix_mask(budget_mask(contributions, terms, per))
         return contributions
     if per != "actuator":
-        raise ValueError(f"selection {selection!r} chooses terms per actuator; use per='actuator'")
+        raise ValueError("selection 'greedy' chooses terms per actuator; use per='actuator'")
     theta, target = _features_and_output(dictionary, states, REFIT_CLIP)
-    learned = dictionary.coefficients().double()
     dictionary.fix_mask(greedy_mask(model, states, terms, REFIT_CLIP))
-    anchor = ANCHOR if selection == "anchored" else 0.0
-    scale = theta.square().mean(dim=0)  # rms^2 of each feature
     refit = torch.zeros_like(contributions)
     for j, kept in enumerate(dictionary.mask.T):
         columns = torch.nonzero(kept).flatten()
-        if not len(columns):
-            continue
-        a = theta[:, columns]
-        if anchor == 0:
-            refit[columns, j] = torch.linalg.lstsq(a, target[:, j : j + 1]).solution[:, 0]
-            continue
-        # min |a xi - y|^2 / N + anchor sum_f rms_f^2 (xi_f - learned_f)^2
-        pull = anchor * torch.diag(scale[columns])
-        lhs = a.T @ a / len(a) + pull
-        rhs = a.T @ target[:, j] / len(a) + pull @ learned[columns, j]
-        refit[columns, j] = torch.linalg.solve(lhs, rhs)
+        if len(columns):
+            fit = torch.linalg.lstsq(theta[:, columns], target[:, j : j + 1]).solution
+            refit[columns, j] = fit[:, 0]
     with torch.no_grad():
         dictionary.xi.copy_(refit.to(dictionary.xi.dtype))
     return contributions
