@@ -481,6 +481,7 @@ def _sweep_flags(parser: argparse.ArgumentParser, out_help: str, out_required: b
 
 def build_parser() -> argparse.ArgumentParser:
     from sparsepolicy.experiments.config import AGENTS, PRESETS, PruneConfig
+    from sparsepolicy.policies.pruning import BUDGET_SCOPES, SELECTIONS
 
     parser = argparse.ArgumentParser(
         prog="sparsepolicy",
@@ -568,13 +569,13 @@ def build_parser() -> argparse.ArgumentParser:
     pr.add_argument("--terms", type=int, required=True, help="term budget (see --per)")
     pr.add_argument(
         "--per",
-        choices=("actuator", "total"),
+        choices=BUDGET_SCOPES,
         default="actuator",
         help="the budget applies to each actuator's law or to the whole law",
     )
     pr.add_argument(
         "--selection",
-        choices=("auto", "contribution", "greedy"),
+        choices=("auto", *SELECTIONS),
         default=PruneConfig.selection,
         help="the largest terms by contribution, forward selection with a least-squares "
         "refit, or the PDE's measured default (README, 'Few-term laws')",

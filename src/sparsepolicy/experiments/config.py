@@ -14,13 +14,12 @@ import yaml
 
 from sparsepolicy._fields import Rule, check_fields
 from sparsepolicy.agents import ALGORITHMS, DDPGConfig, PPOConfig, SACConfig, TD3Config
+from sparsepolicy.policies.pruning import BUDGET_SCOPES, SELECTIONS
 
 __all__ = [
     "AGENTS",
     "ENVS",
     "PRESETS",
-    "PRUNE_SCOPES",
-    "PRUNE_SELECTIONS",
     "REPRODUCE_AGENTS",
     "REPRODUCE_PRUNE_TERMS",
     "SECTIONS",
@@ -113,10 +112,6 @@ for _algorithm in ("ddpg", "sac", "ppo"):
 #: What ``reproduce`` runs by default: the paper's four agents and the tuned DNN baseline.
 REPRODUCE_AGENTS = ("td3", "td3-no-param", "l0-poly-td3", "l1-poly-td3", "td3-tuned")
 
-#: Where a term budget applies (``policies.pruning.BUDGET_SCOPES``).
-PRUNE_SCOPES = ("actuator", "total")
-#: How pruning chooses the kept terms (``policies.pruning.SELECTIONS``).
-PRUNE_SELECTIONS = ("contribution", "greedy")
 #: What ``prune.selection = "auto"`` means per PDE, chosen by measurement (README, "Few-term
 #: laws"): on KS the greedy refit fits the training box and loses extrapolation, on CDR it
 #: keeps both.
@@ -158,11 +153,11 @@ class PruneConfig:
             f"{self.section}.",
             {
                 "terms": (lambda v: 0 <= v <= 10_000_000, "in [0, 10000000]"),
-                "per": (lambda v: v in PRUNE_SCOPES, f"one of {list(PRUNE_SCOPES)}"),
+                "per": (lambda v: v in BUDGET_SCOPES, f"one of {list(BUDGET_SCOPES)}"),
                 "at_episode": (lambda v: 0 <= v <= MAX_EPISODES, f"in [0, {MAX_EPISODES}]"),
                 "selection": (
-                    lambda v: v in ("auto", *PRUNE_SELECTIONS),
-                    f"'auto' or one of {list(PRUNE_SELECTIONS)}",
+                    lambda v: v in ("auto", *SELECTIONS),
+                    f"'auto' or one of {list(SELECTIONS)}",
                 ),
             },
         )
