@@ -319,7 +319,7 @@ def prune_command(args: argparse.Namespace) -> int:
     if episodes is None:
         episodes = default_fine_tuning_episodes(source)
     run_dir = _output_directory(args.out)
-    target = pruned_config(source, args.terms, episodes, args.per, args.selection)
+    target = pruned_config(source, args.terms, episodes, args.per, args.selection, args.steps)
     with _training_progress(target, args.quiet) as on_round:
         prune_run(
             args.run_dir,
@@ -328,6 +328,7 @@ def prune_command(args: argparse.Namespace) -> int:
             episodes,
             per=args.per,
             selection=args.selection,
+            steps=args.steps,
             resume=args.resume,
             overwrite=args.overwrite,
             on_round=on_round,
@@ -579,6 +580,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=PruneConfig.selection,
         help="the largest terms by contribution, forward selection with a least-squares "
         "refit, or the PDE's measured default (README, 'Few-term laws')",
+    )
+    pr.add_argument(
+        "--steps",
+        type=int,
+        default=PruneConfig.steps,
+        help="prune in this many steps spread over the fine-tuning, halving the budget down "
+        "to --terms (3 with --terms 5: 20, 10, then 5 per actuator)",
     )
     pr.add_argument(
         "--episodes",

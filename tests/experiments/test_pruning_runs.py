@@ -88,6 +88,30 @@ def test_prune_of_a_finished_run_is_the_run_it_would_have_been(tmp_path, pruned)
         assert (again / name).read_bytes() == (pruned / name).read_bytes(), name
 
 
+def test_gradual_pruning_halves_the_budget_step_by_step_and_resumes_exactly(tmp_path):
+    config = preset("smoke", "ks", **{**KS, "prune": {"terms": 2, "at_episode": 8, "steps": 2}})
+    assert config.prune_schedule == ((1, 4), (2, 2))  # rounds of 8 episodes: 4 at 8, 2 at 16
+    run = train(config, tmp_path / "run")
+    steps = json.loads((run / "pruning.json").read_text())["steps"]
+    assert [(s["episode"], s["terms"]) for s in steps] == [(8, 4), (16, 2)]
+    first, second = ({(a, t) for a, law in s["contributions"].items() for t in law} for s in steps)
+    assert second <= first and len(first) > len(second) > 0  # narrowed, nothing revived
+    assert max(law_terms(run)[1]) <= 2
+    rows = CsvLog(run / "eval.csv", EVAL_COLUMNS).read()
+    assert selected_episode(rows, config) in (24, 32)  # the law at its final budget only
+    # interrupted between the steps, and once more right before the second one
+    for stop in (1, 2):
+        again = tmp_path / f"again-{stop}"
+        train(config, again, stop_after_rounds=stop)
+        train(config, again, resume=True)
+        for name in FILES:
+            assert (again / name).read_bytes() == (run / name).read_bytes(), name
+    with pytest.raises(ValueError, match=r"prune\.at_episode .* per step \(prune\.steps=3\)"):
+        preset("smoke", "ks", **{**KS, "prune": {"terms": 2, "at_episode": 16, "steps": 3}})
+    with pytest.raises(ValueError, match=r"prune\.steps"):
+        preset("smoke", "ks", **{**KS, "prune": {"terms": 2, "at_episode": 8, "steps": 0}})
+
+
 def test_prune_refuses_what_it_cannot_prune(tmp_path, capsys, pruned):
     dense = train(preset("smoke", "ks", agent="td3", episodes=8), tmp_path / "td3")
     assert main(["prune", str(dense), "--terms", "3", "--out", str(tmp_path / "x")]) == 2

@@ -129,7 +129,12 @@ class PruneConfig:
     deterministic rollouts of the current policy on the training grid; ``terms`` are kept (per
     actuator or in total), the mask is fixed and the gates are switched off. The remaining
     episodes fine-tune the kept coefficients with the same critic and algorithm, and model
-    selection only considers the pruned law.
+    selection only considers the law of the final budget.
+
+    With ``steps > 1`` the budget is reached gradually: step ``i`` (from 0) keeps
+    ``terms * 2**(steps - 1 - i)`` terms (``steps=3, terms=5``: 20, then 10, then 5), the steps
+    spread evenly over the fine-tuning rounds (``TrainConfig.prune_schedule``), so the kept
+    coefficients adapt to each cut before the next one.
     """
 
     section: ClassVar[str] = "prune"
@@ -146,6 +151,8 @@ class PruneConfig:
     ranking states, keeping their values), "greedy" (forward selection on the unpruned
     actor's pre-activation on those states, then a least-squares refit; per actuator), or
     "auto" (the PDE's measured default: ks contribution, cdr greedy)."""
+    steps: int = 1
+    """Pruning steps, each halving the budget down to ``terms`` (1: one cut)."""
 
     def __post_init__(self) -> None:
         check_fields(
@@ -159,8 +166,15 @@ class PruneConfig:
                     lambda v: v in ("auto", *SELECTIONS),
                     f"'auto' or one of {list(SELECTIONS)}",
                 ),
+                "steps": (lambda v: 1 <= v <= 20, "in [1, 20]"),
             },
         )
+
+    def budgets(self) -> tuple[int, ...]:
+        """The term budget of each step, ending with ``terms`` (empty without pruning)."""
+        if not self.terms:
+            return ()
+        return tuple(self.terms * 2 ** (self.steps - 1 - i) for i in range(self.steps))
 
 
 #: Sections of ``TrainConfig``: one of hyperparameters per algorithm, and pruning.
@@ -278,11 +292,12 @@ class TrainConfig:
                     "prune.per must be 'actuator' with the greedy selection (it chooses terms "
                     f"per actuator); got {self.prune.per!r}"
                 )
-            if not 1 <= self.prune.at_episode or self.prune_round >= self.rounds:
+            steps = self.prune.steps
+            if not 1 <= self.prune.at_episode or self.prune_round + steps > self.rounds:
                 raise ValueError(
                     f"prune.at_episode must be >= 1 and leave at least one round of fine-tuning "
-                    f"before episodes={self.episodes} (rounds of num_envs={self.num_envs}); got "
-                    f"{self.prune.at_episode}"
+                    f"per step (prune.steps={steps}) before episodes={self.episodes} (rounds of "
+                    f"num_envs={self.num_envs}); got {self.prune.at_episode}"
                 )
         if getattr(self.algorithm_config, "normalize", False) and self.warmup_episodes == 0:
             raise ValueError(
@@ -304,6 +319,19 @@ class TrainConfig:
     def prune_round(self) -> int | None:
         """The round before which the actor is pruned (rounds done), ``None`` without pruning."""
         return -(-self.prune.at_episode // self.num_envs) if self.prune.terms else None
+
+    @property
+    def prune_schedule(self) -> tuple[tuple[int, int], ...]:
+        """``(round, budget)`` of each pruning step: the actor is pruned to ``budget`` before
+        that round (rounds done). The steps split the fine-tuning rounds evenly."""
+        if self.prune_round is None:
+            return ()
+        budgets = self.prune.budgets()
+        tuning = self.rounds - self.prune_round
+        return tuple(
+            (self.prune_round + i * tuning // len(budgets), budget)
+            for i, budget in enumerate(budgets)
+        )
 
     @property
     def prune_selection(self) -> str:

@@ -173,8 +173,10 @@ def selected_episode(eval_rows: Sequence[dict[str, Any]], config: TrainConfig) -
     """The evaluation episode with the best mean clean validation return (the earliest of
     ties), from a run's ``eval.csv`` rows; ``None`` before the first evaluation. For distilled
     agents the last evaluation: their earlier evaluations are of the teacher, not the law. A
-    pruned run selects among the evaluations after the pruning (of the pruned law) only."""
-    first = 0 if config.prune_round is None else config.prune_round * config.num_envs + 1
+    pruned run selects among the evaluations after its last pruning step (of the law at its
+    final budget) only."""
+    schedule = config.prune_schedule
+    first = schedule[-1][0] * config.num_envs + 1 if schedule else 0
     scores: dict[int, list[float]] = {}
     for r in eval_rows:
         if r["set"] == "validation" and float(r["noise"]) == 0.0 and int(r["episode"]) >= first:

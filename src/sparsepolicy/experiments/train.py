@@ -16,6 +16,7 @@ would: its files are bit-identical (tested).
 
 from __future__ import annotations
 
+import json
 import shutil
 import time
 from collections.abc import Callable
@@ -342,11 +343,12 @@ class _Run:
         env_id, steps = ENVS[self.config.env], self.config.max_episode_steps
         return on_policy_observations(env_id, self.agent.act, grid, steps)
 
-    def prune(self) -> None:
-        """Keep ``prune.terms`` terms of the actor, chosen as ``prune.selection`` says on its own
-        on-policy states (``on_policy_pairs``), and fix the mask in the actor and its copies.
-        ``pruning.json`` reports the budget, the terms before and after, and each kept term's
-        contribution (before pruning)."""
+    def prune(self, budget: int) -> None:
+        """Keep ``budget`` terms of the actor (per ``prune.per``), chosen as
+        ``prune.selection`` says on its own on-policy states (``on_policy_pairs``), and fix the
+        mask in the actor and its copies. ``pruning.json`` reports each step so far: the
+        budget, the terms before and after, and each kept term's contribution (before the
+        step); its top level is the last step."""
         cfg = self.config.prune
         actor = self.agent.actor
         observations, _ = self.on_policy_pairs()
@@ -354,27 +356,30 @@ class _Run:
             before = actor.active_terms().count
             states = self.agent.view(torch.as_tensor(observations))
             selection = self.config.prune_selection
-            contributions = prune(actor, states, cfg.terms, cfg.per, selection)
+            contributions = prune(actor, states, budget, cfg.per, selection)
             self.agent.fix_actor_mask(actor.dictionary.mask)  # the target actor too
         keep = actor.dictionary.mask
         names = actor.library.feature_names()
-        kept = {
-            f"a{j + 1}": {names[f]: float(contributions[f, j]) for f in np.flatnonzero(keep[:, j])}
-            for j in range(actor.act_dim)
-        }
-        write_json(
-            self.dir / "pruning.json",
-            {
-                "episode": self.episodes_done,
-                "terms": cfg.terms,
-                "per": cfg.per,
-                "selection": selection,
-                "active_before": before,
-                "active_after": actor.active_terms().count,
-                "states": len(observations),
-                "contributions": kept,
+        step = {
+            "episode": self.episodes_done,
+            "terms": budget,
+            "per": cfg.per,
+            "selection": selection,
+            "active_before": before,
+            "active_after": actor.active_terms().count,
+            "states": len(observations),
+            "contributions": {
+                f"a{j + 1}": {
+                    names[f]: float(contributions[f, j]) for f in np.flatnonzero(keep[:, j])
+                }
+                for j in range(actor.act_dim)
             },
-        )
+        }
+        path = self.dir / "pruning.json"
+        # a step redone after a crash replaces its record
+        earlier = json.loads(path.read_text())["steps"] if path.exists() else []
+        steps = [s for s in earlier if s["episode"] < self.episodes_done] + [step]
+        write_json(path, {**step, "steps": steps})
 
     def distill(self) -> int:
         """Fit the trained (teacher) policy with a sparse polynomial law (SINDy-RL's recipe).
@@ -483,6 +488,7 @@ def prune_run(
     episodes: int,
     per: str = "actuator",
     selection: str = "auto",
+    steps: int = 1,
     resume: bool = False,
     overwrite: bool = False,
     on_round: Callable[[dict[str, Any]], None] | None = None,
@@ -490,7 +496,7 @@ def prune_run(
     """Prune a finished run's actor to ``terms`` terms and fine-tune it into a new run.
 
     The new run is the run ``source`` would have been with ``episodes`` more episodes and
-    ``prune = PruneConfig(terms, per, at_episode=source episodes)``: it starts from the source's
+    ``prune = PruneConfig(terms, per, at_episode=source episodes, ...)``: it starts from the source's
     final checkpoint (actor, critics, optimisers, replay buffer, RNG states) and logs, prunes,
     and trains ``episodes`` more, with its own ``eval.csv``, selected and final actors,
     ``equations.txt``, ``pruning.json`` and checkpoints (so it resumes like any run).
@@ -502,6 +508,7 @@ def prune_run(
         episodes: Fine-tuning episodes, >= 1.
         per: ``"actuator"`` or ``"total"``.
         selection: How the kept terms are chosen (``PruneConfig.selection``).
+        steps: Pruning steps, halving the budget down to ``terms`` (``PruneConfig.steps``).
         resume: Continue an interrupted ``prune_run`` in ``run_dir``.
         overwrite: Replace another run found in ``run_dir``.
         on_round: Called with each round's metrics row.
@@ -510,7 +517,9 @@ def prune_run(
         ValueError: The source is not a finished, unpruned polynomial run, or bad arguments.
     """
     source = Path(source)
-    config = pruned_config(read_run_config(source), terms, episodes, per, selection, source)
+    config = pruned_config(
+        read_run_config(source), terms, episodes, per, selection, steps, source
+    )
     resume = resume and (Path(run_dir) / "checkpoint.pt").exists()
     return train(
         config, run_dir, resume=resume, overwrite=overwrite, on_round=on_round, source=source
@@ -529,10 +538,11 @@ def pruned_config(
     episodes: int,
     per: str = "actuator",
     selection: str = "auto",
+    steps: int = 1,
     source: Path | None = None,
 ) -> TrainConfig:
     """The config of ``prune_run``: ``stored`` with ``episodes`` more episodes, pruned to
-    ``terms`` (``per``) once its own episodes are done.
+    ``terms`` (``per``, in ``steps``) once its own episodes are done.
 
     Raises:
         ValueError: ``stored`` is not an unpruned polynomial run, or bad arguments (named).
@@ -556,7 +566,7 @@ def pruned_config(
     return replace(
         stored,
         episodes=stored.episodes + episodes,
-        prune=PruneConfig(terms, per, stored.episodes, selection),
+        prune=PruneConfig(terms, per, stored.episodes, selection, steps),
     )
 
 
@@ -614,9 +624,9 @@ def _train_rounds(
     start = time.perf_counter()
     board = _tensorboard(run_dir / "tb", purge_step=run.episodes_done)
     while run.round < config.rounds:
-        if config.prune_round is not None and run.round >= config.prune_round:
-            if not run.agent.actor.is_pruned:
-                run.prune()
+        for step_round, budget in config.prune_schedule:
+            if run.round == step_round:  # checkpoints come after rounds: exact on resume
+                run.prune(budget)
         row = run.collect()
         done = run.round == config.rounds
         if done and "distill" in AGENTS[config.agent]:
