@@ -1,13 +1,14 @@
 """sparsepolicy: sparse, interpretable control laws for parametric PDEs.
 
-Importing the package registers the gymnasium environments
-``sparsepolicy/KuramotoSivashinsky-v0`` and ``sparsepolicy/ConvectionDiffusionReaction-v0``.
+Importing the package registers the built-in PDEs (``ks``, ``cdr``) and their gymnasium ids
+``sparsepolicy/KuramotoSivashinsky-v0`` and ``sparsepolicy/ConvectionDiffusionReaction-v0``;
+:func:`register_pde` adds a user's PDE to the same registry and :func:`check_pde` checks it.
 """
 
-from sparsepolicy.envs import register_envs
+from sparsepolicy.envs import check_pde, register_envs, register_pde
 
 __version__ = "0.1.0"
 
 register_envs()
 
-__all__ = ["__version__"]
+__all__ = ["__version__", "check_pde", "register_pde"]

@@ -16,11 +16,38 @@ import numpy as np
 
 from sparsepolicy._atomic import atomic_write_text
 
-ENV_IDS = {
-    "ks": "sparsepolicy/KuramotoSivashinsky-v0",
-    "cdr": "sparsepolicy/ConvectionDiffusionReaction-v0",
-}
 POLICIES = ("zero", "random", "saturate")
+
+
+def _pde_name(text: str) -> str:
+    """``--env``: a registered PDE or ``module:Factory`` (imported and registered here)."""
+    from sparsepolicy.envs import pde_entry
+
+    try:
+        return pde_entry(text).name
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(str(err)) from err
+
+
+def _env_flag(parser: argparse.ArgumentParser) -> None:
+    from sparsepolicy.envs import registered_pdes
+
+    parser.add_argument(
+        "--env",
+        type=_pde_name,
+        default="ks",
+        help=f"the PDE: one of {', '.join(registered_pdes())}, or module:Factory for a "
+        "PDE in your own module (README, 'Bring your own PDE')",
+    )
+
+
+def _preset_flag(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--preset",
+        default="default",
+        help="smoke (seconds), default (a laptop run), paper (the authors' budget), or one of "
+        "the PDE's own",
+    )
 
 
 def _parse_mu(text: str | None) -> list[float] | None:
@@ -44,12 +71,12 @@ def simulate(args: argparse.Namespace) -> int:
         raise ValueError(f"--threads must be >= 1; got {args.threads}")
     out = None if args.out is None else _output_directory(args.out)
 
-    from sparsepolicy.envs import make_vec
+    from sparsepolicy.envs import make_vec, pde_entry
     from sparsepolicy.experiments.rollout import run_episodes
 
     torch.set_num_threads(args.threads)
     env = make_vec(
-        ENV_IDS[args.env],
+        pde_entry(args.env).env_id,
         args.num_envs,
         mu=args.mu,
         sensor_noise=args.noise,
@@ -358,7 +385,6 @@ def evaluate_command(args: argparse.Namespace) -> int:
 
 def equations_command(args: argparse.Namespace) -> int:
     """Print a run's learned control laws."""
-    from sparsepolicy.envs import PDES
     from sparsepolicy.experiments.evaluate import load_run_policy
 
     _, actor, config = load_run_policy(args.run_dir, args.policy)
@@ -370,7 +396,7 @@ def equations_command(args: argparse.Namespace) -> int:
         cards = run_law_cards(args.run_dir, args.policy, args.precision)
         print("\n\n".join(card.markdown(args.precision) for card in cards))
         return 0
-    params = PDES[config.env]().parameters
+    params = config.pde_entry.pde.parameters
     physical = None if args.observed else params.physical_scales
     equations = actor.equations(precision=args.precision, physical=physical)
     print(equations.latex() if args.latex else equations)
@@ -427,11 +453,13 @@ def sweep_command(args: argparse.Namespace) -> int:
 
 def reproduce_command(args: argparse.Namespace) -> int:
     """Sweep + evaluation + figures + report; the README's main job."""
-    from sparsepolicy.experiments.config import AGENTS, REPRODUCE_PRUNE_TERMS
+    from sparsepolicy.envs import pde_entry
+    from sparsepolicy.experiments.config import AGENTS
     from sparsepolicy.experiments.report import reproduce
 
     agents, seeds, overrides = _sweep_plan(args)
-    prune = REPRODUCE_PRUNE_TERMS[args.env] if args.prune is None else args.prune
+    default_prune = pde_entry(args.env).auto["reproduce_prune_terms"]
+    prune = default_prune if args.prune is None else args.prune
     polynomial = [a for a in agents if AGENTS[a]["actor"] == "sparse_polynomial"]
     jobs = (len(agents) + (len(polynomial) if prune else 0)) * len(seeds)
     with _job_progress("reproduce", jobs, args.quiet) as on_result:
@@ -454,18 +482,18 @@ def reproduce_command(args: argparse.Namespace) -> int:
 
 def _sweep_flags(parser: argparse.ArgumentParser, out_help: str, out_required: bool) -> None:
     """The flags ``sweep`` and ``reproduce`` share."""
-    from sparsepolicy.experiments.config import PRESETS, REPRODUCE_AGENTS, TIME_LIMITS
+    from sparsepolicy.experiments.config import REPRODUCE_AGENTS, TIME_LIMITS
     from sparsepolicy.experiments.report import SEEDS
     from sparsepolicy.experiments.sweep import BACKENDS
 
-    parser.add_argument("--env", choices=sorted(ENV_IDS), default="ks")
+    _env_flag(parser)
     parser.add_argument(
         "--agents",
         default=",".join(REPRODUCE_AGENTS),
         help="comma-separated agents (default: the paper's four and td3-tuned)",
     )
     parser.add_argument("--seeds", default=",".join(map(str, SEEDS)), help="comma-separated seeds")
-    parser.add_argument("--preset", choices=sorted(PRESETS), default="default")
+    _preset_flag(parser)
     parser.add_argument("--episodes", type=int, default=None, help="override the preset's budget")
     parser.add_argument(
         "--time-limit",
@@ -481,7 +509,7 @@ def _sweep_flags(parser: argparse.ArgumentParser, out_help: str, out_required: b
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from sparsepolicy.experiments.config import AGENTS, PRESETS, PruneConfig
+    from sparsepolicy.experiments.config import AGENTS, PruneConfig
     from sparsepolicy.policies.pruning import BUDGET_SCOPES, SELECTIONS
 
     parser = argparse.ArgumentParser(
@@ -491,10 +519,10 @@ def build_parser() -> argparse.ArgumentParser:
     commands = parser.add_subparsers(dest="command", required=True)
 
     tr = commands.add_parser("train", help="train one agent (any algorithm) on a PDE")
-    tr.add_argument("--env", choices=sorted(ENV_IDS), default="ks")
+    _env_flag(tr)
     tr.add_argument("--agent", choices=sorted(AGENTS), default="l0-poly-td3")
     tr.add_argument("--seed", type=int, default=1)
-    tr.add_argument("--preset", choices=sorted(PRESETS), default="default")
+    _preset_flag(tr)
     tr.add_argument("--out", default=None, help="run directory")
     tr.add_argument("--config", default=None, help="YAML/TOML/JSON file of config fields")
     tr.add_argument("--episodes", type=int, default=None, help="override the preset's budget")
@@ -601,7 +629,7 @@ def build_parser() -> argparse.ArgumentParser:
     pr.set_defaults(run=prune_command)
 
     sim = commands.add_parser("simulate", help="run a fixed policy on a PDE env, report costs")
-    sim.add_argument("--env", choices=sorted(ENV_IDS), default="ks")
+    _env_flag(sim)
     sim.add_argument("--policy", choices=POLICIES, default="zero")
     sim.add_argument(
         "--mu",

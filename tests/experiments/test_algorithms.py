@@ -11,7 +11,7 @@ import json
 import numpy as np
 import pytest
 
-from sparsepolicy.envs import PDES
+from sparsepolicy.envs import pde_entry
 from sparsepolicy.experiments import preset, run_policy, train
 from sparsepolicy.experiments.evaluate import evaluate_run, evaluation_sets
 from sparsepolicy.policies import load_actor
@@ -41,7 +41,7 @@ def short_cdr(agent, episodes):
 
 def assert_beats_zero_action(run):
     result = evaluate_run(run)
-    pde = PDES["cdr"]()
+    pde = pde_entry("cdr").pde
     for set_name, mu in evaluation_sets(pde.parameters, 4).items():
         zero = run_policy(CDR, lambda o: np.zeros((o.shape[0], pde.n_actuators), np.float32), mu)
         learned = np.mean([r["return"] for r in result if r["set"] == set_name and not r["noise"]])

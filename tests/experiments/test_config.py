@@ -3,11 +3,11 @@ import json
 import pytest
 
 from sparsepolicy.agents import TD3Config
-from sparsepolicy.experiments import PRESETS, TrainConfig, load_config, preset
+from sparsepolicy.experiments import TrainConfig, load_config, preset
 
 
 def test_presets_exist_for_both_pdes_and_validate():
-    for name in PRESETS:
+    for name in ("smoke", "default", "paper"):
         for env in ("ks", "cdr"):
             cfg = preset(name, env)
             assert cfg.env == env
@@ -20,7 +20,7 @@ def test_presets_exist_for_both_pdes_and_validate():
     [
         ("episodes", 0, r"episodes must be in \[1, "),
         ("agent", "a2c", "agent must be one of"),
-        ("env", "navier-stokes", "env must be one of"),
+        ("env", "navier-stokes", "env: no PDE named 'navier-stokes'; registered: "),
         ("schedule", "sometimes", "schedule must be"),
         ("l0_penalty", -1.0, "l0_penalty must be >= 0"),
         ("max_episode_steps", 0, "max_episode_steps"),

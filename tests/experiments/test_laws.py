@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from sparsepolicy.cli import main
-from sparsepolicy.envs import PDES
+from sparsepolicy.envs import pde_entry
 from sparsepolicy.experiments import preset, train
 from sparsepolicy.experiments.laws import frontier, own_sensors, run_law_cards
 
@@ -16,8 +16,10 @@ def run(tmp_path_factory):
 
 
 def test_own_sensors_follow_the_layout():
-    assert own_sensors(PDES["ks"]()) == list(range(8))  # collocated
-    assert own_sensors(PDES["cdr"]()) == list(range(8))  # actuator j peaks 12 points after sensor j
+    assert own_sensors(pde_entry("ks").pde) == list(range(8))  # collocated
+    assert own_sensors(pde_entry("cdr").pde) == list(
+        range(8)
+    )  # actuator j peaks 12 points after sensor j
 
 
 def test_cards_of_a_run_hold_its_law(run, capsys):

@@ -8,7 +8,7 @@ from tests.agents.tiny import LinearActor
 
 from sparsepolicy.agents import TD3, ReplayBuffer, Rollout, TD3Config
 from sparsepolicy.experiments import preset
-from sparsepolicy.experiments.config import AUTO_TIME_LIMIT, TrainConfig
+from sparsepolicy.experiments.config import TrainConfig
 from sparsepolicy.experiments.train import _Run
 
 T = 50  # the CDR episode
@@ -72,7 +72,7 @@ def test_ppo_stops_the_bootstrap_at_the_time_limit_under_a_finite_horizon(tmp_pa
 
 
 def test_auto_resolves_per_pde_and_bad_values_are_refused():
-    for env, chosen in AUTO_TIME_LIMIT.items():
+    for env, chosen in (("ks", "bootstrap"), ("cdr", "time-to-go")):
         assert TrainConfig(env=env).learner_time_limit == chosen
     assert TrainConfig(env="cdr", time_limit="bootstrap").learner_time_limit == "bootstrap"
     with pytest.raises(ValueError, match="time_limit must be"):

@@ -156,11 +156,11 @@ def test_the_selected_actor_is_the_best_on_validation_and_reproduces_its_rows(tm
 def test_validation_set_lies_in_the_training_box_off_the_grid_and_off_the_test_sets():
     import numpy as np
 
-    from sparsepolicy.envs import PDES
+    from sparsepolicy.envs import pde_entry
     from sparsepolicy.experiments.evaluate import evaluation_sets
 
-    for name, factory in PDES.items():
-        space = factory().parameters
+    for name in ("ks", "cdr"):
+        space = pde_entry(name).pde.parameters
         sets = evaluation_sets(space, 8, 8)
         val = sets["validation"]
         assert val.shape == (8, space.dim)

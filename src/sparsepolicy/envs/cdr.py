@@ -5,6 +5,8 @@ y_t + c y_x - nu y_xx - r y = u(x, t),   mu = [nu, c, r],   x in [0, 1), periodi
 
 from __future__ import annotations
 
+from typing import Any, ClassVar
+
 import numpy as np
 import torch
 
@@ -39,9 +41,24 @@ class ConvectionDiffusionReaction(ParametricPDE):
     """
 
     name = "cdr"
-    solvers = ("exact",)
-    default_solver = "exact"
     forcing_is_increment = True
+    # 50-step episodes: more of them, in larger rounds (README "Time limits").
+    presets: ClassVar[dict[str, dict[str, Any]]] = {
+        "default": {
+            "episodes": 800,
+            "warmup_episodes": 80,
+            "num_envs": 16,
+            "eval_every": 80,
+            "checkpoint_every": 160,
+        }
+    }
+    # Measured (README "Time limits", "Few-term laws"): the bootstrap diverges the CDR critic;
+    # the greedy refit keeps both sets at 10 terms per actuator.
+    auto: ClassVar[dict[str, Any]] = {
+        "time_limit": "time-to-go",
+        "prune_selection": "greedy",
+        "reproduce_prune_terms": 10,
+    }
 
     def __init__(self) -> None:
         self.grid = PeriodicGrid(n_points=200, length=1.0)

@@ -8,19 +8,12 @@ from typing import Any, ClassVar
 import gymnasium as gym
 import numpy as np
 
-from sparsepolicy.envs.cdr import ConvectionDiffusionReaction
 from sparsepolicy.envs.core import BatchedControl
-from sparsepolicy.envs.ks import KuramotoSivashinsky
 from sparsepolicy.envs.pde import ParametricPDE
+from sparsepolicy.envs.registry import pde_entry
 from sparsepolicy.envs.solvers import make_solver
 
-__all__ = ["PDES", "ParametricPDEEnv", "build_control", "check_options"]
-
-#: Names of the built-in PDEs (the ``pde=`` argument of the environments).
-PDES: dict[str, type[ParametricPDE]] = {
-    "ks": KuramotoSivashinsky,
-    "cdr": ConvectionDiffusionReaction,
-}
+__all__ = ["ParametricPDEEnv", "build_control", "check_options"]
 
 
 def build_control(
@@ -36,7 +29,8 @@ def build_control(
     """Build the batched control task shared by :class:`ParametricPDEEnv` and the vector env.
 
     Args:
-        pde: A name in :data:`PDES` or a :class:`ParametricPDE` instance (bring your own PDE).
+        pde: A registered PDE's name (:func:`sparsepolicy.envs.pde_entry`: ``"ks"``,
+            ``"cdr"``, ``"module:Factory"``) or a :class:`ParametricPDE` instance.
         num_envs: Number of episodes simulated together.
         mu: Fix the parameter (a float for KS, ``[nu, c, r]`` for CDR); ``None`` draws the
             training grid at every reset.
@@ -47,14 +41,13 @@ def build_control(
         **pde_kwargs: Passed to the PDE constructor (e.g. ``initial_condition="random"`` for KS).
     """
     if isinstance(pde, str):
-        if pde not in PDES:
-            raise ValueError(f"pde must be one of {sorted(PDES)} or a ParametricPDE; got {pde!r}")
-        pde = PDES[pde](**pde_kwargs)
+        pde = pde_entry(pde).make(**pde_kwargs)
+    elif not isinstance(pde, ParametricPDE):
+        raise ValueError(f"pde must be a PDE name or a ParametricPDE; got {pde!r}")
     elif pde_kwargs:
         raise ValueError(f"unexpected arguments for a PDE instance: {sorted(pde_kwargs)}")
-    allowed = tuple(getattr(pde, "solvers", ()))
-    solver = solver if solver is not None else getattr(pde, "default_solver", None)
-    solver = make_solver(solver, pde, allowed, num_threads)
+    solver = solver if solver is not None else pde.default_solver
+    solver = make_solver(solver, pde, tuple(pde.solvers), num_threads)
     return BatchedControl(pde, solver, num_envs, mu, sensor_noise, max_episode_steps)
 
 

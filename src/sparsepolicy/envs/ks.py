@@ -5,6 +5,8 @@ y_t + y y_x + y_xx + y_xxxx + mu cos(4 pi x / L) = u(x, t),   x in [0, 22), peri
 
 from __future__ import annotations
 
+from typing import Any, ClassVar
+
 import numpy as np
 import torch
 
@@ -34,9 +36,16 @@ class KuramotoSivashinsky(ParametricPDE):
     """
 
     name = "ks"
-    solvers = ("cnab2", "etdrk4")
-    default_solver = "cnab2"
     quadratic_flux = True
+    # The smoke preset's episodes are short: 1000 control steps take seconds each.
+    presets: ClassVar[dict[str, dict[str, Any]]] = {"smoke": {"max_episode_steps": 25}}
+    # Measured (README "Time limits", "Few-term laws"): bootstrapping through the time limit
+    # keeps the KS critic bounded; the largest contributions keep extrapolation.
+    auto: ClassVar[dict[str, Any]] = {
+        "time_limit": "bootstrap",
+        "prune_selection": "contribution",
+        "reproduce_prune_terms": 5,
+    }
 
     def __init__(self, initial_condition: str = "box"):
         if initial_condition not in ("box", "random"):

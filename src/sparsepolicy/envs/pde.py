@@ -14,7 +14,9 @@ the environments do the rest.
 from __future__ import annotations
 
 import abc
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any, ClassVar
 
 import numpy as np
 import torch
@@ -49,25 +51,58 @@ class Timeline:
         return self.steps_per_action * self.dt
 
 
-class ParametricPDE(abc.ABC):
+#: Attributes every PDE sets (in ``__init__`` or on the class), checked at construction.
+REQUIRED_ATTRIBUTES = (
+    "grid",
+    "parameters",
+    "timeline",
+    "actuators",
+    "sensor_indices",
+    "action_scale",
+    "blowup_bound",
+)
+
+
+class _CheckedAtConstruction(abc.ABCMeta):
+    """Runs ``validate()`` right after ``__init__``: a PDE that lacks an attribute fails where
+    it is built, naming the attribute, not deep inside a solver."""
+
+    def __call__(cls, *args: Any, **kwargs: Any):
+        pde = super().__call__(*args, **kwargs)
+        pde.validate()
+        return pde
+
+
+class ParametricPDE(abc.ABC, metaclass=_CheckedAtConstruction):
     """A controlled parametric PDE on a periodic grid (see the module docstring).
 
-    Subclasses set the attributes below in ``__init__`` and implement the abstract methods.
+    Subclasses set the required attributes below (in ``__init__`` or on the class) and
+    implement ``linear_symbol`` and ``initial_condition``; everything else has a default. The
+    instance is checked when it is built (:meth:`validate`); :func:`sparsepolicy.envs.check_pde`
+    also runs it.
 
     Attributes:
-        name: Short identifier, used in cache keys.
+        name: Identifier of the dynamics in cache keys (default: the class's module and
+            qualified name, so two PDEs never share cached transients).
         grid: The periodic grid.
         parameters: The parameter space of ``mu``.
         timeline: The episode time line.
         actuators: Actuator shapes ``(Na, Nx)``; ``u = (action_scale * a) @ actuators``.
         sensor_indices: Grid indices of the point sensors, ``(Ns,)``.
         action_scale: Physical amplitude of a normalised action ``a = 1``.
-        alpha: Weight of the action cost in the reward ``-(c1 + alpha c2)``.
         blowup_bound: A state with ``max |y|`` above this (or non-finite) ends the episode.
+        alpha: Weight of the action cost in the reward ``-(c1 + alpha c2)`` (default 0.1).
         forcing_is_increment: If true, the actuation is an increment added once per solver step
             (amplitude ``u / dt`` in continuous time, as in controlgym); otherwise a rate.
         quadratic_flux: Declares ``flux(y) = y^2``: CNAB2 then runs its fused compiled kernel
             (:mod:`sparsepolicy.envs.kernels`) instead of the generic torch path.
+        solvers: The solver names this PDE supports (default: ``("exact",)`` for a linear PDE,
+            ``("cnab2", "etdrk4")`` with a flux; the flux solvers need a forcing rate).
+        default_solver: The one the environments use (default: the first of ``solvers``).
+        presets: Training presets, preset name -> config fields, merged over the generic
+            ones when the PDE is registered (:func:`sparsepolicy.register_pde`).
+        auto: What the config's ``"auto"`` values mean for this PDE (``time_limit``,
+            ``prune_selection``, ``reproduce_prune_terms``), over the generic ones.
     """
 
     name: str
@@ -77,10 +112,79 @@ class ParametricPDE(abc.ABC):
     actuators: np.ndarray
     sensor_indices: np.ndarray
     action_scale: float
-    alpha: float = 0.1
     blowup_bound: float
+    alpha: float = 0.1
     forcing_is_increment: bool = False
     quadratic_flux: bool = False
+    presets: ClassVar[Mapping[str, Mapping[str, Any]]] = {}
+    auto: ClassVar[Mapping[str, Any]] = {}
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if "name" not in cls.__dict__:
+            cls.name = f"{cls.__module__}.{cls.__qualname__}"
+
+    @property
+    def is_linear(self) -> bool:
+        """Whether the PDE has no flux term (it does not override :meth:`flux`)."""
+        return type(self).flux is ParametricPDE.flux
+
+    @property
+    def solvers(self) -> tuple[str, ...]:
+        return ("exact",) if self.is_linear else ("cnab2", "etdrk4")
+
+    @property
+    def default_solver(self) -> str:
+        return self.solvers[0]
+
+    def validate(self) -> None:
+        """Check the required attributes, their types and shapes.
+
+        Raises:
+            TypeError: A required attribute is missing (named) or of the wrong type.
+            ValueError: Shapes or values that cannot work (named).
+        """
+        cls = type(self).__name__
+        missing = [a for a in REQUIRED_ATTRIBUTES if not hasattr(self, a)]
+        if missing:
+            raise TypeError(f"{cls} must set {missing} (see ParametricPDE's attributes)")
+        for attribute, kind in (
+            ("grid", PeriodicGrid),
+            ("parameters", ParameterSpace),
+            ("timeline", Timeline),
+        ):
+            if not isinstance(getattr(self, attribute), kind):
+                raise TypeError(f"{cls}.{attribute} must be a {kind.__name__}")
+        nx = self.grid.n_points
+        actuators = np.asarray(self.actuators)
+        if actuators.ndim != 2 or actuators.shape[1] != nx or actuators.shape[0] < 1:
+            raise ValueError(
+                f"{cls}.actuators must have shape (n_actuators >= 1, n_points={nx}); got "
+                f"{actuators.shape}"
+            )
+        if not np.all(np.isfinite(actuators)):
+            raise ValueError(f"{cls}.actuators must be finite")
+        sensors = np.asarray(self.sensor_indices)
+        if sensors.ndim != 1 or len(sensors) < 1 or sensors.dtype.kind not in "iu":
+            raise ValueError(f"{cls}.sensor_indices must be a 1-D integer array, got {sensors!r}")
+        if sensors.min() < 0 or sensors.max() >= nx:
+            raise ValueError(f"{cls}.sensor_indices must lie in [0, {nx}); got {sensors}")
+        for attribute in ("action_scale", "blowup_bound"):
+            value = getattr(self, attribute)
+            if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
+                raise ValueError(f"{cls}.{attribute} must be a finite number > 0; got {value!r}")
+        if not (isinstance(self.alpha, (int, float)) and self.alpha >= 0):
+            raise ValueError(f"{cls}.alpha must be a number >= 0; got {self.alpha!r}")
+        if not self.is_linear and self.forcing_is_increment:
+            raise ValueError(
+                f"{cls}: the flux solvers integrate the actuation as a rate; a PDE with a flux "
+                "cannot set forcing_is_increment"
+            )
+        if self.default_solver not in self.solvers:
+            raise ValueError(
+                f"{cls}.default_solver {self.default_solver!r} is not one of its solvers "
+                f"{list(self.solvers)}"
+            )
 
     @property
     def n_actuators(self) -> int:

@@ -1,13 +1,11 @@
 """Experiments: configuration, training, evaluation protocol, run directories."""
 
-from sparsepolicy.experiments.config import AGENTS, ENVS, PRESETS, TrainConfig, load_config, preset
+from sparsepolicy.experiments.config import AGENTS, TrainConfig, load_config, preset
 from sparsepolicy.experiments.evaluate import evaluation_sets, run_policy
 from sparsepolicy.experiments.train import build_agent, train
 
 __all__ = [
     "AGENTS",
-    "ENVS",
-    "PRESETS",
     "TrainConfig",
     "build_agent",
     "evaluation_sets",

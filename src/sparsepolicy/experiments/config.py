@@ -14,14 +14,12 @@ import yaml
 
 from sparsepolicy._fields import Rule, check_fields
 from sparsepolicy.agents import ALGORITHMS, DDPGConfig, PPOConfig, SACConfig, TD3Config
+from sparsepolicy.envs import PDEEntry, pde_entry
 from sparsepolicy.policies.pruning import BUDGET_SCOPES, SELECTIONS
 
 __all__ = [
     "AGENTS",
-    "ENVS",
-    "PRESETS",
     "REPRODUCE_AGENTS",
-    "REPRODUCE_PRUNE_TERMS",
     "SECTIONS",
     "TIME_LIMITS",
     "PruneConfig",
@@ -31,12 +29,6 @@ __all__ = [
     "read_run_config",
     "run_label",
 ]
-
-#: CLI names of the PDEs -> registered gymnasium ids.
-ENVS = {
-    "ks": "sparsepolicy/KuramotoSivashinsky-v0",
-    "cdr": "sparsepolicy/ConvectionDiffusionReaction-v0",
-}
 
 #: Bounds against mistyped or forged configs (checked before anything is built). A polynomial
 #: dictionary of degree d in n inputs has C(n + d, d) features: degree 6 in 11 inputs is 12,376.
@@ -54,9 +46,6 @@ MAX_BUFFER = 100_000_000
 #:   fraction of the episode left, ``(T - t) / T``, as one more input (Pardo et al. 2018, "Time
 #:   limits in reinforcement learning"), so the finite-horizon value is a function of their input.
 TIME_LIMITS = ("bootstrap", "terminal", "time-to-go")
-
-#: What ``time_limit = "auto"`` means per PDE, chosen by measurement (README, "Time limits").
-AUTO_TIME_LIMIT = {"ks": "bootstrap", "cdr": "time-to-go"}
 
 #: The agents: algorithm, actor, whether it sees the parameter, and optionally ``overrides`` of
 #: the algorithm's hyperparameters and the actor's output-layer ``init_bound``.
@@ -112,13 +101,6 @@ for _algorithm in ("ddpg", "sac", "ppo"):
 #: What ``reproduce`` runs by default: the paper's four agents and the tuned DNN baseline.
 REPRODUCE_AGENTS = ("td3", "td3-no-param", "l0-poly-td3", "l1-poly-td3", "td3-tuned")
 
-#: What ``prune.selection = "auto"`` means per PDE, chosen by measurement (README, "Few-term
-#: laws"): on KS the greedy refit fits the training box and loses extrapolation, on CDR it
-#: keeps both.
-AUTO_PRUNE_SELECTION = {"ks": "contribution", "cdr": "greedy"}
-#: Terms per actuator of the pruned runs ``reproduce`` adds (README, "Few-term laws").
-REPRODUCE_PRUNE_TERMS = {"ks": 5, "cdr": 10}
-
 
 @dataclass(frozen=True)
 class PruneConfig:
@@ -150,7 +132,7 @@ class PruneConfig:
     """How the kept terms are chosen: "contribution" (the largest |xi| rms(Theta) on the
     ranking states, keeping their values), "greedy" (forward selection on the unpruned
     actor's pre-activation on those states, then a least-squares refit; per actuator), or
-    "auto" (the PDE's measured default: ks contribution, cdr greedy)."""
+    "auto" (the PDE's measured default, ``PDEEntry.auto``: ks contribution, cdr greedy)."""
     steps: int = 1
     """Pruning steps, each halving the budget down to ``terms`` (1: one cut)."""
 
@@ -189,7 +171,7 @@ class TrainConfig:
     """Everything that defines one training run (the run directory stores it resolved)."""
 
     env: str = "ks"
-    """PDE: "ks" or "cdr"."""
+    """PDE: a registered name ("ks", "cdr", ...) or "module:Factory"."""
     agent: str = "l0-poly-td3"
     """A key of ``AGENTS`` (e.g. td3, td3-no-param, l0-poly-td3, l1-poly-td3, td3-tuned)."""
     seed: int = 1
@@ -255,7 +237,6 @@ class TrainConfig:
             self,
             "",
             {
-                "env": (lambda v: v in ENVS, f"one of {sorted(ENVS)}"),
                 "agent": (lambda v: v in AGENTS, f"one of {sorted(AGENTS)}"),
                 "seed": at_least(0, 2**32 - 1),
                 "schedule": (lambda v: v in ("episode", "step"), "'episode' or 'step'"),
@@ -280,6 +261,10 @@ class TrainConfig:
                 ),
             },
         )
+        try:
+            pde_entry(self.env)
+        except ValueError as err:
+            raise ValueError(f"env: {err}") from err
         if self.prune.terms:
             spec = AGENTS[self.agent]
             if spec["actor"] != "sparse_polynomial":
@@ -304,6 +289,11 @@ class TrainConfig:
                 "warmup_episodes must be >= 1 when normalize is on (agent "
                 f"{self.agent!r}): the normalisation is fitted on the warm-up data"
             )
+
+    @property
+    def pde_entry(self) -> PDEEntry:
+        """The registry entry of ``env``: the PDE, its gymnasium id, presets and defaults."""
+        return pde_entry(self.env)
 
     @property
     def algorithm(self) -> str:
@@ -337,12 +327,12 @@ class TrainConfig:
     def prune_selection(self) -> str:
         """``prune.selection`` with ``"auto"`` resolved for the run's PDE."""
         auto = self.prune.selection == "auto"
-        return AUTO_PRUNE_SELECTION[self.env] if auto else self.prune.selection
+        return self.pde_entry.auto["prune_selection"] if auto else self.prune.selection
 
     @property
     def learner_time_limit(self) -> str:
         """``time_limit`` with ``"auto"`` resolved for the run's PDE (one of ``TIME_LIMITS``)."""
-        return AUTO_TIME_LIMIT[self.env] if self.time_limit == "auto" else self.time_limit
+        return self.pde_entry.auto["time_limit"] if self.time_limit == "auto" else self.time_limit
 
     @property
     def algorithm_config(self):
@@ -395,68 +385,16 @@ class TrainConfig:
             raise ValueError(str(err)) from err
 
 
-# Presets. "smoke": seconds, for tests. "default": a laptop run that shows the paper's effect
-# (sized so 4 agents x 4 seeds of KS fit in 90 minutes on 2 cores). "paper": the authors' budget.
-PRESETS: dict[str, dict[str, dict[str, Any]]] = {
-    "smoke": {
-        "ks": {
-            "episodes": 16,
-            "warmup_episodes": 8,
-            "num_envs": 8,
-            "max_episode_steps": 25,
-            "updates_per_episode": 10,
-            "eval_every": 0,
-            "eval_episodes": 2,
-            "checkpoint_every": 8,
-            "buffer_size": 20_000,
-        },
-        "cdr": {
-            "episodes": 16,
-            "warmup_episodes": 8,
-            "num_envs": 8,
-            "updates_per_episode": 10,
-            "eval_every": 0,
-            "eval_episodes": 2,
-            "checkpoint_every": 8,
-            "buffer_size": 20_000,
-        },
-    },
-    "default": {
-        "ks": {"episodes": 200, "warmup_episodes": 24, "num_envs": 8, "eval_every": 40},
-        "cdr": {
-            "episodes": 800,
-            "warmup_episodes": 80,
-            "num_envs": 16,
-            "eval_every": 80,
-            "checkpoint_every": 160,
-        },
-    },
-    "paper": {
-        "ks": {
-            "episodes": 10_000,
-            "warmup_episodes": 500,
-            "num_envs": 8,
-            "eval_every": 100,
-            "checkpoint_every": 100,
-        },
-        "cdr": {
-            "episodes": 10_000,
-            "warmup_episodes": 500,
-            "num_envs": 8,
-            "eval_every": 100,
-            "checkpoint_every": 100,
-        },
-    },
-}
-
-
 def preset(name: str, env: str, **overrides: Any) -> TrainConfig:
-    """The preset ``name`` ("smoke", "default", "paper") for ``env``, with overrides."""
-    if name not in PRESETS:
-        raise ValueError(f"preset must be one of {sorted(PRESETS)}; got {name!r}")
-    if env not in ENVS:
-        raise ValueError(f"env must be one of {sorted(ENVS)}; got {env!r}")
-    return TrainConfig.from_dict({"env": env, **PRESETS[name][env], **overrides})
+    """The preset ``name`` ("smoke", "default", "paper", or one of the PDE's own) of the PDE
+    ``env`` (``PDEEntry.presets``), with overrides."""
+    try:
+        entry = pde_entry(env)
+    except ValueError as err:
+        raise ValueError(f"env: {err}") from err
+    if name not in entry.presets:
+        raise ValueError(f"preset must be one of {sorted(entry.presets)} for {env}; got {name!r}")
+    return TrainConfig.from_dict({"env": env, **entry.presets[name], **overrides})
 
 
 def run_label(config: TrainConfig) -> str:

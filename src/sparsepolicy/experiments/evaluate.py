@@ -17,8 +17,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from sparsepolicy.envs import PDES, make_vec
-from sparsepolicy.experiments.config import AGENTS, ENVS, TrainConfig, read_run_config
+from sparsepolicy.envs import make_vec
+from sparsepolicy.experiments.config import AGENTS, TrainConfig, read_run_config
 from sparsepolicy.experiments.rollout import run_episodes
 from sparsepolicy.policies import load_actor
 
@@ -160,13 +160,13 @@ def evaluate_policy(
 def zero_action_rows(config: TrainConfig) -> list[dict[str, Any]]:
     """The zero action (the uncontrolled PDE) on the evaluation plan of ``config``: the
     reference row that gives every c1 its scale."""
-    pde = PDES[config.env]()
+    pde = config.pde_entry.pde
 
     def zero(obs: np.ndarray) -> np.ndarray:
         return np.zeros((obs.shape[0], pde.n_actuators), np.float32)
 
     plan = evaluation_plan(pde.parameters, config)
-    return evaluate_policy(ENVS[config.env], zero, plan, config.max_episode_steps)
+    return evaluate_policy(config.pde_entry.env_id, zero, plan, config.max_episode_steps)
 
 
 def selected_episode(eval_rows: Sequence[dict[str, Any]], config: TrainConfig) -> int | None:
@@ -233,5 +233,5 @@ def evaluate_run(run_dir, n: int | None = None, which: str = "final") -> list[di
     policy, _, config = load_run_policy(run_dir, which)
     if n is not None:
         config = TrainConfig.from_dict({"eval_episodes": n}, config)
-    plan = evaluation_plan(PDES[config.env]().parameters, config)
-    return evaluate_policy(ENVS[config.env], policy, plan, config.max_episode_steps)
+    plan = evaluation_plan(config.pde_entry.pde.parameters, config)
+    return evaluate_policy(config.pde_entry.env_id, policy, plan, config.max_episode_steps)

@@ -21,8 +21,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from sparsepolicy.envs import PDES, make_vec
-from sparsepolicy.experiments.config import AGENTS, ENVS, read_run_config, run_label
+from sparsepolicy.envs import PDEEntry, make_vec
+from sparsepolicy.experiments.config import AGENTS, read_run_config, run_label
 from sparsepolicy.experiments.evaluate import EVAL_SEED, load_run_policy, run_policy
 from sparsepolicy.experiments.results import run_directories, write_table
 from sparsepolicy.experiments.rollout import run_episodes
@@ -69,22 +69,22 @@ def _save(fig, path: Path) -> list[Path]:
     return outputs
 
 
-def _runs_by_agent(sweep_dir: Path, env: str) -> dict[str, list[Path]]:
+def _runs_by_agent(sweep_dir: Path, pde: PDEEntry) -> dict[str, list[Path]]:
     out: dict[str, list[Path]] = {}
     for run in run_directories(sweep_dir):
         config = read_run_config(run)
-        if config.env == env:
+        if config.env == pde.name:
             out.setdefault(run_label(config), []).append(run)
     return {a: out[a] for a in AGENT_COLORS if a in out} | {
         a: r for a, r in out.items() if a not in AGENT_COLORS
     }
 
 
-def training_curves(sweep_dir: str | Path, env: str, out: str | Path) -> list[Path]:
+def training_curves(sweep_dir: str | Path, pde: PDEEntry, out: str | Path) -> list[Path]:
     """Fig. 3 / 5: training and evaluation curves, mean +- std over seeds; the last column is
     the validation set that model selection reads."""
     sweep_dir, out = Path(sweep_dir), Path(out)
-    runs = _runs_by_agent(sweep_dir, env)
+    runs = _runs_by_agent(sweep_dir, pde)
     panels = [
         ("training", None),
         ("evaluation, clean", "clean"),
@@ -139,7 +139,7 @@ def training_curves(sweep_dir: str | Path, env: str, out: str | Path) -> list[Pa
                 ax.set_ylim(top=0.0)  # every reward is a cost: returns are <= 0
             ax.grid(alpha=0.3)
     fig.legend(*axes[0, 0].get_legend_handles_labels(), loc="outside right upper", frameon=False)
-    fig.suptitle(f"{env.upper()}: training and evaluation (mean +- std over seeds)")
+    fig.suptitle(f"{pde.name.upper()}: training and evaluation (mean +- std over seeds)")
     write_table(
         out.with_suffix(".csv"),
         data,
@@ -170,10 +170,10 @@ def _curve(run: Path, panel: str | None) -> dict[int, dict[str, float]]:
     }
 
 
-def _rollout(env: str, policy, mu: np.ndarray) -> dict[str, np.ndarray]:
+def _rollout(pde: PDEEntry, policy, mu: np.ndarray) -> dict[str, np.ndarray]:
     """States ``(T + 1, Nx)`` and actuation ``(T, Nx)`` of one deterministic episode (the
     evaluation's reset seed)."""
-    vec = make_vec(ENVS[env], 1, autoreset_mode="Disabled")
+    vec = make_vec(pde.env_id, 1, autoreset_mode="Disabled")
     episodes = run_episodes(vec, policy, seed=EVAL_SEED, mu=mu[None], record=True)
     pde, steps = vec.pde, int(episodes.steps[0])
     actions = episodes.actions[:steps, 0].astype(np.float64)
@@ -196,7 +196,7 @@ def _zero_policy(n_actuators: int):
 
 def space_time(
     sweep_dir: str | Path | None,
-    env: str,
+    pde: PDEEntry,
     out: str | Path,
     mus: Sequence[Sequence[float]] | None = None,
     agents: Sequence[str] | None = None,
@@ -206,14 +206,14 @@ def space_time(
 
     Args:
         sweep_dir: The sweep (``None`` with ``agents=()``: uncontrolled only).
-        env: ``"ks"`` or ``"cdr"``.
+        pde: The PDE's registry entry.
         out: Output path without suffix.
         mus: Parameters (default: the named interpolation and extrapolation points).
         agents: Agents to show (default: all in the sweep); ``()``: the uncontrolled PDE.
     """
-    pde = PDES[env]()
+    entry, pde = pde, pde.pde
     mus = [np.array(m, float) for m in (mus or pde.parameters.test_points.values())]
-    runs = _runs_by_agent(Path(sweep_dir), env) if sweep_dir else {}
+    runs = _runs_by_agent(Path(sweep_dir), entry) if sweep_dir else {}
     names = list(runs) if agents is None else list(agents)
     policies = {a: load_run_policy(sorted(runs[a])[0], "selected")[0] for a in names} or {
         "uncontrolled": _zero_policy(pde.n_actuators)
@@ -225,7 +225,7 @@ def space_time(
     data = []
     for j, mu in enumerate(mus):
         for i, (agent, policy) in enumerate(policies.items()):
-            r = _rollout(env, policy, mu)
+            r = _rollout(entry, policy, mu)
             tl = pde.timeline
             t_end = tl.control_start + tl.control_dt * (len(r["y"]) - 1)
             fields = [("y", r["y"])] + ([] if agents == () else [("u", r["u"])])
@@ -264,11 +264,11 @@ def space_time(
     return _save(fig, Path(out))
 
 
-def sparsity(sweep_dir: str | Path, env: str, out: str | Path) -> list[Path]:
+def sparsity(sweep_dir: str | Path, pde: PDEEntry, out: str | Path) -> list[Path]:
     """The coefficient pattern of the polynomial agents (first seed, selected policy) and the
     active terms over training."""
     runs, actors = {}, {}
-    for agent, dirs in _runs_by_agent(Path(sweep_dir), env).items():
+    for agent, dirs in _runs_by_agent(Path(sweep_dir), pde).items():
         _, actor, _ = load_run_policy(sorted(dirs)[0], "selected")
         if hasattr(actor, "dictionary"):  # polynomial laws, learned or distilled
             runs[agent], actors[agent] = dirs, actor
@@ -321,20 +321,21 @@ def sparsity(sweep_dir: str | Path, env: str, out: str | Path) -> list[Path]:
     return _save(fig, Path(out))
 
 
-def generalisation(sweep_dir: str | Path, env: str, out: str | Path, n: int = 11) -> list[Path]:
-    """Return of the selected policies against the parameter across its full range (first
-    parameter varied for CDR)."""
-    pde = PDES[env]()
-    space = pde.parameters
+def generalisation(
+    sweep_dir: str | Path, pde: PDEEntry, out: str | Path, n: int = 11
+) -> list[Path]:
+    """Return of the selected policies against the parameter across its full range (the first
+    parameter varied, the others at the interpolation point)."""
+    space = pde.pde.parameters
     grid = np.linspace(space.low[0], space.high[0], n)
     base = np.array(space.test_points["interpolation"], float)
     mus = np.tile(base, (n, 1))
     mus[:, 0] = grid
     fig, ax = plt.subplots(figsize=(7, 4), constrained_layout=True)
     data = []
-    for agent, dirs in _runs_by_agent(Path(sweep_dir), env).items():
+    for agent, dirs in _runs_by_agent(Path(sweep_dir), pde).items():
         returns = np.array(
-            [run_policy(ENVS[env], load_run_policy(d, "selected")[0], mus)["return"] for d in dirs]
+            [run_policy(pde.env_id, load_run_policy(d, "selected")[0], mus)["return"] for d in dirs]
         )
         mean, std = returns.mean(axis=0), returns.std(axis=0)
         color = _color(agent)

@@ -14,8 +14,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from sparsepolicy.envs import PDES
-from sparsepolicy.experiments.config import ENVS, read_run_config, run_label
+from sparsepolicy.experiments.config import read_run_config, run_label
 from sparsepolicy.experiments.evaluate import (
     evaluate_policy,
     evaluation_plan,
@@ -49,9 +48,9 @@ def _sparse_run(run_dir: Path, which: str):
             f"{run_dir}: agent {config.agent!r} is a neural network; it has no law (train a "
             "polynomial or distilled agent)"
         )
-    pde = PDES[config.env]()
+    pde = config.pde_entry.pde
     observations, _ = on_policy_observations(
-        ENVS[config.env], policy, pde.parameters.grid_points(), config.max_episode_steps
+        config.pde_entry.env_id, policy, pde.parameters.grid_points(), config.max_episode_steps
     )
     states = torch.as_tensor(observations[:, : actor.obs_dim])
     return actor, config, pde, states
@@ -113,7 +112,7 @@ def frontier(
             return law(torch.as_tensor(obs[:, : law.obs_dim], dtype=dtype)).numpy()
 
         terms = law.active_terms().count
-        for row in evaluate_policy(ENVS[config.env], policy, plan, config.max_episode_steps):
+        for row in evaluate_policy(config.pde_entry.env_id, policy, plan, config.max_episode_steps):
             rows.append({"budget": "all" if budget is None else budget, "terms": terms, **row})
     return rows
 

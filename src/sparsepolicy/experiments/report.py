@@ -19,7 +19,7 @@ import torch
 
 from sparsepolicy import __version__
 from sparsepolicy._atomic import atomic_write_text
-from sparsepolicy.envs import PDES
+from sparsepolicy.envs import PDEEntry, pde_entry
 from sparsepolicy.experiments import figures, provenance
 from sparsepolicy.experiments.config import REPRODUCE_AGENTS, TrainConfig, read_run_config
 from sparsepolicy.experiments.evaluate import load_run_policy
@@ -93,12 +93,13 @@ def write_report(
 ) -> Path:
     """Tables, figures and ``report.md`` / ``report.html`` for the runs under ``out/runs``."""
     runs_dir, fig_dir = out / "runs", out / "figures"
+    pde = pde_entry(env)
     rows = [r for r in collect(runs_dir) if r["env"] == env]
     first = _first_config(runs_dir, env)
     if first:
         rows += reference_rows(TrainConfig.from_dict(first))
     summary = summarize(rows)
-    n_actuators = PDES[env]().n_actuators
+    n_actuators = pde.pde.n_actuators
     frontier = frontier_rows(runs_dir, env) + [
         {"kind": "fine-tuned", "budget": r["agent"].split("+prune")[1], "terms": r["active_terms"]}
         | {k: r[k] for k in ("agent", "seed", "set", "noise", "index", "c1")}
@@ -112,19 +113,19 @@ def write_report(
     write_table(out / "summary.csv", summary, SUMMARY_COLUMNS)
     pictures = {
         "Training and evaluation curves": figures.training_curves(
-            runs_dir, env, fig_dir / "training_curves"
+            runs_dir, pde, fig_dir / "training_curves"
         ),
         "Control at the named test points, selected policies": figures.space_time(
-            runs_dir, env, fig_dir / "space_time"
+            runs_dir, pde, fig_dir / "space_time"
         ),
         "Uncontrolled solutions": figures.space_time(
-            None, env, fig_dir / "uncontrolled", agents=(), mus=_uncontrolled_mus(env)
+            None, pde, fig_dir / "uncontrolled", agents=(), mus=_uncontrolled_mus(pde)
         ),
         "Sparsity of the learned coefficients": figures.sparsity(
-            runs_dir, env, fig_dir / "sparsity"
+            runs_dir, pde, fig_dir / "sparsity"
         ),
         "Return across the parameter range": figures.generalisation(
-            runs_dir, env, fig_dir / "generalisation"
+            runs_dir, pde, fig_dir / "generalisation"
         ),
         "Sparsity-performance frontier": figures.frontier(frontier_summary, fig_dir / "frontier"),
     }
@@ -174,7 +175,7 @@ def write_report(
         ]
     lines += _frontier_table(frontier_summary)
     lines += ["## Learned control laws (first seed, selected policy, physical parameters)", ""]
-    lines += _equations(runs_dir, env)
+    lines += _equations(runs_dir, pde)
     lines += _law_cards(runs_dir, env)
     lines += ["## Provenance", ""]
     lines += [
@@ -270,18 +271,11 @@ def _law_cards(runs_dir: Path, env: str, max_terms: int = 20) -> list[str]:
     return lines
 
 
-def _uncontrolled_mus(env: str) -> list[list[float]]:
-    space = PDES[env]().parameters
-    if env == "ks":
-        return [[-0.2], [0.0], [0.2]]
-    return [
-        list(p)
-        for p in (
-            space.grid_points()[0],
-            space.test_points["interpolation"],
-            space.test_points["extrapolation"],
-        )
-    ]
+def _uncontrolled_mus(pde: PDEEntry) -> list[list[float]]:
+    """The first, middle and last value of every parameter's training grid: the uncontrolled
+    dynamics across the training box."""
+    grid = pde.pde.parameters.grid
+    return [[values[i * (len(values) - 1) // 2] for values in grid] for i in range(3)]
 
 
 def _first_runs(runs_dir: Path, env: str) -> dict[str, Path]:
@@ -293,11 +287,11 @@ def _first_runs(runs_dir: Path, env: str) -> dict[str, Path]:
     return {agent: sorted(dirs)[0] for agent, dirs in by_agent.items()}
 
 
-def _equations(runs_dir: Path, env: str) -> list[str]:
+def _equations(runs_dir: Path, pde: PDEEntry) -> list[str]:
     """The first seed's law of every agent whose policy is a sparse polynomial."""
-    physical = PDES[env]().parameters.physical_scales
+    physical = pde.pde.parameters.physical_scales
     lines = []
-    for agent, first in _first_runs(runs_dir, env).items():
+    for agent, first in _first_runs(runs_dir, pde.name).items():
         _, actor, _ = load_run_policy(first, "selected")
         if not hasattr(actor, "equations"):
             continue

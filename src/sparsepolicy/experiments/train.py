@@ -33,7 +33,6 @@ from sparsepolicy.envs import make_vec
 from sparsepolicy.experiments import provenance
 from sparsepolicy.experiments.config import (
     AGENTS,
-    ENVS,
     PruneConfig,
     TrainConfig,
     read_run_config,
@@ -149,7 +148,7 @@ class _Run:
 
     def __init__(self, config: TrainConfig, run_dir: Path):
         self.config, self.dir = config, run_dir
-        env_id = ENVS[config.env]
+        env_id = config.pde_entry.env_id
         self.env = make_vec(
             env_id,
             config.num_envs,
@@ -321,7 +320,7 @@ class _Run:
         actor is kept as ``actor_selected`` when its clean validation return is the best so far
         (validation only, never the test sets)."""
         rows = evaluate_policy(
-            ENVS[self.config.env], self.policy, self.eval_plan, self.config.max_episode_steps
+            self.config.pde_entry.env_id, self.policy, self.eval_plan, self.config.max_episode_steps
         )
         rows = [{"episode": self.episodes_done, **r} for r in rows]
         self.evals.append(rows)
@@ -340,7 +339,7 @@ class _Run:
         """(observation, action) pairs ``(N, obs_dim)``, ``(N, act_dim)`` of the agent's
         deterministic policy, one clean episode on every training-grid parameter."""
         grid = self.pde.parameters.grid_points()
-        env_id, steps = ENVS[self.config.env], self.config.max_episode_steps
+        env_id, steps = self.config.pde_entry.env_id, self.config.max_episode_steps
         return on_policy_observations(env_id, self.agent.act, grid, steps)
 
     def prune(self, budget: int) -> None:
@@ -496,9 +495,9 @@ def prune_run(
     """Prune a finished run's actor to ``terms`` terms and fine-tune it into a new run.
 
     The new run is the run ``source`` would have been with ``episodes`` more episodes and
-    ``prune = PruneConfig(terms, per, at_episode=source episodes, ...)``: it starts from the source's
-    final checkpoint (actor, critics, optimisers, replay buffer, RNG states) and logs, prunes,
-    and trains ``episodes`` more, with its own ``eval.csv``, selected and final actors,
+    ``prune = PruneConfig(terms, per, at_episode=source episodes, ...)``: it starts from the
+    source's final checkpoint (actor, critics, optimisers, replay buffer, RNG states) and logs,
+    prunes, and trains ``episodes`` more, with its own ``eval.csv``, selected and final actors,
     ``equations.txt``, ``pruning.json`` and checkpoints (so it resumes like any run).
 
     Args:
@@ -517,9 +516,7 @@ def prune_run(
         ValueError: The source is not a finished, unpruned polynomial run, or bad arguments.
     """
     source = Path(source)
-    config = pruned_config(
-        read_run_config(source), terms, episodes, per, selection, steps, source
-    )
+    config = pruned_config(read_run_config(source), terms, episodes, per, selection, steps, source)
     resume = resume and (Path(run_dir) / "checkpoint.pt").exists()
     return train(
         config, run_dir, resume=resume, overwrite=overwrite, on_round=on_round, source=source

@@ -1,0 +1,270 @@
+"""The one registry of PDEs: names, gymnasium ids, presets and what "auto" means per PDE.
+
+Everything that needs a PDE by name (the gymnasium ids, :func:`make_vec`, the CLI's ``--env``,
+the training presets, the evaluation sets, figures, the report and the sweep) looks it up here,
+once, and passes the :class:`PDEEntry` on. The built-in PDEs register through the same call a
+user makes::
+
+    import sparsepolicy
+
+    sparsepolicy.register_pde("mypde", MyPDE, presets={"default": {"episodes": 100}})
+
+A PDE is also found without registering it:
+
+- by an import path ``"package.module:Factory"`` (the current directory is importable, so
+  ``--env mypde:MyPDE`` finds ``./mypde.py``); the module may call :func:`register_pde` for
+  that name itself, otherwise the factory is registered with the generic presets;
+- through the entry-point group ``sparsepolicy.pdes`` of an installed package (name = the
+  entry point's name, value = the factory).
+
+The registry holds presets as plain data (``TrainConfig`` fields by preset name); the
+experiments validate them.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.metadata
+import re
+import sys
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any
+
+import gymnasium as gym
+
+from sparsepolicy.envs.pde import ParametricPDE
+
+__all__ = [
+    "ENTRY_POINT_GROUP",
+    "GENERIC_AUTO",
+    "GENERIC_PRESETS",
+    "PDEEntry",
+    "entry_for_id",
+    "pde_entry",
+    "register_pde",
+    "registered_pdes",
+]
+
+#: The entry-point group an installed package declares its PDEs in.
+ENTRY_POINT_GROUP = "sparsepolicy.pdes"
+
+# Presets. "smoke": seconds, for tests. "default": a laptop run that shows learning (the KS
+# reproduction's budget: 4 agents x 4 seeds fit in 90 minutes on 2 cores). "paper": the
+# authors' budget. A PDE's own presets are merged over these, preset by preset.
+GENERIC_PRESETS: Mapping[str, Mapping[str, Any]] = MappingProxyType(
+    {
+        "smoke": {
+            "episodes": 16,
+            "warmup_episodes": 8,
+            "num_envs": 8,
+            "updates_per_episode": 10,
+            "eval_every": 0,
+            "eval_episodes": 2,
+            "checkpoint_every": 8,
+            "buffer_size": 20_000,
+        },
+        "default": {"episodes": 200, "warmup_episodes": 24, "num_envs": 8, "eval_every": 40},
+        "paper": {
+            "episodes": 10_000,
+            "warmup_episodes": 500,
+            "num_envs": 8,
+            "eval_every": 100,
+            "checkpoint_every": 100,
+        },
+    }
+)
+
+#: What the config's ``"auto"`` values mean for a PDE that does not say: the learner bootstraps
+#: through the time limit, pruning keeps the largest contributions, ``reproduce`` prunes to 5
+#: terms per actuator (KS's measured choices, README "Time limits" and "Few-term laws").
+GENERIC_AUTO: Mapping[str, Any] = MappingProxyType(
+    {"time_limit": "bootstrap", "prune_selection": "contribution", "reproduce_prune_terms": 5}
+)
+
+_NAME = re.compile(r"^[A-Za-z_][\w.-]*(:[A-Za-z_]\w*)?$")
+
+
+@dataclass(frozen=True)
+class PDEEntry:
+    """A registered PDE: how to build it and how the pipeline runs it.
+
+    Attributes:
+        name: What configs, run directories and ``--env`` call it (``"ks"``, ``"mypde:MyPDE"``).
+        factory: Builds the PDE (a :class:`ParametricPDE` subclass or any callable returning one);
+            keyword arguments are PDE options.
+        env_id: Its gymnasium id (``sparsepolicy/<Factory>-v0`` unless given).
+        presets: Training presets, preset name -> ``TrainConfig`` fields (the generic presets
+            with the PDE's own merged over them).
+        auto: What ``"auto"`` config values mean for it: ``time_limit``, ``prune_selection``,
+            ``reproduce_prune_terms`` (:data:`GENERIC_AUTO` with the PDE's own over it).
+    """
+
+    name: str
+    factory: Callable[..., ParametricPDE]
+    env_id: str
+    presets: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    auto: Mapping[str, Any] = field(default_factory=dict)
+
+    def make(self, **options: Any) -> ParametricPDE:
+        """A new PDE instance with ``options`` (e.g. ``initial_condition="random"`` for KS)."""
+        pde = self.factory(**options)
+        if not isinstance(pde, ParametricPDE):
+            raise TypeError(
+                f"PDE {self.name!r}: the factory returned {type(pde).__name__}, not a ParametricPDE"
+            )
+        return pde
+
+    @cached_property
+    def pde(self) -> ParametricPDE:
+        """The PDE with default options (built once; read its grid, parameters, layout)."""
+        return self.make()
+
+
+_REGISTRY: dict[str, PDEEntry] = {}
+_entry_points_loaded = False
+
+
+def register_pde(
+    name: str,
+    factory: Callable[..., ParametricPDE],
+    *,
+    presets: Mapping[str, Mapping[str, Any]] | None = None,
+    auto: Mapping[str, Any] | None = None,
+    env_id: str | None = None,
+    replace: bool = False,
+) -> PDEEntry:
+    """Register a PDE under ``name`` and its gymnasium id (with a batched vector entry point).
+
+    Args:
+        name: Letters, digits, ``_ . -``, optionally ``module:Factory``; not yet registered
+            (unless ``replace``).
+        factory: A :class:`ParametricPDE` subclass or a callable returning one. Its class
+            attributes ``presets`` and ``auto``, if any, are used where the arguments are
+            ``None``.
+        presets: Preset name -> ``TrainConfig`` fields, merged over :data:`GENERIC_PRESETS`.
+        auto: Keys of :data:`GENERIC_AUTO` this PDE sets otherwise.
+        env_id: Gymnasium id (default ``sparsepolicy/<factory name>-v0``).
+        replace: Replace an entry of the same name (and its gymnasium id).
+
+    Returns:
+        The entry.
+
+    Raises:
+        ValueError: A bad or taken name or id, unknown ``auto`` keys, or presets that are not
+            mappings of field names.
+    """
+    if not isinstance(name, str) or not _NAME.match(name):
+        raise ValueError(
+            f"PDE name must be letters, digits, '_', '.', '-' (optionally 'module:Factory'); "
+            f"got {name!r}"
+        )
+    if not callable(factory):
+        raise ValueError(f"PDE {name!r}: factory must be callable, got {type(factory).__name__}")
+    if name in _REGISTRY and not replace:
+        raise ValueError(f"a PDE named {name!r} is registered already (pass replace=True)")
+    presets = getattr(factory, "presets", None) if presets is None else presets
+    auto = getattr(factory, "auto", None) if auto is None else auto
+    merged = {key: dict(value) for key, value in GENERIC_PRESETS.items()}
+    for preset, fields in (presets or {}).items():
+        if not isinstance(preset, str) or not isinstance(fields, Mapping):
+            raise ValueError(
+                f"PDE {name!r}: presets must map preset names to mappings of config fields; "
+                f"got {preset!r}: {fields!r}"
+            )
+        merged[preset] = {**merged.get(preset, {}), **fields}
+    unknown = set(auto or {}) - set(GENERIC_AUTO)
+    if unknown:
+        raise ValueError(
+            f"PDE {name!r}: unknown auto keys {sorted(unknown)}; allowed: {sorted(GENERIC_AUTO)}"
+        )
+    if env_id is None:
+        env_id = f"sparsepolicy/{getattr(factory, '__name__', name.replace(':', '.'))}-v0"
+    for other in _REGISTRY.values():
+        if other.env_id == env_id and other.name != name:
+            raise ValueError(
+                f"PDE {name!r}: gymnasium id {env_id!r} belongs to PDE {other.name!r}; pass env_id="
+            )
+    entry = PDEEntry(
+        name=name,
+        factory=factory,
+        env_id=env_id,
+        presets=MappingProxyType({k: MappingProxyType(v) for k, v in merged.items()}),
+        auto=MappingProxyType({**GENERIC_AUTO, **(auto or {})}),
+    )
+    _REGISTRY[name] = entry
+    if env_id in gym.registry:
+        del gym.registry[env_id]
+    gym.register(
+        id=env_id,
+        entry_point="sparsepolicy.envs.env:ParametricPDEEnv",
+        vector_entry_point="sparsepolicy.envs.vector:ParametricPDEVectorEnv",
+        max_episode_steps=entry.pde.timeline.n_control_steps,
+        kwargs={"pde": name},
+    )
+    return entry
+
+
+def registered_pdes() -> tuple[str, ...]:
+    """The names registered so far (built-in, user-registered and installed), sorted."""
+    _load_entry_points()
+    return tuple(sorted(_REGISTRY))
+
+
+def pde_entry(name: str) -> PDEEntry:
+    """The entry of ``name``: registered, installed (entry point) or ``module:Factory``.
+
+    Raises:
+        ValueError: No such PDE, naming the registered ones; or the import path fails (with
+            the import error).
+    """
+    if name in _REGISTRY:
+        return _REGISTRY[name]
+    _load_entry_points()
+    if name in _REGISTRY:
+        return _REGISTRY[name]
+    if isinstance(name, str) and ":" in name and _NAME.match(name):
+        module_name, attribute = name.split(":")
+        if str(Path.cwd()) not in sys.path and "" not in sys.path:
+            sys.path.append(str(Path.cwd()))  # --env mypde:MyPDE finds ./mypde.py
+        try:
+            module = importlib.import_module(module_name)
+        except ImportError as err:
+            raise ValueError(f"PDE {name!r}: cannot import {module_name!r} ({err})") from err
+        if name in _REGISTRY:  # the module registered itself
+            return _REGISTRY[name]
+        factory = getattr(module, attribute, None)
+        if factory is None:
+            raise ValueError(f"PDE {name!r}: module {module_name!r} has no {attribute!r}")
+        return register_pde(name, factory)
+    raise ValueError(
+        f"no PDE named {name!r}; registered: {list(registered_pdes())} (or give "
+        "'module:Factory' for a PDE in your own module)"
+    )
+
+
+def entry_for_id(env_id: str) -> PDEEntry:
+    """The entry registered under the gymnasium id ``env_id``.
+
+    Raises:
+        ValueError: No PDE has that id (naming the registered ids).
+    """
+    _load_entry_points()
+    for entry in _REGISTRY.values():
+        if entry.env_id == env_id:
+            return entry
+    ids = sorted(entry.env_id for entry in _REGISTRY.values())
+    raise ValueError(f"env_id must be one of {ids}; got {env_id!r}")
+
+
+def _load_entry_points() -> None:
+    global _entry_points_loaded
+    if _entry_points_loaded:
+        return
+    _entry_points_loaded = True
+    for point in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
+        if point.name not in _REGISTRY:
+            register_pde(point.name, point.load())

@@ -1,0 +1,42 @@
+"""The README's "Bring your own PDE" tutorial, run exactly as written, outside the package."""
+
+import os
+import re
+import shlex
+import subprocess
+import sys
+from pathlib import Path
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+
+
+def tutorial_block(name: str) -> str:
+    """The fenced block that follows ``<!-- tutorial: name -->`` in the README."""
+    match = re.search(
+        rf"<!-- tutorial: {re.escape(name)} -->\n```\w+\n(.*?)```", README.read_text(), re.S
+    )
+    assert match, f"README has no tutorial block {name!r}"
+    return match.group(1)
+
+
+def test_the_tutorial_pde_fits_in_40_lines_and_runs_the_whole_pipeline(tmp_path):
+    source = tutorial_block("mypde.py")
+    assert len(source.splitlines()) <= 40
+    (tmp_path / "mypde.py").write_text(source)
+    # the console scripts of this environment, as a user's shell finds them
+    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
+    env.pop("PYTHONPATH", None)
+    commands = tutorial_block("commands").splitlines()
+    assert [c.split()[:2] for c in commands] == [
+        ["python", "-c"],
+        ["sparsepolicy", "train"],
+        ["sparsepolicy", "reproduce"],
+    ]
+    for command in commands:
+        argv = shlex.split(command)
+        argv[0] = sys.executable if argv[0] == "python" else argv[0]
+        done = subprocess.run(argv, cwd=tmp_path, env=env, capture_output=True, text=True)
+        assert done.returncode == 0, f"{command}\n{done.stdout}\n{done.stderr}"
+    assert (tmp_path / "runs" / "mypde" / "equations.txt").exists()
+    report = (tmp_path / "runs" / "reproduce-mypde:MyPDE" / "report.md").read_text()
+    assert "| l0-poly-td3 |" in report and "| td3 |" in report
