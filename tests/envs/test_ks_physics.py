@@ -149,9 +149,12 @@ def test_batched_solver_matches_the_plain_reference_scheme():
 
 
 class GenericFluxKS(KuramotoSivashinsky):
-    """KS without the quadratic-flux declaration: CNAB2 takes its generic torch path."""
+    """KS with its flux as code, not as polynomial data: CNAB2 takes its generic torch path."""
 
-    quadratic_flux = False
+    polynomial_flux = None
+
+    def flux(self, y):
+        return y * y
 
 
 def test_fused_kernel_equals_the_generic_torch_path():

@@ -97,10 +97,10 @@ def test_names_and_ids_are_unique_and_errors_name_what_is_wrong(isolated_registr
         sparsepolicy.register_pde("two words", Heat)
     with pytest.raises(ValueError, match=r"unknown auto keys \['horizon'\]"):
         sparsepolicy.register_pde("heat3", Heat, auto={"horizon": 5})
-    with pytest.raises(ValueError, match="no PDE named 'burgers'; registered: "):
-        pde_entry("burgers")
-    with pytest.raises(ValueError, match="env: no PDE named 'burgers'"):
-        preset("smoke", "burgers")
+    with pytest.raises(ValueError, match="no PDE named 'navier-stokes'; registered: "):
+        pde_entry("navier-stokes")
+    with pytest.raises(ValueError, match="env: no PDE named 'navier-stokes'"):
+        preset("smoke", "navier-stokes")
     with pytest.raises(ValueError, match=r"preset must be one of \['default', 'paper', 'smoke'\]"):
         preset("long", "heat")
 

@@ -2,8 +2,10 @@
 
 Importing :mod:`sparsepolicy` registers the built-in PDEs (:mod:`sparsepolicy.envs.registry`)
 
-- ``ks``: ``sparsepolicy/KuramotoSivashinsky-v0`` (1000 control steps), and
-- ``cdr``: ``sparsepolicy/ConvectionDiffusionReaction-v0`` (50 control steps),
+- ``ks``: ``sparsepolicy/KuramotoSivashinsky-v0`` (1000 control steps, the paper's),
+- ``cdr``: ``sparsepolicy/ConvectionDiffusionReaction-v0`` (50 control steps, the paper's),
+- ``burgers``: ``sparsepolicy/Burgers-v0`` (forced viscous Burgers, 200 control steps),
+- ``allen-cahn``: ``sparsepolicy/AllenCahn-v0`` (200 control steps),
 
 each with a natively batched ``vector_entry_point`` used by :func:`make_vec`; a user's PDE
 registers through the same :func:`register_pde`.
@@ -13,6 +15,8 @@ from __future__ import annotations
 
 from typing import Any
 
+from sparsepolicy.envs.allen_cahn import ALLEN_CAHN_PARAMETERS, AllenCahn
+from sparsepolicy.envs.burgers import BURGERS_PARAMETERS, Burgers
 from sparsepolicy.envs.cache import TRANSIENT_CACHE, TransientCache
 from sparsepolicy.envs.cdr import CDR_PARAMETERS, ConvectionDiffusionReaction
 from sparsepolicy.envs.checks import PDECheckError, check_pde
@@ -33,13 +37,18 @@ from sparsepolicy.envs.solvers import CNAB2, ETDRK4, SOLVERS, ExactLinear, Solve
 from sparsepolicy.envs.vector import ParametricPDEVectorEnv
 
 __all__ = [
+    "ALLEN_CAHN_PARAMETERS",
+    "BUILT_IN_PDES",
+    "BURGERS_PARAMETERS",
     "CDR_PARAMETERS",
     "CNAB2",
     "ETDRK4",
     "KS_PARAMETERS",
     "SOLVERS",
     "TRANSIENT_CACHE",
+    "AllenCahn",
     "BatchedControl",
+    "Burgers",
     "ConvectionDiffusionReaction",
     "ExactLinear",
     "KuramotoSivashinsky",
@@ -65,9 +74,18 @@ __all__ = [
 ]
 
 
+#: The PDEs that ship with sparsepolicy, by registry name.
+BUILT_IN_PDES = {
+    "ks": KuramotoSivashinsky,
+    "cdr": ConvectionDiffusionReaction,
+    "burgers": Burgers,
+    "allen-cahn": AllenCahn,
+}
+
+
 def register_envs() -> None:
     """Register the built-in PDEs and their gymnasium ids (idempotent)."""
-    for name, factory in (("ks", KuramotoSivashinsky), ("cdr", ConvectionDiffusionReaction)):
+    for name, factory in BUILT_IN_PDES.items():
         if name not in registered_pdes():
             register_pde(name, factory)
 

@@ -57,7 +57,7 @@ def check_pde(pde: ParametricPDE | str, max_episode_steps: int | None = None) ->
         action = np.full((len(mus), pde.n_actuators), value, np.float32)
         first = _episode(control, mus, action)
         again = _episode(control, mus, action)
-        if not all(np.array_equal(a, b) for a, b in zip(first, again, strict=True)):
+        if not all(np.array_equal(a, b, equal_nan=True) for a, b in zip(first, again, strict=True)):
             failures.append(f"{name}: two episodes with the same seed differ (not deterministic)")
         rewards, blowup, states = first
         for i in np.flatnonzero(blowup):

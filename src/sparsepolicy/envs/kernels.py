@@ -1,4 +1,4 @@
-"""A fused, compiled CNAB2 solver step for PDEs with the quadratic flux ``y^2`` (KS, Burgers).
+"""A fused, compiled CNAB2 solver step for PDEs with a polynomial flux (KS, Burgers, Allen-Cahn).
 
 The torch path of :class:`~sparsepolicy.envs.solvers.CNAB2` spends most of its time in per-op
 overhead and in complex elementwise kernels on small arrays. This kernel does a whole solver
@@ -7,6 +7,12 @@ every butterfly of the hand-written real FFT and every update is a loop over lan
 vectorises, and chunks of lanes run in parallel threads. Each lane sees the same sequence of
 IEEE operations whatever the batch (no fast-math), so a row's result does not depend on the
 batch it is computed in.
+
+The flux is a polynomial of degree <= 3 given by its coefficients, ``flux(y) = c0 + c1 y +
+c2 y^2 + c3 y^3`` (evaluated by Horner's rule; ``y^2`` is exactly ``y * y``), which covers
+``y^2`` (KS, Burgers, KdV), ``y - y^3`` (Allen-Cahn) and ``y (1 - y)`` (Fisher-KPP). The
+coefficients of the linear part are per mode, shared by all lanes (``(M + 1, 1)``) or one
+column per lane (``(M + 1, B)``) when the linear symbol depends on the parameter.
 
 Real FFT of even length ``N`` through a complex FFT of length ``M = N / 2`` (``M`` a power of 2):
 ``z_j = y_2j + i y_2j+1``, ``Z = FFT_M(z)``, ``X_k = E_k + exp(-2 pi i k / N) O_k`` with
@@ -18,10 +24,12 @@ from __future__ import annotations
 import numpy as np
 from numba import config, njit, prange, set_num_threads
 
-__all__ = ["LANES", "cnab2_quadratic_step", "rfft_plan"]
+__all__ = ["LANES", "MAX_FLUX_DEGREE", "cnab2_polynomial_step", "rfft_plan"]
 
 #: Lanes (batch rows) per parallel chunk: wide enough to vectorise, small enough for L1/L2.
 LANES = 32
+#: Highest power of ``y`` in a flux the kernel evaluates.
+MAX_FLUX_DEGREE = 3
 
 
 def rfft_plan(n_points: int) -> tuple[np.ndarray, ...]:
@@ -88,30 +96,34 @@ def _spectrum_to_z(Xr, Xi, zr, zi, hr, hi):
 
 
 @njit(cache=True)
-def _square_scaled(zr, zi, scale):
-    """``z <- (Re z * scale)^2 + i (Im z * scale)^2``: from ``M y`` packed to ``y^2`` packed."""
+def _flux_scaled(zr, zi, scale, c):
+    """``z <- f(Re z * scale) + i f(Im z * scale)``: from ``M y`` packed to ``f(y)`` packed,
+    ``f(u) = c0 + u (c1 + u (c2 + u c3))``."""
     m, lanes = zr.shape
+    c0, c1, c2, c3 = c[0], c[1], c[2], c[3]
     for j in range(m):
         for b in range(lanes):
             u = zr[j, b] * scale  # y_2j
             v = zi[j, b] * scale  # y_2j+1
-            zr[j, b] = u * u
-            zi[j, b] = v * v
+            zr[j, b] = c0 + u * (c1 + u * (c2 + u * c3))
+            zi[j, b] = c0 + v * (c1 + v * (c2 + v * c3))
 
 
 @njit(cache=True)
 def _unpack_and_update(zr, zi, xr, xi, pr, pi, cr, ci, A, BGr, BGi, hr, hi, w):
-    """Unpack ``F = F[y^2]`` from ``Z`` and take the CNAB2 sub-step, in place.
+    """Unpack ``F = F[f(y)]`` from ``Z`` and take the CNAB2 sub-step, in place.
 
-    ``X <- A X + BG (F + w (F - F_prev)) + C`` and ``F_prev <- F``.
+    ``X <- A X + BG (F + w (F - F_prev)) + C`` and ``F_prev <- F``; ``A``, ``BG`` per mode and
+    lane ``(M + 1, lanes)``.
     """
     m, lanes = zr.shape
     for k in range(m + 1):
         kk = k % m
         nk = (m - k) % m
-        a, gr, gi, c, sn = A[k], BGr[k], BGi[k], hr[k], hi[k]
+        c, sn = hr[k], hi[k]
         for b in range(lanes):
-            # F_k = E_k + exp(-2 pi i k / N) O_k from Z = FFT(y_even^2 + i y_odd^2)
+            a, gr, gi = A[k, b], BGr[k, b], BGi[k, b]
+            # F_k = E_k + exp(-2 pi i k / N) O_k from Z = FFT(f(y_even) + i f(y_odd))
             ar, ai = zr[kk, b], zi[kk, b]
             qr, qi = zr[nk, b], -zi[nk, b]  # conj Z_{-k}
             er, ei = 0.5 * (ar + qr), 0.5 * (ai + qi)
@@ -127,11 +139,13 @@ def _unpack_and_update(zr, zi, xr, xi, pr, pi, cr, ci, A, BGr, BGi, hr, hi, w):
 
 
 @njit(cache=True)
-def _solver_step_chunk(xr, xi, fr_in, fi_in, A, Bf, BGr, BGi, n_sub, y, plan):
-    """One CNAB2 solver step of one chunk of lanes, in place (see ``cnab2_quadratic_step``).
+def _solver_step_chunk(xr, xi, fr_in, fi_in, A, Bf, BGr, BGi, flux, n_sub, y, plan):
+    """One CNAB2 solver step of one chunk of lanes, in place (see ``cnab2_polynomial_step``;
+    the coefficients here are per mode and lane).
 
-    Per sub-step: inverse FFT of the packed spectrum gives ``M y`` in ``z``; squaring it in
-    place packs ``y^2`` for the forward FFT; unpacking ``F[y^2]`` is fused with the AB2 update.
+    Per sub-step: inverse FFT of the packed spectrum gives ``M y`` in ``z``; the flux evaluated
+    in place packs ``f(y)`` for the forward FFT; unpacking ``F[f(y)]`` is fused with the AB2
+    update.
     """
     reverse, wr, wi, hr, hi = plan
     modes, lanes = xr.shape
@@ -141,8 +155,8 @@ def _solver_step_chunk(xr, xi, fr_in, fi_in, A, Bf, BGr, BGi, n_sub, y, plan):
     ci = np.empty((modes, lanes))
     for k in range(modes):
         for b in range(lanes):
-            cr[k, b] = Bf[k] * fr_in[k, b]
-            ci[k, b] = Bf[k] * fi_in[k, b]
+            cr[k, b] = Bf[k, b] * fr_in[k, b]
+            ci[k, b] = Bf[k, b] * fi_in[k, b]
     zr = np.empty((m, lanes))
     zi = np.empty((m, lanes))
     pr = np.zeros((modes, lanes))
@@ -150,7 +164,7 @@ def _solver_step_chunk(xr, xi, fr_in, fi_in, A, Bf, BGr, BGi, n_sub, y, plan):
     _spectrum_to_z(xr, xi, zr, zi, hr, hi)
     _fft(zr, zi, reverse, wr, wi, 1)
     for s in range(n_sub):
-        _square_scaled(zr, zi, scale)
+        _flux_scaled(zr, zi, scale, flux)
         _fft(zr, zi, reverse, wr, wi, -1)
         # AB2 as N + w (N - N_prev): w = 1/2, except w = 0 on the first sub-step, where the
         # history restarts (N^{-1} = N^0, the authors' scheme).
@@ -164,39 +178,66 @@ def _solver_step_chunk(xr, xi, fr_in, fi_in, A, Bf, BGr, BGi, n_sub, y, plan):
 
 
 @njit(cache=True)
-def _chunk(Xr, Xi, Fr, Fi, A, Bf, BGr, BGi, n_sub, y_out, plan, c):
+def _lanes(coefficient, lo, hi):
+    """Columns ``lo:hi`` of a per-lane coefficient ``(M + 1, B)``, or a shared one ``(M + 1, 1)``
+    repeated over them, as a contiguous ``(M + 1, hi - lo)`` block (so the update loops
+    vectorise either way)."""
+    out = np.empty((coefficient.shape[0], hi - lo))
+    shared = coefficient.shape[1] == 1
+    for k in range(coefficient.shape[0]):
+        for b in range(hi - lo):
+            out[k, b] = coefficient[k, 0] if shared else coefficient[k, lo + b]
+    return out
+
+
+@njit(cache=True)
+def _chunk(Xr, Xi, Fr, Fi, A, Bf, BGr, BGi, flux, n_sub, y_out, plan, c):
     lo = c * LANES
     hi = min(Xr.shape[1], lo + LANES)
     xr = Xr[:, lo:hi].copy()
     xi = Xi[:, lo:hi].copy()
     y = np.empty((y_out.shape[0], hi - lo))
-    _solver_step_chunk(xr, xi, Fr[:, lo:hi], Fi[:, lo:hi], A, Bf, BGr, BGi, n_sub, y, plan)
+    _solver_step_chunk(
+        xr,
+        xi,
+        Fr[:, lo:hi],
+        Fi[:, lo:hi],
+        _lanes(A, lo, hi),
+        _lanes(Bf, lo, hi),
+        _lanes(BGr, lo, hi),
+        _lanes(BGi, lo, hi),
+        flux,
+        n_sub,
+        y,
+        plan,
+    )
     Xr[:, lo:hi] = xr
     Xi[:, lo:hi] = xi
     y_out[:, lo:hi] = y
 
 
 @njit(cache=True)
-def _serial(Xr, Xi, Fr, Fi, A, Bf, BGr, BGi, n_sub, y_out, plan):
+def _serial(Xr, Xi, Fr, Fi, A, Bf, BGr, BGi, flux, n_sub, y_out, plan):
     for c in range((Xr.shape[1] + LANES - 1) // LANES):
-        _chunk(Xr, Xi, Fr, Fi, A, Bf, BGr, BGi, n_sub, y_out, plan, c)
+        _chunk(Xr, Xi, Fr, Fi, A, Bf, BGr, BGi, flux, n_sub, y_out, plan, c)
 
 
 @njit(parallel=True, cache=True)
-def _parallel(Xr, Xi, Fr, Fi, A, Bf, BGr, BGi, n_sub, y_out, plan):
+def _parallel(Xr, Xi, Fr, Fi, A, Bf, BGr, BGi, flux, n_sub, y_out, plan):
     for c in prange((Xr.shape[1] + LANES - 1) // LANES):
-        _chunk(Xr, Xi, Fr, Fi, A, Bf, BGr, BGi, n_sub, y_out, plan, c)
+        _chunk(Xr, Xi, Fr, Fi, A, Bf, BGr, BGi, flux, n_sub, y_out, plan, c)
 
 
-def cnab2_quadratic_step(Xr, Xi, Fr, Fi, A, Bf, BGr, BGi, n_sub, y_out, plan, num_threads=1):
+def cnab2_polynomial_step(Xr, Xi, Fr, Fi, A, Bf, BGr, BGi, flux, n_sub, y_out, plan, num_threads=1):
     """One CNAB2 solver step, in place, for spectral states stored lanes-last.
 
     Args:
         Xr, Xi: Real and imaginary spectral states ``(M + 1, B)``, updated in place.
         Fr, Fi: Spectral forcing (rate) per lane, ``(M + 1, B)``, held over the step.
-        A: ``(1 + h L / 2) / (1 - h L / 2)``, real, ``(M + 1,)``.
-        Bf: ``h / (1 - h L / 2)``, real, ``(M + 1,)``.
-        BGr, BGi: ``h / (1 - h L / 2) * G`` with ``N = G F[y^2]``, ``(M + 1,)``.
+        A: ``(1 + h L / 2) / (1 - h L / 2)``, real, ``(M + 1, 1)`` (shared) or ``(M + 1, B)``.
+        Bf: ``h / (1 - h L / 2)``, real, as ``A``.
+        BGr, BGi: ``h / (1 - h L / 2) * G`` with ``N = G F[flux(y)]``, as ``A``.
+        flux: The flux's polynomial coefficients ``(c0, c1, c2, c3)``, float64 ``(4,)``.
         n_sub: Number of sub-steps ``h = dt / n_sub``.
         y_out: Physical states at the end, ``(N, B)``, written.
         plan: :func:`rfft_plan` tables.
@@ -204,11 +245,12 @@ def cnab2_quadratic_step(Xr, Xi, Fr, Fi, A, Bf, BGr, BGi, n_sub, y_out, plan, nu
             one has a core to itself: on a loaded machine a parallel region waits for its
             slowest thread, so the default is 1.
     """
+    args = (Xr, Xi, Fr, Fi, A, Bf, BGr, BGi, flux, n_sub, y_out, plan)
     if num_threads > 1 and Xr.shape[1] > LANES:
         set_num_threads(min(num_threads, config.NUMBA_NUM_THREADS))
-        _parallel(Xr, Xi, Fr, Fi, A, Bf, BGr, BGi, n_sub, y_out, plan)
+        _parallel(*args)
     else:
-        _serial(Xr, Xi, Fr, Fi, A, Bf, BGr, BGi, n_sub, y_out, plan)
+        _serial(*args)
 
 
 @njit(cache=True)

@@ -36,7 +36,7 @@ class KuramotoSivashinsky(ParametricPDE):
     """
 
     name = "ks"
-    quadratic_flux = True
+    polynomial_flux = (0.0, 0.0, 1.0)  # y^2
     # The smoke preset's episodes are short: 1000 control steps take seconds each.
     presets: ClassVar[dict[str, dict[str, Any]]] = {"smoke": {"max_episode_steps": 25}}
     # Measured (README "Time limits", "Few-term laws"): bootstrapping through the time limit
@@ -74,9 +74,6 @@ class KuramotoSivashinsky(ParametricPDE):
 
     def linear_symbol(self, mu: torch.Tensor) -> torch.Tensor:
         return self._L
-
-    def flux(self, y: torch.Tensor) -> torch.Tensor:
-        return y * y
 
     @property
     def flux_symbol(self) -> np.ndarray:

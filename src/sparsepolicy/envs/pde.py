@@ -94,7 +94,9 @@ class ParametricPDE(abc.ABC, metaclass=_CheckedAtConstruction):
         alpha: Weight of the action cost in the reward ``-(c1 + alpha c2)`` (default 0.1).
         forcing_is_increment: If true, the actuation is an increment added once per solver step
             (amplitude ``u / dt`` in continuous time, as in controlgym); otherwise a rate.
-        quadratic_flux: Declares ``flux(y) = y^2``: CNAB2 then runs its fused compiled kernel
+        polynomial_flux: The flux as polynomial coefficients ``(c0, c1, ...)`` of
+            ``flux(y) = c0 + c1 y + c2 y^2 + c3 y^3`` (degree <= 3; KS: ``(0, 0, 1)``); then
+            ``flux`` needs no code and CNAB2 runs its fused compiled kernel
             (:mod:`sparsepolicy.envs.kernels`) instead of the generic torch path.
         solvers: The solver names this PDE supports (default: ``("exact",)`` for a linear PDE,
             ``("cnab2", "etdrk4")`` with a flux; the flux solvers need a forcing rate).
@@ -115,7 +117,7 @@ class ParametricPDE(abc.ABC, metaclass=_CheckedAtConstruction):
     blowup_bound: float
     alpha: float = 0.1
     forcing_is_increment: bool = False
-    quadratic_flux: bool = False
+    polynomial_flux: tuple[float, ...] | None = None
     presets: ClassVar[Mapping[str, Mapping[str, Any]]] = {}
     auto: ClassVar[Mapping[str, Any]] = {}
 
@@ -126,8 +128,8 @@ class ParametricPDE(abc.ABC, metaclass=_CheckedAtConstruction):
 
     @property
     def is_linear(self) -> bool:
-        """Whether the PDE has no flux term (it does not override :meth:`flux`)."""
-        return type(self).flux is ParametricPDE.flux
+        """Whether the PDE has no flux term (no ``polynomial_flux``, no :meth:`flux`)."""
+        return self.polynomial_flux is None and type(self).flux is ParametricPDE.flux
 
     @property
     def solvers(self) -> tuple[str, ...]:
@@ -175,6 +177,17 @@ class ParametricPDE(abc.ABC, metaclass=_CheckedAtConstruction):
                 raise ValueError(f"{cls}.{attribute} must be a finite number > 0; got {value!r}")
         if not (isinstance(self.alpha, (int, float)) and self.alpha >= 0):
             raise ValueError(f"{cls}.alpha must be a number >= 0; got {self.alpha!r}")
+        if self.polynomial_flux is not None:
+            c = self.polynomial_flux
+            if not (
+                isinstance(c, tuple)
+                and 1 <= len(c) <= 4
+                and all(isinstance(v, (int, float)) and np.isfinite(v) for v in c)
+            ):
+                raise ValueError(
+                    f"{cls}.polynomial_flux must be a tuple of 1 to 4 finite coefficients "
+                    f"(c0, c1, c2, c3); got {c!r}"
+                )
         if not self.is_linear and self.forcing_is_increment:
             raise ValueError(
                 f"{cls}: the flux solvers integrate the actuation as a rate; a PDE with a flux "
@@ -206,8 +219,14 @@ class ParametricPDE(abc.ABC, metaclass=_CheckedAtConstruction):
         """
 
     def flux(self, y: torch.Tensor) -> torch.Tensor | None:
-        """Pointwise flux ``f(y)`` of the nonlinearity ``-d/dx f(y)``; ``None`` for a linear PDE."""
-        return None
+        """Pointwise flux ``f(y)`` of the nonlinearity ``G F[f(y)]`` (``-d/dx f(y)`` by default);
+        ``polynomial_flux`` evaluated if it is set, ``None`` for a linear PDE."""
+        if self.polynomial_flux is None:
+            return None
+        out = torch.zeros_like(y)
+        for c in reversed(self.polynomial_flux):  # Horner, as the fused kernel
+            out = out * y + c
+        return out
 
     @property
     def flux_symbol(self) -> np.ndarray:

@@ -143,10 +143,11 @@ class CNAB2(_FluxSolver):
     Per solver step ``dt``: ``substeps`` sub-steps of ``h = dt / substeps``; the forcing is
     explicit and held; the AB2 history restarts at every solver step (``N^{-1} = N^0``).
 
-    For a PDE that declares ``quadratic_flux`` and has a real, parameter-independent linear
-    symbol on a power-of-two grid, each solver step runs as one call of the fused compiled
-    kernel :func:`~sparsepolicy.envs.kernels.cnab2_quadratic_step` (same arithmetic, tested
-    against the torch path); otherwise the generic torch path below runs.
+    For a PDE that declares a ``polynomial_flux`` and has a real linear symbol (shared or one
+    per row) on a grid of ``2 * 2^p`` points, each solver step runs as one call of the fused
+    compiled kernel :func:`~sparsepolicy.envs.kernels.cnab2_polynomial_step` (same arithmetic,
+    tested against the torch path); otherwise (a complex symbol such as advection or
+    dispersion, another flux, another grid) the generic torch path below runs.
     """
 
     name = "cnab2"
@@ -159,9 +160,9 @@ class CNAB2(_FluxSolver):
             raise ValueError(f"num_threads must be an integer >= 1; got {num_threads}")
         self.num_threads = int(num_threads)
         n = pde.grid.n_points
-        self._plan = (
-            kernels.rfft_plan(n) if pde.quadratic_flux and (n // 2) & (n // 2 - 1) == 0 else None
-        )
+        polynomial = pde.polynomial_flux is not None
+        self._plan = kernels.rfft_plan(n) if polynomial and (n // 2) & (n // 2 - 1) == 0 else None
+        self._flux = None if not polynomial else _flux_coefficients(pde.polynomial_flux)
         self._kernel_cache: dict[int, tuple[torch.Tensor, tuple[np.ndarray, ...]]] = {}
 
     def _build(self, L: torch.Tensor, level: int) -> tuple[torch.Tensor, ...]:
@@ -175,7 +176,7 @@ class CNAB2(_FluxSolver):
         return self._cached(L, level, self._build) if L.shape[0] == 1 else self._build(L, level)
 
     def advance(self, Y, L, forcing, n_steps):
-        fused = self._plan is not None and L.shape[0] == 1 and not torch.is_complex(L)
+        fused = self._plan is not None and not torch.is_complex(L)
         return (self._advance_fused if fused else super().advance)(Y, L, forcing, n_steps)
 
     def _solver_step(self, Y, y, L, forcing, level):
@@ -191,9 +192,10 @@ class CNAB2(_FluxSolver):
         return Y, y
 
     def _kernel_coefficients(self, L: torch.Tensor, level: int) -> tuple[np.ndarray, ...]:
-        """``(A, Bf, BGr, BGi)`` of a level as contiguous float64 arrays ``(n_modes,)``."""
-        A, BG, B = self._coefficients_for(L, level)
-        return tuple(np.ascontiguousarray(c) for c in (A[0], B[0], BG[0].real, BG[0].imag))
+        """``(A, Bf, BGr, BGi)`` of a level as contiguous float64 arrays ``(n_modes, 1)``
+        (a shared symbol) or ``(n_modes, B)`` (one per row)."""
+        A, BG, B = (c.expand(L.shape[0], -1) for c in self._coefficients_for(L, level))
+        return tuple(np.ascontiguousarray(c.numpy().T) for c in (A, B, BG.real, BG.imag))
 
     def _advance_fused(self, Y, L, forcing, n_steps):
         """The same solver steps through the compiled kernel (states stored lanes-last)."""
@@ -212,18 +214,20 @@ class CNAB2(_FluxSolver):
                 coefficients = self._kernel_cache[lev][1]
                 n_sub, threads = self.substeps * 2**lev, self.num_threads
                 if level.min() == level.max():  # every lane at this level: no gather
-                    kernels.cnab2_quadratic_step(
-                        Xr, Xi, Fr, Fi, *coefficients, n_sub, y, self._plan, threads
+                    kernels.cnab2_polynomial_step(
+                        Xr, Xi, Fr, Fi, *coefficients, self._flux, n_sub, y, self._plan, threads
                     )
                     continue
                 cols = np.flatnonzero(level == lev)
                 xr, xi, y_cols = Xr[:, cols], Xi[:, cols], np.empty((self.n_points, len(cols)))
-                kernels.cnab2_quadratic_step(
+                per_row = coefficients[0].shape[1] > 1
+                kernels.cnab2_polynomial_step(
                     xr,
                     xi,
                     Fr[:, cols],
                     Fi[:, cols],
-                    *coefficients,
+                    *(c[:, cols] if per_row else c for c in coefficients),
+                    self._flux,
                     n_sub,
                     y_cols,
                     self._plan,
@@ -232,6 +236,13 @@ class CNAB2(_FluxSolver):
                 Xr[:, cols], Xi[:, cols], y[:, cols] = xr, xi, y_cols
         Y = torch.complex(torch.from_numpy(Xr.T.copy()), torch.from_numpy(Xi.T.copy()))
         return Y, torch.from_numpy(y.T.copy())
+
+
+def _flux_coefficients(coefficients) -> np.ndarray:
+    """A polynomial flux's coefficients padded to the kernel's ``(c0, c1, c2, c3)``."""
+    c = np.zeros(kernels.MAX_FLUX_DEGREE + 1)
+    c[: len(coefficients)] = coefficients
+    return c
 
 
 def _phi_functions(z: torch.Tensor, n_contour: int = 64) -> tuple[torch.Tensor, ...]:
