@@ -1,12 +1,15 @@
-"""Environment throughput: env-steps per second, single env and batched vector env.
+"""Environment throughput of every registered PDE: env-steps per second, batched vector env.
 
-Baseline, in the same run: the plain single-environment numpy loop of the authors' KS scheme
-(:class:`sparsepolicy.envs.reference.ReferenceKS`), the oracle of the test suite.
+Baselines, in the same run: the plain single-environment numpy loop of the authors' KS scheme
+(:class:`sparsepolicy.envs.reference.ReferenceKS`, the oracle of the test suite) for KS, and
+for every PDE its own vector env with one sub-env (the per-env speed-up of batching).
 
-    python benchmarks/env_throughput.py [--repeats 3] [--sizes 1,16,64,256]
+    python benchmarks/env_throughput.py [--repeats 3] [--sizes 1,16,64,256] [--pdes ks,cdr]
 
-Prints a table of medians over ``--repeats`` and the ratio to the baseline. Machines are noisy:
-compare ratios from one run, not absolute numbers across runs.
+Prints a table of medians over ``--repeats``. The ``path`` column says how the PDE is stepped:
+``fused`` (the compiled CNAB2 kernel: a polynomial flux and a real symbol), ``torch`` (CNAB2's
+or ETDRK4's generic path: a complex symbol, or a flux given as code) or ``exact`` (a linear
+PDE). Machines are noisy: compare ratios from one run, not absolute numbers across runs.
 """
 
 from __future__ import annotations
@@ -19,20 +22,25 @@ import time
 import numpy as np
 import torch
 
-from sparsepolicy.envs import TRANSIENT_CACHE, make_vec
+from sparsepolicy.envs import TRANSIENT_CACHE, make_vec, pde_entry, registered_pdes
 from sparsepolicy.envs.reference import ReferenceKS
+from sparsepolicy.envs.solvers import CNAB2
 
-IDS = {
-    "ks": "sparsepolicy/KuramotoSivashinsky-v0",
-    "cdr": "sparsepolicy/ConvectionDiffusionReaction-v0",
-}
+
+def solver_path(env) -> str:
+    """How the vector env's solver steps its PDE: "fused", "torch" or "exact"."""
+    solver = env.control.solver
+    if isinstance(solver, CNAB2) and solver._plan is not None:
+        return "fused" if not torch.is_complex(env.control.L) else "torch"
+    return "exact" if solver.name == "exact" else "torch"
 
 
 def vector_rate(env_id: str, num_envs: int, n_steps: int, threads: int = 1) -> float:
     """Env-steps per second of ``n_steps`` batched steps (after reset and warm-up)."""
     env = make_vec(env_id, num_envs, autoreset_mode="SameStep", num_threads=threads)
     env.reset(seed=0)
-    actions = np.random.default_rng(0).uniform(-1, 1, (num_envs, 8)).astype(np.float32)
+    n_actuators = env.pde.n_actuators
+    actions = np.random.default_rng(0).uniform(-1, 1, (num_envs, n_actuators)).astype(np.float32)
     for _ in range(3):
         env.step(actions)
     start = time.perf_counter()
@@ -62,29 +70,42 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--sizes", default="1,16,64,256")
+    parser.add_argument("--pdes", default=",".join(registered_pdes()))
     args = parser.parse_args()
     torch.set_num_threads(1)
-    sizes = [int(s) for s in args.sizes.split(",")]
-    vector_rate(IDS["ks"], 64, 2, threads=2)  # compile (or load) the kernels outside the timing
+    sizes = sorted({1, *(int(s) for s in args.sizes.split(","))})
+    pdes = [pde_entry(name) for name in args.pdes.split(",")]
+    for entry in pdes:  # compile (or load) the kernels outside the timing
+        vector_rate(entry.env_id, 64, 2, threads=2)
 
     base = statistics.median(baseline_rate(200) for _ in range(args.repeats))
-    print(f"medians of {args.repeats} repeats; 'threads' = kernel threads (num_threads=)\n")
-    print(f"{'env':<5}{'num_envs':>9}{'threads':>8}{'env-steps/s':>14}{'x baseline':>12}")
-    print(f"{'ks':<5}{'numpy':>9}{1:>8}{base:>14,.0f}{1.0:>12.1f}   (plain single-env loop)")
-    for name, env_id in IDS.items():
+    print(f"medians of {args.repeats} repeats; 'threads' = kernel threads (num_threads=)")
+    print("x single: against the same PDE's vector env with 1 sub-env; x authors: against the")
+    print("authors' single-env KS loop (numpy)\n")
+    head = f"{'pde':<11}{'path':>6}{'num_envs':>9}{'threads':>8}{'env-steps/s':>14}"
+    print(f"{head}{'x single':>10}{'x authors':>11}")
+    print(f"{'ks':<11}{'numpy':>6}{1:>9}{1:>8}{base:>14,.0f}{'':>10}{1.0:>11.1f}")
+    for entry in pdes:
+        env = make_vec(entry.env_id, 1)
+        env.reset(seed=0)
+        path, n_steps = solver_path(env), entry.pde.timeline.steps_per_action
+        cost = n_steps * entry.pde.grid.n_points  # steps that take about as long
+        single = None
         for n in sizes:
-            for threads in (1, 2) if name == "ks" and n > 32 else (1,):
-                steps = max(20, min(300, 40_000 // n)) if name == "ks" else max(50, 50_000 // n)
+            for threads in (1, 2) if path == "fused" and n > 32 else (1,):
+                steps = max(20, min(300, 2_500_000 // (cost * n)))
                 rate = statistics.median(
-                    vector_rate(env_id, n, steps, threads) for _ in range(args.repeats)
+                    vector_rate(entry.env_id, n, steps, threads) for _ in range(args.repeats)
                 )
-                ratio = f"{rate / base:>12.1f}" if name == "ks" else f"{'':>12}"
-                print(f"{name:<5}{n:>9}{threads:>8}{rate:>14,.0f}{ratio}")
+                single = rate if n == 1 else single
+                authors = f"{rate / base:>11.1f}" if entry.name == "ks" else f"{'':>11}"
+                line = f"{entry.name:<11}{path:>6}{n:>9}{threads:>8}{rate:>14,.0f}"
+                print(f"{line}{rate / single:>10.1f}{authors}")
 
     # Memory of a 256-env KS vector env: RSS growth while building and stepping it.
     TRANSIENT_CACHE.clear()
     before = rss_mb()
-    env = make_vec(IDS["ks"], 256)
+    env = make_vec(pde_entry("ks").env_id, 256)
     env.reset(seed=0)
     for _ in range(20):
         env.step(np.zeros((256, 8), np.float32))

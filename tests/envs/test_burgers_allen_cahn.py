@@ -1,14 +1,23 @@
-"""Burgers and Allen-Cahn against known answers: Cole-Hopf, second order in time, the tanh
-interface, the free-energy decay, the linear growth rates; and the fused kernel with a
-parameter-dependent symbol and a cubic flux against the generic torch path."""
+"""Burgers, Allen-Cahn and Fisher-KPP against known answers: Cole-Hopf, second order in time,
+the tanh interface, the free-energy decay, linear growth rates, the front speed; and the fused
+kernel with a symbol and a flux scale per row and a cubic flux against the generic torch
+path."""
 
 import numpy as np
 import pytest
 import torch
 
-from sparsepolicy.envs import CNAB2, AllenCahn, Burgers, check_pde
+from sparsepolicy.envs import (
+    CNAB2,
+    AllenCahn,
+    Burgers,
+    FisherKPP,
+    PDECheckError,
+    PeriodicGrid,
+    check_pde,
+)
 
-BURGERS, ALLEN_CAHN = Burgers(), AllenCahn()
+BURGERS, ALLEN_CAHN, FISHER_KPP = Burgers(), AllenCahn(), FisherKPP()
 
 
 def advance(solver, pde, y0: np.ndarray, mu: np.ndarray, steps: int) -> np.ndarray:
@@ -16,7 +25,7 @@ def advance(solver, pde, y0: np.ndarray, mu: np.ndarray, steps: int) -> np.ndarr
     mu = torch.as_tensor(mu, dtype=torch.float64)
     Y = torch.fft.rfft(torch.as_tensor(y0))
     forcing = torch.zeros_like(Y)
-    _, y = solver.advance(Y, pde.linear_symbol(mu), forcing, steps)
+    _, y = solver.advance(Y, pde.linear_symbol(mu), forcing, steps, pde.flux_scale(mu))
     return y.numpy()
 
 
@@ -65,6 +74,13 @@ class TorchPathAllenCahn(AllenCahn):
         return -(y * y * y)
 
 
+class TorchPathFisherKPP(FisherKPP):
+    polynomial_flux = None
+
+    def flux(self, y):
+        return -(y * y)
+
+
 @pytest.mark.parametrize(
     "fused_pde, torch_pde, mu, amplitudes",
     [
@@ -76,8 +92,14 @@ class TorchPathAllenCahn(AllenCahn):
             (0.2, 1.0, 4.0, 25.0),
         ),
         (ALLEN_CAHN, TorchPathAllenCahn(), [[0.2], [0.33], [0.6], [0.45]], (0.1, 0.5, 1.0, 2.0)),
+        (
+            FISHER_KPP,
+            TorchPathFisherKPP(),
+            [[0.05, 1.2], [0.1, 0.3], [0.5, 0.2], [0.3, 0.9]],
+            (0.1, 0.3, 0.6, 1.0),
+        ),
     ],
-    ids=["burgers", "allen-cahn"],
+    ids=["burgers", "allen-cahn", "fisher-kpp"],
 )
 def test_fused_kernel_with_a_symbol_per_row_equals_the_torch_path(
     fused_pde, torch_pde, mu, amplitudes
@@ -140,6 +162,54 @@ def test_allen_cahn_small_modes_grow_at_the_linear_rate(mode):
     assert np.max(np.abs(y)) / 1e-7 == pytest.approx(np.exp(rate * 1.0), rel=1e-6)
 
 
+class LongFisherKPP(FisherKPP):
+    """Fisher-KPP on a domain long enough for fronts to travel 40 time units."""
+
+    def __init__(self):
+        super().__init__()
+        self.grid = PeriodicGrid(n_points=512, length=128.0)
+        self._k2 = torch.as_tensor(self.grid.wavenumbers**2)[None, :]
+        self.actuators, self.sensor_indices = np.zeros((1, 512)), np.array([0])
+
+
+def right_front(y: np.ndarray, x: np.ndarray, dx: float) -> float:
+    """Where ``y`` falls through 1/2 right of the centre, linearly interpolated."""
+    i = np.flatnonzero((y[:-1] >= 0.5) & (y[1:] < 0.5) & (x[:-1] > 64))[0]
+    return x[i] + (y[i] - 0.5) / (y[i] - y[i + 1]) * dx
+
+
+def test_fisher_kpp_fronts_travel_at_2_sqrt_d_r_with_bramsons_delay():
+    pde = LongFisherKPP()
+    x, dx, solver = pde.grid.x, pde.grid.dx, CNAB2(pde)
+    mu = np.array([[0.2, 0.5], [0.4, 0.3]])  # fronts of width sqrt(D / r) ~ 0.6, 1.2
+    y = np.tile(0.5 * (1 - np.tanh((np.abs(x - 64) - 4) / 0.5)), (2, 1))  # a patch of 1
+    fronts = []
+    for _ in range(2):  # t = 20, then t = 40
+        y = advance(solver, pde, y, mu, steps=400)
+        fronts.append([right_front(row, x, dx) for row in y])
+    speed = (np.array(fronts[1]) - np.array(fronts[0])) / 20.0
+    D, r = mu.T
+    # the pulled front lags 2 sqrt(D r) t by (3 / (2 lambda)) log t, lambda = sqrt(r / D)
+    bramson = 2 * np.sqrt(D * r) - 3 / (2 * np.sqrt(r / D)) * np.log(40 / 20) / 20
+    np.testing.assert_allclose(speed, bramson, rtol=0.025)
+    assert np.all(speed < 2 * np.sqrt(D * r))
+
+
+@pytest.mark.parametrize("mode", [0, 1, 3])
+def test_fisher_kpp_small_modes_grow_at_r_minus_d_k2(mode):
+    D, r, grid = 0.2, 0.5, FISHER_KPP.grid
+    k = 2 * np.pi * mode / grid.length
+    y0 = 1e-7 * np.cos(k * grid.x)[None, :]
+    y = advance(CNAB2(FISHER_KPP), FISHER_KPP, y0, [[D, r]], steps=20)  # t = 1
+    assert np.max(np.abs(y)) / 1e-7 == pytest.approx(np.exp(r - D * k**2), rel=1e-5)
+
+
 @pytest.mark.parametrize("pde", [BURGERS, ALLEN_CAHN], ids=["burgers", "allen-cahn"])
 def test_check_pde_passes(pde):
     check_pde(pde)
+
+
+def test_check_pde_names_fisher_kpps_blow_up_under_a_sustained_negative_source():
+    check_pde(FISHER_KPP, constant_actions=(0.0, 1.0))
+    with pytest.raises(PDECheckError, match="all -1: blows up"):
+        check_pde(FISHER_KPP)  # y < 0 makes -r y^2 run away: the physics, not the solver

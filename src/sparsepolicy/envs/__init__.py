@@ -6,6 +6,7 @@ Importing :mod:`sparsepolicy` registers the built-in PDEs (:mod:`sparsepolicy.en
 - ``cdr``: ``sparsepolicy/ConvectionDiffusionReaction-v0`` (50 control steps, the paper's),
 - ``burgers``: ``sparsepolicy/Burgers-v0`` (forced viscous Burgers, 200 control steps),
 - ``allen-cahn``: ``sparsepolicy/AllenCahn-v0`` (200 control steps),
+- ``fisher-kpp``: ``sparsepolicy/FisherKPP-v0`` (200 control steps),
 
 each with a natively batched ``vector_entry_point`` used by :func:`make_vec`; a user's PDE
 registers through the same :func:`register_pde`.
@@ -22,6 +23,7 @@ from sparsepolicy.envs.cdr import CDR_PARAMETERS, ConvectionDiffusionReaction
 from sparsepolicy.envs.checks import PDECheckError, check_pde
 from sparsepolicy.envs.core import BatchedControl
 from sparsepolicy.envs.env import ParametricPDEEnv, build_control
+from sparsepolicy.envs.fisher_kpp import FISHER_KPP_PARAMETERS, FisherKPP
 from sparsepolicy.envs.grid import PeriodicGrid, gaussian_actuators
 from sparsepolicy.envs.ks import KS_PARAMETERS, KuramotoSivashinsky
 from sparsepolicy.envs.parameters import ParameterSpace
@@ -43,6 +45,7 @@ __all__ = [
     "CDR_PARAMETERS",
     "CNAB2",
     "ETDRK4",
+    "FISHER_KPP_PARAMETERS",
     "KS_PARAMETERS",
     "SOLVERS",
     "TRANSIENT_CACHE",
@@ -51,6 +54,7 @@ __all__ = [
     "Burgers",
     "ConvectionDiffusionReaction",
     "ExactLinear",
+    "FisherKPP",
     "KuramotoSivashinsky",
     "PDECheckError",
     "PDEEntry",
@@ -80,6 +84,7 @@ BUILT_IN_PDES = {
     "cdr": ConvectionDiffusionReaction,
     "burgers": Burgers,
     "allen-cahn": AllenCahn,
+    "fisher-kpp": FisherKPP,
 }
 
 

@@ -9,6 +9,8 @@ training box and at the test points. It finishes with gymnasium's own ``check_en
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 from gymnasium.utils.env_checker import check_env
 
@@ -24,13 +26,21 @@ class PDECheckError(ValueError):
     """A PDE failed :func:`check_pde`; the message lists every failed check."""
 
 
-def check_pde(pde: ParametricPDE | str, max_episode_steps: int | None = None) -> None:
+def check_pde(
+    pde: ParametricPDE | str,
+    max_episode_steps: int | None = None,
+    constant_actions: Sequence[float] = (0.0, 1.0, -1.0),
+) -> None:
     """Check that ``pde`` is ready for training; raise with every failure listed.
 
     Args:
         pde: The PDE, or a registered name / ``"module:Factory"``.
         max_episode_steps: Check shorter episodes than the PDE's time line (default: the
             whole episode, as training runs it).
+        constant_actions: The constant actions (every actuator at that value) that must not
+            blow up over an episode: the uncontrolled system and the largest actions of both
+            signs by default. Drop one only for a PDE where that blow-up is the physics
+            (Fisher-KPP: a sustained negative source drives the logistic term to -inf).
 
     Raises:
         PDECheckError: Naming each failed check (and the parameter and action it failed at).
@@ -53,7 +63,8 @@ def check_pde(pde: ParametricPDE | str, max_episode_steps: int | None = None) ->
     bound = pde.reward_bound()
     if not np.isfinite(bound) or bound <= 0:
         failures.append(f"reward_bound() must be finite and > 0, got {bound}")
-    for name, value in (("zero action", 0.0), ("all +1", 1.0), ("all -1", -1.0)):
+    for value in constant_actions:
+        name = "zero action" if value == 0 else f"all {value:+g}"
         action = np.full((len(mus), pde.n_actuators), value, np.float32)
         first = _episode(control, mus, action)
         again = _episode(control, mus, action)

@@ -17,7 +17,7 @@ import torch
 from sparsepolicy.envs import kernels
 from sparsepolicy.envs.cache import TRANSIENT_CACHE, TransientCache
 from sparsepolicy.envs.pde import ParametricPDE
-from sparsepolicy.envs.solvers import Solver
+from sparsepolicy.envs.solvers import Solver, operator_rows
 
 __all__ = ["ACTION_TOLERANCE", "BatchedControl"]
 
@@ -77,6 +77,7 @@ class BatchedControl:
         # New tensors, never in-place updates: solvers cache coefficients by tensor identity.
         mu = torch.as_tensor(self.mu)
         self.L = self.pde.linear_symbol(mu)
+        self.flux_scale = self.pde.flux_scale(mu)
         forcing = self.pde.parametric_forcing(mu)
         shape = (self.num_envs, self.pde.grid.n_modes)
         self._parametric = (
@@ -84,9 +85,6 @@ class BatchedControl:
             if forcing is not None
             else np.zeros(shape, dtype=np.complex128)
         )
-
-    def _rows_L(self, rows: torch.Tensor, L: torch.Tensor) -> torch.Tensor:
-        return L if L.shape[0] == 1 else L[rows]
 
     def choose_mu(self, rng: np.random.Generator, override=None) -> np.ndarray:
         """The parameter of a new episode: ``override``, else the fixed one, else a grid draw."""
@@ -112,7 +110,11 @@ class BatchedControl:
             if forcing is None:
                 forcing = torch.zeros_like(Y0)
             Y, _ = self.solver.advance(
-                Y0, self.pde.linear_symbol(mu_t), forcing, self.pde.timeline.warmup_steps
+                Y0,
+                self.pde.linear_symbol(mu_t),
+                forcing,
+                self.pde.timeline.warmup_steps,
+                self.pde.flux_scale(mu_t),
             )
             for j, i in enumerate(missing):
                 out[i] = Y[j].clone()
@@ -192,7 +194,9 @@ class BatchedControl:
             if everything
             else (self.Y[idx], self.y[idx], self._parametric[rows])
         )
-        L = self.L if everything else self._rows_L(idx, self.L)
+        L, flux_scale = (
+            t if everything else operator_rows(t, idx) for t in (self.L, self.flux_scale)
+        )
         amplitude = actions * pde.action_scale
         # Costs on the state at the start of the control step (SPEC section 1). numpy row
         # reductions keep every row independent of the batch.
@@ -202,7 +206,7 @@ class BatchedControl:
         forcing = torch.from_numpy(
             parametric + kernels.actuation_spectrum(amplitude, self._actuator_hat)
         )
-        Y, y = self.solver.advance(Y, L, forcing, timeline.steps_per_action)
+        Y, y = self.solver.advance(Y, L, forcing, timeline.steps_per_action, flux_scale)
         if everything:
             self.Y, self.y = Y, y
         else:

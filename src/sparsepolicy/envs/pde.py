@@ -239,6 +239,11 @@ class ParametricPDE(abc.ABC, metaclass=_CheckedAtConstruction):
         k[-1] = 0.0
         return -1j * k
 
+    def flux_scale(self, mu: torch.Tensor) -> torch.Tensor | None:
+        """Per-row factor ``s(mu)`` of the flux term, ``N = s(mu) G F[flux(y)]``, ``(B, 1)``
+        (Fisher-KPP's rate ``r`` in ``r y (1 - y)``); ``None`` (the default) for 1."""
+        return None
+
     def parametric_forcing(self, mu: torch.Tensor) -> torch.Tensor | None:
         """Spectral forcing ``f(k; mu)`` that does not depend on the action, ``(B, n_modes)``."""
         return None

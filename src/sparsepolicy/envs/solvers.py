@@ -24,7 +24,7 @@ import torch
 from sparsepolicy.envs import kernels
 from sparsepolicy.envs.pde import ParametricPDE
 
-__all__ = ["CNAB2", "ETDRK4", "SOLVERS", "ExactLinear", "Solver", "make_solver"]
+__all__ = ["CNAB2", "ETDRK4", "SOLVERS", "ExactLinear", "Solver", "make_solver", "operator_rows"]
 
 
 class Solver(abc.ABC):
@@ -53,13 +53,25 @@ class Solver(abc.ABC):
         hit = self._coefficients.get(level)
         if hit is not None and hit[0] is L:
             return hit[1]
-        coefficients = build(L, level)
+        coefficients = build(L, level, None)
         self._coefficients[level] = (L, coefficients)
         return coefficients
 
+    def _coefficients_for(self, L, level, flux_scale):
+        """The level's coefficients: cached for a shared symbol without a flux scale, else
+        built (one row per parameter)."""
+        if L.shape[0] == 1 and flux_scale is None:
+            return self._cached(L, level, self._build)
+        return self._build(L, level, flux_scale)
+
     @abc.abstractmethod
     def advance(
-        self, Y: torch.Tensor, L: torch.Tensor, forcing: torch.Tensor, n_steps: int
+        self,
+        Y: torch.Tensor,
+        L: torch.Tensor,
+        forcing: torch.Tensor,
+        n_steps: int,
+        flux_scale: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Advance ``n_steps`` solver steps with the forcing held constant.
 
@@ -69,6 +81,7 @@ class Solver(abc.ABC):
             forcing: Spectral forcing ``(B, n_modes)`` (rate, or increment per solver step if
                 ``pde.forcing_is_increment``), parametric forcing included.
             n_steps: Number of solver steps.
+            flux_scale: ``pde.flux_scale(mu)``, ``(B, 1)`` or ``(1, 1)``, or ``None`` (1).
 
         Returns:
             ``(Y, y)``: new spectral ``(B, n_modes)`` and physical ``(B, Nx)`` states.
@@ -114,26 +127,32 @@ class _FluxSolver(Solver):
         """``F[flux(y)]`` without the symbol ``G`` (solvers fold ``G`` into their coefficients)."""
         return torch.fft.rfft(self.pde.flux(y))
 
-    def advance(self, Y, L, forcing, n_steps):
+    def flux_symbol(self, flux_scale: torch.Tensor | None) -> torch.Tensor:
+        """``s(mu) G``: ``(n_modes,)`` without a scale, else ``(B, n_modes)``."""
+        return self.G if flux_scale is None else flux_scale * self.G
+
+    def advance(self, Y, L, forcing, n_steps, flux_scale=None):
         y = self.physical(Y)
         for _ in range(n_steps):
             level = self.levels(y)
             top = int(level.max()) if level.size else 0
             if top == 0:
-                Y, y = self._solver_step(Y, y, L, forcing, 0)
+                Y, y = self._solver_step(Y, y, L, forcing, 0, flux_scale)
                 continue
             Y, y = Y.clone(), y.clone()
             for lev in range(top + 1):
                 rows = torch.as_tensor(np.flatnonzero(level == lev))
                 if rows.numel() == 0:
                     continue
-                L_rows = L if L.shape[0] == 1 else L[rows]
-                Yr, yr = self._solver_step(Y[rows], y[rows], L_rows, forcing[rows], lev)
+                L_rows, s_rows = (operator_rows(t, rows) for t in (L, flux_scale))
+                Yr, yr = self._solver_step(Y[rows], y[rows], L_rows, forcing[rows], lev, s_rows)
                 Y[rows], y[rows] = Yr, yr
         return Y, y
 
     @abc.abstractmethod
-    def _solver_step(self, Y, y, L, forcing, level) -> tuple[torch.Tensor, torch.Tensor]:
+    def _solver_step(
+        self, Y, y, L, forcing, level, flux_scale
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """One solver step of ``dt`` with ``substeps * 2**level`` sub-steps."""
 
 
@@ -165,22 +184,20 @@ class CNAB2(_FluxSolver):
         self._flux = None if not polynomial else _flux_coefficients(pde.polynomial_flux)
         self._kernel_cache: dict[int, tuple[torch.Tensor, tuple[np.ndarray, ...]]] = {}
 
-    def _build(self, L: torch.Tensor, level: int) -> tuple[torch.Tensor, ...]:
+    def _build(self, L, level, flux_scale) -> tuple[torch.Tensor, ...]:
         h = self.dt / (self.substeps * 2**level)
         denominator = 1.0 - 0.5 * h * L
         A = (1.0 + 0.5 * h * L) / denominator
         B = h / denominator
-        return A, B * self.G, B
+        return A, B * self.flux_symbol(flux_scale), B
 
-    def _coefficients_for(self, L, level):
-        return self._cached(L, level, self._build) if L.shape[0] == 1 else self._build(L, level)
-
-    def advance(self, Y, L, forcing, n_steps):
+    def advance(self, Y, L, forcing, n_steps, flux_scale=None):
         fused = self._plan is not None and not torch.is_complex(L)
-        return (self._advance_fused if fused else super().advance)(Y, L, forcing, n_steps)
+        step = self._advance_fused if fused else super().advance
+        return step(Y, L, forcing, n_steps, flux_scale)
 
-    def _solver_step(self, Y, y, L, forcing, level):
-        A, BG, B = self._coefficients_for(L, level)
+    def _solver_step(self, Y, y, L, forcing, level, flux_scale):
+        A, BG, B = self._coefficients_for(L, level, flux_scale)
         C = B * forcing
         F = self.nonlinear(y)
         F_prev = F
@@ -191,13 +208,15 @@ class CNAB2(_FluxSolver):
             F_prev, F = F, self.nonlinear(y)
         return Y, y
 
-    def _kernel_coefficients(self, L: torch.Tensor, level: int) -> tuple[np.ndarray, ...]:
+    def _kernel_coefficients(self, L, level, flux_scale) -> tuple[np.ndarray, ...]:
         """``(A, Bf, BGr, BGi)`` of a level as contiguous float64 arrays ``(n_modes, 1)``
-        (a shared symbol) or ``(n_modes, B)`` (one per row)."""
-        A, BG, B = (c.expand(L.shape[0], -1) for c in self._coefficients_for(L, level))
+        (shared by the rows) or ``(n_modes, B)`` (one per row)."""
+        coefficients = self._coefficients_for(L, level, flux_scale)
+        rows = max(c.shape[0] if c.ndim == 2 else 1 for c in coefficients)
+        A, BG, B = (c.expand(rows, -1) for c in coefficients)
         return tuple(np.ascontiguousarray(c.numpy().T) for c in (A, B, BG.real, BG.imag))
 
-    def _advance_fused(self, Y, L, forcing, n_steps):
+    def _advance_fused(self, Y, L, forcing, n_steps, flux_scale):
         """The same solver steps through the compiled kernel (states stored lanes-last)."""
         Xr, Xi = np.ascontiguousarray(Y.real.numpy().T), np.ascontiguousarray(Y.imag.numpy().T)
         Fr = np.ascontiguousarray(forcing.real.numpy().T)
@@ -209,9 +228,11 @@ class CNAB2(_FluxSolver):
                 level = self.levels(y, axis=0)
             for lev in np.unique(level):
                 lev = int(lev)
-                if lev not in self._kernel_cache or self._kernel_cache[lev][0] is not L:
-                    self._kernel_cache[lev] = (L, self._kernel_coefficients(L, lev))
-                coefficients = self._kernel_cache[lev][1]
+                hit = self._kernel_cache.get(lev)
+                if hit is None or hit[0] is not L or hit[1] is not flux_scale:
+                    coefficients = self._kernel_coefficients(L, lev, flux_scale)
+                    self._kernel_cache[lev] = (L, flux_scale, coefficients)
+                coefficients = self._kernel_cache[lev][2]
                 n_sub, threads = self.substeps * 2**lev, self.num_threads
                 if level.min() == level.max():  # every lane at this level: no gather
                     kernels.cnab2_polynomial_step(
@@ -236,6 +257,12 @@ class CNAB2(_FluxSolver):
                 Xr[:, cols], Xi[:, cols], y[:, cols] = xr, xi, y_cols
         Y = torch.complex(torch.from_numpy(Xr.T.copy()), torch.from_numpy(Xi.T.copy()))
         return Y, torch.from_numpy(y.T.copy())
+
+
+def operator_rows(tensor: torch.Tensor | None, rows: torch.Tensor) -> torch.Tensor | None:
+    """The ``rows`` of a per-row operator (a symbol or a flux scale); a shared one (one row)
+    or ``None`` as it is."""
+    return tensor if tensor is None or tensor.shape[0] == 1 else tensor[rows]
 
 
 def _flux_coefficients(coefficients) -> np.ndarray:
@@ -281,18 +308,16 @@ class ETDRK4(_FluxSolver):
     def __init__(self, pde: ParametricPDE, substeps: int = 4, cfl_max: float = 1.0):
         super().__init__(pde, substeps, cfl_max)
 
-    def _build(self, L: torch.Tensor, level: int) -> tuple[torch.Tensor, ...]:
+    def _build(self, L, level, flux_scale) -> tuple[torch.Tensor, ...]:
         h = self.dt / (self.substeps * 2**level)
         E, E2 = torch.exp(h * L), torch.exp(0.5 * h * L)
         q, f1, f2, f3 = (h * c for c in _phi_functions(h * L))
-        G = self.G
+        G = self.flux_symbol(flux_scale)
         # The forcing is constant over the step: its coefficients are those of N without G.
         return E, E2, q * G, f1 * G, f2 * G, f3 * G, q, f1 + 4 * f2 + f3
 
-    def _solver_step(self, Y, y, L, forcing, level):
-        E, E2, qG, f1G, f2G, f3G, q, f_sum = (
-            self._cached(L, level, self._build) if L.shape[0] == 1 else self._build(L, level)
-        )
+    def _solver_step(self, Y, y, L, forcing, level, flux_scale):
+        E, E2, qG, f1G, f2G, f3G, q, f_sum = self._coefficients_for(L, level, flux_scale)
         forced_q = q * forcing
         forced_f = f_sum * forcing
         for _ in range(self.substeps * 2**level):
@@ -324,7 +349,7 @@ class ExactLinear(Solver):
         if pde.flux(torch.zeros(1, pde.grid.n_points, dtype=torch.float64)) is not None:
             raise ValueError(f"solver 'exact' needs a linear PDE; {pde.name} has a flux")
 
-    def _build(self, L: torch.Tensor, level: int) -> tuple[torch.Tensor, ...]:
+    def _build(self, L, level, flux_scale) -> tuple[torch.Tensor, ...]:
         E = torch.exp(L * self.dt)
         if self.pde.forcing_is_increment:
             return (E, torch.ones_like(E))
@@ -334,7 +359,7 @@ class ExactLinear(Solver):
             torch.where(L == 0, torch.full_like(E, self.dt), torch.expm1(L * self.dt) / safe),
         )
 
-    def advance(self, Y, L, forcing, n_steps):
+    def advance(self, Y, L, forcing, n_steps, flux_scale=None):
         E, W = self._cached(L, 0, self._build)
         increment = W * forcing
         for _ in range(n_steps):
