@@ -112,6 +112,30 @@ def test_gradual_pruning_halves_the_budget_step_by_step_and_resumes_exactly(tmp_
         preset("smoke", "ks", **{**KS, "prune": {"terms": 2, "at_episode": 8, "steps": 0}})
 
 
+def test_l0_penalty_continuation_ramps_to_the_pruning_step_and_resumes_exactly(tmp_path):
+    ramp = {"l0_penalty": 1e-3, "l0_penalty_end": 1e-1, "warmup_episodes": 8}
+    pruned = preset("smoke", "ks", **PRUNED, **ramp)
+    # geometric from the end of the warm-up (episode 8) to the pruning step (episode 16)
+    assert [pruned.l0_penalty_at(e) for e in (0, 8, 12, 16, 32)] == pytest.approx(
+        [1e-3, 1e-3, 1e-2, 1e-1, 1e-1]
+    )
+    config = preset("smoke", "ks", **KS, **ramp)  # no pruning: the ramp ends at episode 32
+    assert config.l0_penalty_at(20) == pytest.approx(1e-2)
+    run = train(config, tmp_path / "run")
+    again = tmp_path / "again"
+    train(config, again, stop_after_rounds=2)  # checkpoint at 16, inside the ramp
+    train(config, again, resume=True)
+    for name in ("metrics.csv", "eval.csv", "equations.txt"):
+        assert (again / name).read_bytes() == (run / name).read_bytes(), name
+    # the schedule changed the run: with a constant penalty it is another one
+    constant = train(
+        preset("smoke", "ks", **KS, **{**ramp, "l0_penalty_end": None}), tmp_path / "c"
+    )
+    assert (constant / "metrics.csv").read_bytes() != (run / "metrics.csv").read_bytes()
+    with pytest.raises(ValueError, match="l0_penalty_end: agent 'l1-poly-td3'"):
+        preset("smoke", "ks", agent="l1-poly-td3", l0_penalty_end=1e-2)
+
+
 def test_prune_refuses_what_it_cannot_prune(tmp_path, capsys, pruned):
     dense = train(preset("smoke", "ks", agent="td3", episodes=8), tmp_path / "td3")
     assert main(["prune", str(dense), "--terms", "3", "--out", str(tmp_path / "x")]) == 2

@@ -342,6 +342,13 @@ class _Run:
         env_id, steps = self.config.pde_entry.env_id, self.config.max_episode_steps
         return on_policy_observations(env_id, self.agent.act, grid, steps)
 
+    def continue_l0_penalty(self) -> None:
+        """Set the actor's L0 penalty for this round (``TrainConfig.l0_penalty_at``): a
+        function of the episodes done, so a resumed run continues the schedule exactly."""
+        if self.config.l0_penalty_end is not None and not self.agent.actor.is_pruned:
+            penalty = self.config.l0_penalty_at(self.episodes_done)
+            self.agent.actor.dictionary.l0_penalty = penalty
+
     def prune(self, budget: int) -> None:
         """Keep ``budget`` terms of the actor (per ``prune.per``), chosen as
         ``prune.selection`` says on its own on-policy states (``on_policy_pairs``), and fix the
@@ -624,6 +631,7 @@ def _train_rounds(
         for step_round, budget in config.prune_schedule:
             if run.round == step_round:  # checkpoints come after rounds: exact on resume
                 run.prune(budget)
+        run.continue_l0_penalty()
         row = run.collect()
         done = run.round == config.rounds
         if done and "distill" in AGENTS[config.agent]:
