@@ -173,7 +173,7 @@ def test_an_installed_package_contributes_pdes_through_its_entry_points(tmp_path
     info.mkdir()
     (info / "METADATA").write_text("Metadata-Version: 2.1\nName: heatpkg\nVersion: 1.0\n")
     (info / "entry_points.txt").write_text(
-        "[sparsepolicy.pdes]\ninstalled-cdr = heatpkg:Installed\n"
+        "[sparsepolicy.pdes]\ninstalled-cdr = heatpkg:Installed\nbroken = nowhere_pkg:Missing\n"
     )
     code = (
         "import sparsepolicy.envs as e; entry = e.pde_entry('installed-cdr'); "
@@ -188,3 +188,5 @@ def test_an_installed_package_contributes_pdes_through_its_entry_points(tmp_path
         check=True,
     )
     assert out.stdout.split() == ["sparsepolicy/Installed-v0", "True"]
+    # a broken plugin is named in a warning and does not take the others down
+    assert "PDE entry point 'broken' (nowhere_pkg:Missing) could not be registered" in out.stderr

@@ -31,6 +31,7 @@ from sparsepolicy.envs.pde import ParametricPDE, Timeline
 from sparsepolicy.envs.registry import (
     PDEEntry,
     entry_for_id,
+    is_registered,
     pde_entry,
     register_pde,
     registered_pdes,
@@ -91,7 +92,7 @@ BUILT_IN_PDES = {
 def register_envs() -> None:
     """Register the built-in PDEs and their gymnasium ids (idempotent)."""
     for name, factory in BUILT_IN_PDES.items():
-        if name not in registered_pdes():
+        if not is_registered(name):  # entry points load on first lookup, not at import
             register_pde(name, factory)
 
 

@@ -27,6 +27,7 @@ import importlib
 import importlib.metadata
 import re
 import sys
+import warnings
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -44,6 +45,7 @@ __all__ = [
     "GENERIC_PRESETS",
     "PDEEntry",
     "entry_for_id",
+    "is_registered",
     "pde_entry",
     "register_pde",
     "registered_pdes",
@@ -208,6 +210,11 @@ def register_pde(
     return entry
 
 
+def is_registered(name: str) -> bool:
+    """Whether ``name`` is registered (without importing anything)."""
+    return name in _REGISTRY
+
+
 def registered_pdes() -> tuple[str, ...]:
     """The names registered so far (built-in, user-registered and installed), sorted."""
     _load_entry_points()
@@ -266,5 +273,13 @@ def _load_entry_points() -> None:
         return
     _entry_points_loaded = True
     for point in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
-        if point.name not in _REGISTRY:
+        if point.name in _REGISTRY:
+            continue
+        try:
             register_pde(point.name, point.load())
+        except Exception as err:  # another package's PDE must not break this one
+            warnings.warn(
+                f"sparsepolicy: PDE entry point {point.name!r} ({point.value}) could not be "
+                f"registered: {type(err).__name__}: {err}",
+                stacklevel=2,
+            )

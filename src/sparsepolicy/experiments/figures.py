@@ -56,6 +56,11 @@ def _color(label: str):
     return AGENT_COLORS.get(label.split("+")[0], "black")
 
 
+def _line(label: str) -> dict[str, Any]:
+    """Line style of an agent: its colour; dashed for a pruned variant (beside its source)."""
+    return {"color": _color(label), "linestyle": "--" if "+prune" in label else "-"}
+
+
 def _save(fig, path: Path) -> list[Path]:
     path.parent.mkdir(parents=True, exist_ok=True)
     outputs = []
@@ -105,7 +110,7 @@ def training_curves(sweep_dir: str | Path, pde: PDEEntry, out: str | Path) -> li
                 ax.plot(
                     episodes,
                     mean,
-                    color=color,
+                    **_line(agent),
                     marker="o" if len(episodes) < 12 else None,
                     ms=3,
                     label=agent if row == col == 0 else None,
@@ -296,7 +301,7 @@ def sparsity(sweep_dir: str | Path, pde: PDEEntry, out: str | Path) -> list[Path
             curves.plot(
                 [int(r["episode"]) for r in metrics],
                 [int(r["active_terms"]) for r in metrics],
-                color=_color(agent),
+                **_line(agent),
                 alpha=0.7,
                 label=agent if d == sorted(dirs)[0] else None,
             )
@@ -339,7 +344,7 @@ def generalisation(
         )
         mean, std = returns.mean(axis=0), returns.std(axis=0)
         color = _color(agent)
-        ax.plot(grid, mean, "o-", color=color, label=agent, ms=3)
+        ax.plot(grid, mean, marker="o", **_line(agent), label=agent, ms=3)
         ax.fill_between(grid, mean - std, mean + std, color=color, alpha=0.2, lw=0)
         data += [
             {"agent": agent, "mu": g, "return_mean": m, "return_std": s}
