@@ -190,3 +190,23 @@ def test_an_installed_package_contributes_pdes_through_its_entry_points(tmp_path
     assert out.stdout.split() == ["sparsepolicy/Installed-v0", "True"]
     # a broken plugin is named in a warning and does not take the others down
     assert "PDE entry point 'broken' (nowhere_pkg:Missing) could not be registered" in out.stderr
+
+
+def test_a_pde_registered_at_run_time_goes_through_train_evaluate_sweep_and_report(
+    tmp_path, isolated_registry
+):
+    from sparsepolicy.experiments import train
+    from sparsepolicy.experiments.evaluate import evaluate_run
+    from sparsepolicy.experiments.report import reproduce
+
+    sparsepolicy.register_pde("heat", Heat)
+    run = train(preset("smoke", "heat", max_episode_steps=10), tmp_path / "run")
+    rows = evaluate_run(run)
+    assert {r["set"] for r in rows} == {"validation", "interpolation", "extrapolation"}
+    assert all(np.isfinite(r["c1"]) for r in rows)
+    # the sweep's workers are fresh interpreters: the job carries the registration
+    report = reproduce(
+        "heat", "smoke", tmp_path / "study", agents=("l0-poly-td3",), seeds=(1,), prune_terms=2
+    )
+    text = report.read_text()
+    assert "| l0-poly-td3 |" in text and "| l0-poly-td3+prune2 |" in text

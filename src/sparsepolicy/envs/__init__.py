@@ -30,6 +30,7 @@ from sparsepolicy.envs.parameters import ParameterSpace
 from sparsepolicy.envs.pde import ParametricPDE, Timeline
 from sparsepolicy.envs.registry import (
     PDEEntry,
+    ensure_registered,
     entry_for_id,
     is_registered,
     pde_entry,
@@ -69,6 +70,7 @@ __all__ = [
     "TransientCache",
     "build_control",
     "check_pde",
+    "ensure_registered",
     "entry_for_id",
     "gaussian_actuators",
     "make_vec",

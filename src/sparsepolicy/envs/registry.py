@@ -44,6 +44,7 @@ __all__ = [
     "GENERIC_AUTO",
     "GENERIC_PRESETS",
     "PDEEntry",
+    "ensure_registered",
     "entry_for_id",
     "is_registered",
     "pde_entry",
@@ -119,6 +120,16 @@ class PDEEntry:
                 f"PDE {self.name!r}: the factory returned {type(pde).__name__}, not a ParametricPDE"
             )
         return pde
+
+    def registration(self) -> dict[str, Any]:
+        """What :func:`register_pde` needs to rebuild this entry in another process (a sweep
+        worker): picklable when the factory is importable (defined at a module's top level)."""
+        return {
+            "factory": self.factory,
+            "presets": {name: dict(fields) for name, fields in self.presets.items()},
+            "auto": dict(self.auto),
+            "env_id": self.env_id,
+        }
 
     @cached_property
     def pde(self) -> ParametricPDE:
@@ -213,6 +224,13 @@ def register_pde(
 def is_registered(name: str) -> bool:
     """Whether ``name`` is registered (without importing anything)."""
     return name in _REGISTRY
+
+
+def ensure_registered(name: str, registration: Mapping[str, Any]) -> None:
+    """Register ``name`` from ``PDEEntry.registration()`` unless it is registered already: a
+    spawned sweep worker knows the PDEs its parent registered at run time."""
+    if name not in _REGISTRY:
+        register_pde(name, **registration)
 
 
 def registered_pdes() -> tuple[str, ...]:

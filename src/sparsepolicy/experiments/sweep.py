@@ -32,6 +32,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from sparsepolicy.envs import ensure_registered
 from sparsepolicy.experiments import provenance
 from sparsepolicy.experiments.config import (
     AGENTS,
@@ -65,6 +66,8 @@ class Job:
     config: TrainConfig
     run_dir: str
     source: str | None = None
+    pde: dict[str, Any] | None = None
+    """``PDEEntry.registration()`` of the job's PDE, for workers that do not have it."""
 
     @property
     def name(self) -> str:
@@ -100,7 +103,8 @@ def plan_jobs(
     for agent in dict.fromkeys(agents):
         for seed in dict.fromkeys(seeds):
             config = preset(preset_name, env, agent=agent, seed=seed, **(overrides or {}))
-            jobs.append(Job(config, str(Path(out) / env / agent / f"seed-{seed}")))
+            run_dir = str(Path(out) / env / agent / f"seed-{seed}")
+            jobs.append(Job(config, run_dir, pde=config.pde_entry.registration()))
     return jobs
 
 
@@ -119,7 +123,7 @@ def plan_prune_jobs(
         episodes = default_fine_tuning_episodes(job.config)
         config = pruned_config(job.config, terms, episodes, per)
         run_dir = Path(out) / config.env / run_label(config) / f"seed-{config.seed}"
-        pruned.append(Job(config, str(run_dir), source=job.run_dir))
+        pruned.append(Job(config, str(run_dir), source=job.run_dir, pde=job.pde))
     return pruned
 
 
@@ -145,6 +149,8 @@ def run_job(job: Job) -> JobResult:
     torch.set_num_threads(1)
     start = time.perf_counter()
     try:
+        if job.pde is not None:  # a PDE its parent registered at run time
+            ensure_registered(job.config.env, job.pde)
         state = job_state(job)
         if state == "done":
             _check_config(job)
