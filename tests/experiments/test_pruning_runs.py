@@ -113,7 +113,7 @@ def test_gradual_pruning_halves_the_budget_step_by_step_and_resumes_exactly(tmp_
 
 
 def test_l0_penalty_continuation_ramps_to_the_pruning_step_and_resumes_exactly(tmp_path):
-    ramp = {"l0_penalty": 1e-3, "l0_penalty_end": 1e-1, "warmup_episodes": 8}
+    ramp = {"l0_penalty": 1e-3, "l0_penalty_growth": 100.0, "warmup_episodes": 8}
     pruned = preset("smoke", "ks", **PRUNED, **ramp)
     # geometric from the end of the warm-up (episode 8) to the pruning step (episode 16)
     assert [pruned.l0_penalty_at(e) for e in (0, 8, 12, 16, 32)] == pytest.approx(
@@ -129,11 +129,11 @@ def test_l0_penalty_continuation_ramps_to_the_pruning_step_and_resumes_exactly(t
         assert (again / name).read_bytes() == (run / name).read_bytes(), name
     # the schedule changed the run: with a constant penalty it is another one
     constant = train(
-        preset("smoke", "ks", **KS, **{**ramp, "l0_penalty_end": None}), tmp_path / "c"
+        preset("smoke", "ks", **KS, **{**ramp, "l0_penalty_growth": 1.0}), tmp_path / "c"
     )
     assert (constant / "metrics.csv").read_bytes() != (run / "metrics.csv").read_bytes()
-    with pytest.raises(ValueError, match="l0_penalty_end: agent 'l1-poly-td3'"):
-        preset("smoke", "ks", agent="l1-poly-td3", l0_penalty_end=1e-2)
+    with pytest.raises(ValueError, match="l0_penalty_growth: agent 'l1-poly-td3'"):
+        preset("smoke", "ks", agent="l1-poly-td3", l0_penalty_growth=3.0)
 
 
 def test_prune_refuses_what_it_cannot_prune(tmp_path, capsys, pruned):

@@ -197,10 +197,11 @@ class TrainConfig:
     """Polynomial degree of the dictionary (polynomial agents)."""
     l0_penalty: float = 5e-4
     """Weight of the expected L0 norm (l0-poly-td3)."""
-    l0_penalty_end: float | None = None
-    """L0 penalty continuation (l0-poly agents): the weight grows geometrically from
-    ``l0_penalty`` at the end of the warm-up to this at the first pruning step (at the last
-    episode without pruning); None keeps it constant (the paper)."""
+    l0_penalty_growth: float = 1.0
+    """L0 penalty continuation (l0-poly agents): the weight grows geometrically by this factor
+    from the end of the warm-up to the first pruning step (the last episode without pruning),
+    then stays; 1 keeps it constant (the paper). 3 is the measured choice for few-term laws
+    (README, "Few-term laws")."""
     l1_penalty: float = 5e-3
     """Weight of the L1 norm (l1-poly-td3)."""
     eval_every: int = 40
@@ -253,7 +254,7 @@ class TrainConfig:
                 "buffer_size": at_least(1, MAX_BUFFER),
                 "degree": at_least(0, MAX_DEGREE),
                 "l0_penalty": (lambda v: v >= 0, ">= 0"),
-                "l0_penalty_end": (lambda v: v is None or v > 0, "None or > 0"),
+                "l0_penalty_growth": (lambda v: 0 < v <= 1e6, "in (0, 1e6]"),
                 "l1_penalty": (lambda v: v >= 0, ">= 0"),
                 "eval_every": at_least(0),
                 "eval_episodes": at_least(1, 10_000),
@@ -289,13 +290,11 @@ class TrainConfig:
                     f"per step (prune.steps={steps}) before episodes={self.episodes} (rounds of "
                     f"num_envs={self.num_envs}); got {self.prune.at_episode}"
                 )
-        if self.l0_penalty_end is not None:
-            if AGENTS[self.agent].get("sparsity") != "l0" or self.l0_penalty <= 0:
-                raise ValueError(
-                    f"l0_penalty_end: agent {self.agent!r} with l0_penalty={self.l0_penalty} "
-                    "has no L0 penalty to continue (it needs an l0-poly-* agent and "
-                    "l0_penalty > 0)"
-                )
+        if self.l0_penalty_growth != 1.0 and AGENTS[self.agent].get("sparsity") != "l0":
+            raise ValueError(
+                f"l0_penalty_growth: agent {self.agent!r} has no L0 penalty to grow (it needs "
+                f"an l0-poly-* agent); got {self.l0_penalty_growth}"
+            )
         if getattr(self.algorithm_config, "normalize", False) and self.warmup_episodes == 0:
             raise ValueError(
                 "warmup_episodes must be >= 1 when normalize is on (agent "
@@ -337,14 +336,12 @@ class TrainConfig:
 
     def l0_penalty_at(self, episodes_done: int) -> float:
         """The L0 penalty of the round after ``episodes_done`` episodes (see
-        ``l0_penalty_end``): constant without continuation; geometric from the end of the
-        warm-up to the first pruning step (the last episode), then held."""
-        if self.l0_penalty_end is None:
-            return self.l0_penalty
+        ``l0_penalty_growth``): geometric from the end of the warm-up to the first pruning
+        step (the last episode), then held."""
         start = self.warmup_episodes
         end = self.prune_schedule[0][0] * self.num_envs if self.prune_schedule else self.episodes
         progress = 1.0 if end <= start else min(max((episodes_done - start) / (end - start), 0), 1)
-        return self.l0_penalty * (self.l0_penalty_end / self.l0_penalty) ** progress
+        return self.l0_penalty * self.l0_penalty_growth**progress
 
     @property
     def prune_selection(self) -> str:

@@ -345,7 +345,7 @@ class _Run:
     def continue_l0_penalty(self) -> None:
         """Set the actor's L0 penalty for this round (``TrainConfig.l0_penalty_at``): a
         function of the episodes done, so a resumed run continues the schedule exactly."""
-        if self.config.l0_penalty_end is not None and not self.agent.actor.is_pruned:
+        if self.config.l0_penalty_growth != 1.0 and not self.agent.actor.is_pruned:
             penalty = self.config.l0_penalty_at(self.episodes_done)
             self.agent.actor.dictionary.l0_penalty = penalty
 
