@@ -2,13 +2,15 @@
 
 A PDE on a periodic 1-D domain is written in Fourier space as
 
-    Y_t = l(k; mu) Y + G(k) F[flux(y)] + f(k; mu) + F[u],
+    Y_t = l(k; mu) Y + s(mu) G(k) F[flux(y)] + f(k; mu) + F[u],
 
-with a diagonal linear symbol ``l``, an optional conservative nonlinearity ``G F[flux(y)]``
-(``G = -i k`` for ``-d/dx flux(y)``), a parametric forcing ``f`` and the actuation
+with a diagonal linear symbol ``l``, an optional pointwise nonlinearity ``s G F[flux(y)]``
+(``G = -i k`` for the conservative ``-d/dx flux(y)``, ``G = 1`` for a reaction; ``s`` a
+per-parameter factor, 1 by default), a parametric forcing ``f`` and the actuation
 ``u(x) = sum_i a_i psi_i(x)``. A new PDE is one small subclass of :class:`ParametricPDE` that
 supplies these pieces; the solvers in :mod:`sparsepolicy.envs.solvers` do the time stepping and
-the environments do the rest.
+the environments do the rest. The registry (:mod:`sparsepolicy.envs.registry`) makes it a
+gymnasium id, a ``--env`` name and a set of presets.
 """
 
 from __future__ import annotations
