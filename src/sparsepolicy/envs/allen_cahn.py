@@ -43,7 +43,8 @@ class AllenCahn(ParametricPDE):
         self.parameters = ALLEN_CAHN_PARAMETERS
         self.timeline = Timeline(dt=0.05, warmup_steps=20, steps_per_action=2, n_control_steps=200)
         centres = 4 + 8 * np.arange(8)
-        self.actuators = gaussian_actuators(self.grid, centres, sigma_cells=1.5)
+        # half the spacing: neighbouring actuators overlap, so 8 of them can shape smooth fields
+        self.actuators = gaussian_actuators(self.grid, centres, sigma_cells=4.0)
         self.sensor_indices = centres
         self.action_scale = 1.0
         # |y| <= max(1, |y0|) + action_scale uncontrolled-or-driven: far above is a failure.

@@ -43,9 +43,13 @@ class Burgers(ParametricPDE):
         self.parameters = BURGERS_PARAMETERS
         self.timeline = Timeline(dt=0.05, warmup_steps=100, steps_per_action=2, n_control_steps=200)
         centres = 4 + 8 * np.arange(8)
-        self.actuators = gaussian_actuators(self.grid, centres, sigma_cells=1.5)
+        # half the spacing: neighbouring actuators overlap, so 8 of them can shape smooth fields
+        self.actuators = gaussian_actuators(self.grid, centres, sigma_cells=4.0)
         self.sensor_indices = centres
-        self.action_scale = 1.0
+        # Half the forcing's largest amplitude: the overlapping actuators sum to about 1.25 x
+        # the action, so the training box is controllable and extrapolation (a = 0.95) not
+        # quite; at 1.0 a saturated policy blows the under-resolved nu = 0.05 case up.
+        self.action_scale = 0.5
         # |y| stays O(1 + a / nu) for any admissible action; far above is a failure.
         self.blowup_bound = 1.0e3
         k = self.grid.wavenumbers

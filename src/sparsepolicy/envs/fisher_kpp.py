@@ -44,7 +44,8 @@ class FisherKPP(ParametricPDE):
         self.parameters = FISHER_KPP_PARAMETERS
         self.timeline = Timeline(dt=0.05, warmup_steps=20, steps_per_action=2, n_control_steps=200)
         centres = 4 + 8 * np.arange(8)
-        self.actuators = gaussian_actuators(self.grid, centres, sigma_cells=1.5)
+        # half the spacing: neighbouring actuators overlap, so 8 of them can shape smooth fields
+        self.actuators = gaussian_actuators(self.grid, centres, sigma_cells=4.0)
         self.sensor_indices = centres
         self.action_scale = 1.0
         # Uncontrolled 0 <= y <= 1; driven, |y| stays O(1 + action_scale / r).
