@@ -139,3 +139,26 @@ def test_figure_data_equals_the_evaluation_table(tmp_path):
     clean = [float(r["return"]) for r in evals if float(r["noise"]) == 0.0]
     point = [r for r in curves if r["panel"] == "evaluation, clean" and r["metric"] == "return"]
     assert float(point[-1]["mean"]) == pytest.approx(sum(clean) / len(clean), rel=1e-9)
+
+
+def test_a_run_that_failed_before_its_first_evaluation_is_reported_not_plotted(tmp_path):
+    from sparsepolicy.experiments.report import write_report
+    from sparsepolicy.experiments.sweep import JobResult
+
+    out = tmp_path / "cdr"
+    command = ["reproduce", "--env", "cdr", "--preset", "smoke", "--agents", "td3"]
+    assert main([*command, "--seeds", "1", "--episodes", "8", "--out", str(out), "--quiet"]) == 0
+    # what a run that diverged in its first round leaves: its config and empty logs
+    crashed = out / "runs" / "cdr" / "l0-poly-td3" / "seed-1"
+    crashed.mkdir(parents=True)
+    config = json.loads((out / "runs" / "cdr" / "td3" / "seed-1" / "config.json").read_text())
+    (crashed / "config.json").write_text(json.dumps({**config, "agent": "l0-poly-td3"}))
+    for name in ("eval.csv", "metrics.csv"):
+        header = (out / "runs" / "cdr" / "td3" / "seed-1" / name).read_text().splitlines()[0]
+        (crashed / name).write_text(header + "\n")
+    failure = JobResult(
+        "cdr/l0-poly-td3/seed-1", str(crashed), "failed", 1.0, "ValueError: action must be finite"
+    )
+    report = write_report(out, "cdr", "smoke", [failure], 1.0, [failure]).read_text()
+    assert "cdr/l0-poly-td3/seed-1: ValueError: action must be finite" in report
+    assert "| l0-poly-td3 |" not in report and "| td3 |" in report

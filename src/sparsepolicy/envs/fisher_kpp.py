@@ -48,8 +48,10 @@ class FisherKPP(ParametricPDE):
         self.actuators = gaussian_actuators(self.grid, centres, sigma_cells=4.0)
         self.sensor_indices = centres
         self.action_scale = 1.0
-        # Uncontrolled 0 <= y <= 1; driven, |y| stays O(1 + action_scale / r).
-        self.blowup_bound = 1.0e2
+        # Uncontrolled 0 <= y <= 1. Below y ~ -2 a negative source has passed the logistic
+        # term's unstable root and y runs to -inf: |y| > 10 is that failure, caught early so
+        # that its penalty (10^2 per step left) does not swamp the critic's targets.
+        self.blowup_bound = 10.0
         self._k2 = torch.as_tensor(self.grid.wavenumbers**2)[None, :]
 
     def linear_symbol(self, mu: torch.Tensor) -> torch.Tensor:

@@ -73,9 +73,13 @@ SUMMARY_COLUMNS = [
 
 
 def run_directories(sweep_dir: str | Path) -> list[Path]:
-    """Every run directory (holding ``config.json`` and ``eval.csv``) below ``sweep_dir``."""
+    """Every run directory below ``sweep_dir`` with an evaluated policy (``config.json``,
+    ``eval.csv`` and ``actor_selected.safetensors``): a run that failed before its first
+    evaluation is the sweep's failure to report, not a row."""
     return sorted(
-        p.parent for p in Path(sweep_dir).rglob("config.json") if (p.parent / "eval.csv").exists()
+        p.parent
+        for p in Path(sweep_dir).rglob("config.json")
+        if (p.parent / "eval.csv").exists() and (p.parent / "actor_selected.safetensors").exists()
     )
 
 
