@@ -7,6 +7,7 @@ Importing :mod:`sparsepolicy` registers the built-in PDEs (:mod:`sparsepolicy.en
 - ``burgers``: ``sparsepolicy/Burgers-v0`` (forced viscous Burgers, 200 control steps),
 - ``allen-cahn``: ``sparsepolicy/AllenCahn-v0`` (200 control steps),
 - ``fisher-kpp``: ``sparsepolicy/FisherKPP-v0`` (200 control steps),
+- ``kdv``: ``sparsepolicy/KortewegDeVries-v0`` (100 control steps),
 
 each with a natively batched ``vector_entry_point`` used by :func:`make_vec`; a user's PDE
 registers through the same :func:`register_pde`.
@@ -25,6 +26,7 @@ from sparsepolicy.envs.core import BatchedControl
 from sparsepolicy.envs.env import ParametricPDEEnv, build_control
 from sparsepolicy.envs.fisher_kpp import FISHER_KPP_PARAMETERS, FisherKPP
 from sparsepolicy.envs.grid import PeriodicGrid, gaussian_actuators
+from sparsepolicy.envs.kdv import KDV_PARAMETERS, KortewegDeVries
 from sparsepolicy.envs.ks import KS_PARAMETERS, KuramotoSivashinsky
 from sparsepolicy.envs.parameters import ParameterSpace
 from sparsepolicy.envs.pde import ParametricPDE, Timeline
@@ -48,6 +50,7 @@ __all__ = [
     "CNAB2",
     "ETDRK4",
     "FISHER_KPP_PARAMETERS",
+    "KDV_PARAMETERS",
     "KS_PARAMETERS",
     "SOLVERS",
     "TRANSIENT_CACHE",
@@ -57,6 +60,7 @@ __all__ = [
     "ConvectionDiffusionReaction",
     "ExactLinear",
     "FisherKPP",
+    "KortewegDeVries",
     "KuramotoSivashinsky",
     "PDECheckError",
     "PDEEntry",
@@ -88,6 +92,7 @@ BUILT_IN_PDES = {
     "burgers": Burgers,
     "allen-cahn": AllenCahn,
     "fisher-kpp": FisherKPP,
+    "kdv": KortewegDeVries,
 }
 
 

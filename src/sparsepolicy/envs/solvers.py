@@ -103,8 +103,7 @@ class _FluxSolver(Solver):
         self.cfl_max = cfl_max
         self.max_level = max_level
         self.G = torch.as_tensor(pde.flux_symbol)
-        # Advection speed of a Burgers-type flux is |y|; its fastest wave has k = k_max.
-        self._k_max = float(pde.grid.wavenumbers[:-1].max())
+        self._rate = self._rate_coefficients(pde)
 
     @property
     def cache_key(self) -> tuple:
@@ -119,9 +118,24 @@ class _FluxSolver(Solver):
         """
         peak = np.max(np.abs(np.asarray(y)), axis=axis)
         peak = np.where(np.isfinite(peak), peak, 0.0)  # a blown-up row is caught by the env
-        cfl = peak * (self._k_max * self.dt / self.substeps)
+        r0, r1, r2 = self._rate
+        cfl = r0 + peak * r1 + peak**2 * r2
         level = np.ceil(np.log2(np.maximum(cfl / self.cfl_max, 1.0)))
         return np.minimum(level, self.max_level).astype(np.int64)
+
+    def _rate_coefficients(self, pde: ParametricPDE) -> tuple[float, float, float]:
+        """``(r0, r1, r2)``: the nonlinear term's fastest rate times the sub-step, ``r0 + r1 p
+        + r2 p^2`` for a state of peak ``p``: ``max|G| |flux'(y)|``, with ``|flux'| <= |c1| +
+        2 |c2| p + 3 |c3| p^2`` for a polynomial flux (KS, Burgers: ``k_max p``; KdV's
+        ``-3 i k (y^2)``: six times that; a reaction ``-y^3``: ``3 p^2``). A flux given as code
+        is taken as Burgers-type, ``k_max p``."""
+        if pde.polynomial_flux is None:
+            return (0.0, float(pde.grid.wavenumbers[:-1].max()) * self.dt / self.substeps, 0.0)
+        g = float(np.max(np.abs(pde.flux_symbol)))
+        c = _flux_coefficients(pde.polynomial_flux)
+        slopes = (abs(c[1]), 2 * abs(c[2]), 3 * abs(c[3]))
+        r0, r1, r2 = (g * slope * self.dt / self.substeps if slope else 0.0 for slope in slopes)
+        return r0, r1, r2
 
     def nonlinear(self, y: torch.Tensor) -> torch.Tensor:
         """``F[flux(y)]`` without the symbol ``G`` (solvers fold ``G`` into their coefficients)."""
@@ -280,10 +294,14 @@ def _phi_functions(z: torch.Tensor, n_contour: int = 64) -> tuple[torch.Tensor, 
 
     Returns:
         ``(q, f1, f2, f3)`` divided by ``h`` (multiply by ``h`` to use), same shape as ``z``.
+
+    The mean over a unit circle around each ``z``: for a real ``z`` the upper half circle and
+    the real part (the functions are real on the real axis, so the halves are conjugate); for
+    a complex ``z`` (advection, dispersion) the whole circle, with twice the points.
     """
-    roots = torch.exp(
-        1j * math.pi * (torch.arange(1, n_contour + 1, dtype=torch.float64) - 0.5) / n_contour
-    )
+    real = not torch.is_complex(z)
+    n, arc = (n_contour, math.pi) if real else (2 * n_contour, 2 * math.pi)
+    roots = torch.exp(1j * arc * (torch.arange(1, n + 1, dtype=torch.float64) - 0.5) / n)
     r = z.to(torch.complex128).unsqueeze(-1) + roots
     er = torch.exp(r)
     q = torch.mean((torch.exp(r / 2) - 1) / r, dim=-1)
@@ -291,9 +309,7 @@ def _phi_functions(z: torch.Tensor, n_contour: int = 64) -> tuple[torch.Tensor, 
     f2 = torch.mean((2 + r + er * (r - 2)) / r**3, dim=-1)
     f3 = torch.mean((-4 - 3 * r - r**2 + er * (4 - r)) / r**3, dim=-1)
     out = (q, f1, f2, f3)
-    if not torch.is_complex(z):
-        out = tuple(o.real for o in out)
-    return out
+    return tuple(o.real for o in out) if real else out
 
 
 class ETDRK4(_FluxSolver):
