@@ -213,3 +213,11 @@ def test_check_pde_names_fisher_kpps_blow_up_under_a_sustained_negative_source()
     check_pde(FISHER_KPP, constant_actions=(0.0, 1.0))
     with pytest.raises(PDECheckError, match="all -1: blows up"):
         check_pde(FISHER_KPP)  # y < 0 makes -r y^2 run away: the physics, not the solver
+
+
+@pytest.mark.parametrize("pde", [BURGERS, ALLEN_CAHN, FISHER_KPP], ids=lambda p: p.name)
+def test_a_state_on_its_way_to_blowing_up_gets_the_top_level_not_an_error(pde):
+    # a finite state far beyond any bound, as a finite-time blow-up passes through it
+    y = np.stack([np.full(pde.grid.n_points, 1e200), np.zeros(pde.grid.n_points)])
+    solver = CNAB2(pde)
+    assert solver.levels(y).tolist() == [solver.max_level, 0]

@@ -48,10 +48,11 @@ class FisherKPP(ParametricPDE):
         self.actuators = gaussian_actuators(self.grid, centres, sigma_cells=4.0)
         self.sensor_indices = centres
         self.action_scale = 1.0
-        # Uncontrolled 0 <= y <= 1. Below y ~ -2 a negative source has passed the logistic
-        # term's unstable root and y runs to -inf: |y| > 10 is that failure, caught early so
-        # that its penalty (10^2 per step left) does not swamp the critic's targets.
-        self.blowup_bound = 10.0
+        # Uncontrolled 0 <= y <= 1; a saturated positive source holds y below 3.1 (r >= 0.2).
+        # Any y < 0 runs to -inf under r y (1 - y): at y = -4 no admissible action can turn it
+        # back (r y (1 - y) <= -20 r), so |y| > 4 is the failure, caught early so that its
+        # penalty (16 per step left) does not swamp the critic's targets.
+        self.blowup_bound = 4.0
         self._k2 = torch.as_tensor(self.grid.wavenumbers**2)[None, :]
 
     def linear_symbol(self, mu: torch.Tensor) -> torch.Tensor:

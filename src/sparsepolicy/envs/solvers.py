@@ -119,7 +119,8 @@ class _FluxSolver(Solver):
         peak = np.max(np.abs(np.asarray(y)), axis=axis)
         peak = np.where(np.isfinite(peak), peak, 0.0)  # a blown-up row is caught by the env
         r0, r1, r2 = self._rate
-        cfl = r0 + peak * r1 + peak**2 * r2
+        with np.errstate(over="ignore"):  # an overflowing rate is simply the top level
+            cfl = r0 + peak * (r1 + peak * r2)  # Horner: no inf * 0 for a huge finite peak
         level = np.ceil(np.log2(np.maximum(cfl / self.cfl_max, 1.0)))
         return np.minimum(level, self.max_level).astype(np.int64)
 
