@@ -87,3 +87,18 @@ def test_agent_overrides_apply_on_top_of_the_section():
     assert tuned.algorithm_config.normalize and tuned.algorithm_config.actor_lr == 1e-4
     assert not tuned.td3.normalize  # the section itself is what the user set
     assert preset("default", "ks", agent="ddpg").algorithm_config.n_critics == 1
+
+
+def test_a_run_written_before_a_field_existed_reads_with_the_fields_legacy_value(tmp_path):
+    from dataclasses import asdict
+
+    from sparsepolicy.experiments.config import read_run_config
+
+    stored = asdict(preset("smoke", "ks"))
+    del stored["l0_penalty_growth"]  # a config.json written before the continuation existed
+    (tmp_path / "config.json").write_text(json.dumps(stored))
+    assert read_run_config(tmp_path).l0_penalty_growth == 1.0
+    del stored["agent"]  # a field every run has written: its absence is a broken file
+    (tmp_path / "config.json").write_text(json.dumps(stored))
+    with pytest.raises(ValueError, match=r"lacks the config fields \['agent'\]"):
+        read_run_config(tmp_path)

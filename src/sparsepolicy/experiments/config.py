@@ -426,8 +426,16 @@ def run_label(config: TrainConfig) -> str:
     return f"{config.agent}+prune{config.prune.terms}{scope}"
 
 
+#: Fields added after runs were first written, with the value that means what a run written
+#: before them did (so older run directories still read): a constant L0 penalty.
+LEGACY_FIELDS: dict[str, Any] = {"l0_penalty_growth": 1.0}
+
+
 def read_run_config(run_dir: str | Path) -> TrainConfig:
     """The config a run stored in ``run_dir/config.json``: a complete, valid ``TrainConfig``.
+
+    A field of :data:`LEGACY_FIELDS` that the file lacks takes its legacy value; any other
+    missing field is an error.
 
     Raises:
         ValueError: the file is missing, not JSON, or not a mapping of every field (a
@@ -442,10 +450,10 @@ def read_run_config(run_dir: str | Path) -> TrainConfig:
         raise ValueError(f"{path} is not valid JSON: {err}") from err
     if not isinstance(data, Mapping):
         raise ValueError(f"{path} must hold a mapping of config fields; got {type(data).__name__}")
-    missing = sorted({f.name for f in fields(TrainConfig)} - set(data))
+    missing = sorted({f.name for f in fields(TrainConfig)} - set(data) - set(LEGACY_FIELDS))
     if missing:
         raise ValueError(f"{path} lacks the config fields {missing}")
-    return TrainConfig.from_dict(data)
+    return TrainConfig.from_dict({**LEGACY_FIELDS, **data})
 
 
 def load_config(path: str | Path, base: TrainConfig | None = None) -> TrainConfig:
