@@ -221,3 +221,19 @@ def test_a_state_on_its_way_to_blowing_up_gets_the_top_level_not_an_error(pde):
     y = np.stack([np.full(pde.grid.n_points, 1e200), np.zeros(pde.grid.n_points)])
     solver = CNAB2(pde)
     assert solver.levels(y).tolist() == [solver.max_level, 0]
+
+
+def test_a_blowing_up_state_is_observed_as_finite_float32():
+    # on its way to -inf a state passes values float32 cannot hold (the cast would make inf,
+    # and the replay buffer's 0 * inf a NaN target): they, inf and NaN all read as 0
+    from sparsepolicy.envs.env import build_control
+
+    control = build_control(FisherKPP(), 1)
+    rng = [np.random.default_rng(0)]
+    control.reset(np.arange(1), rng, [[0.3, 0.9]])
+    y = np.linspace(-1.0, 1.0, 64)[None, :].copy()
+    y[0, FISHER_KPP.sensor_indices[:3]] = (-1e39, np.inf, np.nan)
+    obs = control._observe(np.arange(1), y, rng)
+    assert obs.dtype == np.float32 and np.all(np.isfinite(obs))
+    assert obs[0, :3].tolist() == [0.0, 0.0, 0.0]
+    assert obs[0, 3] == np.float32(y[0, FISHER_KPP.sensor_indices[3]])

@@ -232,7 +232,11 @@ class BatchedControl:
             noise = np.stack([r.normal(0.0, self.sensor_noise, self.pde.n_sensors) for r in rngs])
             sensors = sensors + noise
         obs = np.concatenate([sensors, self.pde.parameters.observe(self.mu[rows])], axis=1)
-        return np.nan_to_num(obs, nan=0.0, posinf=0.0, neginf=0.0).astype(np.float32)
+        # A blowing-up state reads as 0 where float32 cannot hold it (NaN, inf, or finite
+        # beyond its range, which the cast would turn into inf): observations, and so the
+        # replay buffer and the critics' inputs, stay finite (0 * inf would be NaN in a target).
+        representable = np.abs(obs) <= np.finfo(np.float32).max
+        return np.where(representable, obs, 0.0).astype(np.float32)
 
     def _info(self, rows, y: np.ndarray, state_cost, action_cost) -> dict[str, np.ndarray]:
         timeline = self.pde.timeline
