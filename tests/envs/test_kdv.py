@@ -65,3 +65,22 @@ def test_kdv_takes_the_torch_path_with_etdrk4_by_default():
     assert KDV.default_solver == "etdrk4" and not KDV.is_linear
     assert torch.is_complex(KDV.linear_symbol(torch.tensor([[1.0]], dtype=torch.float64)))
     assert pytest.approx(KDV.action_scale) == 0.25
+
+
+def test_the_coefficients_of_a_symbol_per_row_are_built_once_per_level_not_per_step():
+    # ETDRK4's contour integrals cost more than a step: rows on different sub-step levels
+    # slice the batch's cached coefficients instead of rebuilding them from their rows
+    built = []
+
+    class Counting(ETDRK4):
+        def _build(self, L, level, flux_scale):
+            built.append(level)
+            return super()._build(L, level, flux_scale)
+
+    solver, x = Counting(KDV), KDV.grid.x
+    y0 = np.stack([soliton(x, c, 1.0, 8.0) for c in (1.0, 1.5, 40.0)])  # the last on level > 0
+    assert len(set(solver.levels(y0))) > 1
+    mu = torch.tensor([[1.0], [2.0], [3.0]], dtype=torch.float64)
+    L, Y = KDV.linear_symbol(mu), torch.fft.rfft(torch.as_tensor(y0))
+    solver.advance(Y, L, torch.zeros_like(Y), 6)
+    assert len(built) == len(set(built)) >= 2  # each level's coefficients built once

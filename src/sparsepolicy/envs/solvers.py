@@ -36,7 +36,7 @@ class Solver(abc.ABC):
         self.pde = pde
         self.dt = pde.timeline.dt
         self.n_points = pde.grid.n_points
-        self._coefficients: dict[int, tuple[torch.Tensor, tuple[torch.Tensor, ...]]] = {}
+        self._coefficients: dict[int, tuple] = {}
 
     @property
     def cache_key(self) -> tuple:
@@ -47,22 +47,23 @@ class Solver(abc.ABC):
         """Physical state ``(B, Nx)`` of spectral states ``(B, n_modes)``."""
         return torch.fft.irfft(Y, n=self.n_points)
 
-    def _cached(self, L: torch.Tensor, level: int, build) -> tuple[torch.Tensor, ...]:
-        # Coefficients depend only on the linear symbol and the sub-step level. The cache holds a
-        # reference to ``L`` so that an identity check is safe (callers never mutate ``L``).
+    def _cached(
+        self, L: torch.Tensor, level: int, build, flux_scale: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, ...]:
+        # Coefficients depend only on the linear symbol, the flux scale and the sub-step level.
+        # The cache holds references to both so that an identity check is safe (callers never
+        # mutate them; the env builds new ones when parameters change, at resets). A symbol per
+        # row is cached too: ETDRK4's contour integrals cost far more than a step.
         hit = self._coefficients.get(level)
-        if hit is not None and hit[0] is L:
-            return hit[1]
-        coefficients = build(L, level, None)
-        self._coefficients[level] = (L, coefficients)
+        if hit is not None and hit[0] is L and hit[1] is flux_scale:
+            return hit[2]
+        coefficients = build(L, level, flux_scale)
+        self._coefficients[level] = (L, flux_scale, coefficients)
         return coefficients
 
     def _coefficients_for(self, L, level, flux_scale):
-        """The level's coefficients: cached for a shared symbol without a flux scale, else
-        built (one row per parameter)."""
-        if L.shape[0] == 1 and flux_scale is None:
-            return self._cached(L, level, self._build)
-        return self._build(L, level, flux_scale)
+        """The level's coefficients (cached by the identity of ``L`` and ``flux_scale``)."""
+        return self._cached(L, level, self._build, flux_scale)
 
     @abc.abstractmethod
     def advance(
@@ -148,27 +149,32 @@ class _FluxSolver(Solver):
 
     def advance(self, Y, L, forcing, n_steps, flux_scale=None):
         y = self.physical(Y)
+        batch = Y.shape[0]
         for _ in range(n_steps):
             level = self.levels(y)
             top = int(level.max()) if level.size else 0
             if top == 0:
-                Y, y = self._solver_step(Y, y, L, forcing, 0, flux_scale)
+                coefficients = self._coefficients_for(L, 0, flux_scale)
+                Y, y = self._solver_step(Y, y, coefficients, forcing, 0)
                 continue
             Y, y = Y.clone(), y.clone()
             for lev in range(top + 1):
                 rows = torch.as_tensor(np.flatnonzero(level == lev))
                 if rows.numel() == 0:
                     continue
-                L_rows, s_rows = (operator_rows(t, rows) for t in (L, flux_scale))
-                Yr, yr = self._solver_step(Y[rows], y[rows], L_rows, forcing[rows], lev, s_rows)
+                # the whole batch's coefficients (cached), then this level's rows of them
+                coefficients = tuple(
+                    c[rows] if c.ndim == 2 and c.shape[0] == batch > 1 else c
+                    for c in self._coefficients_for(L, lev, flux_scale)
+                )
+                Yr, yr = self._solver_step(Y[rows], y[rows], coefficients, forcing[rows], lev)
                 Y[rows], y[rows] = Yr, yr
         return Y, y
 
     @abc.abstractmethod
-    def _solver_step(
-        self, Y, y, L, forcing, level, flux_scale
-    ) -> tuple[torch.Tensor, torch.Tensor]:
-        """One solver step of ``dt`` with ``substeps * 2**level`` sub-steps."""
+    def _solver_step(self, Y, y, coefficients, forcing, level) -> tuple[torch.Tensor, torch.Tensor]:
+        """One solver step of ``dt`` with ``substeps * 2**level`` sub-steps, with the level's
+        coefficients (``_build``) for these rows."""
 
 
 class CNAB2(_FluxSolver):
@@ -211,8 +217,8 @@ class CNAB2(_FluxSolver):
         step = self._advance_fused if fused else super().advance
         return step(Y, L, forcing, n_steps, flux_scale)
 
-    def _solver_step(self, Y, y, L, forcing, level, flux_scale):
-        A, BG, B = self._coefficients_for(L, level, flux_scale)
+    def _solver_step(self, Y, y, coefficients, forcing, level):
+        A, BG, B = coefficients
         C = B * forcing
         F = self.nonlinear(y)
         F_prev = F
@@ -333,8 +339,8 @@ class ETDRK4(_FluxSolver):
         # The forcing is constant over the step: its coefficients are those of N without G.
         return E, E2, q * G, f1 * G, f2 * G, f3 * G, q, f1 + 4 * f2 + f3
 
-    def _solver_step(self, Y, y, L, forcing, level, flux_scale):
-        E, E2, qG, f1G, f2G, f3G, q, f_sum = self._coefficients_for(L, level, flux_scale)
+    def _solver_step(self, Y, y, coefficients, forcing, level):
+        E, E2, qG, f1G, f2G, f3G, q, f_sum = coefficients
         forced_q = q * forcing
         forced_f = f_sum * forcing
         for _ in range(self.substeps * 2**level):
