@@ -66,3 +66,13 @@ def test_info_state_is_a_copy():
     info["state"][:] = 123.0
     _, _, _, _, info2 = env.step(np.zeros(8, np.float32))
     assert np.max(np.abs(info2["state"])) < 10
+
+
+def test_collocated_layout_puts_sensors_and_actuator_peaks_at_segment_middles():
+    from sparsepolicy.envs import PeriodicGrid, collocated_layout
+
+    sensors, shapes = collocated_layout(PeriodicGrid(64, 22.0), 8, 0.8)
+    assert sensors.tolist() == [4 + 8 * i for i in range(8)]  # the paper's KS layout
+    assert np.argmax(shapes, axis=1).tolist() == sensors.tolist()
+    with pytest.raises(ValueError, match="multiple of 2 \\* n_actuators=16"):
+        collocated_layout(PeriodicGrid(60, 1.0), 8, 1.0)

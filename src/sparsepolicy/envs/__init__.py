@@ -25,7 +25,7 @@ from sparsepolicy.envs.checks import PDECheckError, check_pde
 from sparsepolicy.envs.core import BatchedControl
 from sparsepolicy.envs.env import ParametricPDEEnv, build_control
 from sparsepolicy.envs.fisher_kpp import FISHER_KPP_PARAMETERS, FisherKPP
-from sparsepolicy.envs.grid import PeriodicGrid, gaussian_actuators
+from sparsepolicy.envs.grid import PeriodicGrid, collocated_layout, gaussian_actuators
 from sparsepolicy.envs.kdv import KDV_PARAMETERS, KortewegDeVries
 from sparsepolicy.envs.ks import KS_PARAMETERS, KuramotoSivashinsky
 from sparsepolicy.envs.parameters import ParameterSpace
@@ -74,6 +74,7 @@ __all__ = [
     "TransientCache",
     "build_control",
     "check_pde",
+    "collocated_layout",
     "ensure_registered",
     "entry_for_id",
     "gaussian_actuators",

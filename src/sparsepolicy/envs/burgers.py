@@ -15,7 +15,7 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 
-from sparsepolicy.envs.grid import PeriodicGrid, gaussian_actuators
+from sparsepolicy.envs.grid import PeriodicGrid, collocated_layout
 from sparsepolicy.envs.parameters import ParameterSpace
 from sparsepolicy.envs.pde import ParametricPDE, Timeline
 
@@ -42,10 +42,8 @@ class Burgers(ParametricPDE):
         self.grid = PeriodicGrid(n_points=64, length=2.0 * np.pi)
         self.parameters = BURGERS_PARAMETERS
         self.timeline = Timeline(dt=0.05, warmup_steps=100, steps_per_action=2, n_control_steps=200)
-        centres = 4 + 8 * np.arange(8)
         # half the spacing: neighbouring actuators overlap, so 8 of them can shape smooth fields
-        self.actuators = gaussian_actuators(self.grid, centres, sigma_cells=4.0)
-        self.sensor_indices = centres
+        self.sensor_indices, self.actuators = collocated_layout(self.grid, 8, 4.0)
         # Half the forcing's largest amplitude: the overlapping actuators sum to about 1.25 x
         # the action, so the training box is controllable and extrapolation (a = 0.95) not
         # quite; at 1.0 a saturated policy blows the under-resolved nu = 0.05 case up.

@@ -16,7 +16,7 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 
-from sparsepolicy.envs.grid import PeriodicGrid, gaussian_actuators
+from sparsepolicy.envs.grid import PeriodicGrid, collocated_layout
 from sparsepolicy.envs.parameters import ParameterSpace
 from sparsepolicy.envs.pde import ParametricPDE, Timeline
 
@@ -43,10 +43,8 @@ class FisherKPP(ParametricPDE):
         self.grid = PeriodicGrid(n_points=64, length=16.0)
         self.parameters = FISHER_KPP_PARAMETERS
         self.timeline = Timeline(dt=0.05, warmup_steps=20, steps_per_action=2, n_control_steps=200)
-        centres = 4 + 8 * np.arange(8)
         # half the spacing: neighbouring actuators overlap, so 8 of them can shape smooth fields
-        self.actuators = gaussian_actuators(self.grid, centres, sigma_cells=4.0)
-        self.sensor_indices = centres
+        self.sensor_indices, self.actuators = collocated_layout(self.grid, 8, 4.0)
         self.action_scale = 1.0
         # Uncontrolled 0 <= y <= 1; a saturated positive source holds y below 3.1 (r >= 0.2).
         # Any y < 0 runs to -inf under r y (1 - y): at y = -4 no admissible action can turn it

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["PeriodicGrid", "gaussian_actuators"]
+__all__ = ["PeriodicGrid", "collocated_layout", "gaussian_actuators"]
 
 
 @dataclass(frozen=True)
@@ -76,3 +76,24 @@ def gaussian_actuators(
         raise ValueError(f"actuator centres must be grid indices in [0, {grid.n_points})")
     d = grid.periodic_distance(np.arange(grid.n_points)[None, :], centres[:, None])
     return np.exp(-0.5 * (d / sigma_cells) ** 2)
+
+
+def collocated_layout(
+    grid: PeriodicGrid, n_actuators: int, sigma_cells: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """``n_actuators`` point sensors and Gaussian actuators at the same places: the middle
+    points of ``n_actuators`` equal segments (KS: ``4 + 8 i`` on 64 points).
+
+    Returns:
+        Sensor indices ``(Na,)`` and actuator shapes ``(Na, n_points)``.
+
+    Raises:
+        ValueError: ``n_points`` is not a multiple of ``2 * n_actuators``.
+    """
+    segment, rest = divmod(grid.n_points, n_actuators)
+    if n_actuators < 1 or rest or segment % 2:
+        raise ValueError(
+            f"n_points={grid.n_points} must be a multiple of 2 * n_actuators={2 * n_actuators}"
+        )
+    centres = segment // 2 + segment * np.arange(n_actuators)
+    return centres, gaussian_actuators(grid, centres, sigma_cells)

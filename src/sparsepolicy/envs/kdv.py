@@ -20,7 +20,7 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 
-from sparsepolicy.envs.grid import PeriodicGrid, gaussian_actuators
+from sparsepolicy.envs.grid import PeriodicGrid, collocated_layout
 from sparsepolicy.envs.parameters import ParameterSpace
 from sparsepolicy.envs.pde import ParametricPDE, Timeline
 
@@ -50,10 +50,8 @@ class KortewegDeVries(ParametricPDE):
         self.grid = PeriodicGrid(n_points=64, length=32.0)
         self.parameters = KDV_PARAMETERS
         self.timeline = Timeline(dt=0.05, warmup_steps=0, steps_per_action=4, n_control_steps=100)
-        centres = 4 + 8 * np.arange(8)
         # half the spacing: neighbouring actuators overlap, so 8 of them can shape smooth fields
-        self.actuators = gaussian_actuators(self.grid, centres, sigma_cells=4.0)
-        self.sensor_indices = centres
+        self.sensor_indices, self.actuators = collocated_layout(self.grid, 8, 4.0)
         self.action_scale = 0.25
         self.blowup_bound = 1.0e2
         k = self.grid.wavenumbers.copy()

@@ -10,7 +10,7 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 
-from sparsepolicy.envs.grid import PeriodicGrid, gaussian_actuators
+from sparsepolicy.envs.grid import PeriodicGrid, collocated_layout
 from sparsepolicy.envs.parameters import ParameterSpace
 from sparsepolicy.envs.pde import ParametricPDE, Timeline
 
@@ -58,9 +58,7 @@ class KuramotoSivashinsky(ParametricPDE):
         self.timeline = Timeline(
             dt=0.1, warmup_steps=1000, steps_per_action=2, n_control_steps=1000
         )
-        centres = 4 + 8 * np.arange(8)
-        self.actuators = gaussian_actuators(self.grid, centres, sigma_cells=0.8)
-        self.sensor_indices = centres
+        self.sensor_indices, self.actuators = collocated_layout(self.grid, 8, 0.8)
         self.action_scale = 1.0
         # |mean(y)| <= 0.32 + 0.25 * 200 for any admissible actions; far above that is a failure.
         self.blowup_bound = 1.0e3
