@@ -47,23 +47,23 @@ class Solver(abc.ABC):
         """Physical state ``(B, Nx)`` of spectral states ``(B, n_modes)``."""
         return torch.fft.irfft(Y, n=self.n_points)
 
-    def _cached(
-        self, L: torch.Tensor, level: int, build, flux_scale: torch.Tensor | None = None
+    def _coefficients_for(
+        self, L: torch.Tensor, level: int, flux_scale: torch.Tensor | None = None
     ) -> tuple[torch.Tensor, ...]:
-        # Coefficients depend only on the linear symbol, the flux scale and the sub-step level.
-        # The cache holds references to both so that an identity check is safe (callers never
-        # mutate them; the env builds new ones when parameters change, at resets). A symbol per
-        # row is cached too: ETDRK4's contour integrals cost far more than a step.
+        """The level's coefficients (``_build``), cached by the identity of ``L`` and
+        ``flux_scale``: callers never mutate them, and the env builds new ones when parameters
+        change (at resets). A symbol per row is cached too: ETDRK4's contour integrals cost
+        far more than a step."""
         hit = self._coefficients.get(level)
         if hit is not None and hit[0] is L and hit[1] is flux_scale:
             return hit[2]
-        coefficients = build(L, level, flux_scale)
+        coefficients = self._build(L, level, flux_scale)
         self._coefficients[level] = (L, flux_scale, coefficients)
         return coefficients
 
-    def _coefficients_for(self, L, level, flux_scale):
-        """The level's coefficients (cached by the identity of ``L`` and ``flux_scale``)."""
-        return self._cached(L, level, self._build, flux_scale)
+    @abc.abstractmethod
+    def _build(self, L, level, flux_scale) -> tuple[torch.Tensor, ...]:
+        """The coefficients of one sub-step level for the symbol ``L`` (and flux scale)."""
 
     @abc.abstractmethod
     def advance(
@@ -383,7 +383,7 @@ class ExactLinear(Solver):
         )
 
     def advance(self, Y, L, forcing, n_steps, flux_scale=None):
-        E, W = self._cached(L, 0, self._build)
+        E, W = self._coefficients_for(L, 0)
         increment = W * forcing
         for _ in range(n_steps):
             Y = torch.addcmul(increment, E, Y)

@@ -267,10 +267,7 @@ class TrainConfig:
                 ),
             },
         )
-        try:
-            pde_entry(self.env)
-        except ValueError as err:
-            raise ValueError(f"env: {err}") from err
+        _env_entry(self.env)
         if self.prune.terms:
             spec = AGENTS[self.agent]
             if spec["actor"] != "sparse_polynomial":
@@ -405,13 +402,18 @@ class TrainConfig:
             raise ValueError(str(err)) from err
 
 
+def _env_entry(env: str) -> PDEEntry:
+    """The registry entry of the config field ``env``, or an error naming the field."""
+    try:
+        return pde_entry(env)
+    except ValueError as err:
+        raise ValueError(f"env: {err}") from err
+
+
 def preset(name: str, env: str, **overrides: Any) -> TrainConfig:
     """The preset ``name`` ("smoke", "default", "paper", or one of the PDE's own) of the PDE
     ``env`` (``PDEEntry.presets``), with overrides."""
-    try:
-        entry = pde_entry(env)
-    except ValueError as err:
-        raise ValueError(f"env: {err}") from err
+    entry = _env_entry(env)
     if name not in entry.presets:
         raise ValueError(f"preset must be one of {sorted(entry.presets)} for {env}; got {name!r}")
     return TrainConfig.from_dict({"env": env, **entry.presets[name], **overrides})
