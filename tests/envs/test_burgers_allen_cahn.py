@@ -12,7 +12,6 @@ from sparsepolicy.envs import (
     AllenCahn,
     Burgers,
     FisherKPP,
-    PDECheckError,
     PeriodicGrid,
     check_pde,
 )
@@ -204,15 +203,9 @@ def test_fisher_kpp_small_modes_grow_at_r_minus_d_k2(mode):
     assert np.max(np.abs(y)) / 1e-7 == pytest.approx(np.exp(r - D * k**2), rel=1e-5)
 
 
-@pytest.mark.parametrize("pde", [BURGERS, ALLEN_CAHN], ids=["burgers", "allen-cahn"])
+@pytest.mark.parametrize("pde", [BURGERS, ALLEN_CAHN, FISHER_KPP], ids=lambda p: p.name)
 def test_check_pde_passes(pde):
     check_pde(pde)
-
-
-def test_check_pde_names_fisher_kpps_blow_up_under_a_sustained_negative_source():
-    check_pde(FISHER_KPP, constant_actions=(0.0, 1.0))
-    with pytest.raises(PDECheckError, match="all -1: blows up"):
-        check_pde(FISHER_KPP)  # y < 0 makes -r y^2 run away: the physics, not the solver
 
 
 @pytest.mark.parametrize("pde", [BURGERS, ALLEN_CAHN, FISHER_KPP], ids=lambda p: p.name)

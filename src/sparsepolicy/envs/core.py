@@ -64,7 +64,8 @@ class BatchedControl:
         self.cache = cache
         self.obs_dim = pde.n_sensors + pde.parameters.dim
         grid, B = pde.grid, self.num_envs
-        self._actuator_hat = np.fft.rfft(np.asarray(pde.actuators, dtype=np.float64))
+        self._actuators = np.ascontiguousarray(pde.actuators, dtype=np.float64)
+        self._actuator_hat = np.fft.rfft(self._actuators)
         self._sensor_idx = torch.as_tensor(pde.sensor_indices, dtype=torch.int64)
         self.Y = torch.zeros(B, grid.n_modes, dtype=torch.complex128)
         self.y = torch.zeros(B, grid.n_points, dtype=torch.float64)
@@ -203,10 +204,17 @@ class BatchedControl:
         y_start = y.numpy()
         state_cost = np.mean(y_start * y_start, axis=1)
         action_cost = np.mean(amplitude**2, axis=1)
-        forcing = torch.from_numpy(
-            parametric + kernels.actuation_spectrum(amplitude, self._actuator_hat)
-        )
-        Y, y = self.solver.advance(Y, L, forcing, timeline.steps_per_action, flux_scale)
+        if pde.actuation == "bilinear":
+            # u y in the pointwise term s (flux(y) + w y): w = u / s
+            u = kernels.actuation_sum(amplitude, self._actuators)
+            multiplier = torch.from_numpy(u if flux_scale is None else u / flux_scale.numpy())
+            forcing = torch.from_numpy(parametric)
+        else:
+            multiplier = None
+            forcing = torch.from_numpy(
+                parametric + kernels.actuation_sum(amplitude, self._actuator_hat)
+            )
+        Y, y = self.solver.advance(Y, L, forcing, timeline.steps_per_action, flux_scale, multiplier)
         if everything:
             self.Y, self.y = Y, y
         else:

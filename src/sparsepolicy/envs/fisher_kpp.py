@@ -1,12 +1,16 @@
-"""Parametric Fisher-KPP equation: stop an invasion.
+"""Parametric Fisher-KPP equation: stop an invasion by modulating its growth rate.
 
-y_t = D y_xx + r y (1 - y) + u(x, t),   mu = [D, r],   x in [0, 16), periodic.
+y_t = D y_xx + r y (1 - y) + u(x, t) y,   mu = [D, r],   x in [0, 16), periodic.
 
 A population ``y`` grows logistically at rate ``r`` and spreads by diffusion ``D``; left alone a
 local patch invades the domain behind fronts of speed ``2 sqrt(D r)`` (the physics test), and
-the state ``y = 0`` is unstable to every mode with ``D k^2 < r``. The task is to hold the
-population at zero. The rate multiplies the nonlinearity too, ``N = r F[-y^2]``:
-:meth:`flux_scale` gives the solvers that factor per row.
+the state ``y = 0`` is unstable to every mode with ``D k^2 < r``. The task is to drive the
+population to zero. The control is bilinear, a local change ``u`` of the growth rate
+(harvesting or a toxin where ``u < 0``): it acts where there is a population, and a positive
+population stays positive. (An additive source ``+ u`` is not a model of a population: it
+drives ``y`` below zero, where ``r y (1 - y)`` runs to ``-inf`` in finite time, and no agent
+learned through those blow-ups.) The rate multiplies the nonlinearity too, ``N = r F[-y^2 +
+(u / r) y]``: :meth:`flux_scale` gives the solvers that factor per row.
 """
 
 from __future__ import annotations
@@ -37,6 +41,7 @@ class FisherKPP(ParametricPDE):
 
     name = "fisher-kpp"
     polynomial_flux = (0.0, 0.0, -1.0)  # the reaction -y^2, times r (flux_scale)
+    actuation = "bilinear"
     presets: ClassVar[dict[str, dict[str, Any]]] = {"smoke": {"max_episode_steps": 25}}
 
     def __init__(self) -> None:
@@ -45,12 +50,15 @@ class FisherKPP(ParametricPDE):
         self.timeline = Timeline(dt=0.05, warmup_steps=20, steps_per_action=2, n_control_steps=200)
         # half the spacing: neighbouring actuators overlap, so 8 of them can shape smooth fields
         self.sensor_indices, self.actuators = collocated_layout(self.grid, 8, 4.0)
+        # The full harvest, sum_i psi_i >= 1.235 everywhere, just beats the fastest growth of
+        # the training box (r = 1.2), so every population can be driven to zero, but a policy
+        # that harvests no harder than its r needs (the action cost) must read r: at r = 0.6 a
+        # constant -0.5 earns more than -1, at r = 1.1 it lets the population grow back.
         self.action_scale = 1.0
-        # Uncontrolled 0 <= y <= 1; a saturated positive source holds y below 3.1 (r >= 0.2).
-        # Any y < 0 runs to -inf under r y (1 - y): at y = -4 no admissible action can turn it
-        # back (r y (1 - y) <= -20 r), so |y| > 4 is the failure, caught early so that its
-        # penalty (16 per step left) does not swamp the critic's targets.
-        self.blowup_bound = 4.0
+        # 0 <= y <= 1 + max(u) / r: a maximal growth boost saturates below 1 + 1.27 / 0.2 = 7.4
+        # (r >= 0.2); a larger state is a solver failure, not a physical one.
+        peak = float(np.max(self.actuators.sum(axis=0)))
+        self.blowup_bound = 2.0 * (1.0 + self.action_scale * peak / self.parameters.low[1])
         self._k2 = torch.as_tensor(self.grid.wavenumbers**2)[None, :]
 
     def linear_symbol(self, mu: torch.Tensor) -> torch.Tensor:

@@ -24,12 +24,13 @@ from __future__ import annotations
 import numpy as np
 from numba import config, njit, prange, set_num_threads
 
-__all__ = ["LANES", "MAX_FLUX_DEGREE", "cnab2_polynomial_step", "rfft_plan"]
+__all__ = ["LANES", "MAX_FLUX_DEGREE", "actuation_sum", "cnab2_polynomial_step", "rfft_plan"]
 
 #: Lanes (batch rows) per parallel chunk: wide enough to vectorise, small enough for L1/L2.
 LANES = 32
 #: Highest power of ``y`` in a flux the kernel evaluates.
 MAX_FLUX_DEGREE = 3
+_NO_MULTIPLIER = np.zeros((0, 0))
 
 
 def rfft_plan(n_points: int) -> tuple[np.ndarray, ...]:
@@ -96,17 +97,26 @@ def _spectrum_to_z(Xr, Xi, zr, zi, hr, hi):
 
 
 @njit(cache=True)
-def _flux_scaled(zr, zi, scale, c):
+def _flux_scaled(zr, zi, scale, c, w):
     """``z <- f(Re z * scale) + i f(Im z * scale)``: from ``M y`` packed to ``f(y)`` packed,
-    ``f(u) = c0 + u (c1 + u (c2 + u c3))``."""
+    ``f(u) = c0 + u (c1 + u (c2 + u c3))``, plus ``w u`` where a multiplier ``w (N, lanes)``
+    is given (a bilinear actuation; ``(0, 0)`` for none)."""
     m, lanes = zr.shape
     c0, c1, c2, c3 = c[0], c[1], c[2], c[3]
+    if w.shape[0] == 0:
+        for j in range(m):
+            for b in range(lanes):
+                u = zr[j, b] * scale  # y_2j
+                v = zi[j, b] * scale  # y_2j+1
+                zr[j, b] = c0 + u * (c1 + u * (c2 + u * c3))
+                zi[j, b] = c0 + v * (c1 + v * (c2 + v * c3))
+        return
     for j in range(m):
         for b in range(lanes):
-            u = zr[j, b] * scale  # y_2j
-            v = zi[j, b] * scale  # y_2j+1
-            zr[j, b] = c0 + u * (c1 + u * (c2 + u * c3))
-            zi[j, b] = c0 + v * (c1 + v * (c2 + v * c3))
+            u = zr[j, b] * scale
+            v = zi[j, b] * scale
+            zr[j, b] = c0 + u * (c1 + u * (c2 + u * c3)) + w[2 * j, b] * u
+            zi[j, b] = c0 + v * (c1 + v * (c2 + v * c3)) + w[2 * j + 1, b] * v
 
 
 @njit(cache=True)
@@ -139,7 +149,7 @@ def _unpack_and_update(zr, zi, xr, xi, pr, pi, cr, ci, A, BGr, BGi, hr, hi, w):
 
 
 @njit(cache=True)
-def _solver_step_chunk(xr, xi, fr_in, fi_in, A, Bf, BGr, BGi, flux, n_sub, y, plan):
+def _solver_step_chunk(xr, xi, fr_in, fi_in, A, Bf, BGr, BGi, flux, w, n_sub, y, plan):
     """One CNAB2 solver step of one chunk of lanes, in place (see ``cnab2_polynomial_step``;
     the coefficients here are per mode and lane).
 
@@ -164,7 +174,7 @@ def _solver_step_chunk(xr, xi, fr_in, fi_in, A, Bf, BGr, BGi, flux, n_sub, y, pl
     _spectrum_to_z(xr, xi, zr, zi, hr, hi)
     _fft(zr, zi, reverse, wr, wi, 1)
     for s in range(n_sub):
-        _flux_scaled(zr, zi, scale, flux)
+        _flux_scaled(zr, zi, scale, flux, w)
         _fft(zr, zi, reverse, wr, wi, -1)
         # AB2 as N + w (N - N_prev): w = 1/2, except w = 0 on the first sub-step, where the
         # history restarts (N^{-1} = N^0, the authors' scheme).
@@ -191,7 +201,7 @@ def _lanes(coefficient, lo, hi):
 
 
 @njit(cache=True)
-def _chunk(Xr, Xi, Fr, Fi, A, Bf, BGr, BGi, flux, n_sub, y_out, plan, c):
+def _chunk(Xr, Xi, Fr, Fi, A, Bf, BGr, BGi, flux, W, n_sub, y_out, plan, c):
     lo = c * LANES
     hi = min(Xr.shape[1], lo + LANES)
     xr = Xr[:, lo:hi].copy()
@@ -207,6 +217,7 @@ def _chunk(Xr, Xi, Fr, Fi, A, Bf, BGr, BGi, flux, n_sub, y_out, plan, c):
         _lanes(BGr, lo, hi),
         _lanes(BGi, lo, hi),
         flux,
+        _lanes(W, lo, hi),
         n_sub,
         y,
         plan,
@@ -217,18 +228,20 @@ def _chunk(Xr, Xi, Fr, Fi, A, Bf, BGr, BGi, flux, n_sub, y_out, plan, c):
 
 
 @njit(cache=True)
-def _serial(Xr, Xi, Fr, Fi, A, Bf, BGr, BGi, flux, n_sub, y_out, plan):
+def _serial(Xr, Xi, Fr, Fi, A, Bf, BGr, BGi, flux, W, n_sub, y_out, plan):
     for c in range((Xr.shape[1] + LANES - 1) // LANES):
-        _chunk(Xr, Xi, Fr, Fi, A, Bf, BGr, BGi, flux, n_sub, y_out, plan, c)
+        _chunk(Xr, Xi, Fr, Fi, A, Bf, BGr, BGi, flux, W, n_sub, y_out, plan, c)
 
 
 @njit(parallel=True, cache=True)
-def _parallel(Xr, Xi, Fr, Fi, A, Bf, BGr, BGi, flux, n_sub, y_out, plan):
+def _parallel(Xr, Xi, Fr, Fi, A, Bf, BGr, BGi, flux, W, n_sub, y_out, plan):
     for c in prange((Xr.shape[1] + LANES - 1) // LANES):
-        _chunk(Xr, Xi, Fr, Fi, A, Bf, BGr, BGi, flux, n_sub, y_out, plan, c)
+        _chunk(Xr, Xi, Fr, Fi, A, Bf, BGr, BGi, flux, W, n_sub, y_out, plan, c)
 
 
-def cnab2_polynomial_step(Xr, Xi, Fr, Fi, A, Bf, BGr, BGi, flux, n_sub, y_out, plan, num_threads=1):
+def cnab2_polynomial_step(
+    Xr, Xi, Fr, Fi, A, Bf, BGr, BGi, flux, n_sub, y_out, plan, num_threads=1, multiplier=None
+):
     """One CNAB2 solver step, in place, for spectral states stored lanes-last.
 
     Args:
@@ -238,6 +251,8 @@ def cnab2_polynomial_step(Xr, Xi, Fr, Fi, A, Bf, BGr, BGi, flux, n_sub, y_out, p
         Bf: ``h / (1 - h L / 2)``, real, as ``A``.
         BGr, BGi: ``h / (1 - h L / 2) * G`` with ``N = G F[flux(y)]``, as ``A``.
         flux: The flux's polynomial coefficients ``(c0, c1, c2, c3)``, float64 ``(4,)``.
+        multiplier: ``w (N, B)``, held over the step: the pointwise term is ``flux(y) + w y``
+            (a bilinear actuation), or ``None``.
         n_sub: Number of sub-steps ``h = dt / n_sub``.
         y_out: Physical states at the end, ``(N, B)``, written.
         plan: :func:`rfft_plan` tables.
@@ -245,7 +260,8 @@ def cnab2_polynomial_step(Xr, Xi, Fr, Fi, A, Bf, BGr, BGi, flux, n_sub, y_out, p
             one has a core to itself: on a loaded machine a parallel region waits for its
             slowest thread, so the default is 1.
     """
-    args = (Xr, Xi, Fr, Fi, A, Bf, BGr, BGi, flux, n_sub, y_out, plan)
+    w = _NO_MULTIPLIER if multiplier is None else multiplier
+    args = (Xr, Xi, Fr, Fi, A, Bf, BGr, BGi, flux, w, n_sub, y_out, plan)
     if num_threads > 1 and Xr.shape[1] > LANES:
         set_num_threads(min(num_threads, config.NUMBA_NUM_THREADS))
         _parallel(*args)
@@ -254,18 +270,19 @@ def cnab2_polynomial_step(Xr, Xi, Fr, Fi, A, Bf, BGr, BGi, flux, n_sub, y_out, p
 
 
 @njit(cache=True)
-def actuation_spectrum(amplitude, shapes_hat):
-    """``U (B, K) = amplitude (B, Na) @ shapes_hat (Na, K)`` with a fixed summation order.
+def actuation_sum(amplitude, shapes):
+    """``U (B, K) = amplitude (B, Na) @ shapes (Na, K)`` with a fixed summation order (shapes
+    in Fourier space, complex, or physical, real).
 
     Compiled and summed actuator by actuator, so each row's result is independent of the
     batch (a BLAS matmul may change its summation order with the batch size).
     """
     batch, n_act = amplitude.shape
-    modes = shapes_hat.shape[1]
-    out = np.zeros((batch, modes), dtype=np.complex128)
+    modes = shapes.shape[1]
+    out = np.zeros((batch, modes), dtype=shapes.dtype)
     for b in range(batch):
         for i in range(n_act):
             a = amplitude[b, i]
             for k in range(modes):
-                out[b, k] += a * shapes_hat[i, k]
+                out[b, k] += a * shapes[i, k]
     return out

@@ -7,10 +7,12 @@ A PDE on a periodic 1-D domain is written in Fourier space as
 with a diagonal linear symbol ``l``, an optional pointwise nonlinearity ``s G F[flux(y)]``
 (``G = -i k`` for the conservative ``-d/dx flux(y)``, ``G = 1`` for a reaction; ``s`` a
 per-parameter factor, 1 by default), a parametric forcing ``f`` and the actuation
-``u(x) = sum_i a_i psi_i(x)``. A new PDE is one small subclass of :class:`ParametricPDE` that
-supplies these pieces; the solvers in :mod:`sparsepolicy.envs.solvers` do the time stepping and
-the environments do the rest. The registry (:mod:`sparsepolicy.envs.registry`) makes it a
-gymnasium id, a ``--env`` name and a set of presets.
+``u(x) = sum_i a_i psi_i(x)``, additive as written or bilinear, ``F[u y]`` in its place (the
+control modulates a reaction rate: harvesting, a toxin, a catalyst). A new PDE is one small
+subclass of :class:`ParametricPDE` that supplies these pieces; the solvers in
+:mod:`sparsepolicy.envs.solvers` do the time stepping and the environments do the rest. The
+registry (:mod:`sparsepolicy.envs.registry`) makes it a gymnasium id, a ``--env`` name and a set
+of presets.
 """
 
 from __future__ import annotations
@@ -52,6 +54,9 @@ class Timeline:
         """Time between two actions."""
         return self.steps_per_action * self.dt
 
+
+#: How the actuation ``u(x)`` enters: ``+ u`` or ``+ u y``.
+ACTUATIONS = ("additive", "bilinear")
 
 #: Attributes every PDE sets (in ``__init__`` or on the class), checked at construction.
 REQUIRED_ATTRIBUTES = (
@@ -96,6 +101,10 @@ class ParametricPDE(abc.ABC, metaclass=_CheckedAtConstruction):
         alpha: Weight of the action cost in the reward ``-(c1 + alpha c2)`` (default 0.1).
         forcing_is_increment: If true, the actuation is an increment added once per solver step
             (amplitude ``u / dt`` in continuous time, as in controlgym); otherwise a rate.
+        actuation: ``"additive"`` (default, the term ``+ u``) or ``"bilinear"`` (``+ u y``: the
+            control scales the state where it acts, so a positive state stays positive). A
+            bilinear actuation needs a reaction flux (``flux_symbol`` all ones): the solvers
+            evaluate ``s (flux(y) + (u / s) y)`` as one pointwise term.
         polynomial_flux: The flux as polynomial coefficients ``(c0, c1, ...)`` of
             ``flux(y) = c0 + c1 y + c2 y^2 + c3 y^3`` (degree <= 3; KS: ``(0, 0, 1)``); then
             ``flux`` needs no code and CNAB2 runs its fused compiled kernel
@@ -119,6 +128,7 @@ class ParametricPDE(abc.ABC, metaclass=_CheckedAtConstruction):
     blowup_bound: float
     alpha: float = 0.1
     forcing_is_increment: bool = False
+    actuation: str = "additive"
     polynomial_flux: tuple[float, ...] | None = None
     presets: ClassVar[Mapping[str, Mapping[str, Any]]] = {}
     auto: ClassVar[Mapping[str, Any]] = {}
@@ -194,6 +204,17 @@ class ParametricPDE(abc.ABC, metaclass=_CheckedAtConstruction):
             raise ValueError(
                 f"{cls}: the flux solvers integrate the actuation as a rate; a PDE with a flux "
                 "cannot set forcing_is_increment"
+            )
+        if self.actuation not in ACTUATIONS:
+            raise ValueError(
+                f"{cls}.actuation must be one of {list(ACTUATIONS)}; got {self.actuation!r}"
+            )
+        if self.actuation == "bilinear" and (
+            self.is_linear or not np.all(np.asarray(self.flux_symbol) == 1)
+        ):
+            raise ValueError(
+                f"{cls}: a bilinear actuation needs a reaction flux (polynomial_flux or flux, "
+                "with flux_symbol all ones), which the solvers evaluate together with u y"
             )
         if self.default_solver not in self.solvers:
             raise ValueError(

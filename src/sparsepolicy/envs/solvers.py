@@ -73,8 +73,9 @@ class Solver(abc.ABC):
         forcing: torch.Tensor,
         n_steps: int,
         flux_scale: torch.Tensor | None = None,
+        multiplier: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """Advance ``n_steps`` solver steps with the forcing held constant.
+        """Advance ``n_steps`` solver steps with the forcing (and multiplier) held constant.
 
         Args:
             Y: Spectral states ``(B, n_modes)``, complex128.
@@ -83,6 +84,8 @@ class Solver(abc.ABC):
                 ``pde.forcing_is_increment``), parametric forcing included.
             n_steps: Number of solver steps.
             flux_scale: ``pde.flux_scale(mu)``, ``(B, 1)`` or ``(1, 1)``, or ``None`` (1).
+            multiplier: Physical field ``w (B, Nx)`` that turns the pointwise term into
+                ``flux(y) + w y`` (a bilinear actuation, flux solvers only), or ``None``.
 
         Returns:
             ``(Y, y)``: new spectral ``(B, n_modes)`` and physical ``(B, Nx)`` states.
@@ -105,6 +108,10 @@ class _FluxSolver(Solver):
         self.max_level = max_level
         self.G = torch.as_tensor(pde.flux_symbol)
         self._rate = self._rate_coefficients(pde)
+        if pde.actuation == "bilinear":  # the term u y adds its rate max |u|, whatever the state
+            peak = float(np.max(np.sum(np.abs(pde.actuators), axis=0)))
+            r0, r1, r2 = self._rate
+            self._rate = (r0 + pde.action_scale * peak * self.dt / self.substeps, r1, r2)
 
     @property
     def cache_key(self) -> tuple:
@@ -139,15 +146,17 @@ class _FluxSolver(Solver):
         r0, r1, r2 = (g * slope * self.dt / self.substeps if slope else 0.0 for slope in slopes)
         return r0, r1, r2
 
-    def nonlinear(self, y: torch.Tensor) -> torch.Tensor:
-        """``F[flux(y)]`` without the symbol ``G`` (solvers fold ``G`` into their coefficients)."""
-        return torch.fft.rfft(self.pde.flux(y))
+    def nonlinear(self, y: torch.Tensor, multiplier: torch.Tensor | None) -> torch.Tensor:
+        """``F[flux(y) (+ w y)]`` without the symbol ``G`` (solvers fold ``G`` into their
+        coefficients)."""
+        flux = self.pde.flux(y)
+        return torch.fft.rfft(flux if multiplier is None else flux + multiplier * y)
 
     def flux_symbol(self, flux_scale: torch.Tensor | None) -> torch.Tensor:
         """``s(mu) G``: ``(n_modes,)`` without a scale, else ``(B, n_modes)``."""
         return self.G if flux_scale is None else flux_scale * self.G
 
-    def advance(self, Y, L, forcing, n_steps, flux_scale=None):
+    def advance(self, Y, L, forcing, n_steps, flux_scale=None, multiplier=None):
         y = self.physical(Y)
         batch = Y.shape[0]
         for _ in range(n_steps):
@@ -155,7 +164,7 @@ class _FluxSolver(Solver):
             top = int(level.max()) if level.size else 0
             if top == 0:
                 coefficients = self._coefficients_for(L, 0, flux_scale)
-                Y, y = self._solver_step(Y, y, coefficients, forcing, 0)
+                Y, y = self._solver_step(Y, y, coefficients, forcing, multiplier, 0)
                 continue
             Y, y = Y.clone(), y.clone()
             for lev in range(top + 1):
@@ -167,12 +176,15 @@ class _FluxSolver(Solver):
                     c[rows] if c.ndim == 2 and c.shape[0] == batch > 1 else c
                     for c in self._coefficients_for(L, lev, flux_scale)
                 )
-                Yr, yr = self._solver_step(Y[rows], y[rows], coefficients, forcing[rows], lev)
+                w = None if multiplier is None else multiplier[rows]
+                Yr, yr = self._solver_step(Y[rows], y[rows], coefficients, forcing[rows], w, lev)
                 Y[rows], y[rows] = Yr, yr
         return Y, y
 
     @abc.abstractmethod
-    def _solver_step(self, Y, y, coefficients, forcing, level) -> tuple[torch.Tensor, torch.Tensor]:
+    def _solver_step(
+        self, Y, y, coefficients, forcing, multiplier, level
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """One solver step of ``dt`` with ``substeps * 2**level`` sub-steps, with the level's
         coefficients (``_build``) for these rows."""
 
@@ -212,21 +224,21 @@ class CNAB2(_FluxSolver):
         B = h / denominator
         return A, B * self.flux_symbol(flux_scale), B
 
-    def advance(self, Y, L, forcing, n_steps, flux_scale=None):
+    def advance(self, Y, L, forcing, n_steps, flux_scale=None, multiplier=None):
         fused = self._plan is not None and not torch.is_complex(L)
         step = self._advance_fused if fused else super().advance
-        return step(Y, L, forcing, n_steps, flux_scale)
+        return step(Y, L, forcing, n_steps, flux_scale, multiplier)
 
-    def _solver_step(self, Y, y, coefficients, forcing, level):
+    def _solver_step(self, Y, y, coefficients, forcing, multiplier, level):
         A, BG, B = coefficients
         C = B * forcing
-        F = self.nonlinear(y)
+        F = self.nonlinear(y, multiplier)
         F_prev = F
         for _ in range(self.substeps * 2**level):
             # Y <- A Y + h/(1 - h L/2) (G (3/2 N^n - 1/2 N^{n-1}) + f)
             Y = torch.addcmul(C, A, Y).addcmul_(BG, torch.lerp(F_prev, F, 1.5))
             y = self.physical(Y)
-            F_prev, F = F, self.nonlinear(y)
+            F_prev, F = F, self.nonlinear(y, multiplier)
         return Y, y
 
     def _kernel_coefficients(self, L, level, flux_scale) -> tuple[np.ndarray, ...]:
@@ -237,11 +249,12 @@ class CNAB2(_FluxSolver):
         A, BG, B = (c.expand(rows, -1) for c in coefficients)
         return tuple(np.ascontiguousarray(c.numpy().T) for c in (A, B, BG.real, BG.imag))
 
-    def _advance_fused(self, Y, L, forcing, n_steps, flux_scale):
+    def _advance_fused(self, Y, L, forcing, n_steps, flux_scale, multiplier):
         """The same solver steps through the compiled kernel (states stored lanes-last)."""
         Xr, Xi = np.ascontiguousarray(Y.real.numpy().T), np.ascontiguousarray(Y.imag.numpy().T)
         Fr = np.ascontiguousarray(forcing.real.numpy().T)
         Fi = np.ascontiguousarray(forcing.imag.numpy().T)
+        W = None if multiplier is None else np.ascontiguousarray(multiplier.numpy().T)
         y = np.empty((self.n_points, Y.shape[0]))
         level = self.levels(self.physical(Y))
         for step in range(n_steps):
@@ -257,7 +270,7 @@ class CNAB2(_FluxSolver):
                 n_sub, threads = self.substeps * 2**lev, self.num_threads
                 if level.min() == level.max():  # every lane at this level: no gather
                     kernels.cnab2_polynomial_step(
-                        Xr, Xi, Fr, Fi, *coefficients, self._flux, n_sub, y, self._plan, threads
+                        Xr, Xi, Fr, Fi, *coefficients, self._flux, n_sub, y, self._plan, threads, W
                     )
                     continue
                 cols = np.flatnonzero(level == lev)
@@ -274,6 +287,7 @@ class CNAB2(_FluxSolver):
                     y_cols,
                     self._plan,
                     threads,
+                    None if W is None else np.ascontiguousarray(W[:, cols]),
                 )
                 Xr[:, cols], Xi[:, cols], y[:, cols] = xr, xi, y_cols
         Y = torch.complex(torch.from_numpy(Xr.T.copy()), torch.from_numpy(Xi.T.copy()))
@@ -339,19 +353,20 @@ class ETDRK4(_FluxSolver):
         # The forcing is constant over the step: its coefficients are those of N without G.
         return E, E2, q * G, f1 * G, f2 * G, f3 * G, q, f1 + 4 * f2 + f3
 
-    def _solver_step(self, Y, y, coefficients, forcing, level):
+    def _solver_step(self, Y, y, coefficients, forcing, multiplier, level):
         E, E2, qG, f1G, f2G, f3G, q, f_sum = coefficients
         forced_q = q * forcing
         forced_f = f_sum * forcing
+        w = multiplier
         for _ in range(self.substeps * 2**level):
-            Nv = self.nonlinear(y)
+            Nv = self.nonlinear(y, w)
             E2Y = E2 * Y  # shared by the first two stages
             a = E2Y + qG * Nv + forced_q
-            Na = self.nonlinear(self.physical(a))
+            Na = self.nonlinear(self.physical(a), w)
             b = E2Y + qG * Na + forced_q
-            Nb = self.nonlinear(self.physical(b))
+            Nb = self.nonlinear(self.physical(b), w)
             c = E2 * a + qG * (2 * Nb - Nv) + forced_q
-            Nc = self.nonlinear(self.physical(c))
+            Nc = self.nonlinear(self.physical(c), w)
             Y = E * Y + f1G * Nv + 2 * f2G * (Na + Nb) + f3G * Nc + forced_f
             y = self.physical(Y)
         return Y, y
@@ -382,7 +397,9 @@ class ExactLinear(Solver):
             torch.where(L == 0, torch.full_like(E, self.dt), torch.expm1(L * self.dt) / safe),
         )
 
-    def advance(self, Y, L, forcing, n_steps, flux_scale=None):
+    def advance(self, Y, L, forcing, n_steps, flux_scale=None, multiplier=None):
+        if multiplier is not None:
+            raise ValueError("solver 'exact' has no pointwise term for a multiplier")
         E, W = self._coefficients_for(L, 0)
         increment = W * forcing
         for _ in range(n_steps):
