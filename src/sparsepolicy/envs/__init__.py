@@ -3,6 +3,8 @@
 Importing :mod:`sparsepolicy` registers the built-in PDEs (:mod:`sparsepolicy.envs.registry`)
 
 - ``ks``: ``sparsepolicy/KuramotoSivashinsky-v0`` (1000 control steps, the paper's),
+- ``ks-44``, ``ks-88``: ``sparsepolicy/KuramotoSivashinsky-L44-v0`` and ``-L88-v0`` (KS on two
+  and four times the domain, with 16 and 32 actuators),
 - ``cdr``: ``sparsepolicy/ConvectionDiffusionReaction-v0`` (50 control steps, the paper's),
 - ``burgers``: ``sparsepolicy/Burgers-v0`` (forced viscous Burgers, 200 control steps),
 - ``allen-cahn``: ``sparsepolicy/AllenCahn-v0`` (200 control steps),
@@ -15,6 +17,7 @@ registers through the same :func:`register_pde`.
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 from sparsepolicy.envs.allen_cahn import ALLEN_CAHN_PARAMETERS, AllenCahn
@@ -40,6 +43,7 @@ from sparsepolicy.envs.registry import (
     registered_pdes,
 )
 from sparsepolicy.envs.solvers import CNAB2, ETDRK4, SOLVERS, ExactLinear, Solver
+from sparsepolicy.envs.symmetry import LocalLayout, LocalParameters, local_layout
 from sparsepolicy.envs.vector import ParametricPDEVectorEnv
 
 __all__ = [
@@ -62,6 +66,8 @@ __all__ = [
     "FisherKPP",
     "KortewegDeVries",
     "KuramotoSivashinsky",
+    "LocalLayout",
+    "LocalParameters",
     "PDECheckError",
     "PDEEntry",
     "ParameterSpace",
@@ -78,6 +84,7 @@ __all__ = [
     "ensure_registered",
     "entry_for_id",
     "gaussian_actuators",
+    "local_layout",
     "make_vec",
     "pde_entry",
     "register_envs",
@@ -89,6 +96,8 @@ __all__ = [
 #: The PDEs that ship with sparsepolicy, by registry name.
 BUILT_IN_PDES = {
     "ks": KuramotoSivashinsky,
+    "ks-44": functools.partial(KuramotoSivashinsky, length=44.0, n_points=128, n_actuators=16),
+    "ks-88": functools.partial(KuramotoSivashinsky, length=88.0, n_points=256, n_actuators=32),
     "cdr": ConvectionDiffusionReaction,
     "burgers": Burgers,
     "allen-cahn": AllenCahn,
@@ -97,11 +106,18 @@ BUILT_IN_PDES = {
 }
 
 
+#: Gymnasium ids of the built-in PDEs whose factory's name is not the id's.
+BUILT_IN_IDS = {
+    "ks-44": "sparsepolicy/KuramotoSivashinsky-L44-v0",
+    "ks-88": "sparsepolicy/KuramotoSivashinsky-L88-v0",
+}
+
+
 def register_envs() -> None:
     """Register the built-in PDEs and their gymnasium ids (idempotent)."""
     for name, factory in BUILT_IN_PDES.items():
         if not is_registered(name):  # entry points load on first lookup, not at import
-            register_pde(name, factory)
+            register_pde(name, factory, env_id=BUILT_IN_IDS.get(name))
 
 
 def make_vec(env_id: str, num_envs: int, **kwargs: Any) -> ParametricPDEVectorEnv:

@@ -1,6 +1,10 @@
 """Parametric Kuramoto-Sivashinsky equation (paper eq. 15, SPEC section 2).
 
-y_t + y y_x + y_xx + y_xxxx + mu cos(4 pi x / L) = u(x, t),   x in [0, 22), periodic.
+y_t + y y_x + y_xx + y_xxxx + mu cos(4 pi x / L) = u(x, t),   x in [0, L), periodic.
+
+The paper's case is ``L = 22`` on 64 points with 8 collocated actuators; larger domains keep
+its grid spacing and actuator density (``L = 44``: 128 points, 16 actuators; ``L = 88``: 256,
+32), registered as ``ks-44`` and ``ks-88``.
 """
 
 from __future__ import annotations
@@ -13,6 +17,7 @@ import torch
 from sparsepolicy.envs.grid import PeriodicGrid, collocated_layout
 from sparsepolicy.envs.parameters import ParameterSpace
 from sparsepolicy.envs.pde import ParametricPDE, Timeline
+from sparsepolicy.envs.symmetry import LocalParameters
 
 __all__ = ["KS_PARAMETERS", "KuramotoSivashinsky"]
 
@@ -30,9 +35,14 @@ class KuramotoSivashinsky(ParametricPDE):
     """The KS control problem: 64 points on ``L = 22``, 8 collocated sensors and actuators.
 
     Args:
-        initial_condition: ``"box"`` (SPEC: ``y0_j = 0.5`` for ``4 <= j <= 44``, deterministic) or
-            ``"random"`` (a smooth random state: the first four Fourier modes with independent
-            ``N(0, 0.25^2)`` cosine and sine amplitudes, for robustness studies).
+        initial_condition: ``"box"`` (SPEC: ``y0_j = 0.5`` for ``4 <= j <= 44`` of 64, i.e.
+            on ``[1.375, 15.47]`` for ``L = 22``, scaled with the domain; deterministic) or
+            ``"random"`` (a smooth random state: the first four Fourier modes of the domain
+            with independent ``N(0, 0.25^2)`` cosine and sine amplitudes).
+        length: Domain length ``L`` (the paper: 22).
+        n_points: Grid points (the paper: 64); ``n_points / length`` is the resolution.
+        n_actuators: Collocated sensors and Gaussian actuators (the paper: 8), at the middle
+            points of equal segments; ``n_points`` must be a multiple of ``2 n_actuators``.
     """
 
     name = "ks"
@@ -47,18 +57,32 @@ class KuramotoSivashinsky(ParametricPDE):
         "reproduce_prune_terms": 5,
     }
 
-    def __init__(self, initial_condition: str = "box"):
+    def __init__(
+        self,
+        initial_condition: str = "box",
+        length: float = 22.0,
+        n_points: int = 64,
+        n_actuators: int = 8,
+    ):
         if initial_condition not in ("box", "random"):
             raise ValueError(
                 f"initial_condition must be 'box' or 'random'; got {initial_condition!r}"
             )
+        if int(n_points) != n_points or int(n_actuators) != n_actuators or n_actuators < 1:
+            raise ValueError(
+                f"n_points and n_actuators must be integers (n_actuators >= 1); got "
+                f"{n_points}, {n_actuators}"
+            )
         self.initial_condition_kind = initial_condition
-        self.grid = PeriodicGrid(n_points=64, length=22.0)
+        self.grid = PeriodicGrid(n_points=int(n_points), length=float(length))
+        if (self.grid.length, self.grid.n_points, n_actuators) != (22.0, 64, 8):
+            # the dynamics differ: its own transients in the cache
+            self.name = f"ks-L{self.grid.length:g}-n{self.grid.n_points}-a{int(n_actuators)}"
         self.parameters = KS_PARAMETERS
         self.timeline = Timeline(
             dt=0.1, warmup_steps=1000, steps_per_action=2, n_control_steps=1000
         )
-        self.sensor_indices, self.actuators = collocated_layout(self.grid, 8, 0.8)
+        self.sensor_indices, self.actuators = collocated_layout(self.grid, int(n_actuators), 0.8)
         self.action_scale = 1.0
         # |mean(y)| <= 0.32 + 0.25 * 200 for any admissible actions; far above that is a failure.
         self.blowup_bound = 1.0e3
@@ -82,10 +106,21 @@ class KuramotoSivashinsky(ParametricPDE):
         # The mu term sits on the left-hand side of eq. (15): forcing -mu cos(4 pi x / L).
         return -mu[:, :1] * self._cos_hat
 
+    def local_parameters(self) -> LocalParameters:
+        """The forcing at actuator ``i``, ``mu cos(4 pi x_i / L)`` and ``mu sin(4 pi x_i / L)``:
+        a shift by one actuator spacing turns one into the other, so a shared law sees the
+        forcing's phase at its actuator as well as its amplitude."""
+        x = self.grid.x[np.argmax(self.actuators, axis=1)]
+        phase = 4.0 * np.pi * x / self.grid.length
+        weights = np.stack([np.cos(phase), np.sin(phase)], axis=1)[:, :, None]  # (Na, 2, 1)
+        where = f"4 pi x_i / {self.grid.length:g}"
+        return LocalParameters(weights, ("fc", "fs"), (f"mu cos({where})", f"mu sin({where})"))
+
     def initial_condition(self, rng: np.random.Generator) -> np.ndarray:
         if self.initial_condition_kind == "box":
-            y0 = np.zeros(self.grid.n_points)
-            y0[4:45] = 0.5
+            n = self.grid.n_points
+            y0 = np.zeros(n)
+            y0[n // 16 : (45 * n) // 64] = 0.5  # [4, 45) of 64 points
             return y0
         n = np.arange(1, 5)[:, None]
         phase = 2.0 * np.pi * n * self.grid.x[None, :] / self.grid.length

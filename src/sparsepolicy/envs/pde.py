@@ -27,6 +27,7 @@ import torch
 
 from sparsepolicy.envs.grid import PeriodicGrid
 from sparsepolicy.envs.parameters import ParameterSpace
+from sparsepolicy.envs.symmetry import LocalLayout, LocalParameters, local_layout
 
 __all__ = ["ParametricPDE", "Timeline"]
 
@@ -274,6 +275,20 @@ class ParametricPDE(abc.ABC, metaclass=_CheckedAtConstruction):
     @abc.abstractmethod
     def initial_condition(self, rng: np.random.Generator) -> np.ndarray:
         """Draw the state at ``t = 0``, shape ``(Nx,)``, from the env's generator."""
+
+    def local_parameters(self) -> LocalParameters:
+        """The parameter as it acts at each actuator, for a shared local law
+        (:meth:`local_layout`). Default: every parameter as it is (CDR's ``nu, c, r``); a PDE
+        whose parameter acts differently in different places says how (KS: the forcing
+        ``mu cos(4 pi x / 22)`` at the actuator, as ``fc`` and ``fs``)."""
+        p, na = self.parameters.dim, self.n_actuators
+        names = tuple(self.parameters.names)
+        return LocalParameters(np.tile(np.eye(p), (na, 1, 1)), names, names)
+
+    def local_layout(self, window: int) -> LocalLayout:
+        """Per actuator, the ``window`` nearest sensors and the local parameter features: what
+        a law shared by every actuator sees (see :func:`sparsepolicy.envs.local_layout`)."""
+        return local_layout(self, window)
 
     def reward_bound(self) -> float:
         """Largest per-step cost a non-blown-up state can have: ``bound^2 + alpha * scale^2``.

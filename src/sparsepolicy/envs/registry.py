@@ -23,6 +23,8 @@ experiments validate them.
 
 from __future__ import annotations
 
+import functools
+
 import importlib
 import importlib.metadata
 import re
@@ -179,8 +181,10 @@ def register_pde(
         raise ValueError(f"PDE {name!r}: factory must be callable, got {type(factory).__name__}")
     if name in _REGISTRY and not replace:
         raise ValueError(f"a PDE named {name!r} is registered already (pass replace=True)")
-    presets = getattr(factory, "presets", None) if presets is None else presets
-    auto = getattr(factory, "auto", None) if auto is None else auto
+    # a class, or a functools.partial of one (KS on a larger domain): the class's data
+    source = factory.func if isinstance(factory, functools.partial) else factory
+    presets = getattr(source, "presets", None) if presets is None else presets
+    auto = getattr(source, "auto", None) if auto is None else auto
     merged = {key: dict(value) for key, value in GENERIC_PRESETS.items()}
     for preset, fields in (presets or {}).items():
         if not isinstance(preset, str) or not isinstance(fields, Mapping):
