@@ -454,13 +454,13 @@ def sweep_command(args: argparse.Namespace) -> int:
 def reproduce_command(args: argparse.Namespace) -> int:
     """Sweep + evaluation + figures + report; the README's main job."""
     from sparsepolicy.envs import pde_entry
-    from sparsepolicy.experiments.config import AGENTS
+    from sparsepolicy.experiments.config import AGENTS, DICTIONARY_ACTORS
     from sparsepolicy.experiments.report import reproduce
 
     agents, seeds, overrides = _sweep_plan(args)
     default_prune = pde_entry(args.env).auto["reproduce_prune_terms"]
     prune = default_prune if args.prune is None else args.prune
-    polynomial = [a for a in agents if AGENTS[a]["actor"] == "sparse_polynomial"]
+    polynomial = [a for a in agents if AGENTS[a]["actor"] in DICTIONARY_ACTORS.values()]
     jobs = (len(agents) + (len(polynomial) if prune else 0)) * len(seeds)
     with _job_progress("reproduce", jobs, args.quiet) as on_result:
         report = reproduce(

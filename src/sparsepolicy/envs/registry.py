@@ -24,7 +24,6 @@ experiments validate them.
 from __future__ import annotations
 
 import functools
-
 import importlib
 import importlib.metadata
 import re

@@ -43,8 +43,8 @@ class LocalLayout:
 
     Attributes:
         sensor_windows: ``(Na, W)`` sensor numbers (``0 .. Ns - 1``, the observation's
-            columns) of actuator ``i``'s window, ordered by their offset from the actuator, the same offsets for every
-            actuator.
+            columns) of actuator ``i``'s window, ordered by their offset from the actuator,
+            the same offsets for every actuator.
         window_names: ``W`` relative names: ``m0`` the sensor at the actuator, ``mL1, mL2, ..``
             the nearest to its left, ``mR1, mR2, ..`` to its right.
         offsets: ``(W,)`` the sensors' offsets from their actuator, in grid cells.

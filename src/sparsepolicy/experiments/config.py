@@ -19,6 +19,7 @@ from sparsepolicy.policies.pruning import BUDGET_SCOPES, SELECTIONS
 
 __all__ = [
     "AGENTS",
+    "DICTIONARY_ACTORS",
     "REPRODUCE_AGENTS",
     "SECTIONS",
     "TIME_LIMITS",
@@ -57,7 +58,10 @@ TIME_LIMITS = ("bootstrap", "terminal", "time-to-go")
 #: - ``td3-distilled`` / ``td3-distilled-l0``: the DNN TD3, then a sparse polynomial fitted to its
 #:   deterministic actions afterwards (SINDy-RL's recipe; STLSQ via pysindy, or our L0
 #:   regressor), evaluated as the policy;
-#: - the same actors under DDPG, SAC and PPO (``ddpg``, ``l0-poly-ddpg``, ..., ``l1-poly-ppo``).
+#: - ``l0-local-td3`` / ``l1-local-td3``: one sparse law shared by every actuator, on the sensors
+#:   around it and the parameter as it acts there (``LocalPolynomialActor``, the PDE's
+#:   ``local_layout``): equivariant under the PDE's shifts by construction;
+#: - the same actors under DDPG, SAC and PPO (``ddpg``, ``l0-poly-ddpg``, ..., ``l1-local-ppo``).
 AGENTS: dict[str, dict[str, Any]] = {
     "td3": {"algorithm": "td3", "actor": "mlp", "observe_mu": True},
     "td3-no-param": {"algorithm": "td3", "actor": "mlp", "observe_mu": False},
@@ -88,15 +92,22 @@ for _method in ("stlsq", "l0"):
         "observe_mu": True,
         "distill": _method,
     }
-for _algorithm in ("ddpg", "sac", "ppo"):
-    AGENTS[_algorithm] = {"algorithm": _algorithm, "actor": "mlp", "observe_mu": True}
+#: The actors with a sparse dictionary (a law to print, prune and export), by agent spec name.
+DICTIONARY_ACTORS = {"poly": "sparse_polynomial", "local": "local_polynomial"}
+for _algorithm in ("td3", "ddpg", "sac", "ppo"):
+    if _algorithm != "td3":
+        AGENTS[_algorithm] = {"algorithm": _algorithm, "actor": "mlp", "observe_mu": True}
     for _sparsity in ("l0", "l1"):
-        AGENTS[f"{_sparsity}-poly-{_algorithm}"] = {
-            "algorithm": _algorithm,
-            "actor": "sparse_polynomial",
-            "sparsity": _sparsity,
-            "observe_mu": True,
-        }
+        for _short, _actor in DICTIONARY_ACTORS.items():
+            AGENTS.setdefault(
+                f"{_sparsity}-{_short}-{_algorithm}",
+                {
+                    "algorithm": _algorithm,
+                    "actor": _actor,
+                    "sparsity": _sparsity,
+                    "observe_mu": True,
+                },
+            )
 
 #: What ``reproduce`` runs by default: the paper's four agents and the tuned DNN baseline.
 REPRODUCE_AGENTS = ("td3", "td3-no-param", "l0-poly-td3", "l1-poly-td3", "td3-tuned")
@@ -195,6 +206,9 @@ class TrainConfig:
     """Replay capacity in transitions."""
     degree: int = 3
     """Polynomial degree of the dictionary (polynomial agents)."""
+    local_window: int = 3
+    """Sensors each actuator's shared law sees, the nearest ones (local agents; odd for
+    collocated sensors: 3 is its own and one neighbour each side)."""
     l0_penalty: float = 5e-4
     """Weight of the expected L0 norm (l0-poly-td3)."""
     l0_penalty_growth: float = 1.0
@@ -253,6 +267,7 @@ class TrainConfig:
                 "max_episode_steps": (lambda v: v is None or 1 <= v <= 10**6, "None or >= 1"),
                 "buffer_size": at_least(1, MAX_BUFFER),
                 "degree": at_least(0, MAX_DEGREE),
+                "local_window": at_least(1, 1024),
                 "l0_penalty": (lambda v: v >= 0, ">= 0"),
                 "l0_penalty_growth": (lambda v: 0 < v <= 1e6, "in (0, 1e6]"),
                 "l1_penalty": (lambda v: v >= 0, ">= 0"),
@@ -270,10 +285,10 @@ class TrainConfig:
         _env_entry(self.env)
         if self.prune.terms:
             spec = AGENTS[self.agent]
-            if spec["actor"] != "sparse_polynomial":
+            if spec["actor"] not in DICTIONARY_ACTORS.values():
                 raise ValueError(
                     f"prune.terms: agent {self.agent!r} has no sparse polynomial actor to prune "
-                    "(pruning needs an l0-poly-* or l1-poly-* agent)"
+                    "(pruning needs an l0-poly-*, l1-poly-*, l0-local-* or l1-local-* agent)"
                 )
             if self.prune_selection == "greedy" and self.prune.per != "actuator":
                 raise ValueError(
@@ -290,7 +305,7 @@ class TrainConfig:
         if self.l0_penalty_growth != 1.0 and AGENTS[self.agent].get("sparsity") != "l0":
             raise ValueError(
                 f"l0_penalty_growth: agent {self.agent!r} has no L0 penalty to grow (it needs "
-                f"an l0-poly-* agent); got {self.l0_penalty_growth}"
+                f"an l0-poly-* or l0-local-* agent); got {self.l0_penalty_growth}"
             )
         if getattr(self.algorithm_config, "normalize", False) and self.warmup_episodes == 0:
             raise ValueError(
@@ -430,7 +445,7 @@ def run_label(config: TrainConfig) -> str:
 
 #: Fields added after runs were first written, with the value that means what a run written
 #: before them did (so older run directories still read): a constant L0 penalty.
-LEGACY_FIELDS: dict[str, Any] = {"l0_penalty_growth": 1.0}
+LEGACY_FIELDS: dict[str, Any] = {"l0_penalty_growth": 1.0, "local_window": 3}
 
 
 def read_run_config(run_dir: str | Path) -> TrainConfig:

@@ -66,17 +66,22 @@ def run_law_cards(
         ValueError: The run's policy is a neural network.
     """
     actor, _, pde, states = _sparse_run(Path(run_dir), which)
-    names = [f"m{i + 1}" for i in range(pde.n_sensors)]
-    own = [names[i] for i in own_sensors(pde)]
+    if hasattr(actor, "local_scales"):  # one shared law on local variables
+        own, parameters = ["m0"], list(actor.parameter_names)
+        physical = actor.local_scales(pde.parameters.physical_scales)
+    else:
+        names = [f"m{i + 1}" for i in range(pde.n_sensors)]
+        own = [names[i] for i in own_sensors(pde)]
+        parameters, physical = list(pde.parameters.names), pde.parameters.physical_scales
     return law_cards(
         actor.library,
         actor.dictionary.coefficients().double().numpy(),
         term_contributions(actor, states).numpy(),
-        [f"a{j + 1}" for j in range(actor.act_dim)],
+        actor.law_names,
         own,
-        list(pde.parameters.names),
+        parameters,
         scale=actor.action_scale,
-        physical=pde.parameters.physical_scales,
+        physical=physical,
         precision=precision,
     )
 

@@ -36,6 +36,7 @@ from sparsepolicy.envs import ensure_registered
 from sparsepolicy.experiments import provenance
 from sparsepolicy.experiments.config import (
     AGENTS,
+    DICTIONARY_ACTORS,
     TrainConfig,
     preset,
     read_run_config,
@@ -118,7 +119,8 @@ def plan_prune_jobs(
 
     pruned = []
     for job in jobs:
-        if AGENTS[job.config.agent]["actor"] != "sparse_polynomial" or job.config.prune.terms:
+        has_law = AGENTS[job.config.agent]["actor"] in DICTIONARY_ACTORS.values()
+        if not has_law or job.config.prune.terms:
             continue
         episodes = default_fine_tuning_episodes(job.config)
         config = pruned_config(job.config, terms, episodes, per)

@@ -33,6 +33,7 @@ from sparsepolicy.envs import make_vec
 from sparsepolicy.experiments import provenance
 from sparsepolicy.experiments.config import (
     AGENTS,
+    DICTIONARY_ACTORS,
     PruneConfig,
     TrainConfig,
     read_run_config,
@@ -101,6 +102,22 @@ def observation_names(pde) -> list[str]:
     return [f"m{i + 1}" for i in range(pde.n_sensors)] + list(pde.parameters.names)
 
 
+def local_parameter_weights(pde, layout) -> np.ndarray:
+    """The layout's local parameter maps ``(Na, K, P)`` on the *observed* parameters: feature
+    ``k`` keeps the observation's scale of the parameters it is made of (KS: ``fc`` is
+    ``10 mu cos(4 pi x_i / L)`` as ``10 mu`` is observed), so the local law's inputs are O(1)
+    like the polynomial agents'; a feature of parameters observed at different scales is
+    left in physical units."""
+    weights = np.asarray(layout.parameters.weights, dtype=np.float64)
+    obs_scale = np.asarray(pde.parameters.obs_scale, dtype=np.float64)  # physical per observed
+    out = weights * obs_scale[None, None, :]  # on observed parameters, in physical units
+    for k in range(weights.shape[1]):
+        scales = set(obs_scale[np.any(weights[:, k, :] != 0, axis=0)].tolist())
+        if len(scales) == 1:
+            out[:, k, :] /= scales.pop()
+    return out
+
+
 def build_agent(config: TrainConfig, pde):
     """The agent of ``config.agent`` for ``pde`` (TD3, DDPG, SAC or PPO), seeded by
     ``config.seed``."""
@@ -118,6 +135,24 @@ def build_agent(config: TrainConfig, pde):
             hidden_sizes=hyper.actor_hidden,
             normalize_inputs=getattr(hyper, "normalize", False),
             init_bound=spec.get("init_bound"),
+        )
+    elif spec["actor"] == "local_polynomial":
+        layout = pde.local_layout(config.local_window)
+        actor = make_actor(
+            "local_polynomial",
+            obs_dim=obs_dim,
+            act_dim=act_dim,
+            sensor_windows=layout.sensor_windows.tolist(),
+            window_names=layout.window_names,
+            parameter_columns=list(range(pde.n_sensors, obs_dim)),
+            parameter_weights=local_parameter_weights(pde, layout).tolist(),
+            parameter_names=layout.parameters.names,
+            parameter_descriptions=layout.parameters.descriptions,
+            observation_names=names,
+            degree=config.degree,
+            sparsity=spec["sparsity"],
+            l0_penalty=config.l0_penalty,
+            l1_penalty=config.l1_penalty,
         )
     else:
         library = PolynomialLibrary(obs_dim, degree=config.degree, input_names=names[:obs_dim])
@@ -375,10 +410,8 @@ class _Run:
             "active_after": actor.active_terms().count,
             "states": len(observations),
             "contributions": {
-                f"a{j + 1}": {
-                    names[f]: float(contributions[f, j]) for f in np.flatnonzero(keep[:, j])
-                }
-                for j in range(actor.act_dim)
+                law: {names[f]: float(contributions[f, j]) for f in np.flatnonzero(keep[:, j])}
+                for j, law in enumerate(actor.law_names)
             },
         }
         path = self.dir / "pruning.json"
@@ -552,10 +585,10 @@ def pruned_config(
         ValueError: ``stored`` is not an unpruned polynomial run, or bad arguments (named).
     """
     source = source or f"run {stored.agent} seed {stored.seed}"
-    if AGENTS[stored.agent]["actor"] != "sparse_polynomial":
+    if AGENTS[stored.agent]["actor"] not in DICTIONARY_ACTORS.values():
         raise ValueError(
             f"{source}: agent {stored.agent!r} has no sparse polynomial actor to prune "
-            "(prune needs an l0-poly-* or l1-poly-* run; a distilled law is pruned by its "
+            "(prune needs an l0-/l1-poly-* or l0-/l1-local-* run; a distilled law is pruned by its "
             "regressor)"
         )
     if stored.prune.terms:

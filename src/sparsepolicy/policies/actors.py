@@ -8,6 +8,11 @@ Every actor maps observations ``(..., obs_dim)`` to actions ``(..., act_dim)`` i
 - ``regularization_loss()``: the weighted penalty to add to the actor loss (a scalar tensor);
 - ``active_terms()``: ``ActiveTerms(count, mask)``;
 - ``config()``: JSON-serialisable constructor arguments, ``make_actor(kind, **config)`` rebuilds it.
+
+The dictionary actors (``SparsePolynomialActor``, one law per actuator, and
+``LocalPolynomialActor``, one law shared by every actuator) also have a ``dictionary``
+(:class:`SparseDictionary`), ``dictionary_inputs(obs)`` (the rows its laws see), ``law_names``,
+``fix_mask`` and ``equations``: pruning, law cards and the exported equations use only these.
 """
 
 from __future__ import annotations
@@ -23,11 +28,13 @@ from sparsepolicy.policies._validation import check_int, check_number
 from sparsepolicy.policies.dictionary import ActiveTerms, SparseDictionary
 from sparsepolicy.policies.equations import Equations
 from sparsepolicy.policies.libraries import Library, PolynomialLibrary
+from sparsepolicy.policies.local import LocalPolynomialActor
 from sparsepolicy.policies.normalization import InputNormalizer
 
 __all__ = [
     "ACTORS",
     "MAX_HIDDEN_WIDTH",
+    "LocalPolynomialActor",
     "MLPActor",
     "SparsePolynomialActor",
     "make_actor",
@@ -91,6 +98,15 @@ class SparsePolynomialActor(nn.Module):
     @property
     def library(self) -> Library:
         return self.dictionary.library
+
+    @property
+    def law_names(self) -> list[str]:
+        """The output names of the dictionary's laws: ``a1..a{act_dim}``."""
+        return [f"a{j + 1}" for j in range(self.act_dim)]
+
+    def dictionary_inputs(self, obs: torch.Tensor) -> torch.Tensor:
+        """The rows the laws see: the observations themselves, ``(N, obs_dim)``."""
+        return obs
 
     def preactivation(self, obs: torch.Tensor) -> torch.Tensor:
         """``(..., obs_dim) -> (..., act_dim)``: ``Theta(s) (Xi . Z)``, before the ``tanh``."""
@@ -237,11 +253,14 @@ class MLPActor(nn.Module):
         }
 
 
-ACTORS: dict[str, type[nn.Module]] = {cls.kind: cls for cls in (MLPActor, SparsePolynomialActor)}
+ACTORS: dict[str, type[nn.Module]] = {
+    cls.kind: cls for cls in (MLPActor, SparsePolynomialActor, LocalPolynomialActor)
+}
 
 
 def make_actor(name: str, **kwargs: Any) -> nn.Module:
-    """Build an actor by its registry name (``"mlp"``, ``"sparse_polynomial"``).
+    """Build an actor by its registry name (``"mlp"``, ``"sparse_polynomial"``,
+    ``"local_polynomial"``).
 
     Raises:
         ValueError: If ``name`` is not a key of ``ACTORS``.

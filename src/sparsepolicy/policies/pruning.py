@@ -46,26 +46,37 @@ def _dictionary(model: Any) -> SparseDictionary:
     return dictionary
 
 
+def _rows(model: Any, states: torch.Tensor) -> torch.Tensor:
+    """The rows the model's dictionary sees for ``states``: a model with
+    ``dictionary_inputs`` (an actor) maps its observations ``(N, obs_dim)`` (a local law:
+    ``(N Na, W + K)``); a bare dictionary sees ``states`` as they are."""
+    dictionary = _dictionary(model)
+    maps = hasattr(model, "dictionary_inputs")
+    width = model.obs_dim if maps else dictionary.library.n_inputs
+    states = torch.as_tensor(states)
+    if states.ndim != 2 or len(states) == 0 or states.shape[1] != width:
+        raise ValueError(f"states must have shape (N >= 1, {width}), got {tuple(states.shape)}")
+    states = states.to(dictionary.xi.dtype)
+    with torch.no_grad():
+        return model.dictionary_inputs(states) if maps else states
+
+
 def term_contributions(model: Any, states: torch.Tensor) -> torch.Tensor:
     """``|coefficients| * rms(Theta(states))``, one per term, ``(n_features, n_outputs)``.
 
     Args:
         model: A ``SparseDictionary`` or a model holding one as ``.dictionary``.
-        states: ``(N, n_inputs)`` inputs the model sees, ``N >= 1`` (on-policy states for a
-            policy: the states its own closed loop visits).
+        states: ``(N, obs_dim)`` observations the model sees (``(N, n_inputs)`` for a bare
+            dictionary), ``N >= 1`` (on-policy states for a policy: the states its own
+            closed loop visits).
 
     Returns:
         Float64 contributions; exactly zero for inactive terms.
     """
     dictionary = _dictionary(model)
-    states = torch.as_tensor(states)
-    if states.ndim != 2 or len(states) == 0 or states.shape[1] != dictionary.library.n_inputs:
-        raise ValueError(
-            f"states must have shape (N >= 1, {dictionary.library.n_inputs}), "
-            f"got {tuple(states.shape)}"
-        )
+    rows = _rows(model, states)
     with torch.no_grad():
-        theta = dictionary.library(states.to(dictionary.xi.dtype)).double()
+        theta = dictionary.library(rows).double()
         rms = theta.square().mean(dim=0).sqrt()
         return dictionary.coefficients().double().abs() * rms[:, None]
 
@@ -107,12 +118,12 @@ REFIT_CLIP = 3.0
 
 
 def _features_and_output(
-    dictionary: SparseDictionary, states: torch.Tensor, clip: float | None
+    dictionary: SparseDictionary, rows: torch.Tensor, clip: float | None
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """``Theta(states)`` ``(N, n_features)`` and the test-time output ``(N, n_outputs)``,
+    """``Theta(rows)`` ``(N, n_features)`` and the test-time output ``(N, n_outputs)``,
     clipped to ``+-clip``, in float64."""
     with torch.no_grad():
-        theta = dictionary.library(torch.as_tensor(states).to(dictionary.xi.dtype)).double()
+        theta = dictionary.library(rows).double()
         output = theta @ dictionary.coefficients().double()
     return theta, output if clip is None else output.clamp(-clip, clip)
 
@@ -130,7 +141,7 @@ def greedy_mask(
     """
     dictionary = _dictionary(model)
     terms = check_int("terms", terms, 1)
-    theta, target = _features_and_output(dictionary, states, clip)
+    theta, target = _features_and_output(dictionary, _rows(model, states), clip)
     active = dictionary.coefficients() != 0
     keep = torch.zeros(active.shape, dtype=torch.bool)
     for j in range(active.shape[1]):
@@ -186,7 +197,7 @@ def prune(
         return contributions
     if per != "actuator":
         raise ValueError("selection 'greedy' chooses terms per actuator; use per='actuator'")
-    theta, target = _features_and_output(dictionary, states, REFIT_CLIP)
+    theta, target = _features_and_output(dictionary, _rows(model, states), REFIT_CLIP)
     dictionary.fix_mask(greedy_mask(model, states, terms, REFIT_CLIP))
     refit = torch.zeros_like(contributions)
     for j, kept in enumerate(dictionary.mask.T):

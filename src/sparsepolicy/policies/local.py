@@ -1,0 +1,356 @@
+"""One sparse law for every actuator: a shift-equivariant local dictionary policy.
+
+Actuator ``i`` applies the same law to what it sees around itself: the sensors in a window
+(``mL1, m0, mR1`` = the sensors left of, at and right of it) and the parameter as it acts there
+(KS: ``fc = mu cos(4 pi x_i / L)``, ``fs = mu sin(4 pi x_i / L)``):
+
+    a_i = action_scale tanh(Theta(z_i) (xi . Z)),   z_i = [m[window_i], W_i mu],
+
+with one coefficient vector ``xi`` and one set of gates ``Z`` for all actuators, so the policy
+is equivariant under the PDE's shifts by construction, and each term is learned from every
+actuator's data. The windows and the local parameter maps ``W_i`` are plain arrays (from
+``ParametricPDE.local_layout``), so the actor rebuilds from its config.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any, ClassVar
+
+import numpy as np
+import sympy
+import torch
+from torch import nn
+
+from sparsepolicy.policies._validation import check_int, check_number
+from sparsepolicy.policies.dictionary import ActiveTerms, SparseDictionary
+from sparsepolicy.policies.equations import Equations
+from sparsepolicy.policies.libraries import PolynomialLibrary
+
+__all__ = ["LocalEquations", "LocalPolynomialActor"]
+
+#: The law's output name: the action of actuator ``i``.
+LOCAL_OUTPUT = "a_i"
+
+
+class LocalPolynomialActor(nn.Module):
+    """``a_i = action_scale tanh(Theta(z_i) (Xi . Z))`` with one ``Xi`` for every actuator.
+
+    Args:
+        obs_dim: Observation size (sensors first, then the observed parameters).
+        act_dim: Number of actuators ``Na``.
+        sensor_windows: ``(Na, W)`` observation columns of each actuator's sensors, in the
+            same relative order for every actuator.
+        window_names: ``W`` names of the window's sensors (``mL1, m0, mR1``).
+        parameter_columns: ``P`` observation columns of the observed parameters.
+        parameter_weights: ``(Na, K, P)``: local parameter ``k`` of actuator ``i`` is
+            ``sum_p w[i, k, p] * obs[parameter_columns[p]]``.
+        parameter_names: ``K`` names of the local parameters (``fc, fs``; CDR ``nu, c, r``).
+        parameter_descriptions: ``K`` texts for the printed rule (``mu cos(4 pi x_i / 22)``).
+        observation_names: ``obs_dim`` names of the observation's columns (``m1.., mu``),
+            for the rule and for ``physical`` in :meth:`equations`.
+        degree: Polynomial degree of the library in the ``W + K`` local inputs.
+        sparsity, l0_penalty, l1_penalty, action_scale, init_bound: As for
+            :class:`~sparsepolicy.policies.SparsePolynomialActor`.
+    """
+
+    kind: ClassVar[str] = "local_polynomial"
+
+    def __init__(
+        self,
+        obs_dim: int,
+        act_dim: int,
+        sensor_windows: Sequence[Sequence[int]],
+        window_names: Sequence[str],
+        parameter_columns: Sequence[int],
+        parameter_weights: Sequence[Sequence[Sequence[float]]],
+        parameter_names: Sequence[str],
+        parameter_descriptions: Sequence[str] | None = None,
+        observation_names: Sequence[str] | None = None,
+        degree: int = 3,
+        sparsity: str = "l0",
+        l0_penalty: float = 5e-4,
+        l1_penalty: float = 5e-3,
+        action_scale: float = 1.0,
+        init_bound: float | None = 1e-3,
+    ) -> None:
+        super().__init__()
+        self.obs_dim = check_int("obs_dim", obs_dim, 1)
+        self.act_dim = check_int("act_dim", act_dim, 1)
+        self.action_scale = check_number("action_scale", action_scale, positive=True)
+        self.init_bound = init_bound
+        windows = np.asarray(sensor_windows)
+        if windows.ndim != 2 or windows.shape[0] != act_dim or windows.dtype.kind not in "iu":
+            raise ValueError(
+                f"sensor_windows must be an integer array (act_dim={act_dim}, W); got "
+                f"shape {windows.shape}"
+            )
+        columns = np.asarray(parameter_columns, dtype=np.int64).reshape(-1)
+        for label, idx in (("sensor_windows", windows), ("parameter_columns", columns)):
+            if idx.size and (idx.min() < 0 or idx.max() >= obs_dim):
+                raise ValueError(f"{label} must be observation columns in [0, {obs_dim})")
+        weights = np.asarray(parameter_weights, dtype=np.float64)
+        if weights.ndim != 3 or weights.shape[0] != act_dim or weights.shape[2] != len(columns):
+            raise ValueError(
+                f"parameter_weights must have shape (act_dim={act_dim}, K, "
+                f"P={len(columns)}); got {weights.shape}"
+            )
+        if len(window_names) != windows.shape[1] or len(parameter_names) != weights.shape[1]:
+            raise ValueError("one window name per window column, one name per local parameter")
+        descriptions = tuple(parameter_descriptions or parameter_names)
+        if len(descriptions) != weights.shape[1]:
+            raise ValueError("parameter_descriptions must have one entry per local parameter")
+        names = tuple(observation_names or (f"x{j + 1}" for j in range(obs_dim)))
+        if len(names) != obs_dim:
+            raise ValueError(f"observation_names must have obs_dim={obs_dim} entries")
+        self.window_names = tuple(window_names)
+        self.parameter_names = tuple(parameter_names)
+        self.parameter_descriptions = descriptions
+        self.observation_names = names
+        self.degree = check_int("degree", degree, 0)
+        library = PolynomialLibrary(
+            len(self.window_names) + len(self.parameter_names),
+            degree=self.degree,
+            input_names=self.window_names + self.parameter_names,
+        )
+        self.dictionary = SparseDictionary(library, 1, sparsity, l0_penalty, l1_penalty, init_bound)
+        self.register_buffer("_windows", torch.from_numpy(windows.astype(np.int64)), False)
+        self.register_buffer("_columns", torch.from_numpy(columns), persistent=False)
+        self.register_buffer("_weights", torch.from_numpy(weights), persistent=False)
+
+    @property
+    def library(self) -> PolynomialLibrary:
+        """The library of the one law, in the local variables."""
+        return self.dictionary.library
+
+    @property
+    def law_names(self) -> list[str]:
+        """The output names of the dictionary's laws: one, ``a_i``."""
+        return [LOCAL_OUTPUT]
+
+    def local_inputs(self, obs: torch.Tensor) -> torch.Tensor:
+        """``(..., obs_dim) -> (..., Na, W + K)``: each actuator's window and local parameters."""
+        if obs.ndim < 1 or obs.shape[-1] != self.obs_dim:
+            raise ValueError(
+                f"input must have shape (..., obs_dim={self.obs_dim}), got {tuple(obs.shape)}"
+            )
+        sensors = obs[..., self._windows]  # (..., Na, W)
+        weights = self._weights.to(obs.dtype)
+        local = torch.einsum("ikp,...p->...ik", weights, obs[..., self._columns])  # (..., Na, K)
+        return torch.cat([sensors, local], dim=-1)
+
+    def dictionary_inputs(self, obs: torch.Tensor) -> torch.Tensor:
+        """``(N, obs_dim) -> (N Na, W + K)``: the rows the one law sees (pruning ranks its terms
+        on them)."""
+        return self.local_inputs(obs).reshape(-1, self.library.n_inputs)
+
+    def preactivation(self, obs: torch.Tensor) -> torch.Tensor:
+        """``(..., obs_dim) -> (..., Na)``: the law on each actuator's inputs, before ``tanh``."""
+        return self.dictionary(self.local_inputs(obs))[..., 0]
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        """``(..., obs_dim) -> (..., Na)`` actions in ``[-action_scale, action_scale]``."""
+        return self.action_scale * torch.tanh(self.preactivation(obs))
+
+    def regularization_loss(self) -> torch.Tensor:
+        """The one law's penalty (see ``SparseDictionary.regularization_loss``)."""
+        return self.dictionary.regularization_loss()
+
+    def active_terms(self) -> ActiveTerms:
+        """The one law's active coefficients (shared by every actuator): mask ``(F, 1)``."""
+        return self.dictionary.active_terms()
+
+    @property
+    def is_pruned(self) -> bool:
+        return self.dictionary.is_pruned
+
+    def fix_mask(self, keep: torch.Tensor) -> None:
+        """Fix the support to the bool ``keep`` ``(n_features, 1)`` (see
+        ``SparseDictionary.fix_mask``)."""
+        self.dictionary.fix_mask(keep)
+
+    def local_scales(self, physical: Mapping[str, float]) -> dict[str, float]:
+        """``{local parameter: s}`` for the local parameters that can be written in physical
+        units: those whose observed parameters all carry the same ``s * physical``."""
+        weights = self._weights.numpy()
+        observed = [self.observation_names[int(c)] for c in self._columns]
+        out = {}
+        for k, name in enumerate(self.parameter_names):
+            used = {observed[p] for p in np.flatnonzero(np.any(weights[:, k, :] != 0, axis=0))}
+            scales = {physical.get(p) for p in used}
+            if len(scales) == 1 and None not in scales:
+                out[name] = float(scales.pop())
+        return out
+
+    def equations(
+        self,
+        precision: int = 3,
+        physical: Mapping[str, float] | None = None,
+        action_names: Sequence[str] | None = None,
+    ) -> LocalEquations:
+        """The test-time policy as one closed-form law and the rule that maps it onto each
+        actuator; the same function as the eval-mode ``forward``.
+
+        Args:
+            precision: Decimals shown in text and LaTeX.
+            physical: ``{observation name: s}`` where the observation carries ``s * physical``
+                (``{"mu": 10.0}`` for KS): the law uses the local parameters in physical units
+                and the callable takes the physical parameter in its column.
+            action_names: The actuators' names in the rule, default ``a1..a{act_dim}``.
+        """
+        names = list(action_names or (f"a{j + 1}" for j in range(self.act_dim)))
+        if len(names) != self.act_dim:
+            raise ValueError(f"action_names must have act_dim={self.act_dim} entries")
+        physical = dict(physical or {})
+        unknown = set(physical) - set(self.observation_names)
+        if unknown:
+            raise ValueError(
+                f"physical keys must be observation names {list(self.observation_names)}, "
+                f"got {sorted(unknown)}"
+            )
+        local = self.local_scales(physical)
+        law = self.dictionary.equations(
+            [LOCAL_OUTPUT],
+            squash=True,
+            scale=self.action_scale,
+            precision=precision,
+            physical=local,
+        )
+        return LocalEquations(self, law, names, physical, local)
+
+    def config(self) -> dict[str, Any]:
+        """Constructor arguments (JSON-serialisable)."""
+        return {
+            "obs_dim": self.obs_dim,
+            "act_dim": self.act_dim,
+            "sensor_windows": self._windows.tolist(),
+            "window_names": list(self.window_names),
+            "parameter_columns": self._columns.tolist(),
+            "parameter_weights": self._weights.tolist(),
+            "parameter_names": list(self.parameter_names),
+            "parameter_descriptions": list(self.parameter_descriptions),
+            "observation_names": list(self.observation_names),
+            "degree": self.degree,
+            "sparsity": self.dictionary.sparsity,
+            "l0_penalty": self.dictionary.l0_penalty,
+            "l1_penalty": self.dictionary.l1_penalty,
+            "action_scale": self.action_scale,
+            "init_bound": self.init_bound,
+        }
+
+
+class LocalEquations(Equations):
+    """The one law of a :class:`LocalPolynomialActor` and the rule that maps it onto each
+    actuator.
+
+    ``laws``, ``symbols``, ``sympy`` and ``latex()`` are the one law ``a_i`` in the local
+    variables (as :class:`~sparsepolicy.policies.Equations` of a one-output model);
+    ``str()`` adds the rule; :meth:`per_actuator` writes the law out for each actuator in the
+    observation's variables; :meth:`to_callable` is the policy on whole observations.
+    """
+
+    def __init__(
+        self,
+        actor: LocalPolynomialActor,
+        law: Equations,
+        action_names: Sequence[str],
+        physical: Mapping[str, float],
+        local_physical: Mapping[str, float],
+    ) -> None:
+        super().__init__(
+            law.laws,
+            law.symbols,
+            squash=law.squash,
+            scale=law.scale,
+            physical=law.physical,
+            precision=law.precision,
+        )
+        self.action_names = tuple(action_names)
+        self.observation_names = actor.observation_names
+        self.observation_physical = dict(physical)
+        self.windows = actor._windows.numpy().copy()
+        self.columns = actor._columns.numpy().copy()
+        self.weights = actor._weights.numpy().copy()
+        self.window_names = actor.window_names
+        self.parameter_names = actor.parameter_names
+        self.parameter_descriptions = actor.parameter_descriptions
+        self._local_scale = np.array(
+            [1.0] * len(actor.window_names)
+            + [local_physical.get(name, 1.0) for name in actor.parameter_names]
+        )
+        self._obs_scale = np.array(
+            [self.observation_physical.get(name, 1.0) for name in self.observation_names]
+        )
+
+    def rule(self) -> list[str]:
+        """Per actuator, what the law's variables are (``a2: mL1 = m1, m0 = m2, mR1 = m3``),
+        then the local parameters' descriptions."""
+        lines = []
+        for name, window in zip(self.action_names, self.windows, strict=True):
+            pairs = ", ".join(
+                f"{local} = {self.observation_names[int(c)]}"
+                for local, c in zip(self.window_names, window, strict=True)
+            )
+            lines.append(f"  {name}: {pairs}")
+        described = ", ".join(
+            f"{n} = {d}"
+            for n, d in zip(self.parameter_names, self.parameter_descriptions, strict=True)
+            if n != d
+        )
+        if described:
+            lines.append(f"  with {described} at actuator i")
+        return lines
+
+    def __str__(self) -> str:
+        law = self._render(self.laws[0], latex=False)
+        head = f"{law}   (one law for every actuator i = 1..{len(self.action_names)})"
+        lines = [head, *self.rule()]
+        if self.observation_physical:
+            names = ", ".join(self.observation_physical)
+            carried = ", ".join(f"{s:g} {n}" for n, s in self.observation_physical.items())
+            lines.append(f"(in physical {names}; the observation carries {carried})")
+        return "\n".join(lines)
+
+    def local_inputs(self, s: np.ndarray) -> np.ndarray:
+        """``(..., obs_dim)`` observations (physical parameters in their columns where
+        ``physical``) -> ``(..., Na, W + K)`` the law's inputs, in the law's units."""
+        observed = np.asarray(s, dtype=np.float64) * self._obs_scale
+        sensors = observed[..., self.windows]
+        local = np.einsum("ikp,...p->...ik", self.weights, observed[..., self.columns])
+        return np.concatenate([sensors, local], axis=-1) / self._local_scale
+
+    def to_callable(self) -> Callable[[np.ndarray], np.ndarray]:
+        """The policy as a numpy function of whole observations: ``(..., obs_dim)`` (physical
+        parameters in their columns where ``physical``) -> ``(..., Na)`` float64."""
+        law = super().to_callable()
+        n_inputs = len(self.observation_names)
+
+        def policy(s: np.ndarray) -> np.ndarray:
+            s = np.asarray(s, dtype=np.float64)
+            if s.ndim < 1 or s.shape[-1] != n_inputs:
+                raise ValueError(f"input must have shape (..., {n_inputs}), got {s.shape}")
+            return law(self.local_inputs(s))[..., 0]
+
+        return policy
+
+    def per_actuator(self) -> list[sympy.Expr]:
+        """The law written out for each actuator in the observation's symbols (physical
+        parameters where ``physical``), one sympy expression per actuator."""
+        observation = [sympy.Symbol(n) for n in self.observation_names]
+        observed = [
+            sympy.Float(self.observation_physical[n]) * v if n in self.observation_physical else v
+            for n, v in zip(self.observation_names, observation, strict=True)
+        ]
+        out = []
+        for window, weights in zip(self.windows, self.weights, strict=True):
+            values = [observed[int(c)] for c in window]
+            for k in range(len(self.parameter_names)):
+                value = sympy.Add(
+                    *(
+                        sympy.Float(w) * observed[int(c)]
+                        for w, c in zip(weights[k], self.columns, strict=True)
+                    )
+                )
+                values.append(value / sympy.Float(self._local_scale[len(window) + k]))
+            out.append(self.sympy[0].subs(dict(zip(self.symbols, values, strict=True))))
+        return out
