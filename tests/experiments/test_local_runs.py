@@ -1,0 +1,77 @@
+"""The local agents end to end: a run writes one law with its rule, that law is the scored
+policy, pruning and law cards work on it, resume is exact, and the config checks its window."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from sparsepolicy.experiments import preset, train
+from sparsepolicy.experiments.evaluate import evaluate_run, load_run_policy
+from sparsepolicy.experiments.laws import run_law_cards
+from sparsepolicy.experiments.runs import CsvLog
+from sparsepolicy.experiments.train import prune_run
+from sparsepolicy.policies.cards import KINDS
+
+SMOKE = {"episodes": 16, "eval_every": 8, "checkpoint_every": 8}
+
+
+@pytest.fixture(scope="module")
+def local_run(tmp_path_factory):
+    config = preset("smoke", "ks", agent="l0-local-td3", **SMOKE)
+    return train(config, tmp_path_factory.mktemp("local") / "run")
+
+
+def test_a_local_run_prints_one_law_and_scores_it(local_run):
+    text = (local_run / "equations.txt").read_text()
+    assert text.startswith("a_i = tanh(") and "one law for every actuator i = 1..8" in text
+    assert "a1: mL1 = m8, m0 = m1, mR1 = m2" in text
+    _, actor, config = load_run_policy(local_run, "final")
+    assert type(actor).__name__ == "LocalPolynomialActor" and config.local_window == 3
+    metrics = CsvLog(local_run / "metrics.csv", []).read()
+    assert int(metrics[-1]["active_terms"]) == actor.active_terms().count <= 56
+    # the law the file prints (its callable) is the policy that is evaluated
+    obs = np.random.default_rng(0).normal(0, 1, (32, 9)).astype(np.float32)
+    with torch.no_grad():
+        expected = actor(torch.from_numpy(obs)).numpy()
+    np.testing.assert_allclose(actor.equations().to_callable()(obs), expected, atol=1e-5)
+    final = [r for r in CsvLog(local_run / "eval.csv", []).read() if int(r["episode"]) == 16]
+    np.testing.assert_allclose(
+        [float(r["return"]) for r in final],
+        [r["return"] for r in evaluate_run(local_run)],
+        rtol=1e-6,
+    )
+
+
+def test_a_local_run_prunes_to_a_budget_of_terms_in_total(local_run, tmp_path):
+    pruned = prune_run(local_run, tmp_path / "pruned", terms=3, episodes=8)
+    report = json.loads((pruned / "pruning.json").read_text())
+    assert list(report["contributions"]) == ["a_i"]  # one law
+    assert report["active_after"] <= 3 < report["active_before"]
+    _, actor, _ = load_run_policy(pruned, "final")
+    assert actor.is_pruned and actor.active_terms().count <= 3
+    assert len(actor.equations().laws[0].terms) == actor.active_terms().count
+
+
+def test_law_cards_of_a_local_run(local_run):
+    (card,) = run_law_cards(local_run, "final")
+    assert card.name == "a_i" and card.own == "m0"
+    assert {t.kind for t in card.terms} <= set(KINDS)
+    assert sum(t.share for t in card.terms) == pytest.approx(1.0)
+
+
+def test_a_local_run_resumes_bit_identically(tmp_path):
+    config = preset("smoke", "cdr", agent="l1-local-td3", local_window=4, **SMOKE)
+    full = train(config, tmp_path / "full")
+    part = tmp_path / "part"
+    train(config, part, stop_after_rounds=1)
+    train(config, part, resume=True)
+    for name in ("metrics.csv", "eval.csv", "equations.txt"):
+        assert (part / name).read_text() == (full / name).read_text()
+    assert "a1: mL2 = m8, mL1 = m1, mR1 = m2, mR2 = m3" in (full / "equations.txt").read_text()
+
+
+def test_the_local_window_is_checked_at_the_edge():
+    with pytest.raises(ValueError, match=r"local_window must be in \[1, 1024\]"):
+        preset("smoke", "ks", agent="l0-local-td3", local_window=0)

@@ -1,0 +1,193 @@
+"""The shared local law: equivariant under the PDE's shifts by construction, one coefficient
+vector and one set of gates for every actuator, its printed law is the policy (callable, sympy
+per actuator, after save/load and pruning), and the layouts the PDEs declare."""
+
+import numpy as np
+import pytest
+import torch
+
+from sparsepolicy.envs import ConvectionDiffusionReaction, KuramotoSivashinsky, PeriodicGrid
+from sparsepolicy.experiments.train import local_parameter_weights, observation_names
+from sparsepolicy.policies import load_actor, make_actor, prune, save_actor, term_contributions
+
+
+def local_actor(pde, window=3, init_bound=0.3, sparsity="l0", seed=0):
+    torch.manual_seed(seed)
+    layout = pde.local_layout(window)
+    obs_dim = pde.n_sensors + pde.parameters.dim
+    actor = make_actor(
+        "local_polynomial",
+        obs_dim=obs_dim,
+        act_dim=pde.n_actuators,
+        sensor_windows=layout.sensor_windows.tolist(),
+        window_names=layout.window_names,
+        parameter_columns=list(range(pde.n_sensors, obs_dim)),
+        parameter_weights=local_parameter_weights(pde, layout).tolist(),
+        parameter_names=layout.parameters.names,
+        parameter_descriptions=layout.parameters.descriptions,
+        observation_names=observation_names(pde),
+        sparsity=sparsity,
+        init_bound=init_bound,
+    )
+    return actor.eval()
+
+
+KS, CDR = KuramotoSivashinsky(), ConvectionDiffusionReaction()
+
+
+def observations(pde, n=16, seed=1):
+    rng = np.random.default_rng(seed)
+    sensors = rng.normal(0.0, 1.0, (n, pde.n_sensors))
+    mu = np.stack(
+        [
+            rng.uniform(lo, hi, n)
+            for lo, hi in zip(pde.parameters.low, pde.parameters.high, strict=True)
+        ],
+        1,
+    )
+    return np.concatenate([sensors, pde.parameters.observe(mu)], axis=1)
+
+
+@torch.no_grad()
+def test_ks_law_commutes_with_the_ks_shifts():
+    # KS is invariant under a shift by L/2 (4 actuators); a shift by L/4 (2 actuators) maps mu
+    # to -mu (the forcing cos(4 pi x / L) changes sign): the shared law obeys both exactly
+    actor = local_actor(KS).double()
+    obs = torch.as_tensor(observations(KS))
+    a = actor(obs)
+    for shift, sign in ((4, 1.0), (2, -1.0)):
+        moved = obs.clone()
+        moved[:, :8] = torch.roll(obs[:, :8], shift, dims=1)
+        moved[:, 8] = sign * obs[:, 8]
+        torch.testing.assert_close(actor(moved), torch.roll(a, shift, dims=1), rtol=0, atol=1e-12)
+    # a shift by one actuator is no symmetry of KS with this forcing: the law does not obey it
+    moved = obs.clone()
+    moved[:, :8] = torch.roll(obs[:, :8], 1, dims=1)
+    assert not torch.allclose(actor(moved), torch.roll(a, 1, dims=1), atol=1e-3)
+
+
+@torch.no_grad()
+def test_cdr_law_commutes_with_a_shift_by_one_actuator():
+    actor = local_actor(CDR, window=4).double()
+    obs = torch.as_tensor(observations(CDR))
+    moved = obs.clone()
+    moved[:, :8] = torch.roll(obs[:, :8], 1, dims=1)
+    torch.testing.assert_close(actor(moved), torch.roll(actor(obs), 1, dims=1), rtol=0, atol=1e-12)
+
+
+def test_one_coefficient_vector_and_one_set_of_gates_for_every_actuator():
+    actor = local_actor(KS)
+    n_features = actor.library.n_features  # degree 3 in mL1, m0, mR1, fc, fs: C(8, 3) = 56
+    assert n_features == 56
+    assert tuple(actor.dictionary.xi.shape) == (56, 1)
+    assert tuple(actor.dictionary.gate.log_alpha.shape) == (56, 1)
+    assert actor.active_terms().count == 56
+    # the penalty is that of one law, not of eight
+    assert actor.regularization_loss().item() == pytest.approx(
+        5e-4 * actor.dictionary.gate.expected_l0().item()
+    )
+
+
+@pytest.mark.parametrize("sparsity", ["l0", "l1", "none"])
+def test_the_printed_law_is_the_policy(tmp_path, sparsity):
+    actor = local_actor(KS, sparsity=sparsity)
+    obs = observations(KS).astype(np.float32)
+    with torch.no_grad():
+        expected = actor(torch.as_tensor(obs)).numpy()
+    physical = KS.parameters.physical_scales
+    eqs = actor.equations(physical=physical)
+    physical_obs = obs.astype(np.float64)
+    physical_obs[:, 8] /= physical["mu"]  # the callable takes physical mu
+    np.testing.assert_allclose(eqs.to_callable()(physical_obs), expected, atol=1e-6)
+    # each actuator's written-out law, evaluated by sympy, is the same function
+    row = {f"m{i + 1}": physical_obs[0, i] for i in range(8)} | {"mu": physical_obs[0, 8]}
+    for i, expr in enumerate(eqs.per_actuator()):
+        value = float(expr.subs({s: row[s.name] for s in expr.free_symbols}))
+        assert value == pytest.approx(expected[0, i], abs=1e-6)
+    # and after a save/load round trip (safetensors + config)
+    save_actor(actor, tmp_path / "actor.safetensors")
+    loaded = load_actor(tmp_path / "actor.safetensors").eval()
+    with torch.no_grad():
+        np.testing.assert_array_equal(loaded(torch.as_tensor(obs)).numpy(), expected)
+    np.testing.assert_allclose(
+        loaded.equations(physical=physical).to_callable()(physical_obs), expected, atol=1e-6
+    )
+
+
+def test_the_law_prints_once_with_its_rule():
+    text = str(local_actor(KS).equations(physical=KS.parameters.physical_scales))
+    lines = text.splitlines()
+    assert lines[0].startswith("a_i = tanh(") and "one law for every actuator i = 1..8" in lines[0]
+    assert "  a1: mL1 = m8, m0 = m1, mR1 = m2" in lines
+    assert "  a8: mL1 = m7, m0 = m8, mR1 = m1" in lines
+    assert "fc = mu cos(4 pi x_i / 22), fs = mu sin(4 pi x_i / 22)" in text
+    assert lines[-1] == "(in physical mu; the observation carries 10 mu)"
+
+
+@pytest.mark.parametrize("selection", ["contribution", "greedy"])
+def test_pruning_ranks_the_shared_law_on_every_actuators_rows(selection):
+    actor = local_actor(KS)
+    obs = torch.as_tensor(observations(KS, n=64), dtype=torch.float32)
+    contributions = term_contributions(actor, obs)
+    # the contribution of a term is its RMS over all (state, actuator) rows
+    rows = actor.dictionary_inputs(obs.to(actor.dictionary.xi.dtype))
+    assert rows.shape == (64 * 8, 5)
+    theta = actor.library(rows).double()
+    expected = actor.dictionary.coefficients().double().abs()[:, 0] * theta.square().mean(0).sqrt()
+    torch.testing.assert_close(contributions[:, 0], expected)
+    prune(actor, obs, 5, selection=selection)
+    assert actor.active_terms().count == 5  # five terms in total: one law
+    phys = obs.double().numpy()
+    phys[:, 8] /= 10.0
+    with torch.no_grad():
+        expected_actions = actor(obs).numpy()
+    law = actor.equations(physical={"mu": 10.0})
+    np.testing.assert_allclose(law.to_callable()(phys), expected_actions, atol=1e-6)
+    assert len(law.laws[0].terms) == 5
+
+
+def test_layouts_the_pdes_declare():
+    ks = KS.local_layout(3)
+    assert ks.window_names == ("mL1", "m0", "mR1") and ks.offsets.tolist() == [-8, 0, 8]
+    assert ks.sensor_windows[0].tolist() == [7, 0, 1] and ks.sensor_windows[7].tolist() == [6, 7, 0]
+    assert ks.parameters.names == ("fc", "fs")
+    x = KS.grid.x[KS.sensor_indices]
+    np.testing.assert_allclose(ks.parameters.weights[:, 0, 0], np.cos(4 * np.pi * x / 22))
+    wide = KS.local_layout(5)
+    assert wide.window_names == ("mL2", "mL1", "m0", "mR1", "mR2")
+    cdr = CDR.local_layout(4)  # sensors half a spacing off the actuators: none is its own
+    assert cdr.window_names == ("mL2", "mL1", "mR1", "mR2")
+    assert cdr.offsets.tolist() == [-37, -12, 13, 38]
+    assert cdr.parameters.names == ("nu", "c", "r")
+    np.testing.assert_array_equal(cdr.parameters.weights[3], np.eye(3))
+    big = KuramotoSivashinsky(length=44.0, n_points=128, n_actuators=16).local_layout(3)
+    assert big.sensor_windows.shape == (16, 3) and big.offsets.tolist() == [-8, 0, 8]
+
+
+class Irregular(KuramotoSivashinsky):
+    """One sensor moved off its actuator: no longer shift-equivariant."""
+
+    def __init__(self):
+        super().__init__()
+        self.sensor_indices = self.sensor_indices.copy()
+        self.sensor_indices[3] += 1
+
+
+class Uneven(KuramotoSivashinsky):
+    """One actuator twice as wide."""
+
+    def __init__(self):
+        super().__init__()
+        from sparsepolicy.envs import gaussian_actuators
+
+        self.actuators = self.actuators.copy()
+        self.actuators[2] = gaussian_actuators(PeriodicGrid(64, 22.0), [20], 1.6)[0]
+
+
+def test_a_placement_that_is_not_shift_equivariant_is_refused_with_the_reason():
+    with pytest.raises(ValueError, match="sensors sit at different offsets"):
+        Irregular().local_layout(3)
+    with pytest.raises(ValueError, match="actuator 3 is not actuator 1 shifted"):
+        Uneven().local_layout(3)
+    with pytest.raises(ValueError, match=r"window must be an integer in \[1, n_sensors=8\]"):
+        KS.local_layout(9)
