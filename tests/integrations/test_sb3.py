@@ -166,3 +166,29 @@ def test_sparse_actor_refuses_other_policies(env):
         equations(TD3("MlpPolicy", env, buffer_size=100))
     actor = SparsePolynomialActor(11, 8)
     assert sparse_actor(actor) is actor
+
+
+def test_the_shared_local_law_trains_under_sb3_and_exports_as_the_policy(
+    env, observations, tmp_path
+):
+    from sparsepolicy.envs import pde_entry
+    from sparsepolicy.experiments.train import local_actor_layout
+    from sparsepolicy.policies import LocalPolynomialActor
+
+    layout = local_actor_layout(pde_entry("cdr").pde, 4)
+    model = make_model(env, sparsity="l0", local=layout)
+    actor = sparse_actor(model)
+    assert isinstance(actor, LocalPolynomialActor) and actor.library.n_features == 120
+    before = actor.dictionary.xi.detach().clone()
+    model.learn(total_timesteps=400)
+    assert not torch.equal(actor.dictionary.xi.detach(), before)  # SB3's updates reach it
+    law = equations(model)
+    np.testing.assert_allclose(
+        law.to_callable()(observations),
+        model.predict(observations, deterministic=True)[0],
+        atol=1e-5,
+    )
+    assert str(law).startswith("a_i = tanh(")
+    model.save(tmp_path / "model.zip")
+    loaded = TD3.load(tmp_path / "model.zip")
+    assert str(equations(loaded)) == str(law)

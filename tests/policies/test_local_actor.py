@@ -7,25 +7,17 @@ import pytest
 import torch
 
 from sparsepolicy.envs import ConvectionDiffusionReaction, KuramotoSivashinsky, PeriodicGrid
-from sparsepolicy.experiments.train import local_parameter_weights, observation_names
+from sparsepolicy.experiments.train import local_actor_layout
 from sparsepolicy.policies import load_actor, make_actor, prune, save_actor, term_contributions
 
 
 def local_actor(pde, window=3, init_bound=0.3, sparsity="l0", seed=0):
     torch.manual_seed(seed)
-    layout = pde.local_layout(window)
-    obs_dim = pde.n_sensors + pde.parameters.dim
     actor = make_actor(
         "local_polynomial",
-        obs_dim=obs_dim,
+        obs_dim=pde.n_sensors + pde.parameters.dim,
         act_dim=pde.n_actuators,
-        sensor_windows=layout.sensor_windows.tolist(),
-        window_names=layout.window_names,
-        parameter_columns=list(range(pde.n_sensors, obs_dim)),
-        parameter_weights=local_parameter_weights(pde, layout).tolist(),
-        parameter_names=layout.parameters.names,
-        parameter_descriptions=layout.parameters.descriptions,
-        observation_names=observation_names(pde),
+        **local_actor_layout(pde, window),
         sparsity=sparsity,
         init_bound=init_bound,
     )

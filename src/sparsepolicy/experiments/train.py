@@ -67,6 +67,7 @@ __all__ = [
     "METRICS",
     "build_agent",
     "default_fine_tuning_episodes",
+    "local_actor_layout",
     "observation_names",
     "prune_run",
     "pruned_config",
@@ -102,20 +103,34 @@ def observation_names(pde) -> list[str]:
     return [f"m{i + 1}" for i in range(pde.n_sensors)] + list(pde.parameters.names)
 
 
-def local_parameter_weights(pde, layout) -> np.ndarray:
-    """The layout's local parameter maps ``(Na, K, P)`` on the *observed* parameters: feature
-    ``k`` keeps the observation's scale of the parameters it is made of (KS: ``fc`` is
-    ``10 mu cos(4 pi x_i / L)`` as ``10 mu`` is observed), so the local law's inputs are O(1)
-    like the polynomial agents'; a feature of parameters observed at different scales is
-    left in physical units."""
+def local_actor_layout(pde, window: int) -> dict[str, Any]:
+    """The ``LocalPolynomialActor`` arguments that describe ``pde``'s local layout with
+    ``window`` sensors per actuator (``pde.local_layout``), on its observation (sensors, then
+    the observed parameters): pass them with ``obs_dim``, ``act_dim`` and the sparsity
+    settings (also as ``policy_kwargs={"local": ...}`` of the SB3 policy).
+
+    The local parameter maps act on the *observed* parameters, and feature ``k`` keeps the
+    observation's scale of the parameters it is made of (KS: ``fc`` is ``10 mu cos(4 pi x_i /
+    L)`` as ``10 mu`` is observed), so the law's inputs are O(1) like the polynomial agents';
+    a feature of parameters observed at different scales is left in physical units.
+    """
+    layout = pde.local_layout(window)
     weights = np.asarray(layout.parameters.weights, dtype=np.float64)
     obs_scale = np.asarray(pde.parameters.obs_scale, dtype=np.float64)  # physical per observed
-    out = weights * obs_scale[None, None, :]  # on observed parameters, in physical units
+    observed = weights * obs_scale[None, None, :]  # on observed parameters, physical units
     for k in range(weights.shape[1]):
         scales = set(obs_scale[np.any(weights[:, k, :] != 0, axis=0)].tolist())
         if len(scales) == 1:
-            out[:, k, :] /= scales.pop()
-    return out
+            observed[:, k, :] /= scales.pop()
+    return {
+        "sensor_windows": layout.sensor_windows.tolist(),
+        "window_names": list(layout.window_names),
+        "parameter_columns": list(range(pde.n_sensors, pde.n_sensors + pde.parameters.dim)),
+        "parameter_weights": observed.tolist(),
+        "parameter_names": list(layout.parameters.names),
+        "parameter_descriptions": list(layout.parameters.descriptions),
+        "observation_names": observation_names(pde),
+    }
 
 
 def build_agent(config: TrainConfig, pde):
@@ -137,18 +152,11 @@ def build_agent(config: TrainConfig, pde):
             init_bound=spec.get("init_bound"),
         )
     elif spec["actor"] == "local_polynomial":
-        layout = pde.local_layout(config.local_window)
         actor = make_actor(
             "local_polynomial",
             obs_dim=obs_dim,
             act_dim=act_dim,
-            sensor_windows=layout.sensor_windows.tolist(),
-            window_names=layout.window_names,
-            parameter_columns=list(range(pde.n_sensors, obs_dim)),
-            parameter_weights=local_parameter_weights(pde, layout).tolist(),
-            parameter_names=layout.parameters.names,
-            parameter_descriptions=layout.parameters.descriptions,
-            observation_names=names,
+            **local_actor_layout(pde, config.local_window),
             degree=config.degree,
             sparsity=spec["sparsity"],
             l0_penalty=config.l0_penalty,

@@ -45,7 +45,7 @@ except ImportError as err:  # pragma: no cover - exercised only without the extr
     ) from err
 
 from sparsepolicy.policies._validation import check_int, check_number
-from sparsepolicy.policies.actors import SparsePolynomialActor
+from sparsepolicy.policies.actors import LocalPolynomialActor, SparsePolynomialActor
 from sparsepolicy.policies.dictionary import SPARSITIES, ActiveTerms
 from sparsepolicy.policies.equations import Equations
 from sparsepolicy.policies.libraries import PolynomialLibrary
@@ -54,7 +54,8 @@ __all__ = ["SparsePolyActor", "SparsePolyTD3Policy", "equations", "sparse_actor"
 
 
 class SparsePolyActor(Actor):
-    """SB3's TD3 ``Actor`` whose network ``mu`` is a ``SparsePolynomialActor``.
+    """SB3's TD3 ``Actor`` whose network ``mu`` is a ``SparsePolynomialActor`` (or, with
+    ``local``, a ``LocalPolynomialActor``: one law shared by every actuator).
 
     ``forward`` is SB3's: flatten the observation ``(batch, obs_dim)`` (float32), then
     ``mu``: ``(batch, obs_dim) -> (batch, act_dim)`` normalised actions in ``[-1, 1]``.
@@ -67,7 +68,10 @@ class SparsePolyActor(Actor):
         features_dim: ``obs_dim``.
         activation_fn: Ignored (kept for SB3's constructor contract).
         normalize_images: Passed to SB3 (irrelevant for flat observations).
-        library: ``PolynomialLibrary.config()`` on ``features_dim`` inputs.
+        library: ``PolynomialLibrary.config()`` on ``features_dim`` inputs (the per-actuator
+            law), or ``None`` with ``local``.
+        local: The ``LocalPolynomialActor`` layout arguments and its ``degree``
+            (``experiments.train.local_actor_layout``), or ``None``.
         sparsity: ``"l0"``, ``"l1"`` or ``"none"``.
         l0_penalty: Weight of the expected L0 norm.
         l1_penalty: Weight of ``||Xi||_1``.
@@ -83,7 +87,8 @@ class SparsePolyActor(Actor):
         activation_fn: type[nn.Module] = nn.ReLU,
         normalize_images: bool = True,
         *,
-        library: Mapping[str, Any],
+        library: Mapping[str, Any] | None = None,
+        local: Mapping[str, Any] | None = None,
         sparsity: str = "l0",
         l0_penalty: float = 5e-4,
         l1_penalty: float = 5e-3,
@@ -98,19 +103,16 @@ class SparsePolyActor(Actor):
             activation_fn,
             normalize_images,
         )
-        self.mu = SparsePolynomialActor(
-            features_dim,
-            int(action_space.shape[0]),
-            dict(library),
-            sparsity=sparsity,
-            l0_penalty=l0_penalty,
-            l1_penalty=l1_penalty,
-            action_scale=1.0,
-        )
+        sparse = {"sparsity": sparsity, "l0_penalty": l0_penalty, "l1_penalty": l1_penalty}
+        act_dim = int(action_space.shape[0])
+        if local is not None:
+            self.mu = LocalPolynomialActor(features_dim, act_dim, **local, **sparse)
+        else:
+            self.mu = SparsePolynomialActor(features_dim, act_dim, dict(library), **sparse)
 
     @property
-    def sparse_actor(self) -> SparsePolynomialActor:
-        """The wrapped ``SparsePolynomialActor`` (``mu``)."""
+    def sparse_actor(self) -> SparsePolynomialActor | LocalPolynomialActor:
+        """The wrapped sparse actor (``mu``)."""
         return self.mu
 
     def regularization_loss(self) -> torch.Tensor:
@@ -187,6 +189,10 @@ class SparsePolyTD3Policy(TD3Policy):
         l1_penalty: Weight of ``||Xi||_1`` (paper: 5e-3).
         input_names: ``obs_dim`` identifiers for the library's variables (e.g. ``m1..m8, mu``),
             default ``x1..``.
+        local: One law shared by every actuator instead of one per actuator: the layout
+            arguments of ``LocalPolynomialActor``, for a registered PDE
+            ``experiments.train.local_actor_layout(pde, window)``; then ``input_names`` is
+            not used (the layout names the observation).
 
     Raises:
         ValueError: Naming the argument, for an invalid ``degree``, ``sparsity``,
@@ -217,6 +223,7 @@ class SparsePolyTD3Policy(TD3Policy):
         l0_penalty: float = 5e-4,
         l1_penalty: float = 5e-3,
         input_names: Sequence[str] | None = None,
+        local: Mapping[str, Any] | None = None,
     ) -> None:
         if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 1:
             raise ValueError(
@@ -232,18 +239,21 @@ class SparsePolyTD3Policy(TD3Policy):
         check_int("degree", degree, 0)
         check_number("l0_penalty", l0_penalty)
         check_number("l1_penalty", l1_penalty)
-        library = PolynomialLibrary(
-            int(observation_space.shape[0]),
-            degree=degree,
-            input_names=None if input_names is None else list(input_names),
-        )
         # Set before TD3Policy.__init__, which builds the actors through make_actor.
         self.sparse_kwargs = {
-            "library": library.config(),
             "sparsity": sparsity,
             "l0_penalty": float(l0_penalty),
             "l1_penalty": float(l1_penalty),
         }
+        self.degree, self.input_names = int(degree), input_names
+        if local is not None:
+            self.sparse_kwargs["local"] = {**dict(local), "degree": int(degree)}
+        else:
+            self.sparse_kwargs["library"] = PolynomialLibrary(
+                int(observation_space.shape[0]),
+                degree=degree,
+                input_names=None if input_names is None else list(input_names),
+            ).config()
         super().__init__(
             observation_space,
             action_space,
@@ -287,21 +297,22 @@ class SparsePolyTD3Policy(TD3Policy):
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
-        library = self.sparse_kwargs["library"]
+        local = self.sparse_kwargs.get("local")
         data.update(
-            degree=library["degree"],
+            degree=self.degree,
             sparsity=self.sparse_kwargs["sparsity"],
             l0_penalty=self.sparse_kwargs["l0_penalty"],
             l1_penalty=self.sparse_kwargs["l1_penalty"],
-            input_names=list(library["input_names"]),
+            input_names=None if self.input_names is None else list(self.input_names),
+            local=None if local is None else {k: v for k, v in local.items() if k != "degree"},
         )
         return data
 
 
 def sparse_actor(
     model_or_policy: BaseAlgorithm | SparsePolyTD3Policy | SparsePolyActor | SparsePolynomialActor,
-) -> SparsePolynomialActor:
-    """The ``SparsePolynomialActor`` that a model's ``predict`` uses (the online actor).
+) -> SparsePolynomialActor | LocalPolynomialActor:
+    """The sparse actor that a model's ``predict`` uses (the online actor).
 
     Raises:
         TypeError: If the argument holds no ``SparsePolyTD3Policy``.
@@ -311,7 +322,7 @@ def sparse_actor(
         obj = obj.actor
     if isinstance(obj, SparsePolyActor):
         obj = obj.sparse_actor
-    if not isinstance(obj, SparsePolynomialActor):
+    if not isinstance(obj, (SparsePolynomialActor, LocalPolynomialActor)):
         raise TypeError(
             "model_or_policy must be an SB3 model with a SparsePolyTD3Policy, the policy or its "
             f"actor, got {type(model_or_policy).__name__}"

@@ -5,7 +5,8 @@ The paper's policy ``a = tanh(Theta(s) (Xi . Z))`` (Botteghi & Fasel, eq. 13) in
 - ``libraries``: feature maps ``Theta`` (polynomial, Fourier, concatenations) in torch and sympy;
 - ``gates``: hard-concrete L0 gates;
 - ``dictionary``: the shared linear-in-features model ``Theta(s) (Xi . Z)``;
-- ``actors``: ``SparsePolynomialActor`` and ``MLPActor`` behind one registry (``make_actor``);
+- ``actors``: ``SparsePolynomialActor``, ``LocalPolynomialActor`` (``local``: one law shared by
+  every actuator) and ``MLPActor`` behind one registry (``make_actor``);
 - ``normalization``: frozen input standardisation saved with a network;
 - ``pruning``: term contributions, budgets, and fixing a model's support (``prune``);
 - ``cards``: law cards, each term's contribution and kind (feedback, feed-forward, mixed);
@@ -34,6 +35,7 @@ from sparsepolicy.policies.libraries import (
     PolynomialLibrary,
     library_from_config,
 )
+from sparsepolicy.policies.local import LocalEquations, LocalPolynomialActor
 from sparsepolicy.policies.normalization import InputNormalizer
 from sparsepolicy.policies.pruning import (
     BUDGET_SCOPES,
@@ -59,6 +61,8 @@ __all__ = [
     "InputNormalizer",
     "Law",
     "Library",
+    "LocalEquations",
+    "LocalPolynomialActor",
     "MLPActor",
     "PolynomialLibrary",
     "SparseDictionary",
