@@ -175,10 +175,21 @@ def _boolean(text: str) -> bool:
     return value in ("true", "1", "yes")
 
 
-def _flag_type(annotation) -> type | None:
-    """The argparse ``type`` of a dataclass field annotation (``"int | None"`` -> int)."""
-    name = str(getattr(annotation, "__name__", annotation)).split(" ")[0]
-    return {"int": int, "float": float, "str": str, "bool": _boolean}.get(name)
+def _int_or_word(text: str) -> int | str:
+    """An integer, or a word such as ``auto`` (the config checks which words it takes)."""
+    try:
+        return int(text)
+    except ValueError:
+        return text
+
+
+def _flag_type(annotation):
+    """The argparse ``type`` of a dataclass field annotation (``"int | None"`` -> int,
+    ``"int | str"`` -> an integer or a word)."""
+    text = str(getattr(annotation, "__name__", annotation))
+    if text.startswith("int | str"):
+        return _int_or_word
+    return {"int": int, "float": float, "str": str, "bool": _boolean}.get(text.split(" ")[0])
 
 
 def _config_flags(parser: argparse.ArgumentParser) -> None:
@@ -594,7 +605,7 @@ def build_parser() -> argparse.ArgumentParser:
     pr = commands.add_parser(
         "prune", help="prune a finished run to a term budget and fine-tune it into a new run"
     )
-    pr.add_argument("run_dir", help="a finished l0-poly-* or l1-poly-* run")
+    pr.add_argument("run_dir", help="a finished l0-/l1-poly-* or l0-/l1-local-* run")
     pr.add_argument("--terms", type=int, required=True, help="term budget (see --per)")
     pr.add_argument(
         "--per",

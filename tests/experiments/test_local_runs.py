@@ -28,7 +28,7 @@ def test_a_local_run_prints_one_law_and_scores_it(local_run):
     assert text.startswith("a_i = tanh(") and "one law for every actuator i = 1..8" in text
     assert "a1: mL1 = m8, m0 = m1, mR1 = m2" in text
     _, actor, config = load_run_policy(local_run, "final")
-    assert type(actor).__name__ == "LocalPolynomialActor" and config.local_window == 3
+    assert type(actor).__name__ == "LocalPolynomialActor" and config.window == 3
     metrics = CsvLog(local_run / "metrics.csv", []).read()
     assert int(metrics[-1]["active_terms"]) == actor.active_terms().count <= 56
     # the law the file prints (its callable) is the policy that is evaluated
@@ -62,7 +62,8 @@ def test_law_cards_of_a_local_run(local_run):
 
 
 def test_a_local_run_resumes_bit_identically(tmp_path):
-    config = preset("smoke", "cdr", agent="l1-local-td3", local_window=4, **SMOKE)
+    config = preset("smoke", "cdr", agent="l1-local-td3", **SMOKE)
+    assert config.window == 4  # cdr's auto: two sensors on each side
     full = train(config, tmp_path / "full")
     part = tmp_path / "part"
     train(config, part, stop_after_rounds=1)
@@ -73,5 +74,13 @@ def test_a_local_run_resumes_bit_identically(tmp_path):
 
 
 def test_the_local_window_is_checked_at_the_edge():
-    with pytest.raises(ValueError, match=r"local_window must be in \[1, 1024\]"):
+    with pytest.raises(ValueError, match=r"local_window must be 'auto' or an integer in"):
         preset("smoke", "ks", agent="l0-local-td3", local_window=0)
+
+
+def test_the_local_window_flag_takes_a_number_or_auto():
+    from sparsepolicy.cli import build_parser
+
+    parser = build_parser()
+    assert parser.parse_args(["train", "--local-window", "5"]).local_window == 5
+    assert parser.parse_args(["train", "--local-window", "auto"]).local_window == "auto"

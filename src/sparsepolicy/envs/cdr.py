@@ -58,6 +58,8 @@ class ConvectionDiffusionReaction(ParametricPDE):
         "time_limit": "time-to-go",
         "prune_selection": "greedy",
         "reproduce_prune_terms": 10,
+        # the sensors sit between the actuators: two on each side
+        "local_window": 4,
     }
 
     def __init__(self) -> None:

@@ -86,7 +86,12 @@ GENERIC_PRESETS: Mapping[str, Mapping[str, Any]] = MappingProxyType(
 #: through the time limit, pruning keeps the largest contributions, ``reproduce`` prunes to 5
 #: terms per actuator (KS's measured choices, README "Time limits" and "Few-term laws").
 GENERIC_AUTO: Mapping[str, Any] = MappingProxyType(
-    {"time_limit": "bootstrap", "prune_selection": "contribution", "reproduce_prune_terms": 5}
+    {
+        "time_limit": "bootstrap",
+        "prune_selection": "contribution",
+        "reproduce_prune_terms": 5,
+        "local_window": 3,
+    }
 )
 
 _NAME = re.compile(r"^[A-Za-z_][\w.-]*(:[A-Za-z_]\w*)?$")
@@ -104,7 +109,8 @@ class PDEEntry:
         presets: Training presets, preset name -> ``TrainConfig`` fields (the generic presets
             with the PDE's own merged over them).
         auto: What ``"auto"`` config values mean for it: ``time_limit``, ``prune_selection``,
-            ``reproduce_prune_terms`` (:data:`GENERIC_AUTO` with the PDE's own over it).
+            ``reproduce_prune_terms``, ``local_window`` (:data:`GENERIC_AUTO` with the PDE's own
+            over it).
     """
 
     name: str

@@ -206,9 +206,10 @@ class TrainConfig:
     """Replay capacity in transitions."""
     degree: int = 3
     """Polynomial degree of the dictionary (polynomial agents)."""
-    local_window: int = 3
-    """Sensors each actuator's shared law sees, the nearest ones (local agents; odd for
-    collocated sensors: 3 is its own and one neighbour each side)."""
+    local_window: int | str = "auto"
+    """Sensors each actuator's shared law sees, the nearest ones (local agents), or "auto"
+    (the PDE's: 3 for collocated sensors, its own and one neighbour each side; cdr 4, two on
+    each side, as its sensors sit between the actuators)."""
     l0_penalty: float = 5e-4
     """Weight of the expected L0 norm (l0-poly-td3)."""
     l0_penalty_growth: float = 1.0
@@ -267,7 +268,10 @@ class TrainConfig:
                 "max_episode_steps": (lambda v: v is None or 1 <= v <= 10**6, "None or >= 1"),
                 "buffer_size": at_least(1, MAX_BUFFER),
                 "degree": at_least(0, MAX_DEGREE),
-                "local_window": at_least(1, 1024),
+                "local_window": (
+                    lambda v: v == "auto" or (isinstance(v, int) and 1 <= v <= 1024),
+                    "'auto' or an integer in [1, 1024]",
+                ),
                 "l0_penalty": (lambda v: v >= 0, ">= 0"),
                 "l0_penalty_growth": (lambda v: 0 < v <= 1e6, "in (0, 1e6]"),
                 "l1_penalty": (lambda v: v >= 0, ">= 0"),
@@ -362,6 +366,12 @@ class TrainConfig:
         return self.pde_entry.auto["prune_selection"] if auto else self.prune.selection
 
     @property
+    def window(self) -> int:
+        """``local_window`` with ``"auto"`` resolved for the run's PDE."""
+        auto = self.local_window == "auto"
+        return int(self.pde_entry.auto["local_window"] if auto else self.local_window)
+
+    @property
     def learner_time_limit(self) -> str:
         """``time_limit`` with ``"auto"`` resolved for the run's PDE (one of ``TIME_LIMITS``)."""
         return self.pde_entry.auto["time_limit"] if self.time_limit == "auto" else self.time_limit
@@ -445,7 +455,7 @@ def run_label(config: TrainConfig) -> str:
 
 #: Fields added after runs were first written, with the value that means what a run written
 #: before them did (so older run directories still read): a constant L0 penalty.
-LEGACY_FIELDS: dict[str, Any] = {"l0_penalty_growth": 1.0, "local_window": 3}
+LEGACY_FIELDS: dict[str, Any] = {"l0_penalty_growth": 1.0, "local_window": "auto"}
 
 
 def read_run_config(run_dir: str | Path) -> TrainConfig:

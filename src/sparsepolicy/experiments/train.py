@@ -156,7 +156,7 @@ def build_agent(config: TrainConfig, pde):
             "local_polynomial",
             obs_dim=obs_dim,
             act_dim=act_dim,
-            **local_actor_layout(pde, config.local_window),
+            **local_actor_layout(pde, config.window),
             degree=config.degree,
             sparsity=spec["sparsity"],
             l0_penalty=config.l0_penalty,

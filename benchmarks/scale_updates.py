@@ -1,0 +1,89 @@
+"""What one TD3 gradient step costs as KS grows: the shared local law against the per-actuator
+polynomial law and the DNN, at 8, 16 and 32 actuators (``ks``, ``ks-44``, ``ks-88``).
+
+The per-actuator law's features grow like the cube of its inputs (``C(n + 3, 3)`` monomials of
+``n = Na + 1`` inputs, times ``Na`` actuators); the shared law's do not grow at all (``C(8, 3)
+= 56`` on ``mL1, m0, mR1, fc, fs``). Same batch (256), same critics, one torch thread, the
+agents timed interleaved in one process; medians of ``--repeats``.
+
+    python benchmarks/scale_updates.py [--repeats 3] [--steps 20]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+import torch
+
+from sparsepolicy.agents import ReplayBuffer
+from sparsepolicy.envs import pde_entry
+from sparsepolicy.experiments import preset
+from sparsepolicy.experiments.train import build_agent
+
+BATCH = 256
+AGENTS = ("l0-local-td3", "l0-poly-td3", "td3")
+
+
+def filled_buffer(obs_dim: int, act_dim: int, n: int = 4096) -> ReplayBuffer:
+    rng = np.random.default_rng(0)
+    buf = ReplayBuffer(obs_dim, act_dim, n)
+    buf.add(
+        rng.normal(size=(n, obs_dim)),
+        rng.uniform(-1, 1, (n, act_dim)),
+        rng.normal(size=n),
+        rng.normal(size=(n, obs_dim)),
+        np.zeros(n),
+    )
+    return buf
+
+
+def rate(update, steps: int) -> float:
+    for _ in range(3):
+        update()
+    start = time.perf_counter()
+    for _ in range(steps):
+        update()
+    return steps / (time.perf_counter() - start)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--steps", type=int, default=20)
+    parser.add_argument("--pdes", default="ks,ks-44,ks-88")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    cases = {}
+    for name in args.pdes.split(","):
+        pde = pde_entry(name).pde
+        buf = filled_buffer(pde.n_sensors + pde.parameters.dim, pde.n_actuators)
+        for agent_name in AGENTS:
+            agent = build_agent(preset("default", name, agent=agent_name), pde)
+            actor_size = sum(p.numel() for p in agent.actor.parameters())
+            rng = np.random.default_rng(0)
+            cases[(name, agent_name)] = (
+                lambda a=agent, b=buf, r=rng: a.update(b.sample(BATCH, r)),
+                pde.n_actuators,
+                actor_size,
+            )
+    results = {key: [] for key in cases}
+    for _ in range(args.repeats):  # interleaved: machine noise hits every row alike
+        for key, (fn, _, _) in cases.items():
+            results[key].append(rate(fn, args.steps))
+    print(f"TD3 gradient steps at batch {BATCH}, 1 torch thread; median of {args.repeats}\n")
+    print(
+        f"{'pde':<7}{'actuators':>10}  {'agent':<14}{'actor params':>13}{'ms/update':>11}"
+        f"{'x local':>9}"
+    )
+    for (name, agent_name), values in results.items():
+        ms = 1000 / statistics.median(values)
+        local = 1000 / statistics.median(results[(name, "l0-local-td3")])
+        _, n_act, size = cases[(name, agent_name)]
+        print(f"{name:<7}{n_act:>10}  {agent_name:<14}{size:>13,}{ms:>11.2f}{ms / local:>8.1f}x")
+
+
+if __name__ == "__main__":
+    main()
