@@ -4,9 +4,11 @@ import json
 
 import pytest
 import torch
+from layouts import ring_layout
 
 from sparsepolicy.policies import (
     ACTORS,
+    LocalPolynomialActor,
     MLPActor,
     PolynomialLibrary,
     SparsePolynomialActor,
@@ -19,8 +21,11 @@ KS_NAMES = [f"m{i}" for i in range(1, 9)] + ["mu"]
 @pytest.fixture(params=sorted(ACTORS))
 def actor(request):
     torch.manual_seed(0)
+    layout = ring_layout(8) if request.param == "local_polynomial" else {}
     # nn.Linear-like init so that every coefficient is nonzero (the contract, not the init)
-    return make_actor(request.param, obs_dim=9, act_dim=8, action_scale=0.25, init_bound=None)
+    return make_actor(
+        request.param, obs_dim=9, act_dim=8, action_scale=0.25, init_bound=None, **layout
+    )
 
 
 def test_forward_shape_and_range(actor):
@@ -57,7 +62,11 @@ def test_config_rebuilds_the_actor(actor):
 
 
 def test_registry():
-    assert ACTORS == {"mlp": MLPActor, "sparse_polynomial": SparsePolynomialActor}
+    assert ACTORS == {
+        "mlp": MLPActor,
+        "sparse_polynomial": SparsePolynomialActor,
+        "local_polynomial": LocalPolynomialActor,
+    }
     with pytest.raises(ValueError, match="actor name"):
         make_actor("transformer", obs_dim=2, act_dim=1)
 

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import safetensors.torch
 import torch
+from layouts import ring_layout
 from safetensors import safe_open
 
 from sparsepolicy.policies import (
@@ -29,11 +30,13 @@ def trained_like(kind: str, **kwargs):
     torch.manual_seed(0)
     if kind == "sparse_polynomial":
         kwargs.setdefault("library", PolynomialLibrary(4, 3, NAMES))
+    if kind == "local_polynomial":
+        kwargs.update(ring_layout(3))
     actor = make_actor(kind, obs_dim=4, act_dim=3, action_scale=0.25, **kwargs)
     with torch.no_grad():
         for p in actor.parameters():
             p.normal_(0, 0.3)
-        if kind == "sparse_polynomial" and actor.dictionary.gate is not None:
+        if hasattr(actor, "dictionary") and actor.dictionary.gate is not None:
             actor.dictionary.gate.log_alpha.uniform_(-6, 6)
     return actor.eval()
 
@@ -43,6 +46,8 @@ ACTOR_CASES = [
     ("sparse_polynomial", {"sparsity": "l0"}),
     ("sparse_polynomial", {"sparsity": "l1"}),
     ("sparse_polynomial", {"sparsity": "none"}),
+    ("local_polynomial", {"sparsity": "l0"}),
+    ("local_polynomial", {"sparsity": "l1"}),
 ]
 
 
