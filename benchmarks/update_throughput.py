@@ -1,12 +1,19 @@
-"""TD3 gradient steps per second of each agent at batch 256, against a straightforward TD3.
+"""TD3 gradient steps per second of each agent at batch 256, against TD3 as it is usually
+written and as the authors wrote it.
 
-The straightforward implementation, in the same run, is TD3 as it is usually written (and as
-the authors wrote it): two separate critic MLPs, the replay sample converted from numpy every
-step, the Polyak update as a Python loop over parameters, and for the polynomial actor the
-features computed in numpy outside autograd (one column per monomial) before a gated linear
-layer. Both sides do the same arithmetic on the same shapes.
+Two baselines run in the same process, on the same shapes:
+
+- *straightforward*: two separate critic MLPs, the replay sample converted from numpy every
+  step, the Polyak update as a Python loop over parameters, and for the polynomial actor the
+  220 monomials computed in numpy one column at a time, before one gated linear layer;
+- *authors' structure* (the strongest fair baseline, from the description of their code):
+  the same TD3, and for the polynomial actor scikit-learn's ``PolynomialFeatures`` on every
+  actor forward (numpy, outside autograd) and one gated ``Linear(220, 1)`` per actuator, each
+  with its own hard-concrete gates.
 
     python benchmarks/update_throughput.py [--repeats 5] [--steps 100]
+
+(``PolynomialFeatures`` needs scikit-learn, part of the ``dev`` extra.)
 """
 
 from __future__ import annotations
@@ -61,6 +68,40 @@ class NumpyFeatureActor(nn.Module):
 
     def regularization_loss(self) -> torch.Tensor:
         return 5e-4 * self.gate.expected_l0()
+
+
+class GatedHead(nn.Module):
+    """One actuator's law in the authors' structure: a ``Linear(n_features, 1)`` whose weights
+    carry their own hard-concrete gates."""
+
+    def __init__(self, n_features: int):
+        super().__init__()
+        self.linear = nn.Linear(n_features, 1)
+        self.gate = HardConcreteGate((1, n_features))
+
+    def forward(self, theta: torch.Tensor) -> torch.Tensor:
+        return nn.functional.linear(theta, self.linear.weight * self.gate(), self.linear.bias)
+
+
+class AuthorsPolyActor(nn.Module):
+    """The authors' polynomial actor: scikit-learn's ``PolynomialFeatures`` on every forward
+    (numpy, outside autograd), then one gated ``Linear(220, 1)`` per actuator."""
+
+    def __init__(self):
+        super().__init__()
+        from sklearn.preprocessing import PolynomialFeatures
+
+        self.features = PolynomialFeatures(degree=3).fit(np.zeros((1, OBS)))
+        n_features = self.features.n_output_features_  # 220
+        self.heads = nn.ModuleList(GatedHead(n_features) for _ in range(ACT))
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        theta = self.features.transform(obs.detach().numpy())
+        theta = torch.tensor(theta, dtype=torch.float32)
+        return torch.tanh(torch.cat([head(theta) for head in self.heads], dim=1))
+
+    def regularization_loss(self) -> torch.Tensor:
+        return 5e-4 * sum(head.gate.expected_l0() for head in self.heads)
 
 
 def mlp(sizes):
@@ -135,39 +176,45 @@ def main() -> None:
     torch.set_num_threads(1)
     pde, buf = KuramotoSivashinsky(), filled_buffer()
     powers = PolynomialLibrary(OBS, degree=3).powers.numpy()
-    ours, baseline = {}, {}
+    ours = {}
     for name in ("td3", "td3-no-param", "l0-poly-td3", "l1-poly-td3"):
         for precision in ("float32", "bfloat16"):
             cfg = preset("default", "ks", agent=name, td3={"critic_precision": precision})
             agent, rng = build_agent(cfg, pde), np.random.default_rng(0)
             label = name if precision == "float32" else f"{name} (bf16 critic)"
             ours[label] = lambda a=agent, r=rng: a.update(buf.sample(BATCH, r))
-    for name, actor in (
-        ("td3", mlp([OBS, 256, 256, ACT]).append(nn.Tanh())),
-        ("l0-poly-td3", NumpyFeatureActor(powers)),
-    ):
+    baselines = {  # (agent family, kind) -> the baseline's update
+        ("td3", "straightforward"): mlp([OBS, 256, 256, ACT]).append(nn.Tanh()),
+        ("l0-poly-td3", "straightforward"): NumpyFeatureActor(powers),
+        ("l0-poly-td3", "authors"): AuthorsPolyActor(),
+    }
+    for key, actor in baselines.items():
         if not hasattr(actor, "regularization_loss"):
             actor.regularization_loss = lambda: torch.zeros(())
         td3, rng = StraightforwardTD3(actor), np.random.default_rng(0)
-        baseline[name] = lambda t=td3, r=rng: t.update(buf, r)
-    results = {k: [] for k in [*ours, *(f"{k} (straightforward)" for k in baseline)]}
+        baselines[key] = lambda t=td3, r=rng: t.update(buf, r)
+    # the authors' DNN TD3 is the straightforward one (an MLP actor, the same TD3 structure)
+    baselines[("td3", "authors")] = baselines[("td3", "straightforward")]
+    rows = {
+        **ours,
+        **{f"{a} ({k})": fn for (a, k), fn in baselines.items() if k != "authors" or a != "td3"},
+    }
+    results = {name: [] for name in rows}
     for _ in range(args.repeats):  # interleaved, so machine noise hits every row alike
-        for name, fn in ours.items():
+        for name, fn in rows.items():
             results[name].append(rate(fn, args.steps))
-        for name, fn in baseline.items():
-            results[f"{name} (straightforward)"].append(rate(fn, args.steps))
+    median = {name: statistics.median(values) for name, values in results.items()}
+    median["td3 (authors)"] = median["td3 (straightforward)"]
     print(f"TD3 updates/s at batch {BATCH}, KS dims, 1 torch thread; median of {args.repeats}\n")
-    print(f"{'agent':<32}{'updates/s':>10}{'ms/update':>11}{'speed-up':>10}")
-    for name, values in results.items():
-        median = statistics.median(values)
-        base = (
-            name.split(" ")[0]
-            if name.split(" ")[0] in baseline and "straight" not in name
-            else None
+    print(f"{'agent':<30}{'updates/s':>10}{'ms/update':>11}{'x straightf.':>14}{'x authors':>11}")
+    for name in results:
+        family = name.split(" ")[0]
+        ours_row = name in ours and family in ("td3", "l0-poly-td3")
+        ratios = "".join(
+            f"{median[name] / median[f'{family} ({kind})']:>{width}.2f}x" if ours_row else ""
+            for kind, width in (("straightforward", 13), ("authors", 10))
         )
-        ratio = median / statistics.median(results[f"{base} (straightforward)"]) if base else None
-        ratio_text = f"{ratio:>9.2f}x" if ratio else ""
-        print(f"{name:<32}{median:>10.1f}{1000 / median:>11.2f}{ratio_text}")
+        print(f"{name:<30}{median[name]:>10.1f}{1000 / median[name]:>11.2f}{ratios}")
 
 
 if __name__ == "__main__":
