@@ -84,3 +84,15 @@ def test_the_local_window_flag_takes_a_number_or_auto():
     parser = build_parser()
     assert parser.parse_args(["train", "--local-window", "5"]).local_window == 5
     assert parser.parse_args(["train", "--local-window", "auto"]).local_window == "auto"
+
+
+@pytest.mark.parametrize("agent", ["l0-local-ddpg", "l0-local-sac", "l1-local-ppo"])
+def test_the_shared_law_trains_under_every_algorithm(tmp_path, agent):
+    run = train(preset("smoke", "cdr", agent=agent, episodes=16, eval_every=0), tmp_path / "run")
+    _, actor, _ = load_run_policy(run, "final")
+    assert type(actor).__name__ == "LocalPolynomialActor"
+    assert (run / "equations.txt").read_text().startswith("a_i = tanh(")
+    obs = np.random.default_rng(0).normal(0, 1, (16, 11)).astype(np.float32)
+    with torch.no_grad():
+        expected = actor(torch.from_numpy(obs)).numpy()
+    np.testing.assert_allclose(actor.equations().to_callable()(obs), expected, atol=1e-5)
