@@ -117,6 +117,17 @@ class LocalPolynomialActor(nn.Module):
         self.register_buffer("_windows", torch.from_numpy(windows.astype(np.int64)), False)
         self.register_buffer("_columns", torch.from_numpy(columns), persistent=False)
         self.register_buffer("_weights", torch.from_numpy(weights), persistent=False)
+        # Both maps as one matrix, (obs_dim, Na * (W + K)): the local inputs are one matmul (a
+        # one-hot column reads a finite sensor exactly; observations are finite), faster than
+        # a gather and an einsum, forward and backward.
+        n_local = windows.shape[1] + weights.shape[1]
+        gather = np.zeros((obs_dim, act_dim, n_local))
+        for i in range(act_dim):
+            gather[windows[i], i, np.arange(windows.shape[1])] = 1.0
+            gather[columns, i, windows.shape[1] :] = weights[i].T
+        self.register_buffer(
+            "_gather", torch.from_numpy(gather.reshape(obs_dim, -1)), persistent=False
+        )
 
     @property
     def library(self) -> PolynomialLibrary:
@@ -134,10 +145,8 @@ class LocalPolynomialActor(nn.Module):
             raise ValueError(
                 f"input must have shape (..., obs_dim={self.obs_dim}), got {tuple(obs.shape)}"
             )
-        sensors = obs[..., self._windows]  # (..., Na, W)
-        weights = self._weights.to(obs.dtype)
-        local = torch.einsum("ikp,...p->...ik", weights, obs[..., self._columns])  # (..., Na, K)
-        return torch.cat([sensors, local], dim=-1)
+        local = obs @ self._gather.to(obs.dtype)
+        return local.reshape(*obs.shape[:-1], self.act_dim, self.library.n_inputs)
 
     def dictionary_inputs(self, obs: torch.Tensor) -> torch.Tensor:
         """``(N, obs_dim) -> (N Na, W + K)``: the rows the one law sees (pruning ranks its terms
@@ -146,7 +155,8 @@ class LocalPolynomialActor(nn.Module):
 
     def preactivation(self, obs: torch.Tensor) -> torch.Tensor:
         """``(..., obs_dim) -> (..., Na)``: the law on each actuator's inputs, before ``tanh``."""
-        return self.dictionary(self.local_inputs(obs))[..., 0]
+        rows = self.local_inputs(obs).reshape(-1, self.library.n_inputs)  # 2-D: faster matmuls
+        return self.dictionary(rows).reshape(*obs.shape[:-1], self.act_dim)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         """``(..., obs_dim) -> (..., Na)`` actions in ``[-action_scale, action_scale]``."""
