@@ -114,6 +114,12 @@ def test_the_law_prints_once_with_its_rule():
     assert "  a8: mL1 = m7, m0 = m8, mR1 = m1" in lines
     assert "fc = mu cos(4 pi x_i / 22), fs = mu sin(4 pi x_i / 22)" in text
     assert lines[-1] == "(in physical mu; the observation carries 10 mu)"
+    latex = local_actor(KS).equations(physical=KS.parameters.physical_scales).latex()
+    law, rule = latex.split(" \\\\\n")
+    assert law.startswith(r"a_{i} = \tanh\left(")
+    assert rule.startswith(r"i = 1, \dots, 8, mL_{1} = m_{i-1}, m_{0} = m_{i}, mR_{1} = m_{i+1}")
+    cdr = local_actor(CDR, window=4).equations().latex().split(" \\\\\n")[1]
+    assert "mL_{2} = m_{i-1}, mL_{1} = m_{i}, mR_{1} = m_{i+1}, mR_{2} = m_{i+2}" in cdr
 
 
 @pytest.mark.parametrize("selection", ["contribution", "greedy"])

@@ -321,6 +321,26 @@ class LocalEquations(Equations):
             lines.append(f"(in physical {names}; the observation carries {carried})")
         return "\n".join(lines)
 
+    def latex(self) -> str:
+        r"""The law in LaTeX, then the rule: each window variable as the sensor ``m_{i+d}`` it
+        reads at actuator ``i`` (indices periodic), and the local parameters."""
+        n_sensors = int(self.windows.max()) + 1 if self.windows.size else 0
+        shifts = (self.windows - np.arange(len(self.windows))[:, None]) % max(n_sensors, 1)
+        pieces = []
+        if np.all(shifts == shifts[0]):
+            for name, d in zip(self.window_names, shifts[0], strict=True):
+                d = int(d) if d <= n_sensors // 2 else int(d) - n_sensors
+                index = "i" if d == 0 else f"i{d:+d}"
+                pieces.append(f"{sympy.latex(sympy.Symbol(name))} = m_{{{index}}}")
+        pieces += [
+            rf"{sympy.latex(sympy.Symbol(n))} = \text{{{d}}}"
+            for n, d in zip(self.parameter_names, self.parameter_descriptions, strict=True)
+            if n != d
+        ]
+        count = len(self.action_names)
+        rule = rf"i = 1, \dots, {count}" + (", " + ", ".join(pieces) if pieces else "")
+        return f"{self._render(self.laws[0], latex=True)} \\\\\n{rule}"
+
     def local_inputs(self, s: np.ndarray) -> np.ndarray:
         """``(..., obs_dim)`` observations (physical parameters in their columns where
         ``physical``) -> ``(..., Na, W + K)`` the law's inputs, in the law's units."""
