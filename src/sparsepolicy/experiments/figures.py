@@ -294,7 +294,10 @@ def sparsity(sweep_dir: str | Path, pde: PDEEntry, out: str | Path) -> list[Path
         lim = float(np.max(np.abs(coef))) or 1.0
         ax.imshow(coef, aspect="auto", cmap="RdBu_r", vmin=-lim, vmax=lim, interpolation="nearest")
         ax.set_title(f"{agent}: {terms.count} active of {coef.size}")
-        ax.set_xlabel("actuator")
+        names = actor.law_names  # a1..a8, or a_i: one law shared by every actuator
+        if len(names) <= 16:
+            ax.set_xticks(range(len(names)), names)
+        ax.set_xlabel("actuator" if len(names) > 1 else "one law for every actuator")
         ax.set_ylabel("feature (library column)")
         for d in dirs:
             metrics = CsvLog(d / "metrics.csv", []).read()
