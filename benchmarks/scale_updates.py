@@ -13,40 +13,17 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import time
 
 import numpy as np
 import torch
 
-from sparsepolicy.agents import ReplayBuffer
 from sparsepolicy.envs import pde_entry
 from sparsepolicy.experiments import preset
 from sparsepolicy.experiments.train import build_agent
+from update_throughput import filled_buffer, rate  # this script's neighbour
 
 BATCH = 256
 AGENTS = ("l0-local-td3", "l0-poly-td3", "td3")
-
-
-def filled_buffer(obs_dim: int, act_dim: int, n: int = 4096) -> ReplayBuffer:
-    rng = np.random.default_rng(0)
-    buf = ReplayBuffer(obs_dim, act_dim, n)
-    buf.add(
-        rng.normal(size=(n, obs_dim)),
-        rng.uniform(-1, 1, (n, act_dim)),
-        rng.normal(size=n),
-        rng.normal(size=(n, obs_dim)),
-        np.zeros(n),
-    )
-    return buf
-
-
-def rate(update, steps: int) -> float:
-    for _ in range(3):
-        update()
-    start = time.perf_counter()
-    for _ in range(steps):
-        update()
-    return steps / (time.perf_counter() - start)
 
 
 def main() -> None:
@@ -59,7 +36,7 @@ def main() -> None:
     cases = {}
     for name in args.pdes.split(","):
         pde = pde_entry(name).pde
-        buf = filled_buffer(pde.n_sensors + pde.parameters.dim, pde.n_actuators)
+        buf = filled_buffer(pde.n_sensors + pde.parameters.dim, pde.n_actuators, 4096)
         for agent_name in AGENTS:
             agent = build_agent(preset("default", name, agent=agent_name), pde)
             actor_size = sum(p.numel() for p in agent.actor.parameters())

@@ -37,14 +37,15 @@ from sparsepolicy.policies import HardConcreteGate, PolynomialLibrary
 OBS, ACT, BATCH = 9, 8, 256
 
 
-def filled_buffer(n: int = 20_000) -> ReplayBuffer:
+def filled_buffer(obs_dim: int = OBS, act_dim: int = ACT, n: int = 20_000) -> ReplayBuffer:
+    """A replay buffer of ``n`` random transitions."""
     rng = np.random.default_rng(0)
-    buf = ReplayBuffer(OBS, ACT, n)
+    buf = ReplayBuffer(obs_dim, act_dim, n)
     buf.add(
-        rng.normal(size=(n, OBS)),
-        rng.uniform(-1, 1, (n, ACT)),
+        rng.normal(size=(n, obs_dim)),
+        rng.uniform(-1, 1, (n, act_dim)),
         rng.normal(size=n),
-        rng.normal(size=(n, OBS)),
+        rng.normal(size=(n, obs_dim)),
         np.zeros(n),
     )
     return buf

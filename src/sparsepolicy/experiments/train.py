@@ -151,24 +151,17 @@ def build_agent(config: TrainConfig, pde):
             normalize_inputs=getattr(hyper, "normalize", False),
             init_bound=spec.get("init_bound"),
         )
-    elif spec["actor"] == "local_polynomial":
+    else:  # a sparse dictionary: one law per actuator, or one shared by all (local)
+        if spec["actor"] == "local_polynomial":
+            laws = {**local_actor_layout(pde, config.window), "degree": config.degree}
+        else:
+            names = names[:obs_dim]
+            laws = {"library": PolynomialLibrary(obs_dim, degree=config.degree, input_names=names)}
         actor = make_actor(
-            "local_polynomial",
+            spec["actor"],
             obs_dim=obs_dim,
             act_dim=act_dim,
-            **local_actor_layout(pde, config.window),
-            degree=config.degree,
-            sparsity=spec["sparsity"],
-            l0_penalty=config.l0_penalty,
-            l1_penalty=config.l1_penalty,
-        )
-    else:
-        library = PolynomialLibrary(obs_dim, degree=config.degree, input_names=names[:obs_dim])
-        actor = make_actor(
-            "sparse_polynomial",
-            obs_dim=obs_dim,
-            act_dim=act_dim,
-            library=library,
+            **laws,
             sparsity=spec["sparsity"],
             l0_penalty=config.l0_penalty,
             l1_penalty=config.l1_penalty,

@@ -21,6 +21,7 @@ from sparsepolicy.policies.actors import ACTORS, MLPActor, SparsePolynomialActor
 from sparsepolicy.policies.dictionary import (
     SPARSITIES,
     ActiveTerms,
+    DictionaryActor,
     SparseDictionary,
 )
 from sparsepolicy.policies.distill import DistillationReport, distill_policy
@@ -54,6 +55,7 @@ __all__ = [
     "SPARSITIES",
     "ActiveTerms",
     "ConcatLibrary",
+    "DictionaryActor",
     "DistillationReport",
     "Equations",
     "FourierLibrary",

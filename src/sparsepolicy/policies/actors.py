@@ -25,7 +25,7 @@ import torch
 from torch import nn
 
 from sparsepolicy.policies._validation import check_int, check_number
-from sparsepolicy.policies.dictionary import ActiveTerms, SparseDictionary
+from sparsepolicy.policies.dictionary import ActiveTerms, DictionaryActor, SparseDictionary
 from sparsepolicy.policies.equations import Equations
 from sparsepolicy.policies.libraries import Library, PolynomialLibrary
 from sparsepolicy.policies.local import LocalPolynomialActor
@@ -45,7 +45,7 @@ __all__ = [
 MAX_HIDDEN_WIDTH = 8192
 
 
-class SparsePolynomialActor(nn.Module):
+class SparsePolynomialActor(DictionaryActor):
     """The paper's sparse dictionary policy (eq. 13): ``a = action_scale tanh(Theta(s) (Xi . Z))``.
 
     Args:
@@ -96,10 +96,6 @@ class SparsePolynomialActor(nn.Module):
             )
 
     @property
-    def library(self) -> Library:
-        return self.dictionary.library
-
-    @property
     def law_names(self) -> list[str]:
         """The output names of the dictionary's laws: ``a1..a{act_dim}``."""
         return [f"a{j + 1}" for j in range(self.act_dim)]
@@ -111,28 +107,6 @@ class SparsePolynomialActor(nn.Module):
     def preactivation(self, obs: torch.Tensor) -> torch.Tensor:
         """``(..., obs_dim) -> (..., act_dim)``: ``Theta(s) (Xi . Z)``, before the ``tanh``."""
         return self.dictionary(obs)
-
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        """``(..., obs_dim) -> (..., act_dim)`` actions in ``[-action_scale, action_scale]``."""
-        return self.action_scale * torch.tanh(self.preactivation(obs))
-
-    def regularization_loss(self) -> torch.Tensor:
-        """``l0_penalty * E[L0]`` (L0), ``l1_penalty * ||Xi||_1`` (L1) or 0, a scalar tensor."""
-        return self.dictionary.regularization_loss()
-
-    def active_terms(self) -> ActiveTerms:
-        """Active coefficients at test time (see ``SparseDictionary.coefficients``)."""
-        return self.dictionary.active_terms()
-
-    @property
-    def is_pruned(self) -> bool:
-        """Whether the support is fixed (:meth:`fix_mask`)."""
-        return self.dictionary.is_pruned
-
-    def fix_mask(self, keep: torch.Tensor) -> None:
-        """Fix the support to the bool ``keep`` ``(n_features, act_dim)``: gates off, no
-        penalty, the kept coefficients go on training (see ``SparseDictionary.fix_mask``)."""
-        self.dictionary.fix_mask(keep)
 
     def equations(
         self,

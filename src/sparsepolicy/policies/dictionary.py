@@ -14,7 +14,7 @@ from sparsepolicy.policies.equations import Equations, build_equations
 from sparsepolicy.policies.gates import HardConcreteGate
 from sparsepolicy.policies.libraries import Library, library_from_config
 
-__all__ = ["SPARSITIES", "ActiveTerms", "SparseDictionary"]
+__all__ = ["SPARSITIES", "ActiveTerms", "DictionaryActor", "SparseDictionary"]
 
 SPARSITIES = ("l0", "l1", "none")
 
@@ -179,3 +179,46 @@ class SparseDictionary(nn.Module):
             physical=physical,
             precision=precision,
         )
+
+
+class DictionaryActor(nn.Module):
+    """What every actor with a sparse dictionary shares: ``a = action_scale tanh(preactivation)``
+    and the law's penalty, active terms and support, all from its ``dictionary``.
+
+    Subclasses set ``dictionary``, ``action_scale`` and ``act_dim`` and implement
+    ``preactivation``, ``dictionary_inputs`` (the rows the laws see, for pruning), ``law_names``
+    and ``equations``.
+    """
+
+    dictionary: SparseDictionary
+    action_scale: float
+
+    @property
+    def library(self) -> Library:
+        """The laws' feature library."""
+        return self.dictionary.library
+
+    def preactivation(self, obs: torch.Tensor) -> torch.Tensor:
+        raise NotImplementedError
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        """``(..., obs_dim) -> (..., act_dim)`` actions in ``[-action_scale, action_scale]``."""
+        return self.action_scale * torch.tanh(self.preactivation(obs))
+
+    def regularization_loss(self) -> torch.Tensor:
+        """``l0_penalty * E[L0]`` (L0), ``l1_penalty * ||Xi||_1`` (L1) or 0, a scalar tensor."""
+        return self.dictionary.regularization_loss()
+
+    def active_terms(self) -> ActiveTerms:
+        """Active coefficients at test time (see ``SparseDictionary.coefficients``)."""
+        return self.dictionary.active_terms()
+
+    @property
+    def is_pruned(self) -> bool:
+        """Whether the support is fixed (:meth:`fix_mask`)."""
+        return self.dictionary.is_pruned
+
+    def fix_mask(self, keep: torch.Tensor) -> None:
+        """Fix the support to the bool ``keep`` ``(n_features, n_laws)``: gates off, no penalty,
+        the kept coefficients go on training (see ``SparseDictionary.fix_mask``)."""
+        self.dictionary.fix_mask(keep)

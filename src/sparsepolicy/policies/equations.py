@@ -24,7 +24,7 @@ from sparsepolicy.policies._validation import check_int
 if TYPE_CHECKING:
     from sparsepolicy.policies.libraries import Library
 
-__all__ = ["Equations", "Law", "Term", "build_equations", "term_text"]
+__all__ = ["Equations", "Law", "Term", "build_equations", "physical_note", "term_text"]
 
 
 def _ordered_factors(expr: sympy.Expr, rank: Mapping[sympy.Symbol, int]) -> list[sympy.Expr]:
@@ -68,6 +68,15 @@ def term_text(expr: sympy.Expr, symbols: Sequence[sympy.Symbol]) -> str:
         symbols: The inputs in column order; factors are written in this order.
     """
     return _TextPrinter(symbols).doprint(expr)
+
+
+def physical_note(physical: Mapping[str, float]) -> list[str]:
+    """The line under a law written in physical parameters (none if it is not)."""
+    if not physical:
+        return []
+    names = ", ".join(physical)
+    carried = ", ".join(f"{s:g} {n}" for n, s in physical.items())
+    return [f"(in physical {names}; the observation carries {carried})"]
 
 
 def _format_coefficient(value: float, precision: int, latex: bool = False) -> str:
@@ -179,11 +188,7 @@ class Equations:
 
     def __str__(self) -> str:
         lines = [self._render(law, latex=False) for law in self.laws]
-        if self.physical:
-            names = ", ".join(self.physical)
-            carried = ", ".join(f"{s:g} {n}" for n, s in self.physical.items())
-            lines.append(f"(in physical {names}; the observation carries {carried})")
-        return "\n".join(lines)
+        return "\n".join(lines + physical_note(self.physical))
 
     def __repr__(self) -> str:
         return str(self)

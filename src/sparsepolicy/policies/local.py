@@ -20,11 +20,10 @@ from typing import Any, ClassVar
 import numpy as np
 import sympy
 import torch
-from torch import nn
 
 from sparsepolicy.policies._validation import check_int, check_number
-from sparsepolicy.policies.dictionary import ActiveTerms, SparseDictionary
-from sparsepolicy.policies.equations import Equations
+from sparsepolicy.policies.dictionary import DictionaryActor, SparseDictionary
+from sparsepolicy.policies.equations import Equations, physical_note
 from sparsepolicy.policies.libraries import PolynomialLibrary
 
 __all__ = ["LocalEquations", "LocalPolynomialActor"]
@@ -33,7 +32,7 @@ __all__ = ["LocalEquations", "LocalPolynomialActor"]
 LOCAL_OUTPUT = "a_i"
 
 
-class LocalPolynomialActor(nn.Module):
+class LocalPolynomialActor(DictionaryActor):
     """``a_i = action_scale tanh(Theta(z_i) (Xi . Z))`` with one ``Xi`` for every actuator.
 
     Args:
@@ -130,11 +129,6 @@ class LocalPolynomialActor(nn.Module):
         )
 
     @property
-    def library(self) -> PolynomialLibrary:
-        """The library of the one law, in the local variables."""
-        return self.dictionary.library
-
-    @property
     def law_names(self) -> list[str]:
         """The output names of the dictionary's laws: one, ``a_i``."""
         return [LOCAL_OUTPUT]
@@ -157,27 +151,6 @@ class LocalPolynomialActor(nn.Module):
         """``(..., obs_dim) -> (..., Na)``: the law on each actuator's inputs, before ``tanh``."""
         rows = self.local_inputs(obs).reshape(-1, self.library.n_inputs)  # 2-D: faster matmuls
         return self.dictionary(rows).reshape(*obs.shape[:-1], self.act_dim)
-
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        """``(..., obs_dim) -> (..., Na)`` actions in ``[-action_scale, action_scale]``."""
-        return self.action_scale * torch.tanh(self.preactivation(obs))
-
-    def regularization_loss(self) -> torch.Tensor:
-        """The one law's penalty (see ``SparseDictionary.regularization_loss``)."""
-        return self.dictionary.regularization_loss()
-
-    def active_terms(self) -> ActiveTerms:
-        """The one law's active coefficients (shared by every actuator): mask ``(F, 1)``."""
-        return self.dictionary.active_terms()
-
-    @property
-    def is_pruned(self) -> bool:
-        return self.dictionary.is_pruned
-
-    def fix_mask(self, keep: torch.Tensor) -> None:
-        """Fix the support to the bool ``keep`` ``(n_features, 1)`` (see
-        ``SparseDictionary.fix_mask``)."""
-        self.dictionary.fix_mask(keep)
 
     def local_scales(self, physical: Mapping[str, float]) -> dict[str, float]:
         """``{local parameter: s}`` for the local parameters that can be written in physical
@@ -314,12 +287,7 @@ class LocalEquations(Equations):
     def __str__(self) -> str:
         law = self._render(self.laws[0], latex=False)
         head = f"{law}   (one law for every actuator i = 1..{len(self.action_names)})"
-        lines = [head, *self.rule()]
-        if self.observation_physical:
-            names = ", ".join(self.observation_physical)
-            carried = ", ".join(f"{s:g} {n}" for n, s in self.observation_physical.items())
-            lines.append(f"(in physical {names}; the observation carries {carried})")
-        return "\n".join(lines)
+        return "\n".join([head, *self.rule(), *physical_note(self.observation_physical)])
 
     def latex(self) -> str:
         r"""The law in LaTeX, then the rule: each window variable as the sensor ``m_{i+d}`` it
