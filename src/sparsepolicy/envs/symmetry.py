@@ -109,15 +109,11 @@ def local_layout(pde, window: int) -> LocalLayout:
             f"({window_offsets.tolist()}); a shared local law needs the same window for each"
         )
     offsets0 = window_offsets[0]
-    left = offsets0[offsets0 < 0][::-1]  # nearest first
+    left = sorted(-offsets0[offsets0 < 0])  # distances, nearest first
+    right = sorted(offsets0[offsets0 > 0])
     names = [
-        "m0" if d == 0 else f"mL{int(np.flatnonzero(left == d)[0]) + 1}" if d < 0 else ""
+        "m0" if d == 0 else f"mL{left.index(-d) + 1}" if d < 0 else f"mR{right.index(d) + 1}"
         for d in offsets0
-    ]
-    right = offsets0[offsets0 > 0]
-    names = [
-        f"mR{int(np.flatnonzero(right == d)[0]) + 1}" if d > 0 else name
-        for d, name in zip(offsets0, names, strict=True)
     ]
     parameters = pde.local_parameters()
     expected = (len(shapes), len(parameters.names), pde.parameters.dim)
