@@ -96,3 +96,17 @@ def test_the_shared_law_trains_under_every_algorithm(tmp_path, agent):
     with torch.no_grad():
         expected = actor(torch.from_numpy(obs)).numpy()
     np.testing.assert_allclose(actor.equations().to_callable()(obs), expected, atol=1e-5)
+
+
+def test_the_shared_laws_measured_actor_step_is_a_default_under_the_users_value():
+    from sparsepolicy.cli import _train_config, build_parser
+
+    assert preset("default", "ks", agent="l0-local-td3").td3.actor_lr == 1e-3
+    assert preset("default", "ks", agent="l0-poly-td3").td3.actor_lr == 3e-4  # the paper's
+    assert preset("default", "ks", agent="l1-local-td3").td3.actor_lr == 3e-4  # not measured
+    explicit = preset("default", "ks", agent="l0-local-td3", td3={"actor_lr": 2e-4})
+    assert explicit.td3.actor_lr == 2e-4
+    args = build_parser().parse_args(["train", "--agent", "l0-local-td3", "--td3-actor-lr", "5e-4"])
+    assert _train_config(args).td3.actor_lr == 5e-4
+    args = build_parser().parse_args(["train", "--agent", "l0-local-td3"])
+    assert _train_config(args).td3.actor_lr == 1e-3

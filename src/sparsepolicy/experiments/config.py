@@ -49,7 +49,9 @@ MAX_BUFFER = 100_000_000
 TIME_LIMITS = ("bootstrap", "terminal", "time-to-go")
 
 #: The agents: algorithm, actor, whether it sees the parameter, and optionally ``overrides`` of
-#: the algorithm's hyperparameters and the actor's output-layer ``init_bound``.
+#: the algorithm's hyperparameters (always applied), ``defaults`` of config fields (applied by
+#: :func:`preset`, so by the CLI, sweeps and ``reproduce``, under any value the user sets) and
+#: the actor's output-layer ``init_bound``.
 #:
 #: - the paper's four: ``td3``, ``td3-no-param``, ``l0-poly-td3``, ``l1-poly-td3``;
 #: - ``td3-tuned``: the DNN TD3 a careful practitioner would run (observation and reward
@@ -108,6 +110,9 @@ for _algorithm in ("td3", "ddpg", "sac", "ppo"):
                     "observe_mu": True,
                 },
             )
+# Measured (README "One law for every actuator"): the one shared law learns 1.6x faster with a
+# 3x larger actor step and ends as good; the per-actuator laws keep the paper's.
+AGENTS["l0-local-td3"]["defaults"] = {"td3": {"actor_lr": 1e-3}}
 
 #: What ``reproduce`` runs by default: the paper's four agents and the tuned DNN baseline.
 REPRODUCE_AGENTS = ("td3", "td3-no-param", "l0-poly-td3", "l1-poly-td3", "td3-tuned")
@@ -437,11 +442,16 @@ def _env_entry(env: str) -> PDEEntry:
 
 def preset(name: str, env: str, **overrides: Any) -> TrainConfig:
     """The preset ``name`` ("smoke", "default", "paper", or one of the PDE's own) of the PDE
-    ``env`` (``PDEEntry.presets``), with overrides."""
+    ``env`` (``PDEEntry.presets``), then the agent's measured ``defaults`` (``AGENTS``), then
+    ``overrides`` (which win: a flag the user sets is never replaced)."""
     entry = _env_entry(env)
     if name not in entry.presets:
         raise ValueError(f"preset must be one of {sorted(entry.presets)} for {env}; got {name!r}")
-    return TrainConfig.from_dict({"env": env, **entry.presets[name], **overrides})
+    fields_ = {"env": env, **entry.presets[name]}
+    agent = overrides.get("agent", fields_.get("agent", TrainConfig.agent))
+    base = TrainConfig.from_dict({**fields_, "agent": agent})
+    base = TrainConfig.from_dict(AGENTS.get(agent, {}).get("defaults", {}), base)
+    return TrainConfig.from_dict(overrides, base)
 
 
 def run_label(config: TrainConfig) -> str:
