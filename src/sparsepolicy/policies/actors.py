@@ -79,11 +79,7 @@ class SparsePolynomialActor(DictionaryActor):
         action_scale: float = 1.0,
         init_bound: float | None = 1e-3,
     ) -> None:
-        super().__init__()
-        self.obs_dim = check_int("obs_dim", obs_dim, 1)
-        self.act_dim = check_int("act_dim", act_dim, 1)
-        self.action_scale = check_number("action_scale", action_scale, positive=True)
-        self.init_bound = init_bound
+        super().__init__(obs_dim, act_dim, action_scale, init_bound)
         if library is None:
             library = PolynomialLibrary(obs_dim, degree=3)
         self.dictionary = SparseDictionary(

@@ -185,13 +185,21 @@ class DictionaryActor(nn.Module):
     """What every actor with a sparse dictionary shares: ``a = action_scale tanh(preactivation)``
     and the law's penalty, active terms and support, all from its ``dictionary``.
 
-    Subclasses set ``dictionary``, ``action_scale`` and ``act_dim`` and implement
+    Subclasses call ``__init__`` with the sizes, set ``dictionary`` and implement
     ``preactivation``, ``dictionary_inputs`` (the rows the laws see, for pruning), ``law_names``
     and ``equations``.
     """
 
     dictionary: SparseDictionary
-    action_scale: float
+
+    def __init__(
+        self, obs_dim: int, act_dim: int, action_scale: float, init_bound: float | None
+    ) -> None:
+        super().__init__()
+        self.obs_dim = check_int("obs_dim", obs_dim, 1)
+        self.act_dim = check_int("act_dim", act_dim, 1)
+        self.action_scale = check_number("action_scale", action_scale, positive=True)
+        self.init_bound = init_bound
 
     @property
     def library(self) -> Library:

@@ -21,7 +21,7 @@ import numpy as np
 import sympy
 import torch
 
-from sparsepolicy.policies._validation import check_int, check_number
+from sparsepolicy.policies._validation import check_int
 from sparsepolicy.policies.dictionary import DictionaryActor, SparseDictionary
 from sparsepolicy.policies.equations import Equations, physical_note
 from sparsepolicy.policies.libraries import PolynomialLibrary
@@ -73,11 +73,7 @@ class LocalPolynomialActor(DictionaryActor):
         action_scale: float = 1.0,
         init_bound: float | None = 1e-3,
     ) -> None:
-        super().__init__()
-        self.obs_dim = check_int("obs_dim", obs_dim, 1)
-        self.act_dim = check_int("act_dim", act_dim, 1)
-        self.action_scale = check_number("action_scale", action_scale, positive=True)
-        self.init_bound = init_bound
+        super().__init__(obs_dim, act_dim, action_scale, init_bound)
         windows = np.asarray(sensor_windows)
         if windows.ndim != 2 or windows.shape[0] != act_dim or windows.dtype.kind not in "iu":
             raise ValueError(
