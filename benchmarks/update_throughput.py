@@ -11,8 +11,19 @@ Two baselines run in the same process, on the same shapes:
   actor forward (numpy, outside autograd) and one gated ``Linear(220, 1)`` per actuator, each
   with its own hard-concrete gates.
 
-    python benchmarks/update_throughput.py [--repeats 5] [--steps 100]
+Then the physical limit: the FLOPs of one update (``torch.utils.flop_counter``, forward and
+backward matmuls, averaged over the policy delay) against this core's matmul peak, measured in
+the same run on the update's own shapes (256 x 256 x 256), in fp32 and in bf16. Their ratio is
+the fastest that update can be at that precision; ``x authors' limit`` is how far ahead of the
+authors' structure that floor would put it.
 
+    python benchmarks/update_throughput.py [--repeats 5] [--steps 100] [--device cuda]
+
+``--device`` puts our agents (and the peak's matmuls) on that device; the baselines stay on the
+CPU, where the authors' structure computes its features.
+
+bf16 rows run the critics' and the DNN actor's hidden layers in bf16 (``critic_precision`` and
+``actor_precision``; ``auto`` picks them where the CPU has AMX, see ``sparsepolicy._hardware``).
 (``PolynomialFeatures`` needs scikit-learn, part of the ``dev`` extra.)
 """
 
@@ -27,7 +38,9 @@ import time
 import numpy as np
 import torch
 from torch import nn
+from torch.utils.flop_counter import FlopCounterMode
 
+from sparsepolicy._hardware import cpu_description
 from sparsepolicy.agents import ReplayBuffer
 from sparsepolicy.envs import KuramotoSivashinsky
 from sparsepolicy.experiments import preset
@@ -169,10 +182,35 @@ def rate(update, steps: int) -> float:
     return steps / (time.perf_counter() - start)
 
 
+def update_flops(update) -> float:
+    """Matmul FLOPs of one update, averaged over two (one actor step per policy delay of 2)."""
+    counter = FlopCounterMode(display=False)
+    with counter:
+        update()
+        update()
+    return counter.get_total_flops() / 2
+
+
+def matmul_peak(dtype: torch.dtype, device: str = "cpu", n: int = 256, steps: int = 100) -> float:
+    """FLOP/s of one core (or the device) on the critics' widest product in ``dtype``: a
+    batched matmul of two ``n x n`` layers on ``n`` samples (``bmm``, as ``StackedQ`` takes
+    it)."""
+    a, b = (torch.randn(2, n, n, dtype=dtype, device=device) for _ in range(2))
+    out = torch.empty(2, n, n, dtype=dtype, device=device)
+    for _ in range(5):
+        torch.bmm(a, b, out=out)
+    start = time.perf_counter()
+    for _ in range(steps):
+        torch.bmm(a, b, out=out)
+    out.sum().item()  # waits for an accelerator to finish
+    return 2 * 2 * n**3 * steps / (time.perf_counter() - start)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--steps", type=int, default=100)
+    parser.add_argument("--device", default="cpu", help="where our agents learn")
     args = parser.parse_args()
     torch.set_num_threads(1)
     pde, buf = KuramotoSivashinsky(), filled_buffer()
@@ -180,10 +218,11 @@ def main() -> None:
     ours = {}
     for name in ("td3", "td3-no-param", "l0-poly-td3", "l1-poly-td3"):
         for precision in ("float32", "bfloat16"):
-            cfg = preset("default", "ks", agent=name, td3={"critic_precision": precision})
-            agent, rng = build_agent(cfg, pde), np.random.default_rng(0)
-            label = name if precision == "float32" else f"{name} (bf16 critic)"
-            ours[label] = lambda a=agent, r=rng: a.update(buf.sample(BATCH, r))
+            td3 = {"critic_precision": precision, "actor_precision": precision}
+            cfg = preset("default", "ks", agent=name, td3=td3)
+            agent, rng = build_agent(cfg, pde).to(args.device), np.random.default_rng(0)
+            label = name if precision == "float32" else f"{name} (bf16)"
+            ours[label] = lambda a=agent, r=rng: a.update(buf.sample(BATCH, r, a.device))
     baselines = {  # (agent family, kind) -> the baseline's update
         ("td3", "straightforward"): mlp([OBS, 256, 256, ACT]).append(nn.Tanh()),
         ("l0-poly-td3", "straightforward"): NumpyFeatureActor(powers),
@@ -200,13 +239,19 @@ def main() -> None:
         **ours,
         **{f"{a} ({k})": fn for (a, k), fn in baselines.items() if k != "authors" or a != "td3"},
     }
+    flops = {name: update_flops(fn) for name, fn in rows.items()}
     results = {name: [] for name in rows}
+    peaks = {torch.float32: [], torch.bfloat16: []}
     for _ in range(args.repeats):  # interleaved, so machine noise hits every row alike
         for name, fn in rows.items():
             results[name].append(rate(fn, args.steps))
+        for dtype, values in peaks.items():
+            values.append(matmul_peak(dtype, args.device))
     median = {name: statistics.median(values) for name, values in results.items()}
+    peak = {dtype: statistics.median(values) for dtype, values in peaks.items()}
     median["td3 (authors)"] = median["td3 (straightforward)"]
-    print(f"TD3 updates/s at batch {BATCH}, KS dims, 1 torch thread; median of {args.repeats}\n")
+    print(f"TD3 updates/s at batch {BATCH}, KS dims, 1 torch thread; median of {args.repeats}")
+    print(f"CPU: {cpu_description()}; our agents on {args.device}, the baselines on the CPU\n")
     print(f"{'agent':<30}{'updates/s':>10}{'ms/update':>11}{'x straightf.':>14}{'x authors':>11}")
     for name in results:
         family = name.split(" ")[0]
@@ -216,6 +261,25 @@ def main() -> None:
             for kind, width in (("straightforward", 13), ("authors", 10))
         )
         print(f"{name:<30}{median[name]:>10.1f}{1000 / median[name]:>11.2f}{ratios}")
+
+    print(
+        f"\nPhysical limit: one core's matmul peak here (bmm of 2 x 256^3) is "
+        f"{peak[torch.float32] / 1e9:.1f} GFLOP/s in fp32, {peak[torch.bfloat16] / 1e9:.1f} in bf16"
+    )
+    print(f"{'agent':<30}{'MFLOP/update':>13}{'GFLOP/s':>9}{'of peak':>9}{'floor ms':>10}", end="")
+    print(f"{'x authors limit':>17}")
+    for name in results:
+        family = name.split(" ")[0]
+        dtype = torch.bfloat16 if name.endswith("(bf16)") else torch.float32
+        floor = flops[name] / peak[dtype]
+        limit = ""
+        if name in ours and family in ("td3", "l0-poly-td3"):
+            limit = f"{1 / floor / median[f'{family} (authors)']:>16.2f}x"
+        achieved = flops[name] * median[name]
+        print(
+            f"{name:<30}{flops[name] / 1e6:>13.0f}{achieved / 1e9:>9.1f}"
+            f"{100 * achieved / peak[dtype]:>8.0f}%{1000 * floor:>10.2f}{limit}"
+        )
 
 
 if __name__ == "__main__":

@@ -102,3 +102,16 @@ def test_a_run_written_before_a_field_existed_reads_with_the_fields_legacy_value
     (tmp_path / "config.json").write_text(json.dumps(stored))
     with pytest.raises(ValueError, match=r"lacks the config fields \['agent'\]"):
         read_run_config(tmp_path)
+
+
+def test_a_run_written_before_actor_precision_existed_keeps_an_fp32_actor(tmp_path):
+    from dataclasses import asdict
+
+    from sparsepolicy.experiments.config import read_run_config
+
+    stored = asdict(preset("smoke", "ks", agent="td3"))
+    del stored["td3"]["actor_precision"], stored["ddpg"]["actor_precision"]
+    (tmp_path / "config.json").write_text(json.dumps(stored))
+    config = read_run_config(tmp_path)
+    assert config.td3.actor_precision == config.ddpg.actor_precision == "float32"
+    assert preset("smoke", "ks").td3.actor_precision == "auto"  # what a new run gets

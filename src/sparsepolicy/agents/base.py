@@ -70,8 +70,45 @@ class Agent:
             None if observation_indices is None else torch.as_tensor(list(observation_indices))
         )
         self.seed = seed
+        self.device = torch.device("cpu")
         self.generator = torch.Generator().manual_seed(seed)
         self.updates = 0
+
+    def to(self, device: str | torch.device) -> Agent:
+        """Move the agent to ``device`` before it learns: its networks (in place, so the
+        optimisers keep their parameters), its tensors, and the update-noise generator, which
+        is seeded again on the device (each device has its own random stream, so a run on a
+        GPU is not the CPU run's twin). The replay buffer and the env stay where they are:
+        batches and observations cross to the device (:meth:`tensor`) and actions back.
+
+        Raises:
+            ValueError: if the agent has already been updated (its optimisers hold state).
+        """
+        device = torch.device(device)
+        if device == self.device:
+            return self
+        if self.updates:
+            raise ValueError("an agent moves to a device before its first update")
+        # swapped in place, so every optimiser and parameter list keeps pointing at them
+        swap = torch.__future__.get_swap_module_params_on_conversion()
+        torch.__future__.set_swap_module_params_on_conversion(True)
+        try:
+            for name in self.checkpointed_modules:
+                getattr(self, name).to(device)
+        finally:
+            torch.__future__.set_swap_module_params_on_conversion(swap)
+        for name in self.checkpointed_tensors:
+            tensor = getattr(self, name)
+            tensor.data = tensor.data.to(device)  # the same leaf, which an optimiser holds
+        if self.observation_indices is not None:
+            self.observation_indices = self.observation_indices.to(device)
+        self.device = device
+        self.generator = torch.Generator(device).manual_seed(self.seed)
+        return self
+
+    def tensor(self, array: np.ndarray | torch.Tensor) -> torch.Tensor:
+        """``array`` as a float32 tensor on the agent's device."""
+        return torch.as_tensor(array, dtype=torch.float32, device=self.device)
 
     def seeded(self, build: Callable[[], T]) -> T:
         """``build()`` with torch's global RNG seeded by ``seed``, restored afterwards."""
@@ -120,8 +157,8 @@ class Agent:
         """
         if rng is None:
             with self.test_mode():
-                action = self.actor(self.view(torch.as_tensor(obs, dtype=torch.float32)))
-            action = action.numpy()
+                action = self.actor(self.view(self.tensor(obs)))
+            action = action.cpu().numpy()
         else:
             action = self.explore_action(obs, rng)
         return np.clip(action, -1.0, 1.0).astype(np.float32)

@@ -7,6 +7,7 @@ real last observation of the episode (gymnasium's ``final_obs`` under same-step 
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from dataclasses import dataclass
 
@@ -27,6 +28,10 @@ class Transitions:
     reward: torch.Tensor
     next_obs: torch.Tensor
     terminated: torch.Tensor
+
+    def to(self, device: str | torch.device) -> Transitions:
+        """The batch on ``device``."""
+        return Transitions(*(getattr(self, f.name).to(device) for f in dataclasses.fields(self)))
 
 
 def _physical_memory() -> int | None:
@@ -88,12 +93,16 @@ class ReplayBuffer:
         self.position = int((self.position + n) % self.capacity)
         self.size = int(min(self.size + n, self.capacity))
 
-    def sample(self, batch_size: int, rng: np.random.Generator) -> Transitions:
-        """Draw ``batch_size`` transitions uniformly with replacement, as torch tensors."""
+    def sample(
+        self, batch_size: int, rng: np.random.Generator, device: str | torch.device = "cpu"
+    ) -> Transitions:
+        """Draw ``batch_size`` transitions uniformly with replacement, as torch tensors on
+        ``device`` (the buffer itself is host memory: a batch is a few tens of kB)."""
         if self.size == 0:
             raise ValueError("cannot sample from an empty replay buffer")
         idx = rng.integers(0, self.size, size=batch_size)
-        return Transitions(*(torch.from_numpy(getattr(self, f)[idx]) for f in self.FIELDS))
+        batch = Transitions(*(torch.from_numpy(getattr(self, f)[idx]) for f in self.FIELDS))
+        return batch if torch.device(device).type == "cpu" else batch.to(device)
 
     def state_dict(self) -> dict[str, np.ndarray]:
         """The filled part of the buffer and its ring position (for checkpoints)."""

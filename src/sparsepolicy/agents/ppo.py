@@ -177,24 +177,24 @@ class PPO(Agent):
             The unclipped action ``(n, act_dim)`` float32 (the env gets it clipped to
             ``[-1, 1]``) and ``log_prob (n,)``.
         """
-        x = self.view(torch.as_tensor(obs, dtype=torch.float32))
+        x = self.view(self.tensor(obs))
         with self.test_mode():
             mean = self.policy.mean(x)
-            eps = torch.from_numpy(rng.normal(0.0, 1.0, mean.shape).astype(np.float32))
+            eps = self.tensor(rng.normal(0.0, 1.0, mean.shape).astype(np.float32))
             action = mean + self.policy.std() * eps
             log_prob, _ = self.policy.log_prob(x, action)
-        return action.numpy(), log_prob.numpy()
+        return action.cpu().numpy(), log_prob.cpu().numpy()
 
     def learn(self, rollout: Rollout) -> dict[str, float]:
         """``epochs`` passes of clipped-surrogate minibatch steps over one round's data."""
         cfg = self.config
         valid = rollout.valid.astype(bool)
-        all_obs = torch.as_tensor(rollout.obs, dtype=torch.float32)
+        all_obs = self.tensor(rollout.obs)
         obs, value_obs = self.view(all_obs), self.critic_view(all_obs)
-        next_value_obs = self.critic_view(torch.as_tensor(rollout.next_obs, dtype=torch.float32))
+        next_value_obs = self.critic_view(self.tensor(rollout.next_obs))
         with torch.no_grad():
-            value = self.value(value_obs).squeeze(-1).numpy()
-            next_value = self.value(next_value_obs).squeeze(-1).numpy()
+            value = self.value(value_obs).squeeze(-1).cpu().numpy()
+            next_value = self.value(next_value_obs).squeeze(-1).cpu().numpy()
         advantages = generalized_advantages(
             rollout.reward * valid,
             value * valid,
@@ -208,10 +208,10 @@ class PPO(Agent):
         flat = {
             "obs": obs[valid],
             "value_obs": value_obs[valid],
-            "action": torch.as_tensor(rollout.action[valid]),
-            "log_prob": torch.as_tensor(rollout.log_prob[valid]),
-            "advantage": torch.as_tensor(advantages[valid], dtype=torch.float32),
-            "return": torch.as_tensor(returns[valid], dtype=torch.float32),
+            "action": self.tensor(rollout.action[valid]),
+            "log_prob": self.tensor(rollout.log_prob[valid]),
+            "advantage": self.tensor(advantages[valid]),
+            "return": self.tensor(returns[valid]),
         }
         n = flat["obs"].shape[0]
         stats: dict[str, list[float]] = {"actor_loss": [], "critic_loss": [], "clip_fraction": []}
@@ -220,7 +220,7 @@ class PPO(Agent):
             "target_mean": float(returns[valid].mean()),
         }
         for _ in range(cfg.epochs):
-            order = torch.randperm(n, generator=self.generator)
+            order = torch.randperm(n, generator=self.generator, device=self.device)
             for start in range(0, n, cfg.minibatch_size):
                 idx = order[start : start + cfg.minibatch_size]
                 metrics = self.update({k: v[idx] for k, v in flat.items()})

@@ -123,11 +123,11 @@ class SAC(Agent):
     @torch.no_grad()
     def explore_action(self, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """A sample ``tanh(mean + std * eps)`` of the squashed Gaussian (deterministic gates)."""
-        x = self.view(torch.as_tensor(obs, dtype=torch.float32))
+        x = self.view(self.tensor(obs))
         with self.test_mode():
-            mean = self.policy.mean(x).numpy()
+            mean = self.policy.mean(x).cpu().numpy()
         eps = rng.normal(0.0, 1.0, mean.shape)
-        return np.tanh(mean + self.policy.std().numpy() * eps)
+        return np.tanh(mean + self.policy.std().cpu().numpy() * eps)
 
     @property
     def alpha(self) -> float:

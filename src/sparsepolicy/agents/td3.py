@@ -21,6 +21,7 @@ import torch
 from torch import nn
 
 from sparsepolicy._fields import check_fields
+from sparsepolicy._hardware import PRECISIONS, resolve_precision
 from sparsepolicy.agents.base import WIDTHS, Agent, valid_widths
 from sparsepolicy.agents.buffer import Transitions
 from sparsepolicy.agents.critics import StackedQ, critic_step, fit_normalizers, polyak
@@ -60,9 +61,13 @@ class TD3Config:
     """Q networks; the target takes their minimum (clipped double Q with 2)."""
     critic_weight_decay: float = 0.0
     """L2 weight decay of the critics' Adam."""
-    critic_precision: str = "float32"
-    """Matmul precision of the critics: "float32", or "bfloat16" (fp32 weights and
-    accumulation, bf16 products: on CPUs with AMX several times faster)."""
+    critic_precision: str = "auto"
+    """Matmul precision of the critics' hidden layers: "float32", "bfloat16" (bf16 products
+    and activations; fp32 weights, gradients, optimiser state, Q outputs, targets and losses),
+    or "auto": bf16 where the CPU has AMX, fp32 elsewhere (``sparsepolicy._hardware``)."""
+    actor_precision: str = "auto"
+    """The same for the DNN actor's hidden layers (its output layer is fp32). Polynomial actors
+    always compute in fp32: their product is small and their coefficients are the law."""
     normalize: bool = False
     """Standardise the critics' observations (and the actor's, if it has an
     ``InputNormalizer``) and scale rewards by 1/std, all fitted once on the warm-up data
@@ -88,10 +93,8 @@ class TD3Config:
                 "actor_hidden": (valid_widths, WIDTHS),
                 "n_critics": (lambda v: 1 <= v <= 16, "in [1, 16]"),
                 "critic_weight_decay": (lambda v: v >= 0, ">= 0"),
-                "critic_precision": (
-                    lambda v: v in ("float32", "bfloat16"),
-                    "'float32' or 'bfloat16'",
-                ),
+                "critic_precision": (lambda v: v in PRECISIONS, f"one of {list(PRECISIONS)}"),
+                "actor_precision": (lambda v: v in PRECISIONS, f"one of {list(PRECISIONS)}"),
                 "max_grad_norm": (lambda v: v >= 0, ">= 0"),
             },
         )
@@ -152,7 +155,7 @@ class TD3(Agent):
                 self.critic_obs_dim,
                 act_dim,
                 config.critic_hidden,
-                config.critic_precision,
+                resolve_precision(config.critic_precision),
                 config.normalize,
                 config.n_critics,
             )
@@ -181,7 +184,7 @@ class TD3(Agent):
             obs: ``(N, env_obs_dim)`` observations, ``N >= 1``.
             reward: ``(N,)`` rewards.
         """
-        obs = torch.as_tensor(np.asarray(obs), dtype=torch.float32)
+        obs = self.tensor(np.asarray(obs))
         fit_normalizers((self.actor, self.actor_target), self.view(obs))
         fit_normalizers((self.critic, self.critic_target), self.critic_view(obs))
         self.reward_scale = 1.0 / max(float(np.std(reward)), 1e-8)
@@ -198,7 +201,8 @@ class TD3(Agent):
         """TD targets ``c r + gamma (1 - terminated) min_i Q_i'(s', pi'(s') + clip(eps))``, (B,),
         with ``c = reward_scale`` (1 unless normalised)."""
         cfg = self.config
-        noise = torch.randn(batch.action.shape, generator=self.generator) * cfg.target_noise
+        shape = batch.action.shape
+        noise = torch.randn(shape, generator=self.generator, device=self.device) * cfg.target_noise
         noise = noise.clamp(-cfg.target_noise_clip, cfg.target_noise_clip)
         next_action = (self.actor_target(self.view(batch.next_obs)) + noise).clamp(-1.0, 1.0)
         next_q = self.critic_target(self.critic_view(batch.next_obs), next_action)

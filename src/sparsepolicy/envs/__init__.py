@@ -26,7 +26,7 @@ from sparsepolicy.envs.cache import TRANSIENT_CACHE, TransientCache
 from sparsepolicy.envs.cdr import CDR_PARAMETERS, ConvectionDiffusionReaction
 from sparsepolicy.envs.checks import PDECheckError, check_pde
 from sparsepolicy.envs.core import BatchedControl
-from sparsepolicy.envs.env import ParametricPDEEnv, build_control
+from sparsepolicy.envs.env import ParametricPDEEnv, build_control, check_device
 from sparsepolicy.envs.fisher_kpp import FISHER_KPP_PARAMETERS, FisherKPP
 from sparsepolicy.envs.grid import PeriodicGrid, collocated_layout, gaussian_actuators
 from sparsepolicy.envs.kdv import KDV_PARAMETERS, KortewegDeVries
@@ -79,6 +79,7 @@ __all__ = [
     "Timeline",
     "TransientCache",
     "build_control",
+    "check_device",
     "check_pde",
     "collocated_layout",
     "ensure_registered",

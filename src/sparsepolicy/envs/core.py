@@ -28,6 +28,9 @@ ACTION_TOLERANCE = 1e-6
 class BatchedControl:
     """``num_envs`` episodes of one controlled PDE, stepped together.
 
+    The states live on the solver's device (``solver.device``); what the env returns
+    (observations, rewards, infos) is numpy on the host, as gymnasium wants it.
+
     Args:
         pde: The PDE.
         solver: A solver bound to ``pde``.
@@ -66,9 +69,9 @@ class BatchedControl:
         grid, B = pde.grid, self.num_envs
         self._actuators = np.ascontiguousarray(pde.actuators, dtype=np.float64)
         self._actuator_hat = np.fft.rfft(self._actuators)
-        self._sensor_idx = torch.as_tensor(pde.sensor_indices, dtype=torch.int64)
-        self.Y = torch.zeros(B, grid.n_modes, dtype=torch.complex128)
-        self.y = torch.zeros(B, grid.n_points, dtype=torch.float64)
+        self.device = solver.device
+        self.Y = torch.zeros(B, grid.n_modes, dtype=torch.complex128, device=self.device)
+        self.y = torch.zeros(B, grid.n_points, dtype=torch.float64, device=self.device)
         self.mu = np.tile(np.array(pde.parameters.low, dtype=np.float64), (B, 1))
         self.steps = np.zeros(B, dtype=np.int64)
         self._refresh_parameter_terms()
@@ -77,8 +80,8 @@ class BatchedControl:
     def _refresh_parameter_terms(self) -> None:
         # New tensors, never in-place updates: solvers cache coefficients by tensor identity.
         mu = torch.as_tensor(self.mu)
-        self.L = self.pde.linear_symbol(mu)
-        self.flux_scale = self.pde.flux_scale(mu)
+        self.L = self._on_device(self.pde.linear_symbol(mu))
+        self.flux_scale = self._on_device(self.pde.flux_scale(mu))
         forcing = self.pde.parametric_forcing(mu)
         shape = (self.num_envs, self.pde.grid.n_modes)
         self._parametric = (
@@ -86,6 +89,10 @@ class BatchedControl:
             if forcing is not None
             else np.zeros(shape, dtype=np.complex128)
         )
+
+    def _on_device(self, tensor: torch.Tensor | None) -> torch.Tensor | None:
+        """``tensor`` (a PDE method's output, built on the CPU) on the states' device."""
+        return None if tensor is None else tensor.to(self.device)
 
     def choose_mu(self, rng: np.random.Generator, override=None) -> np.ndarray:
         """The parameter of a new episode: ``override``, else the fixed one, else a grid draw."""
@@ -106,21 +113,21 @@ class BatchedControl:
         missing = [i for i, state in enumerate(out) if state is None]
         if missing:
             mu_t = torch.as_tensor(mu[missing])
-            forcing = self.pde.parametric_forcing(mu_t)
-            Y0 = torch.fft.rfft(torch.as_tensor(y0[missing]))
+            forcing = self._on_device(self.pde.parametric_forcing(mu_t))
+            Y0 = torch.fft.rfft(torch.as_tensor(y0[missing], device=self.device))
             if forcing is None:
                 forcing = torch.zeros_like(Y0)
             Y, _ = self.solver.advance(
                 Y0,
-                self.pde.linear_symbol(mu_t),
+                self._on_device(self.pde.linear_symbol(mu_t)),
                 forcing,
                 self.pde.timeline.warmup_steps,
-                self.pde.flux_scale(mu_t),
+                self._on_device(self.pde.flux_scale(mu_t)),
             )
             for j, i in enumerate(missing):
-                out[i] = Y[j].clone()
+                out[i] = Y[j].cpu().clone()  # the cache is host memory, shared by devices
                 self.cache.put(keys[i], out[i])
-        return torch.stack(out)
+        return torch.stack(out).to(self.device)
 
     def reset(
         self, rows: np.ndarray, rngs: Sequence[np.random.Generator], overrides=None
@@ -140,14 +147,14 @@ class BatchedControl:
         mu = np.stack([self.choose_mu(r, o) for r, o in zip(rngs, overrides, strict=True)])
         y0 = np.stack([np.asarray(self.pde.initial_condition(r), np.float64) for r in rngs])
         Y = self._transients(mu, y0)
-        idx = torch.as_tensor(rows)
+        idx = torch.as_tensor(rows, device=self.device)
         self.Y = self.Y.index_copy(0, idx, Y)
         self.y = self.y.index_copy(0, idx, self.solver.physical(Y))
         self.mu = self.mu.copy()
         self.mu[rows] = mu
         self.steps[rows] = 0
         self._refresh_parameter_terms()
-        y = self.y[idx].numpy()
+        y = self.y[idx].cpu().numpy()
         info = self._info(rows, y, np.mean(y * y, axis=1), np.zeros(len(rows)))
         return self._observe(rows, y, rngs), info
 
@@ -189,7 +196,7 @@ class BatchedControl:
         rows = np.asarray(rows, dtype=np.int64)
         pde, timeline = self.pde, self.pde.timeline
         everything = len(rows) == self.num_envs
-        idx = torch.as_tensor(rows)
+        idx = torch.as_tensor(rows, device=self.device)
         Y, y, parametric = (
             (self.Y, self.y, self._parametric)
             if everything
@@ -201,19 +208,20 @@ class BatchedControl:
         amplitude = actions * pde.action_scale
         # Costs on the state at the start of the control step (SPEC section 1). numpy row
         # reductions keep every row independent of the batch.
-        y_start = y.numpy()
+        y_start = y.cpu().numpy()
         state_cost = np.mean(y_start * y_start, axis=1)
         action_cost = np.mean(amplitude**2, axis=1)
         if pde.actuation == "bilinear":
             # u y in the pointwise term s (flux(y) + w y): w = u / s
             u = kernels.actuation_sum(amplitude, self._actuators)
-            multiplier = torch.from_numpy(u if flux_scale is None else u / flux_scale.numpy())
-            forcing = torch.from_numpy(parametric)
+            w = u if flux_scale is None else u / flux_scale.cpu().numpy()
+            multiplier = torch.from_numpy(w).to(self.device)
+            forcing = torch.from_numpy(parametric).to(self.device)
         else:
             multiplier = None
             forcing = torch.from_numpy(
                 parametric + kernels.actuation_sum(amplitude, self._actuator_hat)
-            )
+            ).to(self.device)
         Y, y = self.solver.advance(Y, L, forcing, timeline.steps_per_action, flux_scale, multiplier)
         if everything:
             self.Y, self.y = Y, y
@@ -222,7 +230,7 @@ class BatchedControl:
             self.y = self.y.index_copy(0, idx, y)
         remaining = self.max_episode_steps - self.steps[rows]
         self.steps[rows] += 1
-        y_np = y.numpy()
+        y_np = y.cpu().numpy()
         peak = np.max(np.abs(y_np), axis=1)
         blowup = ~np.isfinite(peak) | (peak > pde.blowup_bound)
         reward = -(state_cost + pde.alpha * action_cost)

@@ -7,13 +7,14 @@ from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
+import torch
 
 from sparsepolicy.envs.core import BatchedControl
 from sparsepolicy.envs.pde import ParametricPDE
 from sparsepolicy.envs.registry import pde_entry
 from sparsepolicy.envs.solvers import make_solver
 
-__all__ = ["ParametricPDEEnv", "build_control", "check_options"]
+__all__ = ["ParametricPDEEnv", "build_control", "check_device", "check_options"]
 
 
 def build_control(
@@ -24,6 +25,7 @@ def build_control(
     solver: str | None = None,
     max_episode_steps: int | None = None,
     num_threads: int = 1,
+    device: str | torch.device = "cpu",
     **pde_kwargs: Any,
 ) -> BatchedControl:
     """Build the batched control task shared by :class:`ParametricPDEEnv` and the vector env.
@@ -38,6 +40,9 @@ def build_control(
         solver: Solver name (PDE default if ``None``): ``"cnab2"`` or ``"etdrk4"`` for KS.
         max_episode_steps: Episode length in control steps (default: the PDE's time line).
         num_threads: Threads of the compiled KS kernel (pays for large batches on idle cores).
+        device: Where the states are stepped: ``"cpu"`` (the compiled kernels where the PDE
+            has them), or a torch device such as ``"cuda"`` (the solvers' torch path there;
+            observations and rewards still come back as numpy).
         **pde_kwargs: Passed to the PDE constructor (e.g. ``initial_condition="random"`` for KS).
     """
     if isinstance(pde, str):
@@ -47,8 +52,30 @@ def build_control(
     elif pde_kwargs:
         raise ValueError(f"unexpected arguments for a PDE instance: {sorted(pde_kwargs)}")
     solver = solver if solver is not None else pde.default_solver
-    solver = make_solver(solver, pde, tuple(pde.solvers), num_threads)
+    solver = make_solver(solver, pde, tuple(pde.solvers), num_threads, check_device(device))
     return BatchedControl(pde, solver, num_envs, mu, sensor_noise, max_episode_steps)
+
+
+def check_device(device: str | torch.device) -> torch.device:
+    """``device`` as a ``torch.device`` that this torch build can use.
+
+    Raises:
+        ValueError: not a device name, or a device this machine or torch build lacks.
+    """
+    try:
+        device = torch.device(device)
+    except (RuntimeError, TypeError) as err:
+        raise ValueError(f"device must be a torch device such as 'cpu' or 'cuda'; {err}") from err
+    available = {
+        "cpu": True,
+        "cuda": torch.cuda.is_available(),
+        "mps": getattr(torch.backends, "mps", None) is not None
+        and torch.backends.mps.is_available(),
+    }
+    if not available.get(device.type, False):
+        usable = [name for name, ok in available.items() if ok]
+        raise ValueError(f"device {str(device)!r} is not available here; available: {usable}")
+    return device
 
 
 def observation_space(control: BatchedControl) -> gym.spaces.Box:

@@ -28,12 +28,19 @@ __all__ = ["CNAB2", "ETDRK4", "SOLVERS", "ExactLinear", "Solver", "make_solver",
 
 
 class Solver(abc.ABC):
-    """A batched time stepper bound to one PDE."""
+    """A batched time stepper bound to one PDE, on one torch device.
+
+    Args:
+        pde: The PDE.
+        device: Where the states and coefficients live (``"cpu"``, ``"cuda"``, ...): every
+            solver runs its torch path anywhere; CNAB2's compiled kernel only on the CPU.
+    """
 
     name: str
 
-    def __init__(self, pde: ParametricPDE):
+    def __init__(self, pde: ParametricPDE, device: str | torch.device = "cpu"):
         self.pde = pde
+        self.device = torch.device(device)
         self.dt = pde.timeline.dt
         self.n_points = pde.grid.n_points
         self._coefficients: dict[int, tuple] = {}
@@ -95,8 +102,15 @@ class Solver(abc.ABC):
 class _FluxSolver(Solver):
     """Shared machinery of the solvers for PDEs with a flux nonlinearity: adaptive sub-steps."""
 
-    def __init__(self, pde: ParametricPDE, substeps: int, cfl_max: float, max_level: int = 8):
-        super().__init__(pde)
+    def __init__(
+        self,
+        pde: ParametricPDE,
+        substeps: int,
+        cfl_max: float,
+        max_level: int = 8,
+        device: str | torch.device = "cpu",
+    ):
+        super().__init__(pde, device)
         if pde.forcing_is_increment:
             raise ValueError(f"solver {self.name!r} needs a forcing rate, not an increment")
         if substeps < 1:
@@ -106,7 +120,7 @@ class _FluxSolver(Solver):
         self.substeps = substeps
         self.cfl_max = cfl_max
         self.max_level = max_level
-        self.G = torch.as_tensor(pde.flux_symbol)
+        self.G = torch.as_tensor(pde.flux_symbol, device=self.device)
         self._rate = self._rate_coefficients(pde)
         if pde.actuation == "bilinear":  # the term u y adds its rate max |u|, whatever the state
             peak = float(np.max(np.sum(np.abs(pde.actuators), axis=0)))
@@ -124,7 +138,10 @@ class _FluxSolver(Solver):
             y: Physical states, rows along the other axis than ``axis`` (grid points).
             axis: The grid axis of ``y``.
         """
-        peak = np.max(np.abs(np.asarray(y)), axis=axis)
+        if isinstance(y, torch.Tensor):  # the row peaks only leave the device
+            peak = y.abs().amax(dim=axis).cpu().numpy()
+        else:
+            peak = np.max(np.abs(y), axis=axis)
         peak = np.where(np.isfinite(peak), peak, 0.0)  # a blown-up row is caught by the env
         r0, r1, r2 = self._rate
         with np.errstate(over="ignore"):  # an overflowing rate is simply the top level
@@ -168,7 +185,7 @@ class _FluxSolver(Solver):
                 continue
             Y, y = Y.clone(), y.clone()
             for lev in range(top + 1):
-                rows = torch.as_tensor(np.flatnonzero(level == lev))
+                rows = torch.as_tensor(np.flatnonzero(level == lev), device=Y.device)
                 if rows.numel() == 0:
                     continue
                 # the whole batch's coefficients (cached), then this level's rows of them
@@ -199,21 +216,29 @@ class CNAB2(_FluxSolver):
     per row) on a grid of ``2 * 2^p`` points, each solver step runs as one call of the fused
     compiled kernel :func:`~sparsepolicy.envs.kernels.cnab2_polynomial_step` (same arithmetic,
     tested against the torch path); otherwise (a complex symbol such as advection or
-    dispersion, another flux, another grid) the generic torch path below runs.
+    dispersion, another flux, another grid, a device other than the CPU, or ``compiled=False``)
+    the generic torch path below runs.
     """
 
     name = "cnab2"
 
     def __init__(
-        self, pde: ParametricPDE, substeps: int = 15, cfl_max: float = 1.0, num_threads: int = 1
+        self,
+        pde: ParametricPDE,
+        substeps: int = 15,
+        cfl_max: float = 1.0,
+        num_threads: int = 1,
+        device: str | torch.device = "cpu",
+        compiled: bool = True,
     ):
-        super().__init__(pde, substeps, cfl_max)
+        super().__init__(pde, substeps, cfl_max, device=device)
         if int(num_threads) != num_threads or num_threads < 1:
             raise ValueError(f"num_threads must be an integer >= 1; got {num_threads}")
         self.num_threads = int(num_threads)
         n = pde.grid.n_points
         polynomial = pde.polynomial_flux is not None
-        self._plan = kernels.rfft_plan(n) if polynomial and (n // 2) & (n // 2 - 1) == 0 else None
+        fusable = compiled and self.device.type == "cpu" and polynomial
+        self._plan = kernels.rfft_plan(n) if fusable and (n // 2) & (n // 2 - 1) == 0 else None
         self._flux = None if not polynomial else _flux_coefficients(pde.polynomial_flux)
         self._kernel_cache: dict[int, tuple[torch.Tensor, tuple[np.ndarray, ...]]] = {}
 
@@ -322,7 +347,8 @@ def _phi_functions(z: torch.Tensor, n_contour: int = 64) -> tuple[torch.Tensor, 
     """
     real = not torch.is_complex(z)
     n, arc = (n_contour, math.pi) if real else (2 * n_contour, 2 * math.pi)
-    roots = torch.exp(1j * arc * (torch.arange(1, n + 1, dtype=torch.float64) - 0.5) / n)
+    k = torch.arange(1, n + 1, dtype=torch.float64, device=z.device)
+    roots = torch.exp(1j * arc * (k - 0.5) / n)
     r = z.to(torch.complex128).unsqueeze(-1) + roots
     er = torch.exp(r)
     q = torch.mean((torch.exp(r / 2) - 1) / r, dim=-1)
@@ -342,8 +368,14 @@ class ETDRK4(_FluxSolver):
 
     name = "etdrk4"
 
-    def __init__(self, pde: ParametricPDE, substeps: int = 4, cfl_max: float = 1.0):
-        super().__init__(pde, substeps, cfl_max)
+    def __init__(
+        self,
+        pde: ParametricPDE,
+        substeps: int = 4,
+        cfl_max: float = 1.0,
+        device: str | torch.device = "cpu",
+    ):
+        super().__init__(pde, substeps, cfl_max, device=device)
 
     def _build(self, L, level, flux_scale) -> tuple[torch.Tensor, ...]:
         h = self.dt / (self.substeps * 2**level)
@@ -382,8 +414,8 @@ class ExactLinear(Solver):
 
     name = "exact"
 
-    def __init__(self, pde: ParametricPDE):
-        super().__init__(pde)
+    def __init__(self, pde: ParametricPDE, device: str | torch.device = "cpu"):
+        super().__init__(pde, device)
         if pde.flux(torch.zeros(1, pde.grid.n_points, dtype=torch.float64)) is not None:
             raise ValueError(f"solver 'exact' needs a linear PDE; {pde.name} has a flux")
 
@@ -411,9 +443,14 @@ SOLVERS: dict[str, type[Solver]] = {"cnab2": CNAB2, "etdrk4": ETDRK4, "exact": E
 
 
 def make_solver(
-    name: str, pde: ParametricPDE, allowed: tuple[str, ...], num_threads: int = 1
+    name: str,
+    pde: ParametricPDE,
+    allowed: tuple[str, ...],
+    num_threads: int = 1,
+    device: str | torch.device = "cpu",
 ) -> Solver:
-    """Build the solver ``name`` for ``pde``; ``allowed`` lists the names this PDE supports.
+    """Build the solver ``name`` for ``pde`` on ``device``; ``allowed`` lists the names this
+    PDE supports.
 
     ``num_threads`` goes to solvers with a compiled parallel path (CNAB2's fused kernel).
     """
@@ -422,5 +459,5 @@ def make_solver(
     if int(num_threads) != num_threads or num_threads < 1:
         raise ValueError(f"num_threads must be an integer >= 1; got {num_threads}")
     if name == "cnab2":
-        return CNAB2(pde, num_threads=num_threads)
-    return SOLVERS[name](pde)
+        return CNAB2(pde, num_threads=num_threads, device=device)
+    return SOLVERS[name](pde, device=device)

@@ -35,6 +35,8 @@ class ParametricPDEVectorEnv(VectorEnv):
     Args:
         pde, mu, sensor_noise, solver, max_episode_steps, **pde_kwargs: as
             :class:`ParametricPDEEnv`.
+        device: Where the states are stepped (``build_control``); ``"cuda"`` for thousands of
+            envs on a GPU.
         num_threads: Threads of the compiled KS kernel (default 1; 2 pays for hundreds of
             envs on otherwise idle cores).
         num_envs: Number of sub-environments.
@@ -51,6 +53,7 @@ class ParametricPDEVectorEnv(VectorEnv):
         autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
         max_episode_steps: int | None = None,
         num_threads: int = 1,
+        device: str = "cpu",
         **pde_kwargs: Any,
     ):
         try:
@@ -61,7 +64,15 @@ class ParametricPDEVectorEnv(VectorEnv):
                 f"autoreset_mode must be one of {allowed}; got {autoreset_mode!r}"
             ) from err
         self.control = build_control(
-            pde, num_envs, mu, sensor_noise, solver, max_episode_steps, num_threads, **pde_kwargs
+            pde,
+            num_envs,
+            mu,
+            sensor_noise,
+            solver,
+            max_episode_steps,
+            num_threads,
+            device,
+            **pde_kwargs,
         )
         self.pde = self.control.pde
         self.num_envs = self.control.num_envs

@@ -10,6 +10,7 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, ClassVar
 
+import torch
 import yaml
 
 from sparsepolicy._fields import Rule, check_fields
@@ -240,6 +241,13 @@ class TrainConfig:
     "terminal" (finite horizon: no bootstrap at the time limit), "time-to-go" (finite horizon,
     and the critic sees the fraction of the episode left), or "auto" (the PDE's measured
     default: ks bootstrap, cdr time-to-go). The env always reports a truncation."""
+    device: str = "cpu"
+    """Where the agent learns: "cpu", or a torch device such as "cuda", "cuda:1" or "mps"
+    (networks, optimisers and batches there; the replay buffer stays in host memory). Checked
+    when the run starts, so a config names a device the machine reading it may lack."""
+    env_device: str = "cpu"
+    """Where the vector env steps the PDE: "cpu" (the compiled kernels), or a torch device
+    (the solvers' torch path, in float64): for thousands of envs on a GPU."""
     td3: TD3Config = field(default_factory=TD3Config)
     """TD3 hyperparameters (the td3 agents)."""
     ddpg: DDPGConfig = field(default_factory=DDPGConfig)
@@ -289,6 +297,8 @@ class TrainConfig:
                     lambda v: v in ("auto", *TIME_LIMITS),
                     f"'auto' or one of {list(TIME_LIMITS)}",
                 ),
+                "device": (_is_device_name, "a torch device name ('cpu', 'cuda', 'cuda:1', 'mps')"),
+                "env_device": (_is_device_name, "a torch device name ('cpu', 'cuda', ...)"),
             },
         )
         _env_entry(self.env)
@@ -432,6 +442,16 @@ class TrainConfig:
             raise ValueError(str(err)) from err
 
 
+def _is_device_name(value: Any) -> bool:
+    """Whether ``value`` names a torch device (whether this machine has it is checked when a
+    run starts, ``envs.check_device``)."""
+    try:
+        torch.device(value)
+    except (RuntimeError, TypeError):
+        return False
+    return isinstance(value, str)
+
+
 def _env_entry(env: str) -> PDEEntry:
     """The registry entry of the config field ``env``, or an error naming the field."""
     try:
@@ -465,14 +485,24 @@ def run_label(config: TrainConfig) -> str:
 
 #: Fields added after runs were first written, with the value that means what a run written
 #: before them did (so older run directories still read): a constant L0 penalty.
-LEGACY_FIELDS: dict[str, Any] = {"l0_penalty_growth": 1.0, "local_window": "auto"}
+LEGACY_FIELDS: dict[str, Any] = {
+    "l0_penalty_growth": 1.0,
+    "local_window": "auto",
+    "device": "cpu",
+    "env_device": "cpu",
+}
+#: The same for the fields of a section: an fp32 DNN actor.
+LEGACY_SECTION_FIELDS: dict[str, dict[str, Any]] = {
+    "td3": {"actor_precision": "float32"},
+    "ddpg": {"actor_precision": "float32"},
+}
 
 
 def read_run_config(run_dir: str | Path) -> TrainConfig:
     """The config a run stored in ``run_dir/config.json``: a complete, valid ``TrainConfig``.
 
-    A field of :data:`LEGACY_FIELDS` that the file lacks takes its legacy value; any other
-    missing field is an error.
+    A field of :data:`LEGACY_FIELDS` (or of a section, :data:`LEGACY_SECTION_FIELDS`) that the
+    file lacks takes its legacy value; any other missing field is an error.
 
     Raises:
         ValueError: the file is missing, not JSON, or not a mapping of every field (a
@@ -490,7 +520,12 @@ def read_run_config(run_dir: str | Path) -> TrainConfig:
     missing = sorted({f.name for f in fields(TrainConfig)} - set(data) - set(LEGACY_FIELDS))
     if missing:
         raise ValueError(f"{path} lacks the config fields {missing}")
-    return TrainConfig.from_dict({**LEGACY_FIELDS, **data})
+    sections = {
+        name: {**legacy, **data[name]}
+        for name, legacy in LEGACY_SECTION_FIELDS.items()
+        if isinstance(data.get(name), Mapping)
+    }
+    return TrainConfig.from_dict({**LEGACY_FIELDS, **data, **sections})
 
 
 def load_config(path: str | Path, base: TrainConfig | None = None) -> TrainConfig:

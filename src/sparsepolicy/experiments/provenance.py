@@ -36,6 +36,7 @@ def current() -> dict[str, Any]:
     import torch
 
     from sparsepolicy import __version__
+    from sparsepolicy._hardware import cpu_description
 
     commit, dirty = _git_state(Path(__file__).resolve().parent)
     return {
@@ -47,6 +48,8 @@ def current() -> dict[str, Any]:
         "gymnasium": gymnasium.__version__,
         "python": platform.python_version(),
         "machine": f"{platform.platform()} {platform.processor() or platform.machine()}",
+        # what "auto" matmul precision resolves to follows from it (bf16 with AMX)
+        "cpu": cpu_description(),
     }
 
 

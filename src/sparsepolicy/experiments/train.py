@@ -16,6 +16,7 @@ would: its files are bit-identical (tested).
 
 from __future__ import annotations
 
+import copy
 import json
 import shutil
 import time
@@ -28,8 +29,9 @@ import numpy as np
 import torch
 
 from sparsepolicy._atomic import atomic_write_text
+from sparsepolicy._hardware import resolve_precision
 from sparsepolicy.agents import ALGORITHMS, OFF_POLICY, ReplayBuffer, Rollout
-from sparsepolicy.envs import make_vec
+from sparsepolicy.envs import check_device, make_vec
 from sparsepolicy.experiments import provenance
 from sparsepolicy.experiments.config import (
     AGENTS,
@@ -150,6 +152,8 @@ def build_agent(config: TrainConfig, pde):
             hidden_sizes=hyper.actor_hidden,
             normalize_inputs=getattr(hyper, "normalize", False),
             init_bound=spec.get("init_bound"),
+            # TD3 and DDPG set it ("auto": bf16 with AMX); SAC and PPO keep fp32
+            precision=resolve_precision(getattr(hyper, "actor_precision", "float32")),
         )
     else:  # a sparse dictionary: one law per actuator, or one shared by all (local)
         if spec["actor"] == "local_polynomial":
@@ -179,6 +183,32 @@ def build_agent(config: TrainConfig, pde):
     )
 
 
+def on_cpu(module: torch.nn.Module) -> torch.nn.Module:
+    """``module`` itself on the CPU, else a CPU copy of it: the laws' analysis (equations,
+    pruning) runs on the CPU whatever device the agent learns on."""
+    on_device = any(p.device.type != "cpu" for p in module.parameters())
+    return copy.deepcopy(module).cpu() if on_device else module
+
+
+def _device_rng_state(device: torch.device) -> dict[str, torch.Tensor]:
+    """``{"device_rng": state}`` of the global generator of an accelerator (the gates draw
+    their noise there), or nothing on the CPU (``torch_rng`` is that)."""
+    if device.type == "cuda":
+        return {"device_rng": torch.cuda.get_rng_state(device)}
+    if device.type == "mps":
+        return {"device_rng": torch.mps.get_rng_state()}
+    return {}
+
+
+def _set_device_rng_state(device: torch.device, state: dict[str, Any]) -> None:
+    if "device_rng" not in state:
+        return
+    if device.type == "cuda":
+        torch.cuda.set_rng_state(state["device_rng"], device)
+    elif device.type == "mps":
+        torch.mps.set_rng_state(state["device_rng"])
+
+
 class _Run:
     """State of one training run (what a checkpoint holds, plus the open logs)."""
 
@@ -190,9 +220,10 @@ class _Run:
             config.num_envs,
             autoreset_mode="Disabled",
             max_episode_steps=config.max_episode_steps,
+            device=config.env_device,
         )
         self.pde = self.env.pde
-        self.agent = build_agent(config, self.pde)
+        self.agent = build_agent(config, self.pde).to(check_device(config.device))
         self.time_limit = config.learner_time_limit
         self.horizon = self.env.control.max_episode_steps
         self.buffer = ReplayBuffer(
@@ -221,6 +252,7 @@ class _Run:
                 "buffer": {k: torch.from_numpy(v) for k, v in self.buffer.state_dict().items()},
                 "numpy_rng": self.rng.bit_generator.state,
                 "torch_rng": torch.get_rng_state(),
+                **_device_rng_state(self.agent.device),
                 "config": self.config.to_dict(),
             },
         )
@@ -252,6 +284,7 @@ class _Run:
         self.buffer.load_state_dict({k: v.numpy() for k, v in state["buffer"].items()})
         self.rng.bit_generator.state = state["numpy_rng"]
         torch.set_rng_state(state["torch_rng"])
+        _set_device_rng_state(self.agent.device, state)
         # Rows written after the checkpoint will be written again, identically.
         self.metrics.truncate_after("episode", self.episodes_done)
         self.evals.truncate_after("episode", self.episodes_done)
@@ -349,7 +382,8 @@ class _Run:
         return np.concatenate([obs, left[:, None]], axis=1)
 
     def _update(self) -> dict[str, float]:
-        return self.agent.update(self.buffer.sample(self.agent.config.batch_size, self.rng))
+        batch = self.buffer.sample(self.agent.config.batch_size, self.rng, self.agent.device)
+        return self.agent.update(batch)
 
     def evaluate(self) -> list[dict[str, Any]]:
         """The protocol of SPEC section 4 on the current policy, then model selection: the
@@ -392,13 +426,15 @@ class _Run:
         budget, the terms before and after, and each kept term's contribution (before the
         step); its top level is the last step."""
         cfg = self.config.prune
-        actor = self.agent.actor
         observations, _ = self.on_policy_pairs()
         with self.agent.test_mode():
+            actor = on_cpu(self.agent.actor)  # the analysis runs on the CPU
             before = actor.active_terms().count
-            states = self.agent.view(torch.as_tensor(observations))
+            states = torch.as_tensor(observations)[:, : actor.obs_dim]  # the actor's view
             selection = self.config.prune_selection
             contributions = prune(actor, states, budget, cfg.per, selection)
+            if actor is not self.agent.actor:
+                self.agent.actor.load_state_dict(actor.state_dict())
             self.agent.fix_actor_mask(actor.dictionary.mask)  # the target actor too
         keep = actor.dictionary.mask
         names = actor.library.feature_names()
@@ -455,7 +491,7 @@ class _Run:
     def write_policy(self, which: str = "final") -> None:
         """Save the run's current policy as its ``final`` or ``selected`` actor (and, for a
         polynomial law, ``equations.txt`` / ``equations_selected.txt``)."""
-        actor = self.agent.actor if self.distilled is None else self.distilled
+        actor = on_cpu(self.agent.actor if self.distilled is None else self.distilled)
         path = self.dir / POLICY_FILES[which]
         save_actor(actor, path)
         if hasattr(actor, "equations"):

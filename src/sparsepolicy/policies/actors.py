@@ -157,9 +157,17 @@ class MLPActor(nn.Module):
         init_bound: The output layer starts uniform in ``+-init_bound`` with zero bias (DDPG,
             Lillicrap et al. 2015: 3e-3, so the first actions are near zero); ``None``:
             ``nn.Linear``'s default.
+        precision: ``"float32"``, or ``"bfloat16"``: the hidden layers' products and
+            activations in bf16 (fast with AMX), the output layer's product returned in fp32
+            and its bias added in fp32; weights and their gradients stay fp32.
     """
 
     kind: ClassVar[str] = "mlp"
+    #: ``precision`` -> the dtype of the hidden layers' products.
+    COMPUTE_DTYPES: ClassVar[dict[str, torch.dtype]] = {
+        "float32": torch.float32,
+        "bfloat16": torch.bfloat16,
+    }
 
     def __init__(
         self,
@@ -169,8 +177,14 @@ class MLPActor(nn.Module):
         action_scale: float = 1.0,
         normalize_inputs: bool = False,
         init_bound: float | None = None,
+        precision: str = "float32",
     ) -> None:
         super().__init__()
+        if precision not in self.COMPUTE_DTYPES:
+            raise ValueError(
+                f"precision must be one of {list(self.COMPUTE_DTYPES)}; got {precision!r}"
+            )
+        self.precision = precision
         self.obs_dim = check_int("obs_dim", obs_dim, 1)
         self.act_dim = check_int("act_dim", act_dim, 1)
         self.hidden_sizes = tuple(
@@ -197,7 +211,17 @@ class MLPActor(nn.Module):
             raise ValueError(
                 f"input must have shape (..., obs_dim={self.obs_dim}), got {tuple(obs.shape)}"
             )
-        return self.net(obs)
+        if self.precision == "float32":
+            return self.net(obs)
+        dtype = self.COMPUTE_DTYPES[self.precision]
+        *hidden, output = self.net
+        x = obs
+        for layer in hidden:
+            if isinstance(layer, nn.Linear):
+                x = nn.functional.linear(x.to(dtype), layer.weight.to(dtype), layer.bias.to(dtype))
+            else:  # the normaliser (on the fp32 input) and the ReLUs
+                x = layer(x)
+        return nn.functional.linear(x, output.weight.to(dtype)).float() + output.bias
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         """``(..., obs_dim) -> (..., act_dim)`` actions in ``[-action_scale, action_scale]``."""
@@ -220,6 +244,7 @@ class MLPActor(nn.Module):
             "action_scale": self.action_scale,
             "normalize_inputs": self.normalize_inputs,
             "init_bound": self.init_bound,
+            "precision": self.precision,
         }
 
 

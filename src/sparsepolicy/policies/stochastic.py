@@ -71,7 +71,7 @@ class GaussianPolicy(nn.Module):
             ``action (..., act_dim)`` and ``log_prob (...)``.
         """
         mean, std = self.mean(obs), self.std()
-        eps = torch.randn(mean.shape, generator=generator, dtype=mean.dtype)
+        eps = torch.randn(mean.shape, generator=generator, dtype=mean.dtype, device=mean.device)
         u = mean + std * eps
         log_prob = _normal_log_prob(eps, std).sum(-1)
         if not self.squash:
