@@ -54,15 +54,15 @@ def assert_beats_zero_action(run):
 # The DNN td3 is not here: at these budgets it beats the zero action or not depending on the
 # update ratio (measured, seed 1: 96 episodes x 60 updates passes; 96, 192 and 288 x 20 and
 # 128 x 50 fail), which would make a flaky test, not a learning test.
-FAST = [
+FAST = [  # the sparse actor under every algorithm
     ("l1-poly-td3", 96),
-    ("td3-no-param", 96),
     ("l0-poly-ddpg", 96),
     ("l0-poly-sac", 96),
     ("l0-poly-ppo", 320),
-    ("ppo", 320),
 ]
 SLOW = [
+    ("td3-no-param", 96),
+    ("ppo", 320),
     ("ddpg", 480),
     ("l1-poly-ddpg", 480),
     ("sac", 96),

@@ -114,4 +114,3 @@ def test_a_run_written_before_actor_precision_existed_keeps_an_fp32_actor(tmp_pa
     (tmp_path / "config.json").write_text(json.dumps(stored))
     config = read_run_config(tmp_path)
     assert config.td3.actor_precision == config.ddpg.actor_precision == "float32"
-    assert preset("smoke", "ks").td3.actor_precision == "auto"  # what a new run gets

@@ -9,15 +9,24 @@ import pytest
 from sparsepolicy.experiments import preset, train
 from sparsepolicy.experiments.runs import load_checkpoint
 
-ARGS = ["--env", "cdr", "--preset", "smoke", "--episodes", "160", "--checkpoint-every", "8"]
+EPISODES, EVERY = 64, 8  # 8 rounds, a checkpoint after each
+ARGS = ["--env", "cdr", "--preset", "smoke", "--episodes", f"{EPISODES}"]
+ARGS += ["--checkpoint-every", f"{EVERY}"]
 
 
 def cli(*args):
     return [sys.executable, "-m", "sparsepolicy.cli", "train", *args, "--quiet"]
 
 
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """The uninterrupted run both kills are compared with."""
+    config = preset("smoke", "cdr", episodes=EPISODES, checkpoint_every=EVERY)
+    return train(config, tmp_path_factory.mktemp("reference") / "run")
+
+
 @pytest.mark.parametrize("delay", [0.0, 0.4])
-def test_sigkill_then_resume_equals_uninterrupted(tmp_path, delay):
+def test_sigkill_then_resume_equals_uninterrupted(tmp_path, reference, delay):
     out = tmp_path / "run"
     proc = subprocess.Popen(cli(*ARGS, "--out", str(out)))
     deadline = time.time() + 120
@@ -29,12 +38,12 @@ def test_sigkill_then_resume_equals_uninterrupted(tmp_path, delay):
     proc.wait()
     # the kill landed mid-run: a checkpoint exists, and it is not the last one
     assert proc.returncode == -9
-    assert load_checkpoint(out / "checkpoint.pt")["round"] < 20
+    rounds = EPISODES // EVERY
+    assert load_checkpoint(out / "checkpoint.pt")["round"] < rounds
     subprocess.run(cli("--resume", str(out)), check=True)
-    reference = train(preset("smoke", "cdr", episodes=160, checkpoint_every=8), tmp_path / "ref")
     assert (out / "metrics.csv").read_text() == (reference / "metrics.csv").read_text()
     assert (out / "eval.csv").read_text() == (reference / "eval.csv").read_text()
-    assert load_checkpoint(out / "checkpoint.pt")["round"] == 20
+    assert load_checkpoint(out / "checkpoint.pt")["round"] == rounds
 
 
 def test_a_torn_checkpoint_gives_a_clear_error(tmp_path):

@@ -10,7 +10,7 @@ from sparsepolicy.cli import main
 from sparsepolicy.experiments.results import collect, summarize
 
 
-@pytest.mark.parametrize("env", ["cdr", "ks"])
+@pytest.mark.parametrize("env", [pytest.param("cdr", marks=pytest.mark.slow), "ks"])
 def test_reproduce_smoke_writes_every_artefact_from_the_runs(tmp_path, env):
     out = tmp_path / env
     argv = [

@@ -61,11 +61,13 @@ class TD3Config:
     """Q networks; the target takes their minimum (clipped double Q with 2)."""
     critic_weight_decay: float = 0.0
     """L2 weight decay of the critics' Adam."""
-    critic_precision: str = "auto"
+    critic_precision: str = "float32"
     """Matmul precision of the critics' hidden layers: "float32", "bfloat16" (bf16 products
     and activations; fp32 weights, gradients, optimiser state, Q outputs, targets and losses),
-    or "auto": bf16 where the CPU has AMX, fp32 elsewhere (``sparsepolicy._hardware``)."""
-    actor_precision: str = "auto"
+    or "auto": bf16 where the CPU has AMX, fp32 elsewhere (``sparsepolicy._hardware``). The
+    default stays fp32 until a 4-seed run on an AMX CPU shows the same c1 in bf16 (README,
+    "Speed")."""
+    actor_precision: str = "float32"
     """The same for the DNN actor's hidden layers (its output layer is fp32). Polynomial actors
     always compute in fp32: their product is small and their coefficients are the law."""
     normalize: bool = False

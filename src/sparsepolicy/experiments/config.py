@@ -491,18 +491,13 @@ LEGACY_FIELDS: dict[str, Any] = {
     "device": "cpu",
     "env_device": "cpu",
 }
-#: The same for the fields of a section: an fp32 DNN actor.
-LEGACY_SECTION_FIELDS: dict[str, dict[str, Any]] = {
-    "td3": {"actor_precision": "float32"},
-    "ddpg": {"actor_precision": "float32"},
-}
 
 
 def read_run_config(run_dir: str | Path) -> TrainConfig:
     """The config a run stored in ``run_dir/config.json``: a complete, valid ``TrainConfig``.
 
-    A field of :data:`LEGACY_FIELDS` (or of a section, :data:`LEGACY_SECTION_FIELDS`) that the
-    file lacks takes its legacy value; any other missing field is an error.
+    A field of :data:`LEGACY_FIELDS` that the file lacks takes its legacy value; any other
+    missing field is an error (a section's missing field takes its default).
 
     Raises:
         ValueError: the file is missing, not JSON, or not a mapping of every field (a
@@ -520,12 +515,7 @@ def read_run_config(run_dir: str | Path) -> TrainConfig:
     missing = sorted({f.name for f in fields(TrainConfig)} - set(data) - set(LEGACY_FIELDS))
     if missing:
         raise ValueError(f"{path} lacks the config fields {missing}")
-    sections = {
-        name: {**legacy, **data[name]}
-        for name, legacy in LEGACY_SECTION_FIELDS.items()
-        if isinstance(data.get(name), Mapping)
-    }
-    return TrainConfig.from_dict({**LEGACY_FIELDS, **data, **sections})
+    return TrainConfig.from_dict({**LEGACY_FIELDS, **data})
 
 
 def load_config(path: str | Path, base: TrainConfig | None = None) -> TrainConfig:
