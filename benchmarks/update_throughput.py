@@ -11,7 +11,8 @@ Two baselines run in the same process, on the same shapes:
   actor forward (numpy, outside autograd) and one gated ``Linear(220, 1)`` per actuator, each
   with its own hard-concrete gates.
 
-Then the physical limit: the FLOPs of one update (``torch.utils.flop_counter``, forward and
+Then what stacking seeds would save: a twin-critic step of 4 seeds in one batched matmul
+against one seed's, per seed. Then the physical limit: the FLOPs of one update (``torch.utils.flop_counter``, forward and
 backward matmuls, averaged over the policy delay) against this core's matmul peak, measured in
 the same run on the update's own shapes (256 x 256 x 256), in fp32 and in bf16. Their ratio is
 the fastest that update can be at that precision; ``x authors' limit`` is how far ahead of the
@@ -41,7 +42,8 @@ from torch import nn
 from torch.utils.flop_counter import FlopCounterMode
 
 from sparsepolicy._hardware import cpu_description
-from sparsepolicy.agents import ReplayBuffer
+from sparsepolicy.agents import ReplayBuffer, StackedQ
+from sparsepolicy.agents.critics import critic_step
 from sparsepolicy.envs import KuramotoSivashinsky
 from sparsepolicy.experiments import preset
 from sparsepolicy.experiments.train import build_agent
@@ -206,6 +208,21 @@ def matmul_peak(dtype: torch.dtype, device: str = "cpu", n: int = 256, steps: in
     return 2 * 2 * n**3 * steps / (time.perf_counter() - start)
 
 
+def critic_step_ms(n_seeds: int, device: str, steps: int) -> float:
+    """Milliseconds per seed of one twin-critic step for ``n_seeds`` seeds stacked into one
+    ``StackedQ`` (``2 n_seeds`` networks, one batched matmul per layer, one Adam step): what
+    training seeds together could save per seed, before writing it."""
+    critic = StackedQ(OBS, ACT, (256, 256), n_critics=2 * n_seeds).to(device)
+    optimizer = torch.optim.Adam(critic.parameters(), lr=3e-4, fused=True)
+    obs, action = torch.randn(BATCH, OBS, device=device), torch.rand(BATCH, ACT, device=device)
+    target = torch.randn(BATCH, device=device)
+
+    def step() -> None:
+        critic_step(critic, optimizer, obs, action, target)
+
+    return 1000 / rate(step, steps) / n_seeds
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5)
@@ -262,6 +279,17 @@ def main() -> None:
         )
         print(f"{name:<30}{median[name]:>10.1f}{1000 / median[name]:>11.2f}{ratios}")
 
+    stacked = {
+        k: statistics.median(
+            critic_step_ms(k, args.device, args.steps) for _ in range(args.repeats)
+        )
+        for k in (1, 4)
+    }
+    print(
+        f"\nSeeds stacked: a twin-critic step costs {stacked[1]:.2f} ms per seed alone and "
+        f"{stacked[4]:.2f} ms per seed with 4 seeds in one batched matmul "
+        f"({stacked[1] / stacked[4]:.2f}x)"
+    )
     print(
         f"\nPhysical limit: one core's matmul peak here (bmm of 2 x 256^3) is "
         f"{peak[torch.float32] / 1e9:.1f} GFLOP/s in fp32, {peak[torch.bfloat16] / 1e9:.1f} in bf16"
