@@ -12,9 +12,10 @@ Two baselines run in the same process, on the same shapes:
   with its own hard-concrete gates.
 
 Then what stacking seeds would save: a twin-critic step of 4 seeds in one batched matmul
-against one seed's, per seed. Then the physical limit: the FLOPs of one update (``torch.utils.flop_counter``, forward and
-backward matmuls, averaged over the policy delay) against this core's matmul peak, measured in
-the same run on the update's own shapes (256 x 256 x 256), in fp32 and in bf16. Their ratio is
+against one seed's, per seed. Then the physical limit: the FLOPs of one update
+(``torch.utils.flop_counter``, forward and backward matmuls, averaged over the policy delay)
+against this core's matmul peak, measured in the same run on the update's own shapes
+(256 x 256 x 256), in fp32 and in bf16. Their ratio is
 the fastest that update can be at that precision; ``x authors' limit`` is how far ahead of the
 authors' structure that floor would put it.
 
