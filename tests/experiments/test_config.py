@@ -96,8 +96,10 @@ def test_a_run_written_before_a_field_existed_reads_with_the_fields_legacy_value
 
     stored = asdict(preset("smoke", "ks"))
     del stored["l0_penalty_growth"]  # a config.json written before the continuation existed
+    del stored["device"], stored["env_device"]  # ... and before the device path
     (tmp_path / "config.json").write_text(json.dumps(stored))
-    assert read_run_config(tmp_path).l0_penalty_growth == 1.0
+    config = read_run_config(tmp_path)
+    assert config.l0_penalty_growth == 1.0 and config.device == config.env_device == "cpu"
     del stored["agent"]  # a field every run has written: its absence is a broken file
     (tmp_path / "config.json").write_text(json.dumps(stored))
     with pytest.raises(ValueError, match=r"lacks the config fields \['agent'\]"):
