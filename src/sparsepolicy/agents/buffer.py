@@ -101,8 +101,9 @@ class ReplayBuffer:
         if self.size == 0:
             raise ValueError("cannot sample from an empty replay buffer")
         idx = rng.integers(0, self.size, size=batch_size)
-        batch = Transitions(*(torch.from_numpy(getattr(self, f)[idx]) for f in self.FIELDS))
-        return batch if torch.device(device).type == "cpu" else batch.to(device)
+        return Transitions(*(torch.from_numpy(getattr(self, f)[idx]) for f in self.FIELDS)).to(
+            device
+        )
 
     def state_dict(self) -> dict[str, np.ndarray]:
         """The filled part of the buffer and its ring position (for checkpoints)."""

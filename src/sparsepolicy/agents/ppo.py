@@ -180,7 +180,7 @@ class PPO(Agent):
         x = self.view(self.tensor(obs))
         with self.test_mode():
             mean = self.policy.mean(x)
-            eps = self.tensor(rng.normal(0.0, 1.0, mean.shape).astype(np.float32))
+            eps = self.tensor(rng.normal(0.0, 1.0, mean.shape))
             action = mean + self.policy.std() * eps
             log_prob, _ = self.policy.log_prob(x, action)
         return action.cpu().numpy(), log_prob.cpu().numpy()
