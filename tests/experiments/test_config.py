@@ -24,6 +24,8 @@ def test_presets_exist_for_both_pdes_and_validate():
         ("schedule", "sometimes", "schedule must be"),
         ("l0_penalty", -1.0, "l0_penalty must be >= 0"),
         ("max_episode_steps", 0, "max_episode_steps"),
+        ("parameter_degree", -1, r"parameter_degree must be None or an integer in \[0, "),
+        ("parameter_degree", "one", r"parameter_degree must be an integer or None"),
     ],
 )
 def test_invalid_values_name_the_field(field, value, message):
@@ -97,9 +99,11 @@ def test_a_run_written_before_a_field_existed_reads_with_the_fields_legacy_value
     stored = asdict(preset("smoke", "ks"))
     del stored["l0_penalty_growth"]  # a config.json written before the continuation existed
     del stored["device"], stored["env_device"]  # ... and before the device path
+    del stored["parameter_degree"]  # ... and before the parameters' degree cap
     (tmp_path / "config.json").write_text(json.dumps(stored))
     config = read_run_config(tmp_path)
     assert config.l0_penalty_growth == 1.0 and config.device == config.env_device == "cpu"
+    assert config.parameter_degree is None
     del stored["agent"]  # a field every run has written: its absence is a broken file
     (tmp_path / "config.json").write_text(json.dumps(stored))
     with pytest.raises(ValueError, match=r"lacks the config fields \['agent'\]"):

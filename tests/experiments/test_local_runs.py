@@ -86,6 +86,24 @@ def test_the_local_window_flag_takes_a_number_or_auto():
     assert parser.parse_args(["train", "--local-window", "auto"]).local_window == "auto"
 
 
+@pytest.mark.parametrize("agent", ["l0-local-td3", "l0-poly-td3"])
+def test_the_parameter_degree_reaches_the_law_of_a_run(tmp_path, agent):
+    from sparsepolicy.cli import build_parser
+
+    assert build_parser().parse_args(["train", "--parameter-degree", "1"]).parameter_degree == 1
+    config = preset("smoke", "ks", agent=agent, parameter_degree=1, episodes=8, eval_every=0)
+    run = train(config, tmp_path / "run")
+    _, actor, stored = load_run_policy(run, "final")
+    assert stored.parameter_degree == 1
+    names = actor.library.feature_names()
+    assert len(names) == (40 if agent == "l0-local-td3" else 220 - 10)  # 10: mu^2, mu^3, m_i mu^2
+    n_parameters = 2 if agent == "l0-local-td3" else 1  # fc, fs / mu: the last inputs
+    assert actor.library.powers[:, -n_parameters:].sum(1).max() == 1
+    assert {"mu", "m1 mu", "m1^2 mu"} <= set(names) or {"fc", "m0 fc", "m0^2 fc"} <= set(names)
+    law = (run / "equations.txt").read_text()
+    assert "mu^2" not in law and "fc^2" not in law and "fc fs" not in law
+
+
 @pytest.mark.parametrize("agent", ["l0-local-ddpg", "l0-local-sac", "l1-local-ppo"])
 def test_the_shared_law_trains_under_every_algorithm(tmp_path, agent):
     run = train(preset("smoke", "cdr", agent=agent, episodes=16, eval_every=0), tmp_path / "run")

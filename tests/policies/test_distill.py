@@ -189,6 +189,10 @@ def test_stlsq_takes_any_library_l0_only_polynomial(data):
     assert actor.library.n_features == 35 + 8 and min(report.holdout_r2) > 0.99
     with pytest.raises(ValueError, match="library must be a PolynomialLibrary"):
         distill_policy(obs, actions, mixed, "l0")
+    # a degree-capped library has no SparsePolynomialRegressor twin either
+    capped = PolynomialLibrary(4, 3, parameter_inputs=[3], parameter_degree=1)
+    with pytest.raises(ValueError, match="full polynomial features"):
+        distill_policy(obs, actions, capped, "l0")
 
 
 def test_constant_input_warns_that_the_law_is_not_identifiable(data):

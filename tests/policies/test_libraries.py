@@ -153,11 +153,39 @@ def test_moves_with_module_and_stays_integer():
         ({"n_inputs": 2, "input_names": ["a", "b c"]}, "identifiers"),
         ({"n_inputs": 2, "input_names": "ab"}, "input_names"),
         ({"n_inputs": 2, "degree": 0, "include_bias": False}, "degree"),
+        ({"n_inputs": 2, "parameter_inputs": [2], "parameter_degree": 1}, "parameter_inputs"),
+        ({"n_inputs": 2, "parameter_inputs": [1, 1], "parameter_degree": 1}, "distinct"),
+        ({"n_inputs": 2, "parameter_inputs": [1], "parameter_degree": -1}, "parameter_degree"),
+        (
+            {"n_inputs": 1, "parameter_inputs": [0], "parameter_degree": 0, "include_bias": False},
+            "no features",
+        ),
     ],
 )
 def test_argument_validation(kwargs, match):
     with pytest.raises(ValueError, match=match):
         PolynomialLibrary(**kwargs)
+
+
+@pytest.mark.parametrize("cap", [0, 1, 2])
+def test_parameter_degree_keeps_exactly_the_monomials_under_the_cap(cap):
+    # m1, m2 and two parameters p1, p2: the capped library is the full one's columns whose
+    # joint degree in (p1, p2) is at most the cap, in the same order, with the same values
+    names = ["m1", "m2", "p1", "p2"]
+    full = PolynomialLibrary(4, 3, names)
+    capped = PolynomialLibrary(4, 3, names, parameter_inputs=[2, 3], parameter_degree=cap)
+    keep = full.powers[:, 2:].sum(1) <= cap
+    assert torch.equal(capped.powers, full.powers[keep])
+    # counted by hand: monomials of degree <= 3 - j in (m1, m2) times those of degree j in
+    # (p1, p2), for j <= cap
+    assert capped.n_features == sum(math.comb(2 + 3 - j, 2) * (j + 1) for j in range(cap + 1))
+    x = torch.randn(7, 4, dtype=torch.float64)
+    torch.testing.assert_close(capped(x), full(x)[:, keep], rtol=0, atol=0)
+    names_kept = [n for n, k in zip(full.feature_names(), keep, strict=True) if k]
+    assert capped.feature_names() == names_kept
+    if cap == 1:
+        assert "p1 m1^2" not in capped.feature_names()  # pysindy orders inputs: m1^2 p1
+        assert "m1^2 p1" in capped.feature_names() and "m1 p1^2" not in capped.feature_names()
 
 
 def test_forward_validates_input():
@@ -207,6 +235,7 @@ def test_concatenation():
     "library",
     [
         PolynomialLibrary(3, 2, ["m1", "m2", "mu"], include_bias=False),
+        PolynomialLibrary(3, 3, ["m1", "m2", "mu"], parameter_inputs=[2], parameter_degree=1),
         FourierLibrary(3, 2),
         PolynomialLibrary(3, 1) + FourierLibrary(3, 1),
     ],

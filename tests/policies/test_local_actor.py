@@ -11,7 +11,7 @@ from sparsepolicy.experiments.train import local_actor_layout
 from sparsepolicy.policies import load_actor, make_actor, prune, save_actor, term_contributions
 
 
-def local_actor(pde, window=3, init_bound=0.3, sparsity="l0", seed=0):
+def local_actor(pde, window=3, init_bound=0.3, sparsity="l0", seed=0, parameter_degree=None):
     torch.manual_seed(seed)
     actor = make_actor(
         "local_polynomial",
@@ -20,6 +20,7 @@ def local_actor(pde, window=3, init_bound=0.3, sparsity="l0", seed=0):
         **local_actor_layout(pde, window),
         sparsity=sparsity,
         init_bound=init_bound,
+        parameter_degree=parameter_degree,
     )
     return actor.eval()
 
@@ -104,6 +105,38 @@ def test_the_printed_law_is_the_policy(tmp_path, sparsity):
     np.testing.assert_allclose(
         loaded.equations(physical=physical).to_callable()(physical_obs), expected, atol=1e-6
     )
+
+
+@torch.no_grad()
+def test_a_parameter_degree_of_one_keeps_the_law_affine_in_mu(tmp_path):
+    # 56 terms, less fc^2, fc fs, fs^2 (times 1, mL1, m0, mR1) and the four cubics in (fc, fs)
+    actor = local_actor(KS, parameter_degree=1).double()
+    assert actor.library.n_features == 56 - 4 * 3 - 4 == 40
+    obs = torch.as_tensor(observations(KS))
+    pre = []
+    for mu in (-0.3, 0.1, 0.5):  # equally spaced, in the observation's units
+        moved = obs.clone()
+        moved[:, 8] = mu
+        pre.append(actor.preactivation(moved))
+    # affine in mu: the second difference vanishes; the full library's does not
+    torch.testing.assert_close(
+        pre[0] - 2 * pre[1] + pre[2], torch.zeros_like(pre[0]), atol=1e-12, rtol=0
+    )
+    full = local_actor(KS).double()
+    curved = [
+        full.preactivation(torch.cat([obs[:, :8], torch.full((16, 1), m)], 1))
+        for m in (-0.3, 0.1, 0.5)
+    ]
+    assert (curved[0] - 2 * curved[1] + curved[2]).abs().max() > 1e-3
+    # still equivariant, and the same actor after a save/load round trip
+    moved = obs.clone()
+    moved[:, :8], moved[:, 8] = torch.roll(obs[:, :8], 2, dims=1), -obs[:, 8]
+    torch.testing.assert_close(actor(moved), torch.roll(actor(obs), 2, dims=1), rtol=0, atol=1e-12)
+    save_actor(actor.float(), tmp_path / "actor.safetensors")
+    loaded = load_actor(tmp_path / "actor.safetensors").eval()
+    assert loaded.parameter_degree == 1 and loaded.library.n_features == 40
+    x = obs.float()
+    torch.testing.assert_close(loaded(x), actor(x), rtol=0, atol=0)
 
 
 def test_the_law_prints_once_with_its_rule():

@@ -212,6 +212,10 @@ class TrainConfig:
     """Replay capacity in transitions."""
     degree: int = 3
     """Polynomial degree of the dictionary (polynomial agents)."""
+    parameter_degree: int | None = None
+    """Highest total degree of the PDE's parameters in a dictionary term (polynomial and local
+    agents that observe them); None: ``degree`` (the paper). 1 keeps the law affine in the
+    parameters (README, "One law for every actuator")."""
     local_window: int | str = "auto"
     """Sensors each actuator's shared law sees, the nearest ones (local agents), or "auto"
     (the PDE's: 3 for collocated sensors, its own and one neighbour each side; cdr 4, two on
@@ -281,6 +285,10 @@ class TrainConfig:
                 "max_episode_steps": (lambda v: v is None or 1 <= v <= 10**6, "None or >= 1"),
                 "buffer_size": at_least(1, MAX_BUFFER),
                 "degree": at_least(0, MAX_DEGREE),
+                "parameter_degree": (
+                    lambda v: v is None or (isinstance(v, int) and 0 <= v <= MAX_DEGREE),
+                    f"None or an integer in [0, {MAX_DEGREE}]",
+                ),
                 "local_window": (
                     lambda v: v == "auto" or (isinstance(v, int) and 1 <= v <= 1024),
                     "'auto' or an integer in [1, 1024]",
@@ -488,6 +496,7 @@ def run_label(config: TrainConfig) -> str:
 LEGACY_FIELDS: dict[str, Any] = {
     "l0_penalty_growth": 1.0,
     "local_window": "auto",
+    "parameter_degree": None,
     "device": "cpu",
     "env_device": "cpu",
 }

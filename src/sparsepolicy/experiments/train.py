@@ -135,6 +135,22 @@ def local_actor_layout(pde, window: int) -> dict[str, Any]:
     }
 
 
+def dictionary_library(
+    pde, obs_dim: int, degree: int, parameter_degree: int | None = None
+) -> PolynomialLibrary:
+    """The per-actuator polynomial library on the first ``obs_dim`` observation columns (the
+    sensors, then the observed parameters), with the parameters' degree capped at
+    ``parameter_degree``."""
+    names = observation_names(pde)[:obs_dim]
+    return PolynomialLibrary(
+        obs_dim,
+        degree=degree,
+        input_names=names,
+        parameter_inputs=range(pde.n_sensors, obs_dim),
+        parameter_degree=parameter_degree,
+    )
+
+
 def build_agent(config: TrainConfig, pde):
     """The agent of ``config.agent`` for ``pde`` (TD3, DDPG, SAC or PPO), seeded by
     ``config.seed``."""
@@ -156,11 +172,11 @@ def build_agent(config: TrainConfig, pde):
             precision=resolve_precision(getattr(hyper, "actor_precision", "float32")),
         )
     else:  # a sparse dictionary: one law per actuator, or one shared by all (local)
+        degrees = {"degree": config.degree, "parameter_degree": config.parameter_degree}
         if spec["actor"] == "local_polynomial":
-            laws = {**local_actor_layout(pde, config.window), "degree": config.degree}
+            laws = {**local_actor_layout(pde, config.window), **degrees}
         else:
-            names = names[:obs_dim]
-            laws = {"library": PolynomialLibrary(obs_dim, degree=config.degree, input_names=names)}
+            laws = {"library": dictionary_library(pde, obs_dim, **degrees)}
         actor = make_actor(
             spec["actor"],
             obs_dim=obs_dim,
@@ -474,8 +490,8 @@ class _Run:
             raise ValueError("distillation needs a teacher that observes mu")
         observations, actions = self.on_policy_pairs()
         save_actor(self.agent.actor, self.dir / "teacher.safetensors")
-        library = PolynomialLibrary(
-            self.agent.obs_dim, degree=self.config.degree, input_names=observation_names(pde)
+        library = dictionary_library(
+            pde, self.agent.obs_dim, self.config.degree, self.config.parameter_degree
         )
         law, report = distill_policy(
             observations,

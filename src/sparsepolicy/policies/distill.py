@@ -180,10 +180,10 @@ def _fit_l0(
     """Our L0 regressor on the same targets; coefficients ``(n_features, n_act)``."""
     # SparsePolynomialRegressor builds its own PolynomialLibrary from (degree, include_bias,
     # input_names), so only polynomial libraries have an equivalent; check the columns match.
-    if type(library) is not PolynomialLibrary:
+    if type(library) is not PolynomialLibrary or library.parameter_degree is not None:
         raise ValueError(
             "library must be a PolynomialLibrary for method='l0' (SparsePolynomialRegressor "
-            f"builds its own polynomial features), got {type(library).__name__}; "
+            f"builds its own full polynomial features), got {library!r}; "
             "use method='stlsq' for other libraries"
         )
     regressor = SparsePolynomialRegressor(

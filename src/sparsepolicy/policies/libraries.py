@@ -129,6 +129,11 @@ class PolynomialLibrary(Library):
     (``1, x1, x2, x1^2, x1 x2, x2^2, ...``); there are ``C(n_inputs + degree, degree)`` columns
     with the constant (220 for 9 inputs at degree 3, 364 for 11).
 
+    ``parameter_inputs`` with ``parameter_degree`` caps the total degree of some inputs (a PDE's
+    parameters) in every monomial: degree 1 keeps a law affine in the parameter, the form that
+    extends beyond the parameters it was trained on (``mu m1^2`` stays, ``mu^3`` and
+    ``mu^2 m1`` go).
+
     The forward pass is pure torch: each monomial is a product of ``degree`` columns of
     ``[1, x]`` picked by an index matrix derived once from ``powers``, so it runs on any device
     and dtype, supports autograd, and has no Python loop over features.
@@ -138,6 +143,9 @@ class PolynomialLibrary(Library):
         degree: Maximum total degree, >= 0.
         input_names: Identifiers of the inputs (default ``x1..xn``).
         include_bias: Whether to include the constant feature ``1``.
+        parameter_inputs: Input columns whose joint degree ``parameter_degree`` caps.
+        parameter_degree: Highest total degree of ``parameter_inputs`` in a monomial
+            (``None``: ``degree``, no cap).
 
     Attributes:
         powers: Integer tensor ``(n_features, n_inputs)``; ``powers[f, i]`` is the exponent of
@@ -152,12 +160,22 @@ class PolynomialLibrary(Library):
         degree: int = 3,
         input_names: Sequence[str] | None = None,
         include_bias: bool = True,
+        parameter_inputs: Sequence[int] = (),
+        parameter_degree: int | None = None,
     ) -> None:
         super().__init__(n_inputs, input_names)
         self.degree = check_int("degree", degree, 0)
         self.include_bias = bool(include_bias)
         if not self.include_bias and self.degree == 0:
             raise ValueError("degree must be >= 1 when include_bias=False (no features left)")
+        self.parameter_inputs = tuple(
+            check_int("parameter_inputs entry", i, 0, self.n_inputs - 1) for i in parameter_inputs
+        )
+        if len(set(self.parameter_inputs)) != len(self.parameter_inputs):
+            raise ValueError(f"parameter_inputs must be distinct, got {list(parameter_inputs)}")
+        self.parameter_degree = (
+            None if parameter_degree is None else check_int("parameter_degree", parameter_degree, 0)
+        )
         # Counted before anything is built: a forged or mistyped config must not allocate GBs.
         n_features = math.comb(self.n_inputs + self.degree, self.degree)
         if n_features > MAX_FEATURES:
@@ -171,6 +189,10 @@ class PolynomialLibrary(Library):
             for combo in itertools.combinations_with_replacement(range(self.n_inputs), d)
         ]
         powers = np.stack(rows).astype(np.int64)
+        if self.parameter_degree is not None:
+            powers = powers[powers[:, list(self.parameter_inputs)].sum(1) <= self.parameter_degree]
+            if len(powers) == 0:
+                raise ValueError("parameter_degree leaves no features (only the bias was allowed)")
         # Slot j, feature f: which column of [1, x] to multiply in; 0 (the constant) pads monomials
         # of lower degree. Derived from powers, not stored in checkpoints.
         factors = np.zeros((len(powers), max(self.degree, 1)), dtype=np.int64)
@@ -216,10 +238,15 @@ class PolynomialLibrary(Library):
             "degree": self.degree,
             "input_names": list(self.input_names),
             "include_bias": self.include_bias,
+            "parameter_inputs": list(self.parameter_inputs),
+            "parameter_degree": self.parameter_degree,
         }
 
     def extra_repr(self) -> str:
-        return f"{super().extra_repr()}, degree={self.degree}, include_bias={self.include_bias}"
+        cap = "" if self.parameter_degree is None else f", parameter_degree={self.parameter_degree}"
+        return (
+            f"{super().extra_repr()}, degree={self.degree}, include_bias={self.include_bias}{cap}"
+        )
 
 
 class FourierLibrary(Library):

@@ -49,6 +49,8 @@ class LocalPolynomialActor(DictionaryActor):
         observation_names: ``obs_dim`` names of the observation's columns (``m1.., mu``),
             for the rule and for ``physical`` in :meth:`equations`.
         degree: Polynomial degree of the library in the ``W + K`` local inputs.
+        parameter_degree: Highest total degree of the local parameters in a term (``None``:
+            ``degree``); 1 keeps the law affine in the parameter (``PolynomialLibrary``).
         sparsity, l0_penalty, l1_penalty, action_scale, init_bound: As for
             :class:`~sparsepolicy.policies.SparsePolynomialActor`.
     """
@@ -67,6 +69,7 @@ class LocalPolynomialActor(DictionaryActor):
         parameter_descriptions: Sequence[str] | None = None,
         observation_names: Sequence[str] | None = None,
         degree: int = 3,
+        parameter_degree: int | None = None,
         sparsity: str = "l0",
         l0_penalty: float = 5e-4,
         l1_penalty: float = 5e-3,
@@ -103,11 +106,15 @@ class LocalPolynomialActor(DictionaryActor):
         self.parameter_descriptions = descriptions
         self.observation_names = names
         self.degree = check_int("degree", degree, 0)
+        n_window = len(self.window_names)
         library = PolynomialLibrary(
-            len(self.window_names) + len(self.parameter_names),
+            n_window + len(self.parameter_names),
             degree=self.degree,
             input_names=self.window_names + self.parameter_names,
+            parameter_inputs=range(n_window, n_window + len(self.parameter_names)),
+            parameter_degree=parameter_degree,
         )
+        self.parameter_degree = library.parameter_degree
         self.dictionary = SparseDictionary(library, 1, sparsity, l0_penalty, l1_penalty, init_bound)
         self.register_buffer("_windows", torch.from_numpy(windows.astype(np.int64)), False)
         self.register_buffer("_columns", torch.from_numpy(columns), persistent=False)
@@ -210,6 +217,7 @@ class LocalPolynomialActor(DictionaryActor):
             "parameter_descriptions": list(self.parameter_descriptions),
             "observation_names": list(self.observation_names),
             "degree": self.degree,
+            "parameter_degree": self.parameter_degree,
             "sparsity": self.dictionary.sparsity,
             "l0_penalty": self.dictionary.l0_penalty,
             "l1_penalty": self.dictionary.l1_penalty,
