@@ -56,6 +56,24 @@ def test_train_evaluate_equations_and_resume_through_the_cli(tmp_path, capsys):
     assert (out / "metrics.csv").read_text() == metrics
     assert main(["evaluate", str(out), "--n", "2"]) == 0
     assert "extrapolation" in capsys.readouterr().out
+    # at parameters of one's choice: the protocol's own extrapolation set, given by hand,
+    # scores exactly what the protocol scores (the same resets and noise), clean and noisy
+    from sparsepolicy.experiments.evaluate import evaluate_run, evaluation_sets
+    from sparsepolicy.experiments.config import read_run_config
+
+    protocol = [r for r in evaluate_run(out, 2) if r["set"] == "extrapolation"]
+    mu = evaluation_sets(read_run_config(out).pde_entry.pde.parameters, 2)["extrapolation"]
+    custom = evaluate_run(out, mu=mu)
+    assert [r["set"] for r in custom] == ["custom"] * 4
+    assert [r["c1"] for r in custom] == [r["c1"] for r in protocol]
+    # the CLI prints each parameter's row (its mu rounded to 6 digits in the flag)
+    flags = [f"--mu={r['mu'].replace(' ', ',')}" for r in protocol[:2]]
+    assert main(["evaluate", str(out), "--policy", "final", *flags]) == 0
+    lines = [ln.split() for ln in capsys.readouterr().out.splitlines()]
+    printed = [float(ln[-2]) for ln in lines if len(ln) == 7]  # 3 mu, noise, return, c1, c2
+    assert printed == pytest.approx([r["c1"] for r in protocol], rel=1e-4)
+    assert main(["evaluate", str(out), "--mu=0.5,0.2,0.2"]) == 2
+    assert "admissible range" in capsys.readouterr().err
     assert main(["equations", str(out)]) == 0
     text = capsys.readouterr().out
     assert text.startswith("a1 = tanh(") and "physical" in text

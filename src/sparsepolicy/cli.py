@@ -380,7 +380,15 @@ def evaluate_command(args: argparse.Namespace) -> int:
     from sparsepolicy.experiments.evaluate import evaluate_run
 
     for which in ("final", "selected") if args.policy == "both" else (args.policy,):
-        rows = evaluate_run(args.run_dir, args.n, which)
+        rows = evaluate_run(args.run_dir, args.n, which, args.mu)
+        if args.mu is not None:  # each parameter on its own row, then the mean
+            print(f"{which} policy")
+            print(f"{'mu':<24}{'noise':>6}{'return':>12}{'c1':>10}{'alpha*c2':>10}")
+            for r in rows:
+                print(
+                    f"{r['mu']:<24}{r['noise']:>6}{r['return']:>12.2f}{r['c1']:>10.4f}"
+                    f"{r['alpha_c2']:>10.4f}"
+                )
         print(f"{which} policy (means over parameters)")
         print(f"{'set':<14}{'noise':>6}{'return':>12}{'c1':>10}{'alpha*c2':>10}")
         groups = dict.fromkeys((r["set"], r["noise"]) for r in rows)
@@ -576,6 +584,14 @@ def build_parser() -> argparse.ArgumentParser:
         choices=("both", "final", "selected"),
         default="both",
         help="the final actor, the one selected on the validation set, or both",
+    )
+    ev.add_argument(
+        "--mu",
+        type=_parse_mu,
+        action="append",
+        default=None,
+        help="evaluate at this parameter instead of the protocol's sets (KS: mu; CDR: "
+        "nu,c,r; repeat for several; --mu=-0.2 for a negative one); prints each",
     )
     ev.set_defaults(run=evaluate_command)
 

@@ -218,20 +218,33 @@ def load_run_policy(run_dir, which: str = "final"):
     return policy, actor, config
 
 
-def evaluate_run(run_dir, n: int | None = None, which: str = "final") -> list[dict]:
-    """Evaluate a run's final or selected actor on the protocol's sets.
+def evaluate_run(
+    run_dir, n: int | None = None, which: str = "final", mu: np.ndarray | None = None
+) -> list[dict]:
+    """Evaluate a run's final or selected actor on the protocol's sets, or at parameters of
+    your choice.
 
     Args:
         run_dir: The run directory.
         n: Parameters per test set (default: the run's ``eval_episodes``).
         which: ``"final"`` or ``"selected"``.
+        mu: ``(n, P)`` physical parameters (inside the PDE's full range) to evaluate at instead
+            of the protocol's sets: rows of set ``"custom"``, clean and with the run's sensor
+            noise.
 
     Returns:
         Rows ``{set, noise, index, mu, return, c1, alpha_c2, blowup}`` (validation, then the
-        test sets clean and noisy).
+        test sets clean and noisy; or the custom set clean and noisy).
     """
     policy, _, config = load_run_policy(run_dir, which)
     if n is not None:
         config = TrainConfig.from_dict({"eval_episodes": n}, config)
-    plan = evaluation_plan(config.pde_entry.pde.parameters, config)
+    parameters = config.pde_entry.pde.parameters
+    if mu is None:
+        plan = evaluation_plan(parameters, config)
+    else:
+        if not len(mu):
+            raise ValueError("mu must hold at least one parameter vector")
+        mu = np.stack([parameters.validate(row) for row in mu])
+        plan = [("custom", mu, 0.0), ("custom", mu, config.eval_noise)]
     return evaluate_policy(config.pde_entry.env_id, policy, plan, config.max_episode_steps)
