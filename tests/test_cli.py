@@ -58,8 +58,8 @@ def test_train_evaluate_equations_and_resume_through_the_cli(tmp_path, capsys):
     assert "extrapolation" in capsys.readouterr().out
     # at parameters of one's choice: the protocol's own extrapolation set, given by hand,
     # scores exactly what the protocol scores (the same resets and noise), clean and noisy
-    from sparsepolicy.experiments.evaluate import evaluate_run, evaluation_sets
     from sparsepolicy.experiments.config import read_run_config
+    from sparsepolicy.experiments.evaluate import evaluate_run, evaluation_sets
 
     protocol = [r for r in evaluate_run(out, 2) if r["set"] == "extrapolation"]
     mu = evaluation_sets(read_run_config(out).pde_entry.pde.parameters, 2)["extrapolation"]
