@@ -166,3 +166,30 @@ def test_a_sweep_says_when_a_finished_run_was_trained_by_other_code(tmp_path):
     (tmp_path / "run" / "provenance.json").write_text(json.dumps(data))
     noted = run_job(job)
     assert noted.status == "skipped" and "trained by other code (torch 1.0.0 -> " in noted.error
+
+
+def test_resuming_auto_precision_on_a_cpu_that_resolves_it_otherwise_warns_or_refuses(tmp_path):
+    import json
+    import re
+
+    from sparsepolicy.experiments import provenance
+
+    def begun_on(cpu: str, **td3) -> tuple:
+        run_dir = tmp_path / f"{cpu}-{len(td3)}"
+        config = preset("smoke", "cdr", episodes=16, checkpoint_every=8, td3=td3)
+        train(config, run_dir, stop_after_rounds=1)
+        data = json.loads((run_dir / "provenance.json").read_text())
+        data["created"]["cpu"] = cpu
+        (run_dir / "provenance.json").write_text(json.dumps(data))
+        return config, run_dir
+
+    here = provenance.current()["cpu"]
+    other = here.removesuffix("+AMX") if here.endswith("+AMX") else here + "+AMX"
+    config, run_dir = begun_on(other, critic_precision="auto")
+    with pytest.raises(provenance.ProvenanceMismatch, match=r"auto precision (bfloat16|float32)"):
+        train(config, run_dir, resume=True, strict_provenance=True)
+    with pytest.warns(UserWarning, match=rf"auto precision .*\({re.escape(other)}\) -> "):
+        train(config, run_dir, resume=True)
+    # fixed precisions compute the same everywhere: no warning
+    config, run_dir = begun_on(other, critic_precision="float32", actor_precision="float32")
+    train(config, run_dir, resume=True, strict_provenance=True)

@@ -3,7 +3,8 @@ the libraries that decide the numbers, the interpreter and the machine.
 
 A run writes ``provenance.json`` when it starts and appends an entry each time it is resumed;
 resuming with other code warns (or, with ``strict``, refuses), so a run is never silently
-finished by code other than the code that began it.
+finished by code other than the code that began it. So does resuming a run whose matmul
+precision is ``"auto"`` on a CPU that resolves it otherwise (bf16 with AMX, fp32 without).
 """
 
 from __future__ import annotations
@@ -18,7 +19,15 @@ from typing import Any
 
 from sparsepolicy.experiments.runs import write_json
 
-__all__ = ["CODE_KEYS", "ProvenanceMismatch", "code_changes", "current", "read", "record"]
+__all__ = [
+    "CODE_KEYS",
+    "ProvenanceMismatch",
+    "code_changes",
+    "current",
+    "precision_change",
+    "read",
+    "record",
+]
 
 #: The entries that identify the code; the machine may change between sessions of one run.
 CODE_KEYS = ("sparsepolicy", "git_commit", "git_dirty", "torch", "numpy", "gymnasium", "python")
@@ -99,9 +108,34 @@ def code_changes(run_dir: str | Path) -> str:
     return ", ".join(f"{k} {began.get(k)} -> {now[k]}" for k in CODE_KEYS if began.get(k) != now[k])
 
 
-def record(run_dir: str | Path, resumed: bool, strict: bool = False) -> None:
+def precision_change(run_dir: str | Path) -> str:
+    """How ``"auto"`` matmul precision resolves here against where the run began (``""``: the
+    same, or no ``provenance.json``), e.g. ``"bfloat16 (AVX512+AMX) -> float32 (AVX2)"``."""
+    data = read(run_dir)
+    if data is None or "cpu" not in data["created"]:
+        return ""
+    began, now = data["created"]["cpu"], current()["cpu"]
+
+    def resolved(cpu: str) -> str:  # as _hardware.resolve_precision("auto") there
+        return "bfloat16" if cpu.endswith("+AMX") else "float32"
+
+    if resolved(began) == resolved(now):
+        return ""
+    return f"{resolved(began)} ({began}) -> {resolved(now)} ({now})"
+
+
+def record(
+    run_dir: str | Path, resumed: bool, strict: bool = False, auto_precision: bool = False
+) -> None:
     """Write this process's provenance into the run: ``created`` on a fresh start, one more
     ``resumed`` entry on a resume.
+
+    Args:
+        run_dir: The run directory.
+        resumed: Whether the run is resumed.
+        strict: Refuse, rather than warn, to resume a run begun by other code.
+        auto_precision: The run's config sets a matmul precision to ``"auto"``: resuming on a
+            CPU where it resolves otherwise (``precision_change``) counts as other code.
 
     Raises:
         ProvenanceMismatch: ``strict`` and the run was begun by other code.
@@ -111,7 +145,10 @@ def record(run_dir: str | Path, resumed: bool, strict: bool = False) -> None:
     if data is None:
         data = {"created": now, "resumed": []}
     else:
-        what = code_changes(run_dir)
+        changes = [code_changes(run_dir)]
+        if auto_precision:
+            changes.append(f"auto precision {p}" if (p := precision_change(run_dir)) else "")
+        what = ", ".join(c for c in changes if c)
         if what:
             message = f"{run_dir} was begun by other code than this ({what})"
             if strict:

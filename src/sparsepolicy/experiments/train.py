@@ -558,7 +558,9 @@ def train(
         if origin is not None and not resuming:
             for name in ("metrics.csv", "eval.csv"):
                 shutil.copyfile(origin[0] / name, run_dir / name)
-        provenance.record(run_dir, resumed=resuming, strict=strict_provenance)
+        hyper = config.algorithm_config
+        precisions = (getattr(hyper, "critic_precision", ""), getattr(hyper, "actor_precision", ""))
+        provenance.record(run_dir, resuming, strict_provenance, auto_precision="auto" in precisions)
         _train_rounds(config, run_dir, on_round, stop_after_rounds, origin)
     return run_dir
 
