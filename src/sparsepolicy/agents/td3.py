@@ -65,7 +65,7 @@ class TD3Config:
     """Matmul precision of the critics' hidden layers: "float32", "bfloat16" (bf16 products
     and activations; fp32 weights, gradients, optimiser state, Q outputs, targets and losses),
     or "auto": bf16 where the CPU has AMX, fp32 elsewhere (``sparsepolicy._hardware``). The
-    default stays fp32 until a 4-seed run on an AMX CPU shows the same c1 in bf16 (README,
+    default is fp32 everywhere: on 4 KS seeds bf16 critics learned more slowly (README,
     "Speed")."""
     actor_precision: str = "float32"
     """The same for the DNN actor's hidden layers (its output layer is fp32). Polynomial actors
