@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from sparsepolicy.envs import KS_PARAMETERS
-from sparsepolicy.experiments.evaluate import evaluation_sets, evaluate_run
+from sparsepolicy.experiments.evaluate import evaluate_run, evaluation_sets
 
 SCRIPT = Path(__file__).parents[2] / "benchmarks" / "ks_extrapolation_oracle.py"
 
