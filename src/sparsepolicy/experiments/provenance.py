@@ -145,10 +145,9 @@ def record(
     if data is None:
         data = {"created": now, "resumed": []}
     else:
-        changes = [code_changes(run_dir)]
-        if auto_precision:
-            changes.append(f"auto precision {p}" if (p := precision_change(run_dir)) else "")
-        what = ", ".join(c for c in changes if c)
+        what = code_changes(run_dir)
+        if auto_precision and (change := precision_change(run_dir)):
+            what = ", ".join(filter(None, (what, f"auto precision {change}")))
         if what:
             message = f"{run_dir} was begun by other code than this ({what})"
             if strict:
