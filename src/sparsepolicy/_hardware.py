@@ -14,7 +14,13 @@ from pathlib import Path
 
 import torch
 
-__all__ = ["PRECISIONS", "amx_available", "cpu_description", "resolve_precision"]
+__all__ = [
+    "PRECISIONS",
+    "amx_available",
+    "auto_precision",
+    "cpu_description",
+    "resolve_precision",
+]
 
 #: Values of a matmul-precision setting.
 PRECISIONS = ("auto", "float32", "bfloat16")
@@ -41,10 +47,16 @@ def resolve_precision(precision: str) -> str:
     if precision not in PRECISIONS:
         raise ValueError(f"precision must be one of {list(PRECISIONS)}; got {precision!r}")
     if precision == "auto":
-        return "bfloat16" if amx_available() else "float32"
+        return auto_precision(cpu_description())
     return precision
 
 
 def cpu_description() -> str:
     """torch's vector instruction set on this CPU, and ``+AMX`` where bf16 tiles are usable."""
     return torch.backends.cpu.get_cpu_capability() + ("+AMX" if amx_available() else "")
+
+
+def auto_precision(cpu: str) -> str:
+    """What ``"auto"`` resolves to on the CPU that ``cpu`` (a :func:`cpu_description`, e.g. a
+    run's provenance) describes: ``"bfloat16"`` with AMX, ``"float32"`` without."""
+    return "bfloat16" if cpu.endswith("+AMX") else "float32"

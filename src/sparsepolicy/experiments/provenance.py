@@ -114,14 +114,12 @@ def precision_change(run_dir: str | Path) -> str:
     data = read(run_dir)
     if data is None or "cpu" not in data["created"]:
         return ""
+    from sparsepolicy._hardware import auto_precision
+
     began, now = data["created"]["cpu"], current()["cpu"]
-
-    def resolved(cpu: str) -> str:  # as _hardware.resolve_precision("auto") there
-        return "bfloat16" if cpu.endswith("+AMX") else "float32"
-
-    if resolved(began) == resolved(now):
+    if auto_precision(began) == auto_precision(now):
         return ""
-    return f"{resolved(began)} ({began}) -> {resolved(now)} ({now})"
+    return f"{auto_precision(began)} ({began}) -> {auto_precision(now)} ({now})"
 
 
 def record(
