@@ -171,8 +171,7 @@ def test_sparse_actor_refuses_other_policies(env):
 def test_the_shared_local_law_trains_under_sb3_and_exports_as_the_policy(
     env, observations, tmp_path
 ):
-    from sparsepolicy.envs import pde_entry
-    from sparsepolicy.experiments.train import local_actor_layout
+    from sparsepolicy.envs import local_actor_layout, pde_entry
     from sparsepolicy.policies import LocalPolynomialActor
 
     layout = local_actor_layout(pde_entry("cdr").pde, 4)

@@ -6,8 +6,12 @@ import numpy as np
 import pytest
 import torch
 
-from sparsepolicy.envs import ConvectionDiffusionReaction, KuramotoSivashinsky, PeriodicGrid
-from sparsepolicy.experiments.train import local_actor_layout
+from sparsepolicy.envs import (
+    ConvectionDiffusionReaction,
+    KuramotoSivashinsky,
+    PeriodicGrid,
+    local_actor_layout,
+)
 from sparsepolicy.policies import load_actor, make_actor, prune, save_actor, term_contributions
 
 

@@ -43,7 +43,13 @@ from sparsepolicy.envs.registry import (
     registered_pdes,
 )
 from sparsepolicy.envs.solvers import CNAB2, ETDRK4, SOLVERS, ExactLinear, Solver
-from sparsepolicy.envs.symmetry import LocalLayout, LocalParameters, local_layout
+from sparsepolicy.envs.symmetry import (
+    LocalLayout,
+    LocalParameters,
+    local_actor_layout,
+    local_layout,
+    observation_names,
+)
 from sparsepolicy.envs.vector import ParametricPDEVectorEnv
 
 __all__ = [
@@ -85,8 +91,10 @@ __all__ = [
     "ensure_registered",
     "entry_for_id",
     "gaussian_actuators",
+    "local_actor_layout",
     "local_layout",
     "make_vec",
+    "observation_names",
     "pde_entry",
     "register_envs",
     "register_pde",

@@ -15,10 +15,17 @@ never import each other.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-__all__ = ["LocalLayout", "LocalParameters", "local_layout"]
+__all__ = [
+    "LocalLayout",
+    "LocalParameters",
+    "local_actor_layout",
+    "local_layout",
+    "observation_names",
+]
 
 
 @dataclass(frozen=True)
@@ -125,3 +132,38 @@ def local_layout(pde, window: int) -> LocalLayout:
     if len(parameters.descriptions) != len(parameters.names):
         raise ValueError(f"{cls}.local_parameters(): one description per name")
     return LocalLayout(windows, tuple(names), offsets0.astype(np.float64), parameters)
+
+
+def observation_names(pde) -> list[str]:
+    """``m1..m_Ns`` then the parameter names (the policy's variables)."""
+    return [f"m{i + 1}" for i in range(pde.n_sensors)] + list(pde.parameters.names)
+
+
+def local_actor_layout(pde, window: int) -> dict[str, Any]:
+    """The ``LocalPolynomialActor`` arguments that describe ``pde``'s local layout with
+    ``window`` sensors per actuator (``pde.local_layout``), on its observation (sensors, then
+    the observed parameters): pass them with ``obs_dim``, ``act_dim`` and the sparsity
+    settings (also as ``policy_kwargs={"local": ...}`` of the SB3 policy).
+
+    The local parameter maps act on the *observed* parameters, and feature ``k`` keeps the
+    observation's scale of the parameters it is made of (KS: ``fc`` is ``10 mu cos(4 pi x_i /
+    L)`` as ``10 mu`` is observed), so the law's inputs are O(1) like the polynomial agents';
+    a feature of parameters observed at different scales is left in physical units.
+    """
+    layout = pde.local_layout(window)
+    weights = np.asarray(layout.parameters.weights, dtype=np.float64)
+    obs_scale = np.asarray(pde.parameters.obs_scale, dtype=np.float64)  # physical per observed
+    observed = weights * obs_scale[None, None, :]  # on observed parameters, physical units
+    for k in range(weights.shape[1]):
+        scales = set(obs_scale[np.any(weights[:, k, :] != 0, axis=0)].tolist())
+        if len(scales) == 1:
+            observed[:, k, :] /= scales.pop()
+    return {
+        "sensor_windows": layout.sensor_windows.tolist(),
+        "window_names": list(layout.window_names),
+        "parameter_columns": list(range(pde.n_sensors, pde.n_sensors + pde.parameters.dim)),
+        "parameter_weights": observed.tolist(),
+        "parameter_names": list(layout.parameters.names),
+        "parameter_descriptions": list(layout.parameters.descriptions),
+        "observation_names": observation_names(pde),
+    }

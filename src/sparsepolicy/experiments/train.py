@@ -31,7 +31,7 @@ import torch
 from sparsepolicy._atomic import atomic_write_text
 from sparsepolicy._hardware import resolve_precision
 from sparsepolicy.agents import ALGORITHMS, OFF_POLICY, ReplayBuffer, Rollout
-from sparsepolicy.envs import check_device, make_vec
+from sparsepolicy.envs import check_device, local_actor_layout, make_vec, observation_names
 from sparsepolicy.experiments import provenance
 from sparsepolicy.experiments.config import (
     AGENTS,
@@ -69,8 +69,6 @@ __all__ = [
     "METRICS",
     "build_agent",
     "default_fine_tuning_episodes",
-    "local_actor_layout",
-    "observation_names",
     "prune_run",
     "pruned_config",
     "train",
@@ -98,41 +96,6 @@ UPDATE_METRICS = ("critic_loss", "actor_loss", "q_mean", "target_mean")
 #: Fraction of executed action components with ``|a|`` at least this (clipped or saturated).
 SATURATED = 0.99
 EVAL_COLUMNS = ["episode", "set", "noise", "index", "mu", "return", "c1", "alpha_c2", "blowup"]
-
-
-def observation_names(pde) -> list[str]:
-    """``m1..m_Ns`` then the parameter names (the policy's variables)."""
-    return [f"m{i + 1}" for i in range(pde.n_sensors)] + list(pde.parameters.names)
-
-
-def local_actor_layout(pde, window: int) -> dict[str, Any]:
-    """The ``LocalPolynomialActor`` arguments that describe ``pde``'s local layout with
-    ``window`` sensors per actuator (``pde.local_layout``), on its observation (sensors, then
-    the observed parameters): pass them with ``obs_dim``, ``act_dim`` and the sparsity
-    settings (also as ``policy_kwargs={"local": ...}`` of the SB3 policy).
-
-    The local parameter maps act on the *observed* parameters, and feature ``k`` keeps the
-    observation's scale of the parameters it is made of (KS: ``fc`` is ``10 mu cos(4 pi x_i /
-    L)`` as ``10 mu`` is observed), so the law's inputs are O(1) like the polynomial agents';
-    a feature of parameters observed at different scales is left in physical units.
-    """
-    layout = pde.local_layout(window)
-    weights = np.asarray(layout.parameters.weights, dtype=np.float64)
-    obs_scale = np.asarray(pde.parameters.obs_scale, dtype=np.float64)  # physical per observed
-    observed = weights * obs_scale[None, None, :]  # on observed parameters, physical units
-    for k in range(weights.shape[1]):
-        scales = set(obs_scale[np.any(weights[:, k, :] != 0, axis=0)].tolist())
-        if len(scales) == 1:
-            observed[:, k, :] /= scales.pop()
-    return {
-        "sensor_windows": layout.sensor_windows.tolist(),
-        "window_names": list(layout.window_names),
-        "parameter_columns": list(range(pde.n_sensors, pde.n_sensors + pde.parameters.dim)),
-        "parameter_weights": observed.tolist(),
-        "parameter_names": list(layout.parameters.names),
-        "parameter_descriptions": list(layout.parameters.descriptions),
-        "observation_names": observation_names(pde),
-    }
 
 
 def dictionary_library(

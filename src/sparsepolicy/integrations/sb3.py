@@ -71,7 +71,7 @@ class SparsePolyActor(Actor):
         library: ``PolynomialLibrary.config()`` on ``features_dim`` inputs (the per-actuator
             law), or ``None`` with ``local``.
         local: The ``LocalPolynomialActor`` layout arguments and its ``degree``
-            (``experiments.train.local_actor_layout``), or ``None``.
+            (``envs.local_actor_layout``), or ``None``.
         sparsity: ``"l0"``, ``"l1"`` or ``"none"``.
         l0_penalty: Weight of the expected L0 norm.
         l1_penalty: Weight of ``||Xi||_1``.
@@ -191,7 +191,7 @@ class SparsePolyTD3Policy(TD3Policy):
             default ``x1..``.
         local: One law shared by every actuator instead of one per actuator: the layout
             arguments of ``LocalPolynomialActor``, for a registered PDE
-            ``experiments.train.local_actor_layout(pde, window)``; then ``input_names`` is
+            ``envs.local_actor_layout(pde, window)``; then ``input_names`` is
             not used (the layout names the observation).
 
     Raises:
