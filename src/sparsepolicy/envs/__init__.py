@@ -24,9 +24,10 @@ from sparsepolicy.envs.allen_cahn import ALLEN_CAHN_PARAMETERS, AllenCahn
 from sparsepolicy.envs.burgers import BURGERS_PARAMETERS, Burgers
 from sparsepolicy.envs.cache import TRANSIENT_CACHE, TransientCache
 from sparsepolicy.envs.cdr import CDR_PARAMETERS, ConvectionDiffusionReaction
-from sparsepolicy.envs.checks import PDECheckError, check_pde
+from sparsepolicy.envs.checks import check_pde, definition_failures, require_valid_definition
 from sparsepolicy.envs.core import BatchedControl
 from sparsepolicy.envs.env import ParametricPDEEnv, build_control, check_device
+from sparsepolicy.envs.errors import PDEBlowUp, PDECheckError, PDEDefinitionError
 from sparsepolicy.envs.fisher_kpp import FISHER_KPP_PARAMETERS, FisherKPP
 from sparsepolicy.envs.grid import PeriodicGrid, collocated_layout, gaussian_actuators
 from sparsepolicy.envs.kdv import KDV_PARAMETERS, KortewegDeVries
@@ -74,7 +75,9 @@ __all__ = [
     "KuramotoSivashinsky",
     "LocalLayout",
     "LocalParameters",
+    "PDEBlowUp",
     "PDECheckError",
+    "PDEDefinitionError",
     "PDEEntry",
     "ParameterSpace",
     "ParametricPDE",
@@ -88,6 +91,7 @@ __all__ = [
     "check_device",
     "check_pde",
     "collocated_layout",
+    "definition_failures",
     "ensure_registered",
     "entry_for_id",
     "gaussian_actuators",
@@ -99,6 +103,7 @@ __all__ = [
     "register_envs",
     "register_pde",
     "registered_pdes",
+    "require_valid_definition",
 ]
 
 

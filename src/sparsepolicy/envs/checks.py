@@ -1,29 +1,123 @@
 """``check_pde``: what a user runs on their own PDE before training on it.
 
-It builds the PDE's environments the way training does and checks, over whole episodes, what
-the rest of the pipeline relies on: the attributes and shapes, float32 observations, seeded
-determinism, the reward bound, and that neither the uncontrolled system nor the system driven
-by the largest actions (all actuators at +1, or all at -1) blows up at the edges of the
-training box and at the test points. It finishes with gymnasium's own ``check_env``.
+Two layers. :func:`definition_failures` evaluates, before any time step, everything a PDE
+supplies (initial condition, linear symbol, forcing, flux and its multipliers, actuators,
+sensors, parameter space, the local layout's parameter weights) at the corners of the training
+box and at the test points, and names each piece that has the wrong shape, is not finite or
+raises; ``train``, ``sweep`` and ``evaluate`` refuse a PDE that fails it
+(:func:`require_valid_definition`). :func:`check_pde` then builds the PDE's environments the
+way training does and checks, over whole episodes, what the rest of the pipeline relies on:
+float32 observations, seeded determinism, the reward bound, and that neither the uncontrolled
+system nor the system driven by the largest actions (all actuators at +1, or all at -1) blows
+up at the edges of the training box and at the test points. It finishes with gymnasium's own
+``check_env``.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
+import torch
 from gymnasium.utils.env_checker import check_env
 
 from sparsepolicy.envs.core import BatchedControl
 from sparsepolicy.envs.env import ParametricPDEEnv, build_control
+from sparsepolicy.envs.errors import PDEBlowUp, PDECheckError
 from sparsepolicy.envs.pde import ParametricPDE
 from sparsepolicy.envs.registry import pde_entry
 
-__all__ = ["PDECheckError", "check_pde"]
+__all__ = ["PDECheckError", "check_pde", "definition_failures", "require_valid_definition"]
 
 
-class PDECheckError(ValueError):
-    """A PDE failed :func:`check_pde`; the message lists every failed check."""
+def _checked_points(pde: ParametricPDE) -> tuple[np.ndarray, list[str]]:
+    """The parameters every check runs at: the training box's corners and the test points."""
+    space = pde.parameters
+    grid = space.grid_points()
+    mus = np.array([grid[0], grid[-1], *space.test_points.values()], dtype=np.float64)
+    return mus, ["training box, low corner", "training box, high corner", *space.test_points]
+
+
+def definition_failures(pde: ParametricPDE) -> list[str]:
+    """What ``pde`` supplies that the solvers and environments cannot use, checked without a
+    time step: one line per failure, naming the piece, its expected and actual shape, or the
+    exception it raised.
+
+    The parameter-dependent pieces are evaluated on the batch of :func:`_checked_points`
+    (``B`` rows): ``linear_symbol`` must be ``(B or 1, n_modes)``, ``parametric_forcing`` and
+    ``flux_scale`` ``None`` or ``(B or 1, n_modes)`` / ``(B or 1, 1)``, ``flux`` the shape of
+    its input, ``initial_condition`` ``(n_points,)``; every value finite.
+    """
+    try:
+        mus, _ = _checked_points(pde)
+    except Exception as err:
+        return [f"parameters: the training grid or test points cannot be read ({err})"]
+    failures: list[str] = []
+    nx, n_modes, batch = pde.grid.n_points, pde.grid.n_modes, len(mus)
+    mu = torch.as_tensor(mus)
+
+    def check(name: str, compute: Callable[[], Any], shapes: Sequence[tuple[int, ...]]) -> Any:
+        try:
+            value = compute()
+        except Exception as err:
+            failures.append(f"{name} raised {type(err).__name__}: {err}")
+            return None
+        if value is None:
+            if None not in shapes:
+                failures.append(f"{name} returned None")
+            return None
+        array = np.asarray(value.numpy() if isinstance(value, torch.Tensor) else value)
+        allowed = [s for s in shapes if s is not None]
+        if array.shape not in allowed:
+            wanted = " or ".join(str(s) for s in allowed) + (" or None" if None in shapes else "")
+            failures.append(f"{name} must have shape {wanted}; got {array.shape}")
+        elif array.dtype.kind not in "biufc" or not np.all(np.isfinite(array)):
+            failures.append(f"{name} must be finite numbers; got {_describe(array)}")
+        else:
+            return array
+        return None
+
+    rng = np.random.default_rng(0)
+    y0 = check("initial_condition(rng)", lambda: pde.initial_condition(rng), [(nx,)])
+    check("linear_symbol(mu)", lambda: pde.linear_symbol(mu), [(batch, n_modes), (1, n_modes)])
+    check(
+        "parametric_forcing(mu)",
+        lambda: pde.parametric_forcing(mu),
+        [None, (batch, n_modes), (1, n_modes)],
+    )
+    check("flux_scale(mu)", lambda: pde.flux_scale(mu), [None, (batch, 1), (1, 1)])
+    if not pde.is_linear:
+        check("flux_symbol", lambda: pde.flux_symbol, [(n_modes,)])
+        if y0 is not None:
+            y = torch.as_tensor(np.tile(y0, (2, 1)))
+            check("flux(y)", lambda: pde.flux(y), [(2, nx)])
+    check("observe(mu)", lambda: pde.parameters.observe(mus), [(batch, pde.parameters.dim)])
+    weights = (pde.n_actuators, len(pde.local_parameters().names), pde.parameters.dim)
+    check("local_parameters().weights", lambda: pde.local_parameters().weights, [weights])
+    return failures
+
+
+def _describe(array: np.ndarray) -> str:
+    if array.dtype.kind not in "biufc":
+        return f"dtype {array.dtype}"
+    bad = ~np.isfinite(array)
+    return f"{int(bad.sum())} of {array.size} values NaN or inf"
+
+
+def require_valid_definition(pde: ParametricPDE) -> None:
+    """Refuse a PDE whose definition fails :func:`definition_failures`, before any work.
+
+    Raises:
+        PDECheckError: Listing every failure.
+    """
+    failures = definition_failures(pde)
+    if failures:
+        raise PDECheckError(_report(pde, failures))
+
+
+def _report(pde: ParametricPDE, failures: list[str]) -> str:
+    return f"{type(pde).__name__} failed check_pde:\n- " + "\n- ".join(failures)
 
 
 def check_pde(
@@ -49,14 +143,16 @@ def check_pde(
     if isinstance(pde, str):
         pde = pde_entry(pde).make()
     pde.validate()
+    require_valid_definition(pde)  # nothing below can step a PDE that fails these
     space = pde.parameters
-    grid = space.grid_points()
-    mus = np.array([grid[0], grid[-1], *space.test_points.values()], dtype=np.float64)
-    labels = ["training box, low corner", "training box, high corner", *space.test_points]
+    mus, labels = _checked_points(pde)
     failures: list[str] = []
 
     control = build_control(pde, len(mus), max_episode_steps=max_episode_steps)
-    obs, _ = control.reset(np.arange(len(mus)), _generators(len(mus)), list(mus))
+    try:
+        obs, _ = control.reset(np.arange(len(mus)), _generators(len(mus)), list(mus))
+    except PDEBlowUp as err:
+        raise PDECheckError(_report(pde, [str(err)])) from err
     expected = (len(mus), pde.n_sensors + space.dim)
     if obs.shape != expected or obs.dtype != np.float32:
         failures.append(f"observation: expected float32 {expected}, got {obs.dtype} {obs.shape}")
@@ -86,7 +182,7 @@ def check_pde(
     except Exception as err:  # gymnasium raises assertion and other errors
         failures.append(f"gymnasium check_env: {type(err).__name__}: {err}")
     if failures:
-        raise PDECheckError(f"{type(pde).__name__} failed check_pde:\n- " + "\n- ".join(failures))
+        raise PDECheckError(_report(pde, failures))
 
 
 def _generators(n: int) -> list[np.random.Generator]:

@@ -16,6 +16,7 @@ import torch
 
 from sparsepolicy.envs import kernels
 from sparsepolicy.envs.cache import TRANSIENT_CACHE, TransientCache
+from sparsepolicy.envs.errors import PDEBlowUp, PDEDefinitionError
 from sparsepolicy.envs.pde import ParametricPDE
 from sparsepolicy.envs.solvers import Solver, operator_rows
 
@@ -129,6 +130,45 @@ class BatchedControl:
                 self.cache.put(keys[i], out[i])
         return torch.stack(out).to(self.device)
 
+    def _initial_condition(self, rng: np.random.Generator) -> np.ndarray:
+        """The PDE's initial condition, checked: ``(n_points,)`` finite floats.
+
+        Raises:
+            PDEDefinitionError: Another shape, or NaN or inf values.
+        """
+        pde, nx = self.pde, self.pde.grid.n_points
+        y0 = np.asarray(pde.initial_condition(rng), np.float64)
+        if y0.shape != (nx,):
+            raise PDEDefinitionError(
+                f"{type(pde).__name__}.initial_condition must return shape ({nx},) (the grid's "
+                f"n_points); got {y0.shape}"
+            )
+        if not np.all(np.isfinite(y0)):
+            raise PDEDefinitionError(
+                f"{type(pde).__name__}.initial_condition returned {int((~np.isfinite(y0)).sum())} "
+                f"NaN or inf values of {nx}"
+            )
+        return y0
+
+    def _refuse_warmup_blowup(self, mu: np.ndarray, y: torch.Tensor) -> None:
+        """Raise if a state leaves the blow-up bound in the uncontrolled warm-up: the PDE's
+        blow-up, before any action could cause or prevent it.
+
+        Raises:
+            PDEBlowUp: Naming the parameter, the warm-up's steps and the bound.
+        """
+        peak = y.abs().amax(dim=1).cpu().numpy()
+        bad = ~np.isfinite(peak) | (peak > self.pde.blowup_bound)
+        if bad.any():
+            i, timeline = int(np.flatnonzero(bad)[0]), self.pde.timeline
+            raise PDEBlowUp(
+                f"{type(self.pde).__name__} blows up before control starts: at mu="
+                f"{mu[i].tolist()}, max |y| = {peak[i]:.4g} > blowup_bound = "
+                f"{self.pde.blowup_bound:g} after the {timeline.warmup_steps} uncontrolled "
+                f"warm-up steps (t = {timeline.control_start:g}); check its linear_symbol, "
+                "forcing and initial condition"
+            )
+
     def reset(
         self, rows: np.ndarray, rngs: Sequence[np.random.Generator], overrides=None
     ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
@@ -145,11 +185,13 @@ class BatchedControl:
         rows = np.asarray(rows, dtype=np.int64)
         overrides = [None] * len(rows) if overrides is None else overrides
         mu = np.stack([self.choose_mu(r, o) for r, o in zip(rngs, overrides, strict=True)])
-        y0 = np.stack([np.asarray(self.pde.initial_condition(r), np.float64) for r in rngs])
+        y0 = np.stack([self._initial_condition(r) for r in rngs])
         Y = self._transients(mu, y0)
+        y_start = self.solver.physical(Y)
+        self._refuse_warmup_blowup(mu, y_start)
         idx = torch.as_tensor(rows, device=self.device)
         self.Y = self.Y.index_copy(0, idx, Y)
-        self.y = self.y.index_copy(0, idx, self.solver.physical(Y))
+        self.y = self.y.index_copy(0, idx, y_start)
         self.mu = self.mu.copy()
         self.mu[rows] = mu
         self.steps[rows] = 0

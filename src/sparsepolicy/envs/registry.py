@@ -38,6 +38,7 @@ from typing import Any
 
 import gymnasium as gym
 
+from sparsepolicy.envs.errors import PDEDefinitionError
 from sparsepolicy.envs.pde import ParametricPDE
 
 __all__ = [
@@ -121,10 +122,17 @@ class PDEEntry:
 
     def make(self, **options: Any) -> ParametricPDE:
         """A new PDE instance with ``options`` (e.g. ``initial_condition="random"`` for KS)."""
-        pde = self.factory(**options)
+        try:
+            pde = self.factory(**options)
+        except Exception as err:  # the user's code: its failure is the message, not a traceback
+            raise PDEDefinitionError(
+                f"PDE {self.name!r} cannot be built: {_factory_name(self.factory)} raised "
+                f"{type(err).__name__}: {err}"
+            ) from err
         if not isinstance(pde, ParametricPDE):
-            raise TypeError(
-                f"PDE {self.name!r}: the factory returned {type(pde).__name__}, not a ParametricPDE"
+            raise PDEDefinitionError(
+                f"PDE {self.name!r}: {_factory_name(self.factory)} returned "
+                f"{type(pde).__name__}, not a ParametricPDE"
             )
         return pde
 
@@ -142,6 +150,13 @@ class PDEEntry:
     def pde(self) -> ParametricPDE:
         """The PDE with default options (built once; read its grid, parameters, layout)."""
         return self.make()
+
+
+def _factory_name(factory: Callable[..., Any]) -> str:
+    """How a message names a factory: ``module.Qualname()``."""
+    source = factory.func if isinstance(factory, functools.partial) else factory
+    name = getattr(source, "__qualname__", type(source).__name__)
+    return f"{getattr(source, '__module__', '?')}.{name}()"
 
 
 _REGISTRY: dict[str, PDEEntry] = {}
@@ -217,6 +232,7 @@ def register_pde(
         presets=MappingProxyType({k: MappingProxyType(v) for k, v in merged.items()}),
         auto=MappingProxyType({**GENERIC_AUTO, **(auto or {})}),
     )
+    steps = entry.pde.timeline.n_control_steps  # builds the PDE: a failing one is not registered
     _REGISTRY[name] = entry
     if env_id in gym.registry:
         del gym.registry[env_id]
@@ -224,7 +240,7 @@ def register_pde(
         id=env_id,
         entry_point="sparsepolicy.envs.env:ParametricPDEEnv",
         vector_entry_point="sparsepolicy.envs.vector:ParametricPDEVectorEnv",
-        max_episode_steps=entry.pde.timeline.n_control_steps,
+        max_episode_steps=steps,
         kwargs={"pde": name},
     )
     return entry
@@ -266,8 +282,10 @@ def pde_entry(name: str) -> PDEEntry:
             sys.path.append(str(Path.cwd()))  # --env mypde:MyPDE finds ./mypde.py
         try:
             module = importlib.import_module(module_name)
-        except ImportError as err:
-            raise ValueError(f"PDE {name!r}: cannot import {module_name!r} ({err})") from err
+        except Exception as err:  # ImportError, or the module's own code failing
+            raise PDEDefinitionError(
+                f"PDE {name!r}: cannot import {module_name!r} ({type(err).__name__}: {err})"
+            ) from err
         if name in _REGISTRY:  # the module registered itself
             return _REGISTRY[name]
         factory = getattr(module, attribute, None)

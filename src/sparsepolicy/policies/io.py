@@ -50,8 +50,24 @@ def _save(path: str | os.PathLike, kind: str, config: Mapping[str, Any], state: 
         "config": config_json,
         "sha256": _digest(kind, config_json, tensors),
     }
-    atomic_write_bytes(path, safetensors.torch.save(tensors, metadata=metadata))
+    atomic_write_bytes(path, _canonical(safetensors.torch.save(tensors, metadata=metadata)))
     return path
+
+
+def _canonical(data: bytes) -> bytes:
+    """``data``, a safetensors file, with its JSON header's keys sorted: the library writes
+    the metadata from a hash map, in an order that changes from process to process, so the
+    same actor would not give the same bytes (a resumed run's files must equal an
+    uninterrupted run's). The tensor offsets stay valid: they count from the header's end.
+
+    The header is padded with spaces to a multiple of 8 bytes, as safetensors writes it (the
+    tensors then start aligned).
+    """
+    size = int.from_bytes(data[:8], "little")
+    header = json.loads(data[8 : 8 + size])
+    text = json.dumps(header, sort_keys=True, separators=(",", ":")).encode()
+    text += b" " * (-len(text) % 8)
+    return len(text).to_bytes(8, "little") + text + data[8 + size :]
 
 
 def _load(path: str | os.PathLike, kind: str) -> tuple[dict[str, Any], dict[str, torch.Tensor]]:
