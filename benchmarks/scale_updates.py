@@ -19,7 +19,7 @@ import torch
 
 from sparsepolicy.envs import pde_entry
 from sparsepolicy.experiments import preset
-from sparsepolicy.experiments.train import build_agent
+from sparsepolicy.experiments.build import build_agent
 from update_throughput import filled_buffer, rate  # this script's neighbour
 
 BATCH = 256

@@ -47,7 +47,7 @@ from sparsepolicy.agents import ReplayBuffer, StackedQ
 from sparsepolicy.agents.critics import critic_step
 from sparsepolicy.envs import KuramotoSivashinsky
 from sparsepolicy.experiments import preset
-from sparsepolicy.experiments.train import build_agent
+from sparsepolicy.experiments.build import build_agent
 from sparsepolicy.policies import HardConcreteGate, PolynomialLibrary
 
 OBS, ACT, BATCH = 9, 8, 256

@@ -10,8 +10,9 @@ from sparsepolicy.cli import main
 from sparsepolicy.experiments import preset, train
 from sparsepolicy.experiments.config import read_run_config
 from sparsepolicy.experiments.evaluate import load_run_policy, selected_episode
+from sparsepolicy.experiments.runlog import EVAL_COLUMNS
 from sparsepolicy.experiments.runs import CsvLog, load_checkpoint, save_checkpoint
-from sparsepolicy.experiments.train import EVAL_COLUMNS, prune_run, pruned_config
+from sparsepolicy.experiments.train import prune_run, pruned_config
 from sparsepolicy.policies import load_actor
 
 KS = {"episodes": 32, "eval_every": 8, "checkpoint_every": 8}

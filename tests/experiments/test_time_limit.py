@@ -16,7 +16,7 @@ T = 50  # the CDR episode
 
 def one_round(tmp_path, time_limit, agent="l0-poly-td3"):
     config = preset("smoke", "cdr", agent=agent, time_limit=time_limit)
-    run = _Run(config, tmp_path)
+    run = _Run(config)
     return run, run.collect()
 
 
@@ -27,17 +27,17 @@ def test_the_buffer_marks_the_time_limit_as_the_config_says(
     tmp_path, time_limit, terminal_per_episode
 ):
     run, row = one_round(tmp_path, time_limit)
-    n = len(run.buffer)
+    n = len(run.collection.buffer)
     assert n == 8 * T and row["env_steps"] == n
-    terminal = run.buffer.terminated[:n].reshape(T, 8)  # lockstep: step-major
+    terminal = run.collection.buffer.terminated[:n].reshape(T, 8)  # lockstep: step-major
     assert terminal[:-1].sum() == 0  # CDR never blows up at smoke scale
     assert terminal[-1].sum() == 8 * terminal_per_episode
 
 
 def test_time_to_go_is_a_critic_input_that_the_actor_never_sees(tmp_path):
     run, _ = one_round(tmp_path, "time-to-go")
-    n = len(run.buffer)
-    obs, next_obs = run.buffer.obs[:n], run.buffer.next_obs[:n]
+    n = len(run.collection.buffer)
+    obs, next_obs = run.collection.buffer.obs[:n], run.collection.buffer.next_obs[:n]
     assert obs.shape[1] == run.env.control.obs_dim + 1
     k = np.repeat(np.arange(T), 8)
     np.testing.assert_allclose(obs[:, -1], (T - k) / T, rtol=1e-6)
@@ -45,7 +45,7 @@ def test_time_to_go_is_a_critic_input_that_the_actor_never_sees(tmp_path):
     np.testing.assert_array_equal(obs[8:, :-1], next_obs[:-8, :-1])  # the same env states
     agent = run.agent
     assert agent.critic.weights[0].shape[1] == agent.obs_dim + 1 + agent.act_dim
-    batch = run.buffer.sample(16, np.random.default_rng(0))
+    batch = run.collection.buffer.sample(16, np.random.default_rng(0))
     assert agent.view(batch.obs).shape[1] == agent.obs_dim  # the actor: env observation only
     plain = obs[:16, :-1]
     np.testing.assert_array_equal(agent.act(obs[:16]), agent.act(plain))
@@ -55,8 +55,7 @@ def test_ppo_stops_the_bootstrap_at_the_time_limit_under_a_finite_horizon(tmp_pa
     seen = {}
     for time_limit in ("bootstrap", "time-to-go"):
         config = preset("smoke", "cdr", agent="l0-poly-ppo", time_limit=time_limit)
-        (tmp_path / time_limit).mkdir()
-        run = _Run(config, tmp_path / time_limit)
+        run = _Run(config)
         learn = run.agent.learn
 
         def spy(rollout: Rollout, learn=learn, key=time_limit):

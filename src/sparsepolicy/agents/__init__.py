@@ -16,13 +16,9 @@ ALGORITHMS = {
     "ppo": (PPO, PPOConfig),
 }
 
-#: The algorithms that learn from a replay buffer (the others learn from each round's rollout).
-OFF_POLICY = ("td3", "ddpg", "sac")
-
 __all__ = [
     "ALGORITHMS",
     "DDPG",
-    "OFF_POLICY",
     "PPO",
     "SAC",
     "TD3",

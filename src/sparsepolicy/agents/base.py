@@ -44,6 +44,10 @@ class Agent:
             observation. Acting works on observations with or without that column.
     """
 
+    #: How the agent learns from its episodes: ``"replay"`` (transitions into a replay buffer,
+    #: gradient steps on samples of it) or ``"rollout"`` (each round's rollout, learned from
+    #: once with ``explore`` and ``learn``); training picks its collection by it.
+    collection: ClassVar[str] = "replay"
     #: What :meth:`state_dict` holds, by attribute name (each algorithm names its own): modules
     #: and optimisers (their state dicts), tensors (copied) and plain numbers.
     checkpointed_modules: ClassVar[tuple[str, ...]] = ("actor",)

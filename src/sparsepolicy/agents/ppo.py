@@ -142,6 +142,7 @@ class PPO(Agent):
         time_feature: The value network also sees the time-to-go column (``Agent``).
     """
 
+    collection = "rollout"
     checkpointed_modules = ("policy", "value")
     checkpointed_optimizers = ("optimizer",)
 

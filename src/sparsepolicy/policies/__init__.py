@@ -35,6 +35,7 @@ from sparsepolicy.policies.libraries import (
     Library,
     PolynomialLibrary,
     library_from_config,
+    observation_library,
 )
 from sparsepolicy.policies.local import LocalEquations, LocalPolynomialActor
 from sparsepolicy.policies.normalization import InputNormalizer
@@ -79,6 +80,7 @@ __all__ = [
     "load_actor",
     "load_regressor",
     "make_actor",
+    "observation_library",
     "prune",
     "save_actor",
     "save_regressor",

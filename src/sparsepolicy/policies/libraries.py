@@ -29,6 +29,7 @@ __all__ = [
     "Library",
     "PolynomialLibrary",
     "library_from_config",
+    "observation_library",
 ]
 
 #: Most features a library may have (a bound checked before building: 100,000 monomials of a
@@ -313,6 +314,39 @@ class FourierLibrary(Library):
             "n_frequencies": self.n_frequencies,
             "input_names": list(self.input_names),
         }
+
+
+def observation_library(
+    input_names: Sequence[str],
+    degree: int = 3,
+    n_parameters: int = 0,
+    parameter_degree: int | None = None,
+) -> PolynomialLibrary:
+    """The polynomial library of a control law's inputs: the state's (sensors, or a local
+    window), then ``n_parameters`` parameters whose joint degree ``parameter_degree`` caps.
+
+    The one builder of the laws' libraries: the per-actuator laws of training and
+    distillation, the shared local law and the Stable-Baselines3 policy all call it.
+
+    Args:
+        input_names: One identifier per input column (``m1..m8, mu``), the parameters last.
+        degree: Maximum total degree, >= 0.
+        n_parameters: How many of the last inputs are parameters, >= 0.
+        parameter_degree: Highest total degree of the parameters in a monomial (``None``: no
+            cap beyond ``degree``).
+
+    Returns:
+        A :class:`PolynomialLibrary` on ``len(input_names)`` inputs.
+    """
+    n_inputs = len(input_names)
+    n_parameters = check_int("n_parameters", n_parameters, 0, n_inputs)
+    return PolynomialLibrary(
+        n_inputs,
+        degree=degree,
+        input_names=list(input_names),
+        parameter_inputs=range(n_inputs - n_parameters, n_inputs),
+        parameter_degree=parameter_degree,
+    )
 
 
 class ConcatLibrary(Library):

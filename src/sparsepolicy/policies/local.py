@@ -24,7 +24,7 @@ import torch
 from sparsepolicy.policies._validation import check_int
 from sparsepolicy.policies.dictionary import DictionaryActor, SparseDictionary
 from sparsepolicy.policies.equations import Equations, physical_note
-from sparsepolicy.policies.libraries import PolynomialLibrary
+from sparsepolicy.policies.libraries import observation_library
 
 __all__ = ["LocalEquations", "LocalPolynomialActor"]
 
@@ -106,12 +106,10 @@ class LocalPolynomialActor(DictionaryActor):
         self.parameter_descriptions = descriptions
         self.observation_names = names
         self.degree = check_int("degree", degree, 0)
-        n_window = len(self.window_names)
-        library = PolynomialLibrary(
-            n_window + len(self.parameter_names),
-            degree=self.degree,
-            input_names=self.window_names + self.parameter_names,
-            parameter_inputs=range(n_window, n_window + len(self.parameter_names)),
+        library = observation_library(
+            self.window_names + self.parameter_names,
+            self.degree,
+            n_parameters=len(self.parameter_names),
             parameter_degree=parameter_degree,
         )
         self.parameter_degree = library.parameter_degree

@@ -1,0 +1,221 @@
+"""Collection: how a round's episodes become learning, one interface with two implementations.
+
+A round runs ``num_envs`` lockstep episodes (:func:`~sparsepolicy.experiments.rollout.run_episodes`)
+and then the round's learning. What happens in between is the algorithm's, and each agent
+class declares which it needs (``Agent.collection``):
+
+- :class:`ReplayCollection` (``"replay"``: TD3, DDPG, SAC) stores transitions in a replay
+  buffer, acts randomly during warm-up, and takes the schedule's gradient steps (after every
+  vector step or after the round);
+- :class:`RolloutCollection` (``"rollout"``: PPO) keeps the round's rollout with the behaviour
+  policy's samples and log-densities, and learns from it once the round is done.
+
+Both tell the learner what the config's ``time_limit`` says about the episode's end, append the
+time-to-go column under ``"time-to-go"``, and count how often the actions sit at the bound.
+"""
+
+from __future__ import annotations
+
+import abc
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from sparsepolicy.agents import ReplayBuffer, Rollout
+from sparsepolicy.experiments.config import TrainConfig
+from sparsepolicy.experiments.rollout import Episodes, Step, run_episodes
+
+__all__ = ["COLLECTIONS", "Collection", "ReplayCollection", "RolloutCollection", "RoundResult"]
+
+#: Fraction of executed action components with ``|a|`` at least this (clipped or saturated).
+SATURATED = 0.99
+
+
+@dataclass(frozen=True)
+class RoundResult:
+    """What a round gives the run's log: the episodes, the learner's update statistics (one
+    dict per gradient step or PPO learning call) and the fraction of saturated actions."""
+
+    episodes: Episodes
+    updates: list[dict[str, float]]
+    saturation: float
+
+
+class Collection(abc.ABC):
+    """One round of episodes and the learning they feed (see the module docstring).
+
+    Args:
+        config: The run's config (``num_envs``, ``seed``, ``time_limit``, schedule fields).
+        env: The run's batched vector env (``autoreset_mode="Disabled"``).
+        agent: The agent that acts and learns.
+    """
+
+    def __init__(self, config: TrainConfig, env, agent) -> None:
+        self.config, self.env, self.agent = config, env, agent
+        self.horizon = env.control.max_episode_steps
+
+    def run_round(self, rng: np.random.Generator, round_index: int) -> RoundResult:
+        """Collect round ``round_index``'s episodes with ``rng``, then learn from them.
+
+        Raises:
+            ValueError: The policy's actions are not finite (the learning diverged).
+        """
+        n = self.config.num_envs
+        self.begin(round_index * n)
+        taken = np.zeros(n)  # control steps each sub-env has taken
+        saturated = np.zeros(n)
+
+        def act(obs: np.ndarray) -> np.ndarray:
+            action = self.action(self.learner_obs(obs, taken), rng)
+            if not np.all(np.isfinite(action)):
+                raise ValueError(_diverged(round_index * n))
+            return action
+
+        def on_step(step: Step) -> None:
+            ended = step.terminated | step.truncated
+            # What the learner takes as the episode's end (no bootstrap from next_obs).
+            terminal = step.terminated if self.config.learner_time_limit == "bootstrap" else ended
+            seen = self.learner_obs(step.obs, step.steps)
+            seen_next = self.learner_obs(step.next_obs, step.steps + 1)
+            self.store(step, seen, seen_next, terminal, ended, rng)
+            near_bound = (np.abs(step.action) >= SATURATED).mean(axis=1)
+            saturated[:] += np.where(step.alive, near_bound, 0.0)
+            taken[:] = step.steps + step.alive
+
+        seed = self.config.seed * 1_000_003 + round_index * n
+        episodes = run_episodes(self.env, act, seed=seed, on_step=on_step)
+        updates = self.learn(rng)
+        return RoundResult(episodes, updates, float(saturated.sum() / episodes.steps.sum()))
+
+    def learner_obs(self, obs: np.ndarray, steps: np.ndarray) -> np.ndarray:
+        """The observations as the learner sees them: with the time-to-go column
+        ``(T - steps) / T`` appended under ``time_limit = "time-to-go"``."""
+        if not self.agent.time_feature:
+            return obs
+        left = ((self.horizon - steps) / self.horizon).astype(np.float32)
+        return np.concatenate([obs, left[:, None]], axis=1)
+
+    def begin(self, episodes_done: int) -> None:  # noqa: B027 (a hook: most need nothing)
+        """Prepare the round that starts after ``episodes_done`` episodes."""
+
+    @abc.abstractmethod
+    def action(self, seen: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """The behaviour actions ``(n, act_dim)`` in ``[-1, 1]`` for the learner's view."""
+
+    @abc.abstractmethod
+    def store(
+        self,
+        step: Step,
+        seen: np.ndarray,
+        seen_next: np.ndarray,
+        terminal: np.ndarray,
+        ended: np.ndarray,
+        rng: np.random.Generator,
+    ) -> None:
+        """Keep one vector step for learning (``terminal``: no bootstrap; ``ended``: the
+        episode is over, by termination or time limit)."""
+
+    @abc.abstractmethod
+    def learn(self, rng: np.random.Generator) -> list[dict[str, float]]:
+        """The round's learning after its episodes; each update's statistics."""
+
+    def state_dict(self) -> dict[str, np.ndarray]:
+        """What a checkpoint must hold of the collection besides the agent (``{}``: nothing)."""
+        return {}
+
+    def load_state_dict(self, state: dict[str, np.ndarray]) -> None:  # noqa: B027
+        """Restore :meth:`state_dict`."""
+
+
+class ReplayCollection(Collection):
+    """Off-policy collection into a replay buffer (TD3, DDPG, SAC): random actions for the
+    first ``warmup_episodes``, then the agent's exploration; ``updates_per_step`` gradient
+    steps after every vector step (``schedule="step"``) or ``updates_per_episode`` per
+    collected episode after the round (``"episode"``, the authors')."""
+
+    def __init__(self, config: TrainConfig, env, agent) -> None:
+        super().__init__(config, env, agent)
+        self.buffer = ReplayBuffer(
+            env.control.obs_dim + agent.time_feature, env.pde.n_actuators, config.buffer_size
+        )
+        self.warmup = True
+        self.step_updates: list[dict[str, float]] = []  # schedule "step": this round's
+
+    def begin(self, episodes_done: int) -> None:
+        self.warmup = episodes_done < self.config.warmup_episodes
+        self.step_updates = []
+        normalize = getattr(self.config.algorithm_config, "normalize", False)
+        if normalize and not self.warmup and not self.agent.normalization_fitted:
+            size = len(self.buffer)
+            self.agent.fit_normalization(self.buffer.obs[:size], self.buffer.reward[:size])
+
+    def action(self, seen: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        if self.warmup:
+            shape = (len(seen), self.env.pde.n_actuators)
+            return rng.uniform(-1, 1, shape).astype(np.float32)
+        return self.agent.act(seen, rng)
+
+    def store(self, step, seen, seen_next, terminal, ended, rng) -> None:
+        rows = np.flatnonzero(step.alive)
+        self.buffer.add(
+            seen[rows], step.action[rows], step.reward[rows], seen_next[rows], terminal[rows]
+        )
+        if self.config.schedule == "step" and not self.warmup:
+            self.step_updates += [self._update(rng) for _ in range(self.config.updates_per_step)]
+
+    def learn(self, rng: np.random.Generator) -> list[dict[str, float]]:
+        if self.config.schedule == "step" or self.warmup:
+            return self.step_updates
+        steps = self.config.updates_per_episode * self.config.num_envs
+        return [self._update(rng) for _ in range(steps)]
+
+    def _update(self, rng: np.random.Generator) -> dict[str, float]:
+        batch = self.buffer.sample(self.agent.config.batch_size, rng, self.agent.device)
+        return self.agent.update(batch)
+
+    def state_dict(self) -> dict[str, np.ndarray]:
+        return self.buffer.state_dict()
+
+    def load_state_dict(self, state: dict[str, np.ndarray]) -> None:
+        self.buffer.load_state_dict(state)
+
+
+class RolloutCollection(Collection):
+    """On-policy collection (PPO): the round's rollout, with the behaviour policy's unclipped
+    samples and their log-densities, is learned from once (``agent.learn``) and dropped."""
+
+    def __init__(self, config: TrainConfig, env, agent) -> None:
+        super().__init__(config, env, agent)
+        self.rollout: list[tuple[np.ndarray, ...]] = []
+        self.behaviour: dict[str, np.ndarray] = {}
+
+    def action(self, seen: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        self.behaviour["sample"], self.behaviour["log_prob"] = self.agent.explore(seen, rng)
+        return np.clip(self.behaviour["sample"], -1.0, 1.0)
+
+    def store(self, step, seen, seen_next, terminal, ended, rng) -> None:
+        sample, log_prob = self.behaviour["sample"], self.behaviour["log_prob"]
+        self.rollout.append(
+            (seen, sample, log_prob, step.reward, seen_next, terminal, ended, step.alive)
+        )
+
+    def learn(self, rng: np.random.Generator) -> list[dict[str, float]]:
+        columns = (np.stack(column) for column in zip(*self.rollout, strict=True))
+        self.rollout = []
+        return [self.agent.learn(Rollout(*columns))]
+
+
+#: ``Agent.collection`` -> the collection class that feeds it.
+COLLECTIONS: dict[str, Callable[..., Collection]] = {
+    "replay": ReplayCollection,
+    "rollout": RolloutCollection,
+}
+
+
+def _diverged(episodes_done: int) -> str:
+    return (
+        f"training diverged after {episodes_done} episodes: the policy's actions are NaN or inf, "
+        "so the agent's weights are no longer finite (metrics.csv has each round's critic "
+        "loss); a smaller learning rate or a max_grad_norm usually helps"
+    )
