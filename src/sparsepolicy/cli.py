@@ -9,6 +9,7 @@ import dataclasses
 import io
 import os
 import sys
+import traceback
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -25,7 +26,9 @@ def _pde_name(text: str) -> str:
 
     try:
         return pde_entry(text).name
-    except ValueError as err:
+    except ValueError as err:  # PDEDefinitionError included: the user's factory, named
+        if _debug():
+            traceback.print_exception(err)
         raise argparse.ArgumentTypeError(str(err)) from err
 
 
@@ -82,6 +85,8 @@ def simulate(args: argparse.Namespace) -> int:
         sensor_noise=args.noise,
         autoreset_mode="Disabled",
     )
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(args.seed)
     shape = (args.num_envs, env.pde.n_actuators)
 
@@ -122,14 +127,18 @@ def simulate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _output_directory(path: str) -> Path:
-    """``path`` as a directory, created now: a clear error before any work if it cannot be."""
+def _output_directory(path: str, create: bool = False) -> Path:
+    """``path`` as a directory that can be written: a clear error before any work if it cannot
+    be. Created only with ``create`` (a run creates its own directory once its config is
+    valid, so a refused run leaves nothing behind)."""
     out = Path(path)
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out} is a file, not a directory")
-    out.mkdir(parents=True, exist_ok=True)
-    if not os.access(out, os.W_OK):
-        raise ValueError(f"--out {out} is not writable")
+    existing = next(p for p in (out, *out.parents) if p.exists())
+    if not existing.is_dir() or not os.access(existing, os.W_OK):
+        raise ValueError(f"--out {out} is not writable ({existing} is not a writable directory)")
+    if create:
+        out.mkdir(parents=True, exist_ok=True)
     return out
 
 
@@ -356,8 +365,8 @@ def prune_command(args: argparse.Namespace) -> int:
     episodes = args.episodes
     if episodes is None:
         episodes = default_fine_tuning_episodes(source)
-    run_dir = _output_directory(args.out)
     target = pruned_config(source, args.terms, episodes, args.per, args.selection, args.steps)
+    run_dir = _output_directory(args.out)
     with _training_progress(target, args.quiet) as on_round:
         prune_run(
             args.run_dir,
@@ -527,17 +536,33 @@ def _sweep_flags(parser: argparse.ArgumentParser, out_help: str, out_required: b
     parser.add_argument("--quiet", action="store_true", help="no progress display")
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse, with the error and a pointer to ``--help`` instead of the whole usage (the
+    ``train`` usage alone is dozens of lines, burying the one that says what is wrong)."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message}\n(see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from sparsepolicy.experiments.config import AGENTS, PruneConfig
     from sparsepolicy.policies.pruning import BUDGET_SCOPES, SELECTIONS
 
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="sparsepolicy",
         description="Sparse, interpretable control laws for parametric PDEs.",
     )
-    commands = parser.add_subparsers(dest="command", required=True)
+    debug = _Parser(add_help=False)
+    debug.add_argument(
+        "--debug",
+        action="store_true",
+        help="show a traceback instead of a message for an error (or SPARSEPOLICY_DEBUG=1)",
+    )
+    commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
-    tr = commands.add_parser("train", help="train one agent (any algorithm) on a PDE")
+    tr = commands.add_parser(
+        "train", help="train one agent (any algorithm) on a PDE", parents=[debug]
+    )
     _env_flag(tr)
     tr.add_argument("--agent", choices=sorted(AGENTS), default="l0-poly-td3")
     tr.add_argument("--seed", type=int, default=1)
@@ -560,11 +585,15 @@ def build_parser() -> argparse.ArgumentParser:
     _config_flags(tr)
     tr.set_defaults(run=train_command)
 
-    sw = commands.add_parser("sweep", help="train every agent x seed (local processes or Ray)")
+    sw = commands.add_parser(
+        "sweep", help="train every agent x seed (local processes or Ray)", parents=[debug]
+    )
     _sweep_flags(sw, "sweep directory (<out>/<env>/<agent>/seed-S)", out_required=True)
     sw.set_defaults(run=sweep_command)
 
-    rp = commands.add_parser("reproduce", help="sweep + evaluation + figures + report")
+    rp = commands.add_parser(
+        "reproduce", help="sweep + evaluation + figures + report", parents=[debug]
+    )
     _sweep_flags(rp, "output directory (default runs/reproduce-ENV)", out_required=False)
     rp.add_argument(
         "--prune",
@@ -576,7 +605,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     rp.set_defaults(run=reproduce_command)
 
-    ev = commands.add_parser("evaluate", help="evaluate a run's actors (SPEC section 4)")
+    ev = commands.add_parser(
+        "evaluate", help="evaluate a run's actors (SPEC section 4)", parents=[debug]
+    )
     ev.add_argument("run_dir")
     ev.add_argument("--n", type=int, default=None, help="parameters per test set")
     ev.add_argument(
@@ -595,7 +626,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ev.set_defaults(run=evaluate_command)
 
-    eq = commands.add_parser("equations", help="print a run's learned control laws")
+    eq = commands.add_parser(
+        "equations", help="print a run's learned control laws", parents=[debug]
+    )
     eq.add_argument("run_dir")
     eq.add_argument(
         "--policy",
@@ -619,7 +652,9 @@ def build_parser() -> argparse.ArgumentParser:
     eq.set_defaults(run=equations_command)
 
     pr = commands.add_parser(
-        "prune", help="prune a finished run to a term budget and fine-tune it into a new run"
+        "prune",
+        help="prune a finished run to a term budget and fine-tune it into a new run",
+        parents=[debug],
     )
     pr.add_argument("run_dir", help="a finished l0-/l1-poly-* or l0-/l1-local-* run")
     pr.add_argument("--terms", type=int, required=True, help="term budget (see --per)")
@@ -655,7 +690,9 @@ def build_parser() -> argparse.ArgumentParser:
     pr.add_argument("--quiet", action="store_true", help="no progress display")
     pr.set_defaults(run=prune_command)
 
-    sim = commands.add_parser("simulate", help="run a fixed policy on a PDE env, report costs")
+    sim = commands.add_parser(
+        "simulate", help="run a fixed policy on a PDE env, report costs", parents=[debug]
+    )
     _env_flag(sim)
     sim.add_argument("--policy", choices=POLICIES, default="zero")
     sim.add_argument(
@@ -673,7 +710,34 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _debug() -> bool:
+    """``--debug`` (or ``SPARSEPOLICY_DEBUG=1``): show tracebacks instead of messages."""
+    return _DEBUG or os.environ.get("SPARSEPOLICY_DEBUG", "") not in ("", "0")
+
+
+_DEBUG = False
+
+
+def _interrupted(args: argparse.Namespace) -> str:
+    """What to run to continue after Ctrl-C: every command that writes runs resumes."""
+    if args.command == "train":
+        target = args.resume or args.out
+        return f"; continue with: sparsepolicy train --resume {target}" if target else ""
+    if args.command == "prune":
+        return "; continue with the same command and --resume"
+    if args.command in ("sweep", "reproduce"):
+        return "; rerun the same command to resume"
+    return ""
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Run the command line; every error a user can cause ends as one message on stderr and an
+    exit code (2: bad input, a PDE of one's own that is wrong, a file that cannot be written;
+    130: Ctrl-C; 128 + the signal for a stopped sweep), never a traceback (``--debug`` shows
+    one)."""
+    global _DEBUG
+    argv = sys.argv[1:] if argv is None else list(argv)
+    _DEBUG = "--debug" in argv
     args = build_parser().parse_args(argv)
     if args.command == "reproduce" and args.out is None:
         args.out = f"runs/reproduce-{args.env}"
@@ -681,15 +745,19 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         return args.run(args)
-    except ValueError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
-    except OSError as err:  # a file that cannot be written: read-only, full, missing
-        print(f"error: {err}", file=sys.stderr)
-        return 2
+    except KeyboardInterrupt:
+        if _debug():
+            raise
+        print(f"stopped by Ctrl-C{_interrupted(args)}", file=sys.stderr)
+        return 130
     except SweepStopped as err:
         print(f"{err}: workers stopped; rerun the same command to resume", file=sys.stderr)
         return 128 + err.signum
+    except (ValueError, OSError) as err:  # bad input, a wrong PDE, a file that cannot be written
+        if _debug():
+            raise
+        print(f"error: {err}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

@@ -37,6 +37,8 @@ __all__ = [
 MAX_DEGREE = 6
 MAX_NUM_ENVS = 65_536
 MAX_EPISODES = 10_000_000
+#: Largest term budget of a prune (``prune.terms``; 0 is no pruning).
+MAX_PRUNE_TERMS = 10_000_000
 MAX_BUFFER = 100_000_000
 
 #: How the learner may treat the episode's time limit (the env always reports a truncation):
@@ -158,7 +160,7 @@ class PruneConfig:
             self,
             f"{self.section}.",
             {
-                "terms": (lambda v: 0 <= v <= 10_000_000, "in [0, 10000000]"),
+                "terms": (lambda v: 0 <= v <= MAX_PRUNE_TERMS, f"in [0, {MAX_PRUNE_TERMS}]"),
                 "per": (lambda v: v in BUDGET_SCOPES, f"one of {list(BUDGET_SCOPES)}"),
                 "at_episode": (lambda v: 0 <= v <= MAX_EPISODES, f"in [0, {MAX_EPISODES}]"),
                 "selection": (

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from sparsepolicy.envs import make_vec
+from sparsepolicy.envs import make_vec, require_valid_definition
 from sparsepolicy.experiments.config import AGENTS, TrainConfig, read_run_config
 from sparsepolicy.experiments.rollout import run_episodes
 from sparsepolicy.policies import load_actor
@@ -239,6 +239,7 @@ def evaluate_run(
     policy, _, config = load_run_policy(run_dir, which)
     if n is not None:
         config = TrainConfig.from_dict({"eval_episodes": n}, config)
+    require_valid_definition(config.pde_entry.pde)  # a user's PDE may have changed since
     parameters = config.pde_entry.pde.parameters
     if mu is None:
         plan = evaluation_plan(parameters, config)

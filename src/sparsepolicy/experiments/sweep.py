@@ -32,7 +32,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from sparsepolicy.envs import ensure_registered
+from sparsepolicy.envs import ensure_registered, pde_entry, require_valid_definition
 from sparsepolicy.experiments import provenance
 from sparsepolicy.experiments.config import (
     AGENTS,
@@ -99,6 +99,7 @@ def plan_jobs(
     """The jobs of a sweep: every agent with every seed, in ``out/<env>/<agent>/seed-<seed>``."""
     if not agents or not seeds:
         raise ValueError("a sweep needs at least one agent and one seed")
+    require_valid_definition(pde_entry(env).pde)  # refused before any job starts
     jobs = []
     # one job per run directory: a repeated agent or seed would train the same run twice
     for agent in dict.fromkeys(agents):

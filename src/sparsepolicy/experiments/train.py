@@ -40,6 +40,8 @@ from sparsepolicy.experiments.collect import COLLECTIONS
 from sparsepolicy.experiments.config import (
     AGENTS,
     DICTIONARY_ACTORS,
+    MAX_EPISODES,
+    MAX_PRUNE_TERMS,
     PruneConfig,
     TrainConfig,
     read_run_config,
@@ -262,18 +264,28 @@ def train(
     torch.set_num_threads(1)
     origin = None if source is None else _source_run(config, Path(source))
     run = _Run(config)  # checks everything the run needs; nothing is written before
+    created = not run_dir.exists()
     with run_lock(run_dir):
-        resuming = _prepare(config, run_dir, resume, overwrite)
-        if origin is not None and not resuming:
-            for name in ("metrics.csv", "eval.csv"):
-                shutil.copyfile(origin[0] / name, run_dir / name)
-        hyper = config.algorithm_config
-        precisions = (getattr(hyper, "critic_precision", ""), getattr(hyper, "actor_precision", ""))
-        provenance.record(run_dir, resuming, strict_provenance, auto_precision="auto" in precisions)
-        if resuming:
-            run.restore(run_dir / "checkpoint.pt")
-        elif origin is not None:
-            run.restore(origin[0] / "checkpoint.pt", origin[1])
+        try:
+            resuming = _prepare(config, run_dir, resume, overwrite)
+            if origin is not None and not resuming:
+                for name in ("metrics.csv", "eval.csv"):
+                    shutil.copyfile(origin[0] / name, run_dir / name)
+            hyper = config.algorithm_config
+            precisions = (
+                getattr(hyper, "critic_precision", ""),
+                getattr(hyper, "actor_precision", ""),
+            )
+            auto = "auto" in precisions
+            provenance.record(run_dir, resuming, strict_provenance, auto_precision=auto)
+            if resuming:
+                run.restore(run_dir / "checkpoint.pt")
+            elif origin is not None:  # refused here if the source run is not finished
+                run.restore(origin[0] / "checkpoint.pt", origin[1])
+        except BaseException:
+            if created:  # refused before its first round: the directory it made goes again
+                shutil.rmtree(run_dir, ignore_errors=True)
+            raise
         _train_rounds(run, run_dir, on_round, stop_after_rounds)
     return run_dir
 
@@ -364,10 +376,13 @@ def pruned_config(
             f"{source} is pruned already (prune.terms={stored.prune.terms}); prune the run it "
             "came from"
         )
-    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
-        raise ValueError(f"episodes must be an integer >= 1, got {episodes!r}")
-    if isinstance(terms, bool) or not isinstance(terms, int) or terms < 1:
-        raise ValueError(f"terms must be an integer >= 1, got {terms!r}")
+    # the bounds of the fields they become, named as the config names them, 0 excluded
+    for name, value, largest in (
+        ("prune.terms", terms, MAX_PRUNE_TERMS),
+        ("fine-tuning episodes", episodes, MAX_EPISODES - stored.episodes),
+    ):
+        if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= largest:
+            raise ValueError(f"{name} must be an integer in [1, {largest}]; got {value!r}")
     return replace(
         stored,
         episodes=stored.episodes + episodes,
