@@ -43,6 +43,8 @@ def test_sigkill_then_resume_equals_uninterrupted(tmp_path, reference, delay):
     subprocess.run(cli("--resume", str(out)), check=True)
     assert (out / "metrics.csv").read_text() == (reference / "metrics.csv").read_text()
     assert (out / "eval.csv").read_text() == (reference / "eval.csv").read_text()
+    for name in ("actor.safetensors", "actor_selected.safetensors", "equations.txt"):
+        assert (out / name).read_bytes() == (reference / name).read_bytes(), name
     assert load_checkpoint(out / "checkpoint.pt")["round"] == rounds
 
 

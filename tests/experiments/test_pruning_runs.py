@@ -18,6 +18,7 @@ from sparsepolicy.policies import load_actor
 KS = {"episodes": 32, "eval_every": 8, "checkpoint_every": 8}
 PRUNED = {**KS, "prune": {"terms": 3, "at_episode": 16}}
 FILES = ("metrics.csv", "eval.csv", "equations.txt", "equations_selected.txt", "pruning.json")
+FILES += ("actor.safetensors", "actor_selected.safetensors")  # every file a run writes
 
 
 def law_terms(run_dir, which="final"):
