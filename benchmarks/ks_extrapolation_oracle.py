@@ -1,7 +1,7 @@
 """What a KS law reaches on the protocol's extrapolation set once it has trained there.
 
 The protocol trains on ``|mu| <= 0.2`` and tests extrapolation at ``0.2 < |mu| <= 0.25``
-(SPEC section 2). This script trains an agent on a grid that covers the whole range instead
+(docs/contract.md). This script trains an agent on a grid that covers the whole range instead
 (``-0.25 .. 0.25`` in steps of ``--step``), everything else as the preset says, and scores the
 run's selected and final policies on the protocol's own test sets with the standard env (the
 same parameters, resets and sensor noise as every other run), and on the extrapolation set's

@@ -576,7 +576,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     rp.set_defaults(run=reproduce_command)
 
-    ev = commands.add_parser("evaluate", help="evaluate a run's actors (SPEC section 4)")
+    ev = commands.add_parser("evaluate", help="evaluate a run's actors (docs/contract.md)")
     ev.add_argument("run_dir")
     ev.add_argument("--n", type=int, default=None, help="parameters per test set")
     ev.add_argument(

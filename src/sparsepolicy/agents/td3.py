@@ -31,7 +31,7 @@ __all__ = ["DDPG", "TD3", "DDPGConfig", "TD3Config"]
 
 @dataclass(frozen=True)
 class TD3Config:
-    """TD3 hyperparameters (paper table 3, SPEC section 6)."""
+    """TD3 hyperparameters (paper table 3; docs/algorithms.md)."""
 
     section: ClassVar[str] = "td3"
 

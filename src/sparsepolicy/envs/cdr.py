@@ -1,4 +1,4 @@
-"""Parametric convection-diffusion-reaction equation (paper eq. 18, SPEC section 3).
+"""Parametric convection-diffusion-reaction equation (paper eq. 18; docs/environments.md).
 
 y_t + c y_x - nu y_xx - r y = u(x, t),   mu = [nu, c, r],   x in [0, 1), periodic.
 """
@@ -37,7 +37,7 @@ class ConvectionDiffusionReaction(ParametricPDE):
     """The CDR control problem: 200 points on ``[0, 1)``, 8 sensors, 8 Gaussian actuators.
 
     The free dynamics are propagated exactly in Fourier space and the actuation profile is added
-    as an increment per solver step (controlgym's model, SPEC section 3).
+    as an increment per solver step (controlgym's model).
     """
 
     name = "cdr"

@@ -1,10 +1,11 @@
 """The batched control task shared by the single and the vector environments.
 
 :class:`BatchedControl` holds ``B`` independent episodes of one PDE as rows of a few arrays and
-advances the rows it is given in one batched solver call. It knows the episode logic of SPEC
-section 1 (observations, costs, reward, truncation, blow-up) but nothing about gymnasium; each row
-draws its randomness (parameter, initial condition, sensor noise) from the generator it is handed,
-so row ``i`` of a vector env seeded ``s + i`` is the single env seeded ``s + i``, bit for bit.
+advances the rows it is given in one batched solver call. It knows the episode logic of the
+contract (docs/contract.md: observations, costs, reward, truncation, blow-up) but nothing about
+gymnasium; each row draws its randomness (parameter, initial condition, sensor noise) from the
+generator it is handed, so row ``i`` of a vector env seeded ``s + i`` is the single env seeded
+``s + i``, bit for bit.
 """
 
 from __future__ import annotations

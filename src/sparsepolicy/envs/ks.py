@@ -1,4 +1,4 @@
-"""Parametric Kuramoto-Sivashinsky equation (paper eq. 15, SPEC section 2).
+"""Parametric Kuramoto-Sivashinsky equation (paper eq. 15; docs/environments.md).
 
 y_t + y y_x + y_xx + y_xxxx + mu cos(4 pi x / L) = u(x, t),   x in [0, L), periodic.
 
@@ -35,7 +35,7 @@ class KuramotoSivashinsky(ParametricPDE):
     """The KS control problem: 64 points on ``L = 22``, 8 collocated sensors and actuators.
 
     Args:
-        initial_condition: ``"box"`` (SPEC: ``y0_j = 0.5`` for ``4 <= j <= 44`` of 64, i.e.
+        initial_condition: ``"box"`` (the paper's: ``y0_j = 0.5`` for ``4 <= j <= 44`` of 64, i.e.
             on ``[1.375, 15.47]`` for ``L = 22``, scaled with the domain; deterministic) or
             ``"random"`` (a smooth random state: the first four Fourier modes of the domain
             with independent ``N(0, 0.25^2)`` cosine and sine amplitudes).

@@ -2,8 +2,8 @@
 
 A :class:`ParameterSpace` is the single description of what ``mu`` may be for one PDE. The
 environments draw training parameters from it, validate user-supplied parameters against it and
-scale it into the observation; the evaluation protocol (SPEC section 4) draws its interpolation and
-extrapolation sets from it with fixed seeds.
+scale it into the observation; the evaluation protocol (docs/contract.md) draws its interpolation
+and extrapolation sets from it with fixed seeds.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """A plain, single-environment numpy version of the authors' KS scheme: the test oracle.
 
-Written for clarity, not speed: full complex FFTs, one Python loop over sub-steps, the SPEC's
+Written for clarity, not speed: full complex FFTs, one Python loop over sub-steps, the package's
 conventions (grid ``x_j = j L / Nx``, forcing ``-mu cos(4 pi x / L)``, periodic Gaussian
 actuators) and float64 throughout. The test suite checks the batched solvers against it, and
 ``benchmarks/env_throughput.py`` uses it as the baseline.
@@ -14,7 +14,7 @@ __all__ = ["ReferenceKS"]
 
 
 class ReferenceKS:
-    """The KS control problem of SPEC section 2, one episode, numpy only.
+    """The KS control problem (docs/environments.md), one episode, numpy only.
 
     Args:
         mu: The parameter.

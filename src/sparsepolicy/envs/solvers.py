@@ -5,12 +5,12 @@ whole solver steps of length ``pde.timeline.dt`` with the forcing held constant,
 new spectral and physical states. Rows never interact, so a row's result does not depend on the
 batch it is computed in (tested bitwise): single and vector environments share these solvers.
 
-Stability for every admissible action sequence (SPEC section 2): the KS mean mode integrates the
-mean actuation undamped, so a saturated policy lifts ``mean(y)`` to about 50, where the explicit
-advection step of the authors' scheme overflows. The flux solvers therefore pick, per row and per
-solver step, the number of sub-steps from a CFL-like number ``max|y| * k_max * h``: the default
-count while it is below ``cfl_max`` (always, in the normal regime, so the authors' scheme is
-reproduced exactly there), doubled as often as needed above it.
+Stability for every admissible action sequence (docs/environments.md): the KS mean mode
+integrates the mean actuation undamped, so a saturated policy lifts ``mean(y)`` to about 50,
+where the explicit advection step of the authors' scheme overflows. The flux solvers therefore
+pick, per row and per solver step, the number of sub-steps from a CFL-like number
+``max|y| * k_max * h``: the default count while it is below ``cfl_max`` (always, in the normal
+regime, so the authors' scheme is reproduced exactly there), doubled as often as needed above it.
 """
 
 from __future__ import annotations

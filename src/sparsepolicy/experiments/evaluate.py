@@ -1,4 +1,4 @@
-"""The evaluation protocol of SPEC section 4: fixed parameter sets, clean and noisy.
+"""The evaluation protocol of the contract (docs/contract.md): fixed sets, clean and noisy.
 
 Interpolation parameters are drawn inside the training box off the grid, extrapolation
 parameters inside the full range outside the box, both with fixed seeds, so every method is

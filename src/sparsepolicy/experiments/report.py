@@ -133,9 +133,9 @@ def write_report(
     time_limits = sorted({read_run_config(d).learner_time_limit for d in run_directories(runs_dir)})
     lines += [
         "Mean ± std over seeds of each seed's mean over the evaluation parameters "
-        "(SPEC section 4); deterministic policies; noise = sensor-noise std; "
+        "(docs/contract.md); deterministic policies; noise = sensor-noise std; "
         f"`{REFERENCE_AGENT}` is the uncontrolled PDE. Time limit as the learner treats it: "
-        f'{", ".join(time_limits) or "n/a"} (README, "Time limits").',
+        f'{", ".join(time_limits) or "n/a"} (docs/results.md, "Time limits").',
         "",
         "### Selected policies (the headline)",
         "",
