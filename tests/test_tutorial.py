@@ -1,4 +1,5 @@
-"""The README's "Bring your own PDE" tutorial, run exactly as written, outside the package."""
+"""The "Bring your own PDE" tutorial (docs/custom-pde.md), run exactly as written, outside the
+package."""
 
 import os
 import re
@@ -7,15 +8,15 @@ import subprocess
 import sys
 from pathlib import Path
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+PAGE = Path(__file__).resolve().parents[1] / "docs" / "custom-pde.md"
 
 
 def tutorial_block(name: str) -> str:
-    """The fenced block that follows ``<!-- tutorial: name -->`` in the README."""
+    """The fenced block that follows ``<!-- tutorial: name -->`` on the tutorial page."""
     match = re.search(
-        rf"<!-- tutorial: {re.escape(name)} -->\n```\w+\n(.*?)```", README.read_text(), re.S
+        rf"<!-- tutorial: {re.escape(name)} -->\n```\w+\n(.*?)```", PAGE.read_text(), re.S
     )
-    assert match, f"README has no tutorial block {name!r}"
+    assert match, f"{PAGE.name} has no tutorial block {name!r}"
     return match.group(1)
 
 
