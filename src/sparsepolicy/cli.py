@@ -40,7 +40,7 @@ def _env_flag(parser: argparse.ArgumentParser) -> None:
         type=_pde_name,
         default="ks",
         help=f"the PDE: one of {', '.join(registered_pdes())}, or module:Factory for a "
-        "PDE in your own module (README, 'Bring your own PDE')",
+        "PDE in your own module (docs/custom-pde.md)",
     )
 
 
@@ -480,7 +480,7 @@ def sweep_command(args: argparse.Namespace) -> int:
 
 
 def reproduce_command(args: argparse.Namespace) -> int:
-    """Sweep + evaluation + figures + report; the README's main job."""
+    """Sweep + evaluation + figures + report; the main job."""
     from sparsepolicy.envs import pde_entry
     from sparsepolicy.experiments.config import AGENTS, DICTIONARY_ACTORS
     from sparsepolicy.experiments.report import reproduce
@@ -606,7 +606,7 @@ def build_parser() -> argparse.ArgumentParser:
     rp.set_defaults(run=reproduce_command)
 
     ev = commands.add_parser(
-        "evaluate", help="evaluate a run's actors (SPEC section 4)", parents=[debug]
+        "evaluate", help="evaluate a run's actors (docs/contract.md)", parents=[debug]
     )
     ev.add_argument("run_dir")
     ev.add_argument("--n", type=int, default=None, help="parameters per test set")
@@ -669,7 +669,7 @@ def build_parser() -> argparse.ArgumentParser:
         choices=("auto", *SELECTIONS),
         default=PruneConfig.selection,
         help="the largest terms by contribution, forward selection with a least-squares "
-        "refit, or the PDE's measured default (README, 'Few-term laws')",
+        "refit, or the PDE's measured default (docs/few-term-laws.md)",
     )
     pr.add_argument(
         "--steps",

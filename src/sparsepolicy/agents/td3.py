@@ -31,7 +31,7 @@ __all__ = ["DDPG", "TD3", "DDPGConfig", "TD3Config"]
 
 @dataclass(frozen=True)
 class TD3Config:
-    """TD3 hyperparameters (paper table 3, SPEC section 6)."""
+    """TD3 hyperparameters (paper table 3; docs/algorithms.md)."""
 
     section: ClassVar[str] = "td3"
 
@@ -65,8 +65,8 @@ class TD3Config:
     """Matmul precision of the critics' hidden layers: "float32", "bfloat16" (bf16 products
     and activations; fp32 weights, gradients, optimiser state, Q outputs, targets and losses),
     or "auto": bf16 where the CPU has AMX, fp32 elsewhere (``sparsepolicy._hardware``). The
-    default is fp32 everywhere: on 4 KS seeds bf16 critics learned more slowly (README,
-    "Speed")."""
+    default is fp32 everywhere: on 4 KS seeds bf16 critics learned more slowly
+    (docs/speed.md, "Precision")."""
     actor_precision: str = "float32"
     """The same for the DNN actor's hidden layers (its output layer is fp32). Polynomial actors
     always compute in fp32: their product is small and their coefficients are the law."""

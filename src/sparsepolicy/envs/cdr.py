@@ -1,4 +1,4 @@
-"""Parametric convection-diffusion-reaction equation (paper eq. 18, SPEC section 3).
+"""Parametric convection-diffusion-reaction equation (paper eq. 18; docs/environments.md).
 
 y_t + c y_x - nu y_xx - r y = u(x, t),   mu = [nu, c, r],   x in [0, 1), periodic.
 """
@@ -37,12 +37,12 @@ class ConvectionDiffusionReaction(ParametricPDE):
     """The CDR control problem: 200 points on ``[0, 1)``, 8 sensors, 8 Gaussian actuators.
 
     The free dynamics are propagated exactly in Fourier space and the actuation profile is added
-    as an increment per solver step (controlgym's model, SPEC section 3).
+    as an increment per solver step (controlgym's model).
     """
 
     name = "cdr"
     forcing_is_increment = True
-    # 50-step episodes: more of them, in larger rounds (README "Time limits").
+    # 50-step episodes: more of them, in larger rounds (docs/results.md "Time limits").
     presets: ClassVar[dict[str, dict[str, Any]]] = {
         "default": {
             "episodes": 800,
@@ -52,8 +52,8 @@ class ConvectionDiffusionReaction(ParametricPDE):
             "checkpoint_every": 160,
         }
     }
-    # Measured (README "Time limits", "Few-term laws"): the bootstrap diverges the CDR critic;
-    # the greedy refit keeps both sets at 10 terms per actuator.
+    # Measured (docs/results.md "Time limits", docs/few-term-laws.md): the bootstrap diverges
+    # the CDR critic; the greedy refit keeps both sets at 10 terms per actuator.
     auto: ClassVar[dict[str, Any]] = {
         "time_limit": "time-to-go",
         "prune_selection": "greedy",

@@ -1,4 +1,4 @@
-"""Parametric Kuramoto-Sivashinsky equation (paper eq. 15, SPEC section 2).
+"""Parametric Kuramoto-Sivashinsky equation (paper eq. 15; docs/environments.md).
 
 y_t + y y_x + y_xx + y_xxxx + mu cos(4 pi x / L) = u(x, t),   x in [0, L), periodic.
 
@@ -35,7 +35,7 @@ class KuramotoSivashinsky(ParametricPDE):
     """The KS control problem: 64 points on ``L = 22``, 8 collocated sensors and actuators.
 
     Args:
-        initial_condition: ``"box"`` (SPEC: ``y0_j = 0.5`` for ``4 <= j <= 44`` of 64, i.e.
+        initial_condition: ``"box"`` (the paper's: ``y0_j = 0.5`` for ``4 <= j <= 44`` of 64, i.e.
             on ``[1.375, 15.47]`` for ``L = 22``, scaled with the domain; deterministic) or
             ``"random"`` (a smooth random state: the first four Fourier modes of the domain
             with independent ``N(0, 0.25^2)`` cosine and sine amplitudes).
@@ -49,8 +49,8 @@ class KuramotoSivashinsky(ParametricPDE):
     polynomial_flux = (0.0, 0.0, 1.0)  # y^2
     # The smoke preset's episodes are short: 1000 control steps take seconds each.
     presets: ClassVar[dict[str, dict[str, Any]]] = {"smoke": {"max_episode_steps": 25}}
-    # Measured (README "Time limits", "Few-term laws"): bootstrapping through the time limit
-    # keeps the KS critic bounded; the largest contributions keep extrapolation.
+    # Measured (docs/results.md "Time limits", docs/few-term-laws.md): bootstrapping through
+    # the time limit keeps the KS critic bounded; the largest contributions keep extrapolation.
     auto: ClassVar[dict[str, Any]] = {
         "time_limit": "bootstrap",
         "prune_selection": "contribution",

@@ -85,7 +85,8 @@ GENERIC_PRESETS: Mapping[str, Mapping[str, Any]] = MappingProxyType(
 
 #: What the config's ``"auto"`` values mean for a PDE that does not say: the learner bootstraps
 #: through the time limit, pruning keeps the largest contributions, ``reproduce`` prunes to 5
-#: terms per actuator (KS's measured choices, README "Time limits" and "Few-term laws").
+#: terms per actuator (KS's measured choices: docs/results.md "Time limits",
+#: docs/few-term-laws.md).
 GENERIC_AUTO: Mapping[str, Any] = MappingProxyType(
     {
         "time_limit": "bootstrap",

@@ -113,7 +113,7 @@ for _algorithm in ("td3", "ddpg", "sac", "ppo"):
                     "observe_mu": True,
                 },
             )
-# Measured (README "One law for every actuator"): the one shared law learns 1.6x faster with a
+# Measured (docs/shared-laws.md): the one shared law learns 1.6x faster with a
 # 3x larger actor step and ends as good; the per-actuator laws keep the paper's.
 AGENTS["l0-local-td3"]["defaults"] = {"td3": {"actor_lr": 1e-3}}
 
@@ -217,7 +217,7 @@ class TrainConfig:
     parameter_degree: int | None = None
     """Highest total degree of the PDE's parameters in a dictionary term (polynomial and local
     agents that observe them); None: ``degree`` (the paper). 1 keeps the law affine in the
-    parameters (README, "One law for every actuator")."""
+    parameters (docs/shared-laws.md)."""
     local_window: int | str = "auto"
     """Sensors each actuator's shared law sees, the nearest ones (local agents), or "auto"
     (the PDE's: 3 for collocated sensors, its own and one neighbour each side; cdr 4, two on
@@ -228,7 +228,7 @@ class TrainConfig:
     """L0 penalty continuation (l0-poly agents): the weight grows geometrically by this factor
     from the end of the warm-up to the first pruning step (the last episode without pruning),
     then stays; 1 keeps it constant (the paper). 3 is the measured choice for few-term laws
-    (README, "Few-term laws")."""
+    (docs/few-term-laws.md)."""
     l1_penalty: float = 5e-3
     """Weight of the L1 norm (l1-poly-td3)."""
     eval_every: int = 40

@@ -345,7 +345,7 @@ def prune_run(
 
 def default_fine_tuning_episodes(config: TrainConfig) -> int:
     """Fine-tuning episodes of a pruned run: a quarter of ``config``'s rounds (at least one),
-    in whole rounds (README, "Few-term laws")."""
+    in whole rounds (docs/few-term-laws.md)."""
     return max(1, round(config.rounds / 4)) * config.num_envs
 
 
