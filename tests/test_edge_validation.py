@@ -110,9 +110,10 @@ def test_the_command_line_refuses_bad_paths_and_numbers_before_any_work(tmp_path
 def test_an_unwritable_output_is_a_clear_error(tmp_path, capsys):
     afile = tmp_path / "afile"
     afile.write_text("x")
-    # the OS refuses to create the directory (as on a read-only or full filesystem): exit 2
+    # a directory cannot be made under a file (as on a read-only filesystem): exit 2, before
+    # any work
     argv = ["train", "--env", "cdr", "--preset", "smoke", "--out", str(afile / "run")]
-    _bad_cli(argv, "Not a directory", capsys)
+    _bad_cli(argv, f"{afile} is not a writable directory", capsys)
 
 
 def test_resume_refuses_flags_it_would_ignore(tmp_path, capsys):

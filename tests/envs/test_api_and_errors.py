@@ -6,7 +6,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import sparsepolicy  # noqa: F401
-from sparsepolicy.envs import ConvectionDiffusionReaction, ParametricPDEEnv, make_vec
+from sparsepolicy.envs import ConvectionDiffusionReaction, ParametricPDEEnv, PDEBlowUp, make_vec
 
 IDS = ["sparsepolicy/KuramotoSivashinsky-v0", "sparsepolicy/ConvectionDiffusionReaction-v0"]
 
@@ -88,13 +88,12 @@ def test_bad_reset_options_and_vector_actions():
 
 
 class FragileCDR(ConvectionDiffusionReaction):
-    """CDR with a low blow-up bound, to exercise the last guard."""
+    """CDR with a low blow-up bound, to exercise the last guard: its warm-up at
+    ``mu = (0.001, 0.1, 0.35)`` peaks at 2.8, and all actuators at +1 cross 4 in 3 steps."""
 
-    blowup_bound_override = 1.5
-
-    def __init__(self):
+    def __init__(self, blowup_bound: float = 4.0):
         super().__init__()
-        self.blowup_bound = self.blowup_bound_override
+        self.blowup_bound = blowup_bound
 
 
 def test_blowup_terminates_with_flag_and_a_penalty_that_never_pays():
@@ -112,3 +111,13 @@ def test_blowup_terminates_with_flag_and_a_penalty_that_never_pays():
     assert np.all(np.isfinite(obs))
     with pytest.raises(RuntimeError, match="reset"):
         env.step(np.zeros(8, np.float32))
+
+
+def test_a_state_past_the_bound_before_control_starts_is_the_pdes_blow_up():
+    env = ParametricPDEEnv(pde=FragileCDR(blowup_bound=1.5), mu=[0.001, 0.1, 0.35])
+    with pytest.raises(
+        PDEBlowUp,
+        match=r"mu=\[0.001, 0.1, 0.35\], max \|y\| = 2.8 > "
+        r"blowup_bound = 1.5 after the 50 uncontrolled warm-up steps",
+    ):
+        env.reset(seed=0)
