@@ -1,0 +1,40 @@
+"""Collection, one interface with two implementations: each algorithm declares which one feeds
+it, and a run written before collection had its own module still resumes to the same files."""
+
+import pytest
+import torch
+
+from sparsepolicy.agents import ALGORITHMS, ReplayBuffer
+from sparsepolicy.experiments import preset, train
+from sparsepolicy.experiments.collect import COLLECTIONS, ReplayCollection, RolloutCollection
+from sparsepolicy.experiments.runs import load_checkpoint, save_checkpoint
+
+
+@pytest.mark.parametrize(
+    ("algorithm", "collection"),
+    [
+        ("td3", ReplayCollection),
+        ("ddpg", ReplayCollection),
+        ("sac", ReplayCollection),
+        ("ppo", RolloutCollection),
+    ],
+)
+def test_each_algorithm_declares_the_collection_that_feeds_it(algorithm, collection):
+    agent_cls, _ = ALGORITHMS[algorithm]
+    assert COLLECTIONS[agent_cls.collection] is collection
+
+
+def test_a_ppo_checkpoint_with_the_replay_buffer_of_earlier_versions_resumes_exactly(tmp_path):
+    """Before collection was split out, every run's checkpoint held a (for PPO, empty) replay
+    buffer; such a checkpoint still resumes, and to the same files as an uninterrupted run."""
+    config = preset("smoke", "cdr", agent="l0-poly-ppo", episodes=24, checkpoint_every=8)
+    reference = train(config, tmp_path / "reference")
+    run = train(config, tmp_path / "run", stop_after_rounds=1)
+    state = load_checkpoint(run / "checkpoint.pt")
+    assert state["buffer"] == {}  # what a rollout collection keeps between rounds
+    empty = ReplayBuffer(12, 8, config.buffer_size).state_dict()  # as earlier versions wrote it
+    state["buffer"] = {k: torch.from_numpy(v) for k, v in empty.items()}
+    save_checkpoint(run / "checkpoint.pt", state)
+    train(config, run, resume=True)
+    for name in ("metrics.csv", "eval.csv", "actor.safetensors", "equations.txt"):
+        assert (run / name).read_bytes() == (reference / name).read_bytes(), name
