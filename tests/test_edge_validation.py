@@ -2,6 +2,7 @@
 command line), and nothing is allocated or trained first."""
 
 import math
+import sys
 import time
 
 import numpy as np
@@ -184,12 +185,8 @@ def test_complex_actions_are_refused():
 
 
 def test_a_distilled_agent_without_its_extra_fails_before_training(tmp_path, monkeypatch):
-    import importlib.util
-
-    real = importlib.util.find_spec
-    monkeypatch.setattr(
-        importlib.util, "find_spec", lambda name, *a: None if name == "pysindy" else real(name, *a)
-    )
+    for module in ("pysindy", "pysindy.optimizers"):  # as if not installed: imports fail
+        monkeypatch.setitem(sys.modules, module, None)
     config = preset("smoke", "cdr", agent="td3-distilled", episodes=8)
     with pytest.raises(ValueError, match=r"pip install sparsepolicy\[distill\]"):
         train(config, tmp_path / "run")

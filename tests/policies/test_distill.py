@@ -17,6 +17,7 @@ from sparsepolicy.policies import (
     load_actor,
     save_actor,
 )
+from sparsepolicy.policies.distill import require_method
 
 # Two actuators, 4 terms each, of the 35 cubic monomials in 4 inputs. Small enough that on the
 # seeded N(0, 1) data no |Theta Xi| reaches atanh(0.995) ~ 3, so the clip biases nothing.
@@ -209,6 +210,25 @@ def test_missing_pysindy_names_the_extra(data, monkeypatch):
     monkeypatch.setitem(__import__("sys").modules, "pysindy.optimizers", None)
     with pytest.raises(ImportError, match=r"pip install sparsepolicy\[distill\]"):
         distill_policy(obs, actions, library)
+
+
+def test_a_broken_pysindy_is_refused_before_any_work(monkeypatch):
+    # installed but not importable: train must refuse a distilled agent before its teacher
+    monkeypatch.setitem(__import__("sys").modules, "pysindy.optimizers", None)
+    with pytest.raises(ImportError, match=r"pip install sparsepolicy\[distill\]"):
+        require_method("stlsq")
+    require_method("l0")  # needs no pysindy
+
+
+def test_an_unknown_method_gets_one_message_wherever_it_is_checked(data):
+    obs, actions, _, library, _ = data
+    with pytest.raises(ValueError) as early:
+        require_method("lasso")
+    with pytest.raises(ValueError) as late:
+        distill_policy(obs, actions, library, "lasso")
+    assert (
+        str(early.value) == str(late.value) == "method must be one of ['stlsq', 'l0']; got 'lasso'"
+    )
 
 
 @pytest.mark.parametrize(

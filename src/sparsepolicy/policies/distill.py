@@ -13,10 +13,10 @@ uses) and this package's L0 ``SparsePolynomialRegressor``.
 
 from __future__ import annotations
 
-import importlib.util
+import importlib
 import math
 import warnings
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -29,8 +29,6 @@ from sparsepolicy.policies.libraries import Library, PolynomialLibrary, library_
 from sparsepolicy.policies.regression import SparsePolynomialRegressor
 
 __all__ = ["DISTILL_METHODS", "DistillationReport", "distill_policy", "require_method"]
-
-DISTILL_METHODS = ("stlsq", "l0")
 
 
 @dataclass(frozen=True)
@@ -125,28 +123,34 @@ def _action_metrics(
 _NEEDS_PYSINDY = "method='stlsq' needs pysindy; install it with `pip install sparsepolicy[distill]`"
 
 
-def require_method(method: str) -> None:
-    """Fail now, not after training a teacher, if ``method`` cannot run here.
+@dataclass(frozen=True)
+class _Regression:
+    """The fit both methods make: ``target ~ theta @ Xi`` on the training pairs, and the options.
 
-    Raises:
-        ValueError: an unknown method.
-        ImportError: ``"stlsq"`` without pysindy.
+    Attributes:
+        library: The feature library ``Theta``.
+        obs: ``(n_train, n_inputs)`` observations.
+        theta: ``(n_train, n_features)`` features of ``obs``.
+        target: ``(n_train, n_actuators)`` ``atanh`` of the clipped teacher actions.
+        threshold, alpha: STLSQ's options (``distill_policy``).
+        l0_penalty, seed: The L0 regressor's options.
     """
-    if method not in DISTILL_METHODS:
-        raise ValueError(f"method must be one of {list(DISTILL_METHODS)}; got {method!r}")
-    if method == "stlsq" and importlib.util.find_spec("pysindy") is None:
-        raise ImportError(_NEEDS_PYSINDY)
+
+    library: Library
+    obs: np.ndarray
+    theta: np.ndarray
+    target: np.ndarray
+    threshold: float
+    alpha: float
+    l0_penalty: float
+    seed: int
 
 
-def _fit_stlsq(theta: np.ndarray, target: np.ndarray, threshold: float, alpha: float) -> np.ndarray:
+def _fit_stlsq(fit: _Regression) -> np.ndarray:
     """STLSQ on column-normalised features and targets; coefficients ``(n_features, n_act)``."""
-    require_method("stlsq")
-    try:
-        from pysindy.optimizers import STLSQ
-    except ImportError as err:  # installed but broken
-        raise ImportError(_NEEDS_PYSINDY) from err
+    from pysindy.optimizers import STLSQ  # importable: require_method checked
 
-    n = len(theta)
+    theta, target = fit.theta, fit.target
     # Scale so that the threshold means the same on any data: features to unit RMS and each
     # target to unit standard deviation, making a normalised coefficient the RMS contribution of
     # its term as a fraction of the target's spread. STLSQ's own normalize_columns divides by
@@ -160,8 +164,8 @@ def _fit_stlsq(theta: np.ndarray, target: np.ndarray, threshold: float, alpha: f
     # per-sample (relative to the unit diagonal of the normalised Gram matrix). It only conditions
     # the support search; unbias=True refits the final support by plain least squares.
     optimizer = STLSQ(
-        threshold=threshold,
-        alpha=alpha * n,
+        threshold=fit.threshold,
+        alpha=fit.alpha * len(theta),
         normalize_columns=False,
         unbias=True,
     )
@@ -170,16 +174,11 @@ def _fit_stlsq(theta: np.ndarray, target: np.ndarray, threshold: float, alpha: f
     return optimizer.coef_.T / feature_scale[:, None] * target_scale[None, :]
 
 
-def _fit_l0(
-    library: Library,
-    obs: np.ndarray,
-    target: np.ndarray,
-    l0_penalty: float,
-    seed: int,
-) -> np.ndarray:
+def _fit_l0(fit: _Regression) -> np.ndarray:
     """Our L0 regressor on the same targets; coefficients ``(n_features, n_act)``."""
+    library = fit.library
     # SparsePolynomialRegressor builds its own PolynomialLibrary from (degree, include_bias,
-    # input_names), so only polynomial libraries have an equivalent; check the columns match.
+    # input_names): the same columns as a full polynomial library's, and no other's.
     if type(library) is not PolynomialLibrary or library.parameter_degree is not None:
         raise ValueError(
             "library must be a PolynomialLibrary for method='l0' (SparsePolynomialRegressor "
@@ -189,14 +188,33 @@ def _fit_l0(
     regressor = SparsePolynomialRegressor(
         degree=library.degree,
         sparsity="l0",
-        l0_penalty=l0_penalty,
+        l0_penalty=fit.l0_penalty,
         include_bias=library.include_bias,
         input_names=list(library.input_names),
-        random_state=seed,
-    ).fit(obs, target)
-    if not torch.equal(regressor.model_.library.powers, library.powers):
-        raise RuntimeError("internal: the regressor's polynomial columns differ from library's")
+        random_state=fit.seed,
+    ).fit(fit.obs, fit.target)
     return regressor.coef_
+
+
+#: The fitters, by method: each returns the coefficients ``(n_features, n_actuators)``.
+_FITTERS: dict[str, Callable[[_Regression], np.ndarray]] = {"stlsq": _fit_stlsq, "l0": _fit_l0}
+DISTILL_METHODS = tuple(_FITTERS)
+
+
+def require_method(method: str) -> None:
+    """Fail now, not after training a teacher, if ``method`` cannot run here.
+
+    Raises:
+        ValueError: an unknown method.
+        ImportError: ``"stlsq"`` without a working pysindy.
+    """
+    if method not in _FITTERS:
+        raise ValueError(f"method must be one of {list(DISTILL_METHODS)}; got {method!r}")
+    if method == "stlsq":
+        try:
+            importlib.import_module("pysindy.optimizers")
+        except ImportError as err:  # missing, or installed but broken
+            raise ImportError(_NEEDS_PYSINDY) from err
 
 
 def distill_policy(
@@ -256,9 +274,57 @@ def distill_policy(
     """
     if not isinstance(library, (Library, Mapping)):
         raise ValueError(f"library must be a Library or its config, got {type(library).__name__}")
+    require_method(method)
     library = library_from_config(library.config() if isinstance(library, Library) else library)
-    if method not in DISTILL_METHODS:
-        raise ValueError(f"method must be one of {DISTILL_METHODS}, got {method!r}")
+    obs, actions = _check_pairs(obs, actions, library)
+    threshold = check_number("threshold", threshold)
+    l0_penalty = check_number("l0_penalty", l0_penalty)
+    alpha = check_number("alpha", alpha)
+    action_clip = _check_fraction("action_clip", action_clip, 0.0, 1.0, closed_low=False)
+    holdout = _check_fraction("holdout", holdout, 0.0, 1.0, closed_low=True)
+    seed = check_int("seed", seed, 0)
+    train, held = _split(len(obs), holdout, seed)
+
+    # The law keeps the form a = tanh(Theta(s) Xi) of eq. 17 (the actor's squashing), so it is
+    # exported and saved like a learned sparse policy and its actions stay in [-1, 1] on any
+    # state; a polynomial fitted to a directly would leave the bounds off the data. Fitting in
+    # atanh space makes that a linear regression; the clip keeps saturated actions finite.
+    target = np.arctanh(np.clip(actions[train], -action_clip, action_clip))
+    with torch.no_grad():
+        theta = library(torch.from_numpy(obs[train])).numpy()
+    feature_rank = _feature_rank(theta)
+    fit = _Regression(library, obs[train], theta, target, threshold, alpha, l0_penalty, seed)
+    actor = _distilled_actor(library, actions.shape[1], _FITTERS[method](fit))
+
+    # Score the returned (float32) coefficients, evaluated in float64, so the report describes
+    # exactly the law that is exported.
+    xi = actor.dictionary.coefficients().double()
+    train_r2, train_rmse, train_overall = _scores(library, xi, obs[train], actions[train])
+    if len(held):
+        holdout_r2, holdout_rmse, holdout_overall = _scores(library, xi, obs[held], actions[held])
+    else:
+        holdout_r2 = holdout_rmse = holdout_overall = None
+    report = DistillationReport(
+        method=method,
+        n_samples=len(obs),
+        n_train=len(train),
+        n_holdout=len(held),
+        active_terms=actor.active_terms().count,
+        n_features=library.n_features,
+        feature_rank=feature_rank,
+        clipped_fraction=float((np.abs(actions[train]) > action_clip).mean()),
+        train_r2=train_r2,
+        train_rmse=train_rmse,
+        train_action_rmse=train_overall,
+        holdout_r2=holdout_r2,
+        holdout_rmse=holdout_rmse,
+        holdout_action_rmse=holdout_overall,
+    )
+    return actor, report
+
+
+def _check_pairs(obs: Any, actions: Any, library: Library) -> tuple[np.ndarray, np.ndarray]:
+    """``obs`` and ``actions`` as float64 arrays, checked against each other and ``library``."""
     obs = _as_2d_array("obs", obs, "n_inputs")
     actions = _as_2d_array("actions", actions, "n_actuators")
     if obs.shape[1] != library.n_inputs:
@@ -276,87 +342,58 @@ def distill_policy(
             "actions must be normalised to [-1, 1], got values in "
             f"[{actions.min():g}, {actions.max():g}]"
         )
-    threshold = check_number("threshold", threshold)
-    l0_penalty = check_number("l0_penalty", l0_penalty)
-    alpha = check_number("alpha", alpha)
-    action_clip = _check_fraction("action_clip", action_clip, 0.0, 1.0, closed_low=False)
-    holdout = _check_fraction("holdout", holdout, 0.0, 1.0, closed_low=True)
-    seed = check_int("seed", seed, 0)
+    return obs, actions
 
-    n = len(obs)
+
+def _scores(
+    library: Library, xi: torch.Tensor, obs: np.ndarray, actions: np.ndarray
+) -> tuple[tuple[float, ...], tuple[float, ...], float]:
+    """``_action_metrics`` of the law ``tanh(Theta(obs) xi)`` against the ``actions``."""
+    with torch.no_grad():
+        predicted = torch.tanh(library(torch.from_numpy(obs)) @ xi).numpy()
+    return _action_metrics(predicted, actions)
+
+
+def _split(n: int, holdout: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Row indices ``(train, held)`` of ``n`` pairs shuffled by ``seed``, a ``holdout`` fraction
+    held out (at least one row unless ``holdout`` is 0)."""
     n_holdout = 0 if holdout == 0 else max(1, round(holdout * n))
     if n - n_holdout < 1:
         raise ValueError(
             f"obs has {n} rows: too few to hold out a fraction holdout={holdout:g} and still fit"
         )
     order = np.random.default_rng(seed).permutation(n)
-    train, held = order[n_holdout:], order[:n_holdout]
+    return order[n_holdout:], order[:n_holdout]
 
-    # The law keeps the form a = tanh(Theta(s) Xi) of eq. 17 (the actor's squashing), so it is
-    # exported and saved like a learned sparse policy and its actions stay in [-1, 1] on any
-    # state; a polynomial fitted to a directly would leave the bounds off the data. Fitting in
-    # atanh space makes that a linear regression; the clip keeps saturated actions finite.
-    target = np.arctanh(np.clip(actions[train], -action_clip, action_clip))
-    clipped_fraction = float((np.abs(actions[train]) > action_clip).mean())
 
-    with torch.no_grad():
-        theta = library(torch.from_numpy(obs[train])).numpy()
+def _feature_rank(theta: np.ndarray) -> int:
+    """The numerical rank of the ``(n, n_features)`` features, with a warning below full rank."""
     # Dependent columns (an input constant over all rollouts, e.g. mu when the teacher ran at one
     # parameter value, or fewer pairs than features) let the fit move weight between aliased
     # terms (x1 and x1 mu / mu0): exact on the data, wrong elsewhere, and no error shows it.
     rms = np.sqrt(np.square(theta).mean(axis=0))
-    feature_rank = int(np.linalg.matrix_rank(theta / np.where(rms > 0, rms, 1.0)))
-    if feature_rank < library.n_features:
+    rank = int(np.linalg.matrix_rank(theta / np.where(rms > 0, rms, 1.0)))
+    if rank < theta.shape[1]:
         warnings.warn(
-            f"the library's {library.n_features} features have rank {feature_rank} on the "
+            f"the library's {theta.shape[1]} features have rank {rank} on the "
             "training pairs: the law is not identifiable (is an input constant over the "
             "rollouts, or are there fewer pairs than features?); it fits the data but its "
             "coefficients are arbitrary among aliased terms",
             UserWarning,
-            stacklevel=2,
+            stacklevel=3,  # distill_policy's caller
         )
-    if method == "stlsq":
-        coef = _fit_stlsq(theta, target, threshold, alpha)
-    else:
-        coef = _fit_l0(library, obs[train], target, l0_penalty, seed)
+    return rank
 
+
+def _distilled_actor(library: Library, n_actuators: int, coef: np.ndarray) -> SparsePolynomialActor:
+    """A ``SparsePolynomialActor`` (eval mode, sparsity "none") with the coefficients ``coef``
+    ``(n_features, n_actuators)``."""
     # Building the actor draws its (zero-width) initial coefficients from torch's global
     # generator; fork it so distilling leaves the caller's random stream untouched.
     with torch.random.fork_rng(devices=[]):
         actor = SparsePolynomialActor(
-            obs.shape[1], actions.shape[1], library, sparsity="none", init_bound=0.0
+            library.n_inputs, n_actuators, library, sparsity="none", init_bound=0.0
         )
     with torch.no_grad():
         actor.dictionary.xi.copy_(torch.from_numpy(coef))
-    actor.eval()
-
-    # Score the returned (float32) coefficients, evaluated in float64, so the report describes
-    # exactly the law that is exported.
-    xi = actor.dictionary.coefficients().double()
-
-    def predict(rows: np.ndarray) -> np.ndarray:
-        with torch.no_grad():
-            return torch.tanh(library(torch.from_numpy(obs[rows])) @ xi).numpy()
-
-    train_r2, train_rmse, train_overall = _action_metrics(predict(train), actions[train])
-    if n_holdout:
-        holdout_r2, holdout_rmse, holdout_overall = _action_metrics(predict(held), actions[held])
-    else:
-        holdout_r2 = holdout_rmse = holdout_overall = None
-    report = DistillationReport(
-        method=method,
-        n_samples=n,
-        n_train=len(train),
-        n_holdout=n_holdout,
-        active_terms=actor.active_terms().count,
-        n_features=library.n_features,
-        feature_rank=feature_rank,
-        clipped_fraction=clipped_fraction,
-        train_r2=train_r2,
-        train_rmse=train_rmse,
-        train_action_rmse=train_overall,
-        holdout_r2=holdout_r2,
-        holdout_rmse=holdout_rmse,
-        holdout_action_rmse=holdout_overall,
-    )
-    return actor, report
+    return actor.eval()
