@@ -118,6 +118,19 @@ def test_every_section_field_is_a_typed_flag():
     assert cfg.td3.normalize is True and cfg.td3.critic_precision == "bfloat16"
 
 
+def test_resume_tells_the_flags_given_from_the_parsers_own_defaults():
+    from sparsepolicy.cli import _config_flags_given, build_parser
+
+    args = build_parser().parse_args(["train", "--resume", "run"])
+    assert _config_flags_given(args) == []
+    # the defaults live in the parser only: changed there, a bare --resume still gives no flag
+    args.parser.set_defaults(env="cdr", agent="td3", seed=7, preset="smoke", degree=2)
+    assert _config_flags_given(args.parser.parse_args(["--resume", "run"])) == []
+    flags = ["--seed", "3", "--preset", "paper", "--config", "c.yaml", "--degree", "3"]
+    args = build_parser().parse_args(["train", "--resume", "run", *flags, "--prune-terms", "4"])
+    assert _config_flags_given(args) == [*flags[::2], "--prune-terms"]
+
+
 def test_sweep_command_runs_and_reports(tmp_path, capsys):
     argv = [
         "sweep",

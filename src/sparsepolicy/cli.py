@@ -6,12 +6,14 @@ import argparse
 import contextlib
 import csv
 import dataclasses
+import functools
 import io
 import os
 import sys
 import traceback
 from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -194,39 +196,14 @@ def _int_or_word(text: str) -> int | str:
 
 def _flag_type(annotation):
     """The argparse ``type`` of a dataclass field annotation (``"int | None"`` -> int,
-    ``"int | str"`` -> an integer or a word)."""
+    ``"int | str"`` -> an integer or a word, ``"tuple[int, ...]"`` -> comma-separated
+    integers)."""
     text = str(getattr(annotation, "__name__", annotation))
     if text.startswith("int | str"):
         return _int_or_word
+    if text.startswith("tuple"):
+        return _int_list
     return {"int": int, "float": float, "str": str, "bool": _boolean}.get(text.split(" ")[0])
-
-
-def _config_flags(parser: argparse.ArgumentParser) -> None:
-    """One ``--flag`` per TrainConfig field, and ``--<section>-<name>`` per hyperparameter of each
-    algorithm section (``--td3-actor-lr``, ``--sac-alpha-lr``, ...); help from docstrings."""
-    from sparsepolicy.experiments.config import SECTIONS, TrainConfig, field_help
-
-    helps = field_help()
-    for f in dataclasses.fields(TrainConfig):
-        if f.name in SECTIONS or f.name in ("env", "agent", "seed", "episodes"):
-            continue
-        parser.add_argument(
-            f"--{f.name.replace('_', '-')}",
-            dest=f.name,
-            type=_flag_type(f.type),
-            default=None,
-            help=helps.get(f.name),
-        )
-    for section, config_cls in SECTIONS.items():
-        for f in dataclasses.fields(config_cls):
-            is_tuple = "tuple" in str(f.type)
-            parser.add_argument(
-                f"--{section}-{f.name.replace('_', '-')}",
-                dest=f"{section}_{f.name}",
-                type=_int_list if is_tuple else _flag_type(f.type),
-                default=None,
-                help=f"{section.upper()} {f.name}" + (" (comma-separated)" if is_tuple else ""),
-            )
 
 
 def _int_list(text: str) -> list[int]:
@@ -238,45 +215,88 @@ def _int_list(text: str) -> list[int]:
         ) from err
 
 
-def _config_flags_given(args: argparse.Namespace) -> list[str]:
-    """The config flags set on the command line (``--agent``, ``--td3-actor-lr``, ...)."""
+#: The config fields whose ``train`` flags have defaults of their own (the run's identity,
+#: with ``--preset``): the flags of every other field default to None, "not given".
+_IDENTITY_FLAGS = ("env", "agent", "seed")
+
+
+@dataclasses.dataclass(frozen=True)
+class _ConfigFlag:
+    """A ``train`` flag that sets one config field.
+
+    Attributes:
+        path: ``(field,)`` for a field of ``TrainConfig``, ``(section, field)`` for one of an
+            algorithm's (or pruning's) hyperparameters.
+        type: The argparse ``type``.
+        help: The help text.
+    """
+
+    path: tuple[str, ...]
+    type: Callable[[str], Any]
+    help: str
+
+    @property
+    def dest(self) -> str:
+        return "_".join(self.path)
+
+    @property
+    def flag(self) -> str:
+        return "--" + self.dest.replace("_", "-")
+
+    @classmethod
+    def of(cls, f: dataclasses.Field, section: str | None = None) -> _ConfigFlag:
+        """The flag of the field ``f`` of ``TrainConfig`` (help: its ``metadata["help"]``), or
+        of the field ``f`` of the section ``section`` (help: its name)."""
+        kind = _flag_type(f.type)
+        if section is None:
+            return cls((f.name,), kind, f.metadata["help"])
+        text = f"{section.upper()} {f.name}" + (" (comma-separated)" if kind is _int_list else "")
+        return cls((section, f.name), kind, text)
+
+
+@functools.cache
+def _config_flags() -> tuple[_ConfigFlag, ...]:
+    """The one table of config flags: one per field of ``TrainConfig`` but the identity
+    (``--episodes``, ``--degree``, ...), then one per field of each section (``--td3-actor-lr``,
+    ``--sac-alpha-lr``, ``--prune-terms``, ...). The parser, the test of which flags were given
+    and the overrides all read it."""
     from sparsepolicy.experiments.config import SECTIONS, TrainConfig
 
-    defaults = {"env": "ks", "agent": "l0-poly-td3", "seed": 1, "preset": "default"}
-    given = [f"--{k}" for k, v in defaults.items() if getattr(args, k) != v]
-    if args.config:
-        given.append("--config")
+    flags = []
     for f in dataclasses.fields(TrainConfig):
-        if f.name in SECTIONS or f.name in defaults:
-            continue
-        if getattr(args, f.name, None) is not None:
-            given.append(f"--{f.name.replace('_', '-')}")
-    for section, config_cls in SECTIONS.items():
-        for f in dataclasses.fields(config_cls):
-            if getattr(args, f"{section}_{f.name}", None) is not None:
-                given.append(f"--{section}-{f.name.replace('_', '-')}")
-    return given
+        if f.name in SECTIONS:
+            flags += [_ConfigFlag.of(g, f.name) for g in dataclasses.fields(SECTIONS[f.name])]
+        elif f.name not in _IDENTITY_FLAGS:
+            flags.append(_ConfigFlag.of(f))
+    return tuple(flags)
+
+
+def _config_flags_given(args: argparse.Namespace) -> list[str]:
+    """The config flags set on the command line (``--agent``, ``--td3-actor-lr``, ...): those
+    whose value is not the ``train`` parser's default (``args.parser``)."""
+    flags = {f"--{name}": name for name in (*_IDENTITY_FLAGS, "preset", "config")}
+    flags |= {flag.flag: flag.dest for flag in _config_flags()}
+    default = args.parser.get_default
+    return [flag for flag, dest in flags.items() if getattr(args, dest) != default(dest)]
 
 
 def _train_config(args: argparse.Namespace):
-    from sparsepolicy.experiments.config import SECTIONS, TrainConfig, load_config, preset
+    """The config of the ``train`` flags: the preset, then ``--config``, then each flag given."""
+    from sparsepolicy.experiments.config import TrainConfig, load_config, preset
 
     base = preset(args.preset, args.env, agent=args.agent, seed=args.seed)
     if args.config:
         base = load_config(args.config, base)
-    overrides: dict = {}
-    for f in dataclasses.fields(TrainConfig):
-        value = getattr(args, f.name, None)
-        if value is not None and f.name not in SECTIONS:
-            overrides[f.name] = value
-    for section, config_cls in SECTIONS.items():
-        values = {
-            f.name: getattr(args, f"{section}_{f.name}")
-            for f in dataclasses.fields(config_cls)
-            if getattr(args, f"{section}_{f.name}", None) is not None
-        }
-        if values:
-            overrides[section] = values
+    overrides: dict[str, Any] = {}
+    for flag in _config_flags():
+        value = getattr(args, flag.dest)
+        if value is None:
+            continue
+        if len(flag.path) == 1:
+            overrides[flag.dest] = value
+        else:
+            section, name = flag.path
+            overrides.setdefault(section, {})[name] = value
     return TrainConfig.from_dict(overrides, base)
 
 
@@ -482,13 +502,14 @@ def sweep_command(args: argparse.Namespace) -> int:
 def reproduce_command(args: argparse.Namespace) -> int:
     """Sweep + evaluation + figures + report; the main job."""
     from sparsepolicy.envs import pde_entry
-    from sparsepolicy.experiments.config import AGENTS, DICTIONARY_ACTORS
+    from sparsepolicy.experiments.config import AGENTS
+    from sparsepolicy.experiments.presets import pde_auto
     from sparsepolicy.experiments.report import reproduce
 
     agents, seeds, overrides = _sweep_plan(args)
-    default_prune = pde_entry(args.env).auto["reproduce_prune_terms"]
+    default_prune = pde_auto(pde_entry(args.env))["reproduce_prune_terms"]
     prune = default_prune if args.prune is None else args.prune
-    polynomial = [a for a in agents if AGENTS[a]["actor"] in DICTIONARY_ACTORS.values()]
+    polynomial = [a for a in agents if AGENTS[a].has_law]
     jobs = (len(agents) + (len(polynomial) if prune else 0)) * len(seeds)
     with _job_progress("reproduce", jobs, args.quiet) as on_result:
         report = reproduce(
@@ -545,9 +566,6 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from sparsepolicy.experiments.config import AGENTS, PruneConfig
-    from sparsepolicy.policies.pruning import BUDGET_SCOPES, SELECTIONS
-
     parser = _Parser(
         prog="sparsepolicy",
         description="Sparse, interpretable control laws for parametric PDEs.",
@@ -559,17 +577,27 @@ def build_parser() -> argparse.ArgumentParser:
         help="show a traceback instead of a message for an error (or SPARSEPOLICY_DEBUG=1)",
     )
     commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    _train_parser(commands, debug)
+    _sweep_parsers(commands, debug)
+    _evaluate_parser(commands, debug)
+    _equations_parser(commands, debug)
+    _prune_parser(commands, debug)
+    _simulate_parser(commands, debug)
+    return parser
+
+
+def _train_parser(commands, debug: argparse.ArgumentParser) -> None:
+    from sparsepolicy.experiments.config import AGENTS, TrainConfig
 
     tr = commands.add_parser(
         "train", help="train one agent (any algorithm) on a PDE", parents=[debug]
     )
     _env_flag(tr)
-    tr.add_argument("--agent", choices=sorted(AGENTS), default="l0-poly-td3")
-    tr.add_argument("--seed", type=int, default=1)
+    tr.add_argument("--agent", choices=sorted(AGENTS), default=TrainConfig.agent)
+    tr.add_argument("--seed", type=int, default=TrainConfig.seed)
     _preset_flag(tr)
     tr.add_argument("--out", default=None, help="run directory")
     tr.add_argument("--config", default=None, help="YAML/TOML/JSON file of config fields")
-    tr.add_argument("--episodes", type=int, default=None, help="override the preset's budget")
     tr.add_argument("--resume", default=None, metavar="DIR", help="continue the run in DIR")
     tr.add_argument(
         "--overwrite",
@@ -582,9 +610,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="with --resume: refuse a run begun by other code (default: warn)",
     )
     tr.add_argument("--quiet", action="store_true", help="no progress display")
-    _config_flags(tr)
-    tr.set_defaults(run=train_command)
+    for flag in _config_flags():
+        tr.add_argument(flag.flag, dest=flag.dest, type=flag.type, default=None, help=flag.help)
+    # the parser rides along: --resume tells the flags given from its defaults
+    tr.set_defaults(run=train_command, parser=tr)
 
+
+def _sweep_parsers(commands, debug: argparse.ArgumentParser) -> None:
     sw = commands.add_parser(
         "sweep", help="train every agent x seed (local processes or Ray)", parents=[debug]
     )
@@ -605,6 +637,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     rp.set_defaults(run=reproduce_command)
 
+
+def _evaluate_parser(commands, debug: argparse.ArgumentParser) -> None:
     ev = commands.add_parser(
         "evaluate", help="evaluate a run's actors (docs/contract.md)", parents=[debug]
     )
@@ -626,6 +660,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ev.set_defaults(run=evaluate_command)
 
+
+def _equations_parser(commands, debug: argparse.ArgumentParser) -> None:
     eq = commands.add_parser(
         "equations", help="print a run's learned control laws", parents=[debug]
     )
@@ -650,6 +686,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     eq.add_argument("--precision", type=int, default=3)
     eq.set_defaults(run=equations_command)
+
+
+def _prune_parser(commands, debug: argparse.ArgumentParser) -> None:
+    from sparsepolicy.experiments.config import PruneConfig
+    from sparsepolicy.policies.pruning import BUDGET_SCOPES, SELECTIONS
 
     pr = commands.add_parser(
         "prune",
@@ -690,6 +731,8 @@ def build_parser() -> argparse.ArgumentParser:
     pr.add_argument("--quiet", action="store_true", help="no progress display")
     pr.set_defaults(run=prune_command)
 
+
+def _simulate_parser(commands, debug: argparse.ArgumentParser) -> None:
     sim = commands.add_parser(
         "simulate", help="run a fixed policy on a PDE env, report costs", parents=[debug]
     )
@@ -707,7 +750,6 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--threads", type=int, default=1, help="torch threads")
     sim.add_argument("--out", default=None, help="directory for episodes.csv and space_time.png")
     sim.set_defaults(run=simulate)
-    return parser
 
 
 def _debug() -> bool:

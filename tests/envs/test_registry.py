@@ -95,8 +95,10 @@ def test_names_and_ids_are_unique_and_errors_name_what_is_wrong(isolated_registr
     sparsepolicy.register_pde("heat2", Heat, env_id="mylab/Heat-v1")
     with pytest.raises(ValueError, match="PDE name must be"):
         sparsepolicy.register_pde("two words", Heat)
-    with pytest.raises(ValueError, match=r"unknown auto keys \['horizon'\]"):
-        sparsepolicy.register_pde("heat3", Heat, auto={"horizon": 5})
+    # "auto" means something to the experiments, which name a key they do not know
+    sparsepolicy.register_pde("heat3", Heat, auto={"horizon": 5}, env_id="mylab/Heat-v3")
+    with pytest.raises(ValueError, match=r"env: PDE 'heat3': unknown auto keys \['horizon'\]"):
+        preset("smoke", "heat3")
     with pytest.raises(ValueError, match="no PDE named 'navier-stokes'; registered: "):
         pde_entry("navier-stokes")
     with pytest.raises(ValueError, match="env: no PDE named 'navier-stokes'"):
@@ -161,6 +163,33 @@ def test_a_pde_in_the_users_module_is_found_by_its_import_path(tmp_path, isolate
     finally:
         sys.path.remove(str(tmp_path))
         sys.modules.pop("mylab_pdes", None)
+
+
+def test_a_pde_in_the_working_directory_leaves_sys_path_alone_and_reaches_sweep_workers(
+    tmp_path, monkeypatch, isolated_registry
+):
+    from sparsepolicy.experiments.sweep import plan_jobs, run_sweep
+
+    # a console script's sys.path lacks the working directory, where --env finds ./cwd_pdes.py
+    (tmp_path / "cwd_pdes.py").write_text(
+        "from sparsepolicy.envs import KuramotoSivashinsky\n"
+        "class ShortKS(KuramotoSivashinsky):\n    pass\n"
+    )
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(sys, "path", [p for p in sys.path if p not in ("", str(tmp_path))])
+    before = list(sys.path)
+    try:
+        entry = pde_entry("cwd_pdes:ShortKS")
+        assert sys.path == before
+        assert entry.registration() == {"origin": str(tmp_path)}
+        # the spawned workers start with this sys.path and import the module from the origin
+        overrides = {"episodes": 8, "max_episode_steps": 5, "validation_episodes": 1}
+        jobs = plan_jobs("cwd_pdes:ShortKS", ["td3"], [1], "smoke", tmp_path / "sweep", overrides)
+        [result] = run_sweep(jobs, workers=1)
+        assert result.status == "trained", result.error
+        assert sys.path == before
+    finally:
+        sys.modules.pop("cwd_pdes", None)
 
 
 def test_an_installed_package_contributes_pdes_through_its_entry_points(tmp_path):

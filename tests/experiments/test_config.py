@@ -120,3 +120,56 @@ def test_a_run_written_before_actor_precision_existed_keeps_an_fp32_actor(tmp_pa
     (tmp_path / "config.json").write_text(json.dumps(stored))
     config = read_run_config(tmp_path)
     assert config.td3.actor_precision == config.ddpg.actor_precision == "float32"
+
+
+def test_every_agent_is_a_typed_spec_of_a_registered_algorithm():
+    from sparsepolicy.agents import ALGORITHMS
+    from sparsepolicy.experiments.config import AGENTS, DICTIONARY_ACTORS, AgentSpec
+    from sparsepolicy.policies.distill import DISTILL_METHODS
+
+    for name, spec in AGENTS.items():
+        assert isinstance(spec, AgentSpec) and spec.name == name
+        assert spec.algorithm in ALGORITHMS
+        assert spec.has_law == (spec.actor in DICTIONARY_ACTORS.values())
+        assert (spec.sparsity in ("l0", "l1")) if spec.has_law else spec.sparsity is None
+        assert spec.distill is None or (spec.distill in DISTILL_METHODS and not spec.has_law)
+    for algorithm in ALGORITHMS:  # each algorithm: its DNN and its four sparse laws
+        laws = {f"{s}-{a}-{algorithm}" for s in ("l0", "l1") for a in DICTIONARY_ACTORS}
+        assert {algorithm, *laws} <= set(AGENTS)
+        assert AGENTS[algorithm].actor == "mlp" and AGENTS[algorithm].observe_mu
+
+
+def test_every_algorithm_has_its_config_section_and_every_section_an_algorithm():
+    from dataclasses import fields, is_dataclass
+
+    from sparsepolicy.agents import ALGORITHMS
+    from sparsepolicy.experiments.config import SECTIONS, PruneConfig
+
+    sections = {
+        f.name: f.default_factory for f in fields(TrainConfig) if is_dataclass(f.default_factory)
+    }
+    assert sections == {
+        **{name: cls for name, (_, cls) in ALGORITHMS.items()},
+        "prune": PruneConfig,
+    }
+    assert sections == SECTIONS
+
+
+def test_every_field_carries_its_help_as_metadata():
+    from dataclasses import fields
+
+    for f in fields(TrainConfig):
+        assert len(f.metadata.get("help", "")) > 10, f.name
+
+
+def test_a_stored_config_takes_the_default_of_each_field_added_after_the_first_format(tmp_path):
+    from dataclasses import asdict, fields
+
+    from sparsepolicy.experiments.config import FIRST_FORMAT_FIELDS, read_run_config
+
+    added = {f.name for f in fields(TrainConfig)} - FIRST_FORMAT_FIELDS
+    assert {"l0_penalty_growth", "device", "parameter_degree"} <= added
+    config = preset("smoke", "cdr")  # sets none of them: each has its default
+    stored = {k: v for k, v in asdict(config).items() if k not in added}
+    (tmp_path / "config.json").write_text(json.dumps(stored))
+    assert read_run_config(tmp_path) == config

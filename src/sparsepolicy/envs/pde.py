@@ -113,10 +113,11 @@ class ParametricPDE(abc.ABC, metaclass=_CheckedAtConstruction):
         solvers: The solver names this PDE supports (default: ``("exact",)`` for a linear PDE,
             ``("cnab2", "etdrk4")`` with a flux; the flux solvers need a forcing rate).
         default_solver: The one the environments use (default: the first of ``solvers``).
-        presets: Training presets, preset name -> config fields, merged over the generic
-            ones when the PDE is registered (:func:`sparsepolicy.register_pde`).
+        presets: Training presets, preset name -> config fields, which the experiments merge
+            over their generic ones (:mod:`sparsepolicy.experiments.presets`).
         auto: What the config's ``"auto"`` values mean for this PDE (``time_limit``,
-            ``prune_selection``, ``reproduce_prune_terms``), over the generic ones.
+            ``prune_selection``, ``reproduce_prune_terms``, ``local_window``), over the
+            experiments' generic ones.
     """
 
     name: str

@@ -1,4 +1,4 @@
-"""The one registry of PDEs: names, gymnasium ids, presets and what "auto" means per PDE.
+"""The one registry of PDEs: names, factories and gymnasium ids.
 
 Everything that needs a PDE by name (the gymnasium ids, :func:`make_vec`, the CLI's ``--env``,
 the training presets, the evaluation sets, figures, the report and the sweep) looks it up here,
@@ -11,25 +11,28 @@ user makes::
 
 A PDE is also found without registering it:
 
-- by an import path ``"package.module:Factory"`` (the current directory is importable, so
-  ``--env mypde:MyPDE`` finds ``./mypde.py``); the module may call :func:`register_pde` for
-  that name itself, otherwise the factory is registered with the generic presets;
+- by an import path ``"package.module:Factory"`` (the current directory is importable while
+  the module is imported, so ``--env mypde:MyPDE`` finds ``./mypde.py``); the module may call
+  :func:`register_pde` for that name itself, otherwise the factory is registered as it is;
 - through the entry-point group ``sparsepolicy.pdes`` of an installed package (name = the
   entry point's name, value = the factory).
 
-The registry holds presets as plain data (``TrainConfig`` fields by preset name); the
-experiments validate them.
+The registry holds a PDE's own training presets and ``"auto"`` values as plain data, as given;
+the experiments merge their generic defaults under them and validate them
+(:mod:`sparsepolicy.experiments.presets`).
 """
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
 import functools
 import importlib
 import importlib.metadata
 import re
 import sys
 import warnings
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -43,8 +46,6 @@ from sparsepolicy.envs.pde import ParametricPDE
 
 __all__ = [
     "ENTRY_POINT_GROUP",
-    "GENERIC_AUTO",
-    "GENERIC_PRESETS",
     "PDEEntry",
     "ensure_registered",
     "entry_for_id",
@@ -56,45 +57,6 @@ __all__ = [
 
 #: The entry-point group an installed package declares its PDEs in.
 ENTRY_POINT_GROUP = "sparsepolicy.pdes"
-
-# Presets. "smoke": seconds, for tests. "default": a laptop run that shows learning (the KS
-# reproduction's budget: 4 agents x 4 seeds fit in 90 minutes on 2 cores). "paper": the
-# authors' budget. A PDE's own presets are merged over these, preset by preset.
-GENERIC_PRESETS: Mapping[str, Mapping[str, Any]] = MappingProxyType(
-    {
-        "smoke": {
-            "episodes": 16,
-            "warmup_episodes": 8,
-            "num_envs": 8,
-            "updates_per_episode": 10,
-            "eval_every": 0,
-            "eval_episodes": 2,
-            "checkpoint_every": 8,
-            "buffer_size": 20_000,
-        },
-        "default": {"episodes": 200, "warmup_episodes": 24, "num_envs": 8, "eval_every": 40},
-        "paper": {
-            "episodes": 10_000,
-            "warmup_episodes": 500,
-            "num_envs": 8,
-            "eval_every": 100,
-            "checkpoint_every": 100,
-        },
-    }
-)
-
-#: What the config's ``"auto"`` values mean for a PDE that does not say: the learner bootstraps
-#: through the time limit, pruning keeps the largest contributions, ``reproduce`` prunes to 5
-#: terms per actuator (KS's measured choices: docs/results.md "Time limits",
-#: docs/few-term-laws.md).
-GENERIC_AUTO: Mapping[str, Any] = MappingProxyType(
-    {
-        "time_limit": "bootstrap",
-        "prune_selection": "contribution",
-        "reproduce_prune_terms": 5,
-        "local_window": 3,
-    }
-)
 
 _NAME = re.compile(r"^[A-Za-z_][\w.-]*(:[A-Za-z_]\w*)?$")
 
@@ -108,11 +70,13 @@ class PDEEntry:
         factory: Builds the PDE (a :class:`ParametricPDE` subclass or any callable returning one);
             keyword arguments are PDE options.
         env_id: Its gymnasium id (``sparsepolicy/<Factory>-v0`` unless given).
-        presets: Training presets, preset name -> ``TrainConfig`` fields (the generic presets
-            with the PDE's own merged over them).
-        auto: What ``"auto"`` config values mean for it: ``time_limit``, ``prune_selection``,
-            ``reproduce_prune_terms``, ``local_window`` (:data:`GENERIC_AUTO` with the PDE's own
-            over it).
+        presets: The PDE's own training presets, preset name -> ``TrainConfig`` fields (the
+            experiments merge them over their generic ones: ``experiments.presets``).
+        auto: The PDE's own meaning of ``"auto"`` config values (``time_limit``,
+            ``prune_selection``, ``reproduce_prune_terms``, ``local_window``), over the
+            experiments' generic ones.
+        origin: The directory a ``module:Factory`` entry's module was imported from (``None``
+            for an entry registered by a call): a sweep's worker imports it from there too.
     """
 
     name: str
@@ -120,6 +84,7 @@ class PDEEntry:
     env_id: str
     presets: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     auto: Mapping[str, Any] = field(default_factory=dict)
+    origin: str | None = None
 
     def make(self, **options: Any) -> ParametricPDE:
         """A new PDE instance with ``options`` (e.g. ``initial_condition="random"`` for KS)."""
@@ -138,8 +103,11 @@ class PDEEntry:
         return pde
 
     def registration(self) -> dict[str, Any]:
-        """What :func:`register_pde` needs to rebuild this entry in another process (a sweep
-        worker): picklable when the factory is importable (defined at a module's top level)."""
+        """What :func:`ensure_registered` needs to rebuild this entry in another process (a
+        sweep worker): picklable when the factory is importable (defined at a module's top
+        level); for a ``module:Factory`` entry, where its module is imported from."""
+        if self.origin is not None:  # the factory unpickles only once its module is importable
+            return {"origin": self.origin}
         return {
             "factory": self.factory,
             "presets": {name: dict(fields) for name, fields in self.presets.items()},
@@ -181,8 +149,10 @@ def register_pde(
         factory: A :class:`ParametricPDE` subclass or a callable returning one. Its class
             attributes ``presets`` and ``auto``, if any, are used where the arguments are
             ``None``.
-        presets: Preset name -> ``TrainConfig`` fields, merged over :data:`GENERIC_PRESETS`.
-        auto: Keys of :data:`GENERIC_AUTO` this PDE sets otherwise.
+        presets: Preset name -> ``TrainConfig`` fields, merged over the experiments' generic
+            presets (:data:`sparsepolicy.experiments.presets.GENERIC_PRESETS`).
+        auto: What this PDE's ``"auto"`` config values mean, over the experiments' generic
+            ones (:data:`sparsepolicy.experiments.presets.GENERIC_AUTO`, whose keys it may set).
         env_id: Gymnasium id (default ``sparsepolicy/<factory name>-v0``).
         replace: Replace an entry of the same name (and its gymnasium id).
 
@@ -190,8 +160,8 @@ def register_pde(
         The entry.
 
     Raises:
-        ValueError: A bad or taken name or id, unknown ``auto`` keys, or presets that are not
-            mappings of field names.
+        ValueError: A bad or taken name or id, presets that are not mappings of field names,
+            or ``auto`` that is not a mapping.
     """
     if not isinstance(name, str) or not _NAME.match(name):
         raise ValueError(
@@ -206,19 +176,14 @@ def register_pde(
     source = factory.func if isinstance(factory, functools.partial) else factory
     presets = getattr(source, "presets", None) if presets is None else presets
     auto = getattr(source, "auto", None) if auto is None else auto
-    merged = {key: dict(value) for key, value in GENERIC_PRESETS.items()}
     for preset, fields in (presets or {}).items():
         if not isinstance(preset, str) or not isinstance(fields, Mapping):
             raise ValueError(
                 f"PDE {name!r}: presets must map preset names to mappings of config fields; "
                 f"got {preset!r}: {fields!r}"
             )
-        merged[preset] = {**merged.get(preset, {}), **fields}
-    unknown = set(auto or {}) - set(GENERIC_AUTO)
-    if unknown:
-        raise ValueError(
-            f"PDE {name!r}: unknown auto keys {sorted(unknown)}; allowed: {sorted(GENERIC_AUTO)}"
-        )
+    if not isinstance(auto or {}, Mapping):
+        raise ValueError(f"PDE {name!r}: auto must be a mapping; got {auto!r}")
     if env_id is None:
         env_id = f"sparsepolicy/{getattr(factory, '__name__', name.replace(':', '.'))}-v0"
     for other in _REGISTRY.values():
@@ -230,8 +195,10 @@ def register_pde(
         name=name,
         factory=factory,
         env_id=env_id,
-        presets=MappingProxyType({k: MappingProxyType(v) for k, v in merged.items()}),
-        auto=MappingProxyType({**GENERIC_AUTO, **(auto or {})}),
+        presets=MappingProxyType(
+            {k: MappingProxyType(dict(v)) for k, v in (presets or {}).items()}
+        ),
+        auto=MappingProxyType(dict(auto or {})),
     )
     steps = entry.pde.timeline.n_control_steps  # builds the PDE: a failing one is not registered
     _REGISTRY[name] = entry
@@ -254,8 +221,12 @@ def is_registered(name: str) -> bool:
 
 def ensure_registered(name: str, registration: Mapping[str, Any]) -> None:
     """Register ``name`` from ``PDEEntry.registration()`` unless it is registered already: a
-    spawned sweep worker knows the PDEs its parent registered at run time."""
-    if name not in _REGISTRY:
+    spawned sweep worker knows the PDEs its parent registered or imported at run time."""
+    if name in _REGISTRY:
+        return
+    if "origin" in registration:
+        _import_pde(name, registration["origin"])
+    else:
         register_pde(name, **registration)
 
 
@@ -278,25 +249,51 @@ def pde_entry(name: str) -> PDEEntry:
     if name in _REGISTRY:
         return _REGISTRY[name]
     if isinstance(name, str) and ":" in name and _NAME.match(name):
-        module_name, attribute = name.split(":")
-        if str(Path.cwd()) not in sys.path and "" not in sys.path:
-            sys.path.append(str(Path.cwd()))  # --env mypde:MyPDE finds ./mypde.py
+        return _import_pde(name, str(Path.cwd()))
+    raise ValueError(
+        f"no PDE named {name!r}; registered: {list(registered_pdes())} (or give "
+        "'module:Factory' for a PDE in your own module)"
+    )
+
+
+def _import_pde(name: str, directory: str) -> PDEEntry:
+    """Import the module of ``name`` (``module:Factory``) with ``directory`` importable and
+    register its factory, unless the module registered ``name`` itself.
+
+    A console script's ``sys.path`` lacks the working directory, where ``--env mypde:MyPDE``
+    finds ``./mypde.py``: ``directory`` is put on it for the import and the registration only
+    (which builds the PDE once), so a PDE's module imports what it needs by then. The entry
+    remembers ``directory`` (``PDEEntry.origin``) for a sweep's workers, which import the module
+    from there in turn.
+    """
+    module_name, attribute = name.split(":")
+    with _importable(directory):
         try:
             module = importlib.import_module(module_name)
         except Exception as err:  # ImportError, or the module's own code failing
             raise PDEDefinitionError(
                 f"PDE {name!r}: cannot import {module_name!r} ({type(err).__name__}: {err})"
             ) from err
-        if name in _REGISTRY:  # the module registered itself
-            return _REGISTRY[name]
-        factory = getattr(module, attribute, None)
-        if factory is None:
-            raise ValueError(f"PDE {name!r}: module {module_name!r} has no {attribute!r}")
-        return register_pde(name, factory)
-    raise ValueError(
-        f"no PDE named {name!r}; registered: {list(registered_pdes())} (or give "
-        "'module:Factory' for a PDE in your own module)"
-    )
+        if name not in _REGISTRY:
+            factory = getattr(module, attribute, None)
+            if factory is None:
+                raise ValueError(f"PDE {name!r}: module {module_name!r} has no {attribute!r}")
+            register_pde(name, factory)
+    entry = _REGISTRY[name] = dataclasses.replace(_REGISTRY[name], origin=directory)
+    return entry
+
+
+@contextlib.contextmanager
+def _importable(directory: str) -> Iterator[None]:
+    """``directory`` on ``sys.path`` inside the block, last (it shadows no installed module)."""
+    added = directory not in sys.path
+    if added:
+        sys.path.append(directory)
+    try:
+        yield
+    finally:
+        if added:
+            sys.path.remove(directory)
 
 
 def entry_for_id(env_id: str) -> PDEEntry:

@@ -36,7 +36,7 @@ def _observed_columns(config: TrainConfig, pde) -> list[int]:
     that does not observe the parameters (``td3-no-param``)."""
     n_sensors = pde.n_sensors
     return list(
-        range(n_sensors + pde.parameters.dim if AGENTS[config.agent]["observe_mu"] else n_sensors)
+        range(n_sensors + pde.parameters.dim if AGENTS[config.agent].observe_mu else n_sensors)
     )
 
 
@@ -51,29 +51,29 @@ def build_actor(config: TrainConfig, pde) -> torch.nn.Module:
     spec = AGENTS[config.agent]
     obs_dim, act_dim = len(_observed_columns(config, pde)), pde.n_actuators
     hyper = config.algorithm_config
-    if spec["actor"] == "mlp":
+    if spec.actor == "mlp":
         return make_actor(
             "mlp",
             obs_dim=obs_dim,
             act_dim=act_dim,
             hidden_sizes=hyper.actor_hidden,
             normalize_inputs=getattr(hyper, "normalize", False),
-            init_bound=spec.get("init_bound"),
+            init_bound=spec.init_bound,
             # TD3 and DDPG set it ("auto": bf16 with AMX); SAC and PPO keep fp32
             precision=resolve_precision(getattr(hyper, "actor_precision", "float32")),
         )
     # a sparse dictionary: one law per actuator, or one shared by all (local)
     degrees = {"degree": config.degree, "parameter_degree": config.parameter_degree}
-    if spec["actor"] == "local_polynomial":
+    if spec.actor == "local_polynomial":
         laws = {**local_actor_layout(pde, config.window), **degrees}
     else:
         laws = {"library": dictionary_library(pde, obs_dim, **degrees)}
     return make_actor(
-        spec["actor"],
+        spec.actor,
         obs_dim=obs_dim,
         act_dim=act_dim,
         **laws,
-        sparsity=spec["sparsity"],
+        sparsity=spec.sparsity,
         l0_penalty=config.l0_penalty,
         l1_penalty=config.l1_penalty,
     )
@@ -92,7 +92,7 @@ def build_agent(config: TrainConfig, pde) -> Agent:
         pde.n_actuators,
         config.algorithm_config,
         seed=config.seed,
-        observation_indices=None if AGENTS[config.agent]["observe_mu"] else columns,
+        observation_indices=None if AGENTS[config.agent].observe_mu else columns,
         time_feature=config.learner_time_limit == "time-to-go",
     )
 

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import tomllib
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any, ClassVar
 
 import torch
@@ -16,14 +16,17 @@ import yaml
 from sparsepolicy._fields import Rule, check_fields
 from sparsepolicy.agents import ALGORITHMS, DDPGConfig, PPOConfig, SACConfig, TD3Config
 from sparsepolicy.envs import PDEEntry, pde_entry
+from sparsepolicy.experiments.presets import pde_auto, pde_presets
 from sparsepolicy.policies.pruning import BUDGET_SCOPES, SELECTIONS
 
 __all__ = [
     "AGENTS",
     "DICTIONARY_ACTORS",
+    "FIRST_FORMAT_FIELDS",
     "REPRODUCE_AGENTS",
     "SECTIONS",
     "TIME_LIMITS",
+    "AgentSpec",
     "PruneConfig",
     "TrainConfig",
     "load_config",
@@ -51,10 +54,77 @@ MAX_BUFFER = 100_000_000
 #:   limits in reinforcement learning"), so the finite-horizon value is a function of their input.
 TIME_LIMITS = ("bootstrap", "terminal", "time-to-go")
 
-#: The agents: algorithm, actor, whether it sees the parameter, and optionally ``overrides`` of
-#: the algorithm's hyperparameters (always applied), ``defaults`` of config fields (applied by
-#: :func:`preset`, so by the CLI, sweeps and ``reproduce``, under any value the user sets) and
-#: the actor's output-layer ``init_bound``.
+#: The actors with a sparse dictionary (a law to print, prune and export), by agent name part.
+DICTIONARY_ACTORS = {"poly": "sparse_polynomial", "local": "local_polynomial"}
+
+
+@dataclass(frozen=True)
+class AgentSpec:
+    """One agent of :data:`AGENTS`: an algorithm, its actor and what the actor sees.
+
+    Attributes:
+        name: The agent's key in ``AGENTS`` (``TrainConfig.agent``).
+        algorithm: A key of ``ALGORITHMS``, so of ``SECTIONS`` (its hyperparameters).
+        actor: ``"mlp"``, or a dictionary actor (a value of :data:`DICTIONARY_ACTORS`).
+        sparsity: ``"l0"`` or ``"l1"`` for a dictionary actor, ``None`` for the MLP.
+        observe_mu: Whether actor and critics see the PDE's parameters (else the sensors only).
+        distill: A method of ``DISTILL_METHODS``: the trained MLP is distilled into a sparse law,
+            which is then the run's policy; ``None``: no distillation.
+        init_bound: The MLP's output layer starts ``U(-init_bound, init_bound)`` (``None``: the
+            layer's default initialisation).
+        overrides: Hyperparameters of the algorithm's section, always applied over it.
+        defaults: Config fields that :func:`preset` applies (so the CLI, sweeps and
+            ``reproduce``), under any value the user sets.
+    """
+
+    name: str
+    algorithm: str
+    actor: str = "mlp"
+    sparsity: str | None = None
+    observe_mu: bool = True
+    distill: str | None = None
+    init_bound: float | None = None
+    overrides: Mapping[str, Any] = field(default_factory=dict)
+    defaults: Mapping[str, Any] = field(default_factory=dict)
+
+    @property
+    def has_law(self) -> bool:
+        """Whether the actor is a sparse dictionary: a law to print, prune and export."""
+        return self.actor in DICTIONARY_ACTORS.values()
+
+
+#: An algorithm's agents besides its DNN and its four sparse-law agents.
+_VARIANTS = {
+    "td3": (
+        AgentSpec("td3-no-param", "td3", observe_mu=False),
+        AgentSpec(
+            "td3-tuned",
+            "td3",
+            init_bound=3e-3,
+            overrides={"normalize": True, "max_grad_norm": 10.0},
+        ),
+        AgentSpec("td3-distilled", "td3", distill="stlsq"),
+        AgentSpec("td3-distilled-l0", "td3", distill="l0"),
+    ),
+}
+#: Measured config defaults by agent (docs/shared-laws.md): the one shared law learns 1.6x
+#: faster with a 3x larger actor step and ends as good; the per-actuator laws keep the paper's.
+_MEASURED_DEFAULTS = {"l0-local-td3": {"td3": {"actor_lr": 1e-3}}}
+
+
+def _agents_of(algorithm: str) -> list[AgentSpec]:
+    """The agents of ``algorithm``: its DNN (named after it), its variants, then its sparse laws
+    ``l0-poly-<algorithm>``, ``l0-local-<algorithm>``, ``l1-poly-...``, ``l1-local-...``."""
+    agents = [AgentSpec(algorithm, algorithm), *_VARIANTS.get(algorithm, ())]
+    for sparsity in ("l0", "l1"):
+        for short, actor in DICTIONARY_ACTORS.items():
+            name = f"{sparsity}-{short}-{algorithm}"
+            defaults = _MEASURED_DEFAULTS.get(name, {})
+            agents.append(AgentSpec(name, algorithm, actor, sparsity, defaults=defaults))
+    return agents
+
+
+#: Every agent by name, built from ``ALGORITHMS``:
 #:
 #: - the paper's four: ``td3``, ``td3-no-param``, ``l0-poly-td3``, ``l1-poly-td3``;
 #: - ``td3-tuned``: the DNN TD3 a careful practitioner would run (observation and reward
@@ -67,55 +137,11 @@ TIME_LIMITS = ("bootstrap", "terminal", "time-to-go")
 #:   around it and the parameter as it acts there (``LocalPolynomialActor``, the PDE's
 #:   ``local_layout``): equivariant under the PDE's shifts by construction;
 #: - the same actors under DDPG, SAC and PPO (``ddpg``, ``l0-poly-ddpg``, ..., ``l1-local-ppo``).
-AGENTS: dict[str, dict[str, Any]] = {
-    "td3": {"algorithm": "td3", "actor": "mlp", "observe_mu": True},
-    "td3-no-param": {"algorithm": "td3", "actor": "mlp", "observe_mu": False},
-    "l0-poly-td3": {
-        "algorithm": "td3",
-        "actor": "sparse_polynomial",
-        "sparsity": "l0",
-        "observe_mu": True,
-    },
-    "l1-poly-td3": {
-        "algorithm": "td3",
-        "actor": "sparse_polynomial",
-        "sparsity": "l1",
-        "observe_mu": True,
-    },
-    "td3-tuned": {
-        "algorithm": "td3",
-        "actor": "mlp",
-        "observe_mu": True,
-        "init_bound": 3e-3,
-        "overrides": {"normalize": True, "max_grad_norm": 10.0},
-    },
-}
-for _method in ("stlsq", "l0"):
-    AGENTS["td3-distilled" if _method == "stlsq" else f"td3-distilled-{_method}"] = {
-        "algorithm": "td3",
-        "actor": "mlp",
-        "observe_mu": True,
-        "distill": _method,
-    }
-#: The actors with a sparse dictionary (a law to print, prune and export), by agent spec name.
-DICTIONARY_ACTORS = {"poly": "sparse_polynomial", "local": "local_polynomial"}
-for _algorithm in ("td3", "ddpg", "sac", "ppo"):
-    if _algorithm != "td3":
-        AGENTS[_algorithm] = {"algorithm": _algorithm, "actor": "mlp", "observe_mu": True}
-    for _sparsity in ("l0", "l1"):
-        for _short, _actor in DICTIONARY_ACTORS.items():
-            AGENTS.setdefault(
-                f"{_sparsity}-{_short}-{_algorithm}",
-                {
-                    "algorithm": _algorithm,
-                    "actor": _actor,
-                    "sparsity": _sparsity,
-                    "observe_mu": True,
-                },
-            )
-# Measured (docs/shared-laws.md): the one shared law learns 1.6x faster with a
-# 3x larger actor step and ends as good; the per-actuator laws keep the paper's.
-AGENTS["l0-local-td3"]["defaults"] = {"td3": {"actor_lr": 1e-3}}
+#:
+#: The order is the figures' colour order for the agents without a fixed colour.
+AGENTS: Mapping[str, AgentSpec] = MappingProxyType(
+    {spec.name: spec for algorithm in ALGORITHMS for spec in _agents_of(algorithm)}
+)
 
 #: What ``reproduce`` runs by default: the paper's four agents and the tuned DNN baseline.
 REPRODUCE_AGENTS = ("td3", "td3-no-param", "l0-poly-td3", "l1-poly-td3", "td3-tuned")
@@ -151,7 +177,7 @@ class PruneConfig:
     """How the kept terms are chosen: "contribution" (the largest |xi| rms(Theta) on the
     ranking states, keeping their values), "greedy" (forward selection on the unpruned
     actor's pre-activation on those states, then a least-squares refit; per actuator), or
-    "auto" (the PDE's measured default, ``PDEEntry.auto``: ks contribution, cdr greedy)."""
+    "auto" (the PDE's measured default, ``presets.pde_auto``: ks contribution, cdr greedy)."""
     steps: int = 1
     """Pruning steps, each halving the budget down to ``terms`` (1: one cut)."""
 
@@ -189,82 +215,182 @@ SECTIONS = {
 class TrainConfig:
     """Everything that defines one training run (the run directory stores it resolved)."""
 
-    env: str = "ks"
-    """PDE: a registered name ("ks", "cdr", ...) or "module:Factory"."""
-    agent: str = "l0-poly-td3"
-    """A key of ``AGENTS`` (e.g. td3, td3-no-param, l0-poly-td3, l1-poly-td3, td3-tuned)."""
-    seed: int = 1
-    """Seed of everything random in the run."""
-    episodes: int = 200
-    """Training episodes (each sub-env episode counts one)."""
-    warmup_episodes: int = 24
-    """Episodes with uniformly random actions before learning starts."""
-    num_envs: int = 8
-    """Parallel sub-envs collecting in lockstep."""
-    schedule: str = "episode"
-    """"episode": after each collected episode, updates_per_episode gradient steps (authors');
-    "step": updates_per_step gradient steps after every vector step."""
-    updates_per_episode: int = 100
-    """Gradient steps per collected episode (schedule "episode")."""
-    updates_per_step: int = 1
-    """Gradient steps per vector step (schedule "step")."""
-    max_episode_steps: int | None = None
-    """Episode length in control steps (None: the PDE's, 1000 KS / 50 CDR)."""
-    buffer_size: int = 1_000_000
-    """Replay capacity in transitions."""
-    degree: int = 3
-    """Polynomial degree of the dictionary (polynomial agents)."""
-    parameter_degree: int | None = None
-    """Highest total degree of the PDE's parameters in a dictionary term (polynomial and local
-    agents that observe them); None: ``degree`` (the paper). 1 keeps the law affine in the
-    parameters (docs/shared-laws.md)."""
-    local_window: int | str = "auto"
-    """Sensors each actuator's shared law sees, the nearest ones (local agents), or "auto"
-    (the PDE's: 3 for collocated sensors, its own and one neighbour each side; cdr 4, two on
-    each side, as its sensors sit between the actuators)."""
-    l0_penalty: float = 5e-4
-    """Weight of the expected L0 norm (l0-poly-td3)."""
-    l0_penalty_growth: float = 1.0
-    """L0 penalty continuation (l0-poly agents): the weight grows geometrically by this factor
-    from the end of the warm-up to the first pruning step (the last episode without pruning),
-    then stays; 1 keeps it constant (the paper). 3 is the measured choice for few-term laws
-    (docs/few-term-laws.md)."""
-    l1_penalty: float = 5e-3
-    """Weight of the L1 norm (l1-poly-td3)."""
-    eval_every: int = 40
-    """Evaluate every this many training episodes (0: only at the end)."""
-    eval_episodes: int = 4
-    """Parameters per evaluation set (interpolation, extrapolation)."""
-    eval_noise: float = 0.25
-    """Sensor-noise std of the noisy evaluation."""
-    validation_episodes: int = 8
-    """Parameters of the validation set (inside the training box, off the grid, disjoint from
-    the test sets); the run keeps the actor with the best clean validation return."""
-    checkpoint_every: int = 40
-    """Checkpoint every this many training episodes."""
-    time_limit: str = "auto"
-    """How the learner treats the time limit: "bootstrap" (infinite-horizon discounted value),
-    "terminal" (finite horizon: no bootstrap at the time limit), "time-to-go" (finite horizon,
-    and the critic sees the fraction of the episode left), or "auto" (the PDE's measured
-    default: ks bootstrap, cdr time-to-go). The env always reports a truncation."""
-    device: str = "cpu"
-    """Where the agent learns: "cpu", or a torch device such as "cuda", "cuda:1" or "mps"
-    (networks, optimisers and batches there; the replay buffer stays in host memory). Checked
-    when the run starts, so a config names a device the machine reading it may lack."""
-    env_device: str = "cpu"
-    """Where the vector env steps the PDE: "cpu" (the compiled kernels), or a torch device
-    (the solvers' torch path, in float64): for thousands of envs on a GPU."""
-    td3: TD3Config = field(default_factory=TD3Config)
-    """TD3 hyperparameters (the td3 agents)."""
-    ddpg: DDPGConfig = field(default_factory=DDPGConfig)
-    """DDPG hyperparameters (the ddpg agents)."""
-    sac: SACConfig = field(default_factory=SACConfig)
-    """SAC hyperparameters (the sac agents)."""
-    ppo: PPOConfig = field(default_factory=PPOConfig)
-    """PPO hyperparameters (the ppo agents; PPO has no warm-up, replay or update schedule:
-    it learns from each round's episodes)."""
-    prune: PruneConfig = field(default_factory=PruneConfig)
-    """Pruning to a term budget and fine-tuning (polynomial agents; off by default)."""
+    env: str = field(
+        default="ks",
+        metadata={"help": 'PDE: a registered name ("ks", "cdr", ...) or "module:Factory".'},
+    )
+    agent: str = field(
+        default="l0-poly-td3",
+        metadata={
+            "help": "A key of ``AGENTS`` (e.g. td3, td3-no-param, l0-poly-td3, l1-poly-td3, "
+            "td3-tuned)."
+        },
+    )
+    seed: int = field(default=1, metadata={"help": "Seed of everything random in the run."})
+    episodes: int = field(
+        default=200,
+        metadata={"help": "Training episodes (each sub-env episode counts one)."},
+    )
+    warmup_episodes: int = field(
+        default=24,
+        metadata={"help": "Episodes with uniformly random actions before learning starts."},
+    )
+    num_envs: int = field(default=8, metadata={"help": "Parallel sub-envs collecting in lockstep."})
+    schedule: str = field(
+        default="episode",
+        metadata={
+            "help": (
+                '"episode": after each collected episode, updates_per_episode gradient steps '
+                '(authors\'); "step": updates_per_step gradient steps after every vector step.'
+            )
+        },
+    )
+    updates_per_episode: int = field(
+        default=100,
+        metadata={"help": 'Gradient steps per collected episode (schedule "episode").'},
+    )
+    updates_per_step: int = field(
+        default=1,
+        metadata={"help": 'Gradient steps per vector step (schedule "step").'},
+    )
+    max_episode_steps: int | None = field(
+        default=None,
+        metadata={"help": "Episode length in control steps (None: the PDE's, 1000 KS / 50 CDR)."},
+    )
+    buffer_size: int = field(
+        default=1_000_000,
+        metadata={"help": "Replay capacity in transitions."},
+    )
+    degree: int = field(
+        default=3,
+        metadata={"help": "Polynomial degree of the dictionary (polynomial agents)."},
+    )
+    parameter_degree: int | None = field(
+        default=None,
+        metadata={
+            "help": (
+                "Highest total degree of the PDE's parameters in a dictionary term (polynomial "
+                "and local agents that observe them); None: ``degree`` (the paper). 1 keeps the "
+                "law affine in the parameters (docs/shared-laws.md)."
+            )
+        },
+    )
+    local_window: int | str = field(
+        default="auto",
+        metadata={
+            "help": (
+                "Sensors each actuator's shared law sees, the nearest ones (local agents), or "
+                '"auto" (the PDE\'s: 3 for collocated sensors, its own and one neighbour each '
+                "side; cdr 4, two on each side, as its sensors sit between the actuators)."
+            )
+        },
+    )
+    l0_penalty: float = field(
+        default=5e-4,
+        metadata={"help": "Weight of the expected L0 norm (l0-poly-td3)."},
+    )
+    l0_penalty_growth: float = field(
+        default=1.0,
+        metadata={
+            "help": (
+                "L0 penalty continuation (l0-poly agents): the weight grows geometrically by this "
+                "factor from the end of the warm-up to the first pruning step (the last episode "
+                "without pruning), then stays; 1 keeps it constant (the paper). 3 is the measured "
+                "choice for few-term laws (docs/few-term-laws.md)."
+            )
+        },
+    )
+    l1_penalty: float = field(
+        default=5e-3,
+        metadata={"help": "Weight of the L1 norm (l1-poly-td3)."},
+    )
+    eval_every: int = field(
+        default=40,
+        metadata={"help": "Evaluate every this many training episodes (0: only at the end)."},
+    )
+    eval_episodes: int = field(
+        default=4,
+        metadata={"help": "Parameters per evaluation set (interpolation, extrapolation)."},
+    )
+    eval_noise: float = field(
+        default=0.25,
+        metadata={"help": "Sensor-noise std of the noisy evaluation."},
+    )
+    validation_episodes: int = field(
+        default=8,
+        metadata={
+            "help": (
+                "Parameters of the validation set (inside the training box, off the grid, "
+                "disjoint from the test sets); the run keeps the actor with the best clean "
+                "validation return."
+            )
+        },
+    )
+    checkpoint_every: int = field(
+        default=40,
+        metadata={"help": "Checkpoint every this many training episodes."},
+    )
+    time_limit: str = field(
+        default="auto",
+        metadata={
+            "help": (
+                'How the learner treats the time limit: "bootstrap" (infinite-horizon discounted '
+                'value), "terminal" (finite horizon: no bootstrap at the time limit), '
+                '"time-to-go" (finite horizon, and the critic sees the fraction of the episode '
+                'left), or "auto" (the PDE\'s measured default: ks bootstrap, cdr time-to-go). The '
+                "env always reports a truncation."
+            )
+        },
+    )
+    device: str = field(
+        default="cpu",
+        metadata={
+            "help": (
+                'Where the agent learns: "cpu", or a torch device such as "cuda", "cuda:1" or '
+                '"mps" (networks, optimisers and batches there; the replay buffer stays in host '
+                "memory). Checked when the run starts, so a config names a device the machine "
+                "reading it may lack."
+            )
+        },
+    )
+    env_device: str = field(
+        default="cpu",
+        metadata={
+            "help": (
+                'Where the vector env steps the PDE: "cpu" (the compiled kernels), or a torch '
+                "device (the solvers' torch path, in float64): for thousands of envs on a GPU."
+            )
+        },
+    )
+    td3: TD3Config = field(
+        default_factory=TD3Config,
+        metadata={"help": "TD3 hyperparameters (the td3 agents)."},
+    )
+    ddpg: DDPGConfig = field(
+        default_factory=DDPGConfig,
+        metadata={"help": "DDPG hyperparameters (the ddpg agents)."},
+    )
+    sac: SACConfig = field(
+        default_factory=SACConfig,
+        metadata={"help": "SAC hyperparameters (the sac agents)."},
+    )
+    ppo: PPOConfig = field(
+        default_factory=PPOConfig,
+        metadata={
+            "help": (
+                "PPO hyperparameters (the ppo agents; PPO has no warm-up, replay or update "
+                "schedule: it learns from each round's episodes)."
+            )
+        },
+    )
+    prune: PruneConfig = field(
+        default_factory=PruneConfig,
+        metadata={
+            "help": (
+                "Pruning to a term budget and fine-tuning (polynomial agents; off by default)."
+            )
+        },
+    )
 
     def __post_init__(self) -> None:
         def at_least(low: int, high: int | None = None) -> Rule:
@@ -313,8 +439,7 @@ class TrainConfig:
         )
         _env_entry(self.env)
         if self.prune.terms:
-            spec = AGENTS[self.agent]
-            if spec["actor"] not in DICTIONARY_ACTORS.values():
+            if not AGENTS[self.agent].has_law:
                 raise ValueError(
                     f"prune.terms: agent {self.agent!r} has no sparse polynomial actor to prune "
                     "(pruning needs an l0-poly-*, l1-poly-*, l0-local-* or l1-local-* agent)"
@@ -331,7 +456,7 @@ class TrainConfig:
                     f"per step (prune.steps={steps}) before episodes={self.episodes} (rounds of "
                     f"num_envs={self.num_envs}); got {self.prune.at_episode}"
                 )
-        if self.l0_penalty_growth != 1.0 and AGENTS[self.agent].get("sparsity") != "l0":
+        if self.l0_penalty_growth != 1.0 and AGENTS[self.agent].sparsity != "l0":
             raise ValueError(
                 f"l0_penalty_growth: agent {self.agent!r} has no L0 penalty to grow (it needs "
                 f"an l0-poly-* or l0-local-* agent); got {self.l0_penalty_growth}"
@@ -344,13 +469,13 @@ class TrainConfig:
 
     @property
     def pde_entry(self) -> PDEEntry:
-        """The registry entry of ``env``: the PDE, its gymnasium id, presets and defaults."""
+        """The registry entry of ``env``: the PDE and its gymnasium id."""
         return pde_entry(self.env)
 
     @property
     def algorithm(self) -> str:
         """The agent's algorithm, a key of ``SECTIONS``."""
-        return AGENTS[self.agent]["algorithm"]
+        return AGENTS[self.agent].algorithm
 
     @property
     def rounds(self) -> int:
@@ -388,24 +513,26 @@ class TrainConfig:
     def prune_selection(self) -> str:
         """``prune.selection`` with ``"auto"`` resolved for the run's PDE."""
         auto = self.prune.selection == "auto"
-        return self.pde_entry.auto["prune_selection"] if auto else self.prune.selection
+        return pde_auto(self.pde_entry)["prune_selection"] if auto else self.prune.selection
 
     @property
     def window(self) -> int:
         """``local_window`` with ``"auto"`` resolved for the run's PDE."""
         auto = self.local_window == "auto"
-        return int(self.pde_entry.auto["local_window"] if auto else self.local_window)
+        return int(pde_auto(self.pde_entry)["local_window"] if auto else self.local_window)
 
     @property
     def learner_time_limit(self) -> str:
         """``time_limit`` with ``"auto"`` resolved for the run's PDE (one of ``TIME_LIMITS``)."""
-        return self.pde_entry.auto["time_limit"] if self.time_limit == "auto" else self.time_limit
+        return (
+            pde_auto(self.pde_entry)["time_limit"] if self.time_limit == "auto" else self.time_limit
+        )
 
     @property
     def algorithm_config(self):
         """The hyperparameters the agent trains with: its section plus the agent's overrides."""
         section = getattr(self, self.algorithm)
-        return replace(section, **AGENTS[self.agent].get("overrides", {}))
+        return replace(section, **AGENTS[self.agent].overrides)
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-serialisable dict (``from_dict`` inverts it)."""
@@ -463,24 +590,27 @@ def _is_device_name(value: Any) -> bool:
 
 
 def _env_entry(env: str) -> PDEEntry:
-    """The registry entry of the config field ``env``, or an error naming the field."""
+    """The registry entry of the config field ``env`` (its ``auto`` keys checked), or an error
+    naming the field."""
     try:
-        return pde_entry(env)
+        entry = pde_entry(env)
+        pde_auto(entry)
     except ValueError as err:
         raise ValueError(f"env: {err}") from err
+    return entry
 
 
 def preset(name: str, env: str, **overrides: Any) -> TrainConfig:
     """The preset ``name`` ("smoke", "default", "paper", or one of the PDE's own) of the PDE
-    ``env`` (``PDEEntry.presets``), then the agent's measured ``defaults`` (``AGENTS``), then
-    ``overrides`` (which win: a flag the user sets is never replaced)."""
-    entry = _env_entry(env)
-    if name not in entry.presets:
-        raise ValueError(f"preset must be one of {sorted(entry.presets)} for {env}; got {name!r}")
-    fields_ = {"env": env, **entry.presets[name]}
+    ``env`` (``presets.pde_presets``), then the agent's measured ``defaults`` (``AGENTS``),
+    then ``overrides`` (which win: a flag the user sets is never replaced)."""
+    presets = pde_presets(_env_entry(env))
+    if name not in presets:
+        raise ValueError(f"preset must be one of {sorted(presets)} for {env}; got {name!r}")
+    fields_ = {"env": env, **presets[name]}
     agent = overrides.get("agent", fields_.get("agent", TrainConfig.agent))
     base = TrainConfig.from_dict({**fields_, "agent": agent})
-    base = TrainConfig.from_dict(AGENTS.get(agent, {}).get("defaults", {}), base)
+    base = TrainConfig.from_dict(AGENTS[agent].defaults, base)
     return TrainConfig.from_dict(overrides, base)
 
 
@@ -493,22 +623,47 @@ def run_label(config: TrainConfig) -> str:
     return f"{config.agent}+prune{config.prune.terms}{scope}"
 
 
-#: Fields added after runs were first written, with the value that means what a run written
-#: before them did (so older run directories still read): a constant L0 penalty.
-LEGACY_FIELDS: dict[str, Any] = {
-    "l0_penalty_growth": 1.0,
-    "local_window": "auto",
-    "parameter_degree": None,
-    "device": "cpu",
-    "env_device": "cpu",
-}
+#: The fields of the first ``config.json`` format: every stored config holds them, so one that
+#: lacks any is broken (a ``{}`` is refused, never read as the defaults). A field added since
+#: then is optional in a stored config and takes its default there: a new field needs no entry
+#: anywhere, only a default that means what runs written before it did (``l0_penalty_growth``
+#: 1: a constant penalty; ``device`` "cpu"; ``parameter_degree`` None: no cap; ...).
+FIRST_FORMAT_FIELDS = frozenset(
+    {
+        "env",
+        "agent",
+        "seed",
+        "episodes",
+        "warmup_episodes",
+        "num_envs",
+        "schedule",
+        "updates_per_episode",
+        "updates_per_step",
+        "max_episode_steps",
+        "buffer_size",
+        "degree",
+        "l0_penalty",
+        "l1_penalty",
+        "eval_every",
+        "eval_episodes",
+        "eval_noise",
+        "validation_episodes",
+        "checkpoint_every",
+        "time_limit",
+        "td3",
+        "ddpg",
+        "sac",
+        "ppo",
+        "prune",
+    }
+)
 
 
 def read_run_config(run_dir: str | Path) -> TrainConfig:
     """The config a run stored in ``run_dir/config.json``: a complete, valid ``TrainConfig``.
 
-    A field of :data:`LEGACY_FIELDS` that the file lacks takes its legacy value; any other
-    missing field is an error (a section's missing field takes its default).
+    A field of :data:`FIRST_FORMAT_FIELDS` that the file lacks is an error; any other missing
+    field (a section's too) takes its default.
 
     Raises:
         ValueError: the file is missing, not JSON, or not a mapping of every field (a
@@ -523,10 +678,10 @@ def read_run_config(run_dir: str | Path) -> TrainConfig:
         raise ValueError(f"{path} is not valid JSON: {err}") from err
     if not isinstance(data, Mapping):
         raise ValueError(f"{path} must hold a mapping of config fields; got {type(data).__name__}")
-    missing = sorted({f.name for f in fields(TrainConfig)} - set(data) - set(LEGACY_FIELDS))
+    missing = sorted(FIRST_FORMAT_FIELDS - set(data))
     if missing:
         raise ValueError(f"{path} lacks the config fields {missing}")
-    return TrainConfig.from_dict({**LEGACY_FIELDS, **data})
+    return TrainConfig.from_dict(data)
 
 
 def load_config(path: str | Path, base: TrainConfig | None = None) -> TrainConfig:
@@ -549,17 +704,3 @@ def load_config(path: str | Path, base: TrainConfig | None = None) -> TrainConfi
     if not isinstance(data, Mapping):
         raise ValueError(f"config file {path} must hold a mapping of fields")
     return TrainConfig.from_dict(data, base)
-
-
-def field_help() -> dict[str, str]:
-    """Field docstrings (for the CLI help), from the source of :class:`TrainConfig`."""
-    import inspect
-
-    source = inspect.getsource(TrainConfig)
-    out: dict[str, str] = {}
-    for f in dataclasses.fields(TrainConfig):
-        marker = f"    {f.name}:"
-        start = source.find(marker)
-        doc_start = source.find('"""', start) + 3
-        out[f.name] = " ".join(source[doc_start : source.find('"""', doc_start)].split())
-    return out

@@ -183,7 +183,7 @@ def selected_episode(eval_rows: Sequence[dict[str, Any]], config: TrainConfig) -
             scores.setdefault(int(r["episode"]), []).append(float(r["return"]))
     if not scores:
         return None
-    if "distill" in AGENTS[config.agent]:
+    if AGENTS[config.agent].distill:
         return max(scores)
     return max(sorted(scores), key=lambda e: np.mean(scores[e]))
 
@@ -207,7 +207,7 @@ def load_run_policy(run_dir, which: str = "final"):
             f"{run_dir} has no saved {which} actor ({POLICY_FILES[which]}; train first)"
         )
     actor = load_actor(actor_path).eval()
-    n_seen = None if AGENTS[config.agent]["observe_mu"] else actor.obs_dim
+    n_seen = None if AGENTS[config.agent].observe_mu else actor.obs_dim
     dtype = next(actor.parameters()).dtype
 
     @torch.no_grad()

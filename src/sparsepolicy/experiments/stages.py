@@ -96,7 +96,7 @@ def distill_stage(agent, config: TrainConfig, pde, run_dir: Path) -> torch.nn.Mo
     observations, actions = on_policy_pairs(config, pde, agent.act)
     save_actor(agent.actor, run_dir / "teacher.safetensors")
     library = dictionary_library(pde, agent.obs_dim, config.degree, config.parameter_degree)
-    method = AGENTS[config.agent]["distill"]
+    method = AGENTS[config.agent].distill
     law, report = distill_policy(observations, actions, library, method, seed=config.seed)
     write_json(run_dir / "distillation.json", report.to_dict())
     return law

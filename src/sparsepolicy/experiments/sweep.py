@@ -36,7 +36,6 @@ from sparsepolicy.envs import ensure_registered, pde_entry, require_valid_defini
 from sparsepolicy.experiments import provenance
 from sparsepolicy.experiments.config import (
     AGENTS,
-    DICTIONARY_ACTORS,
     TrainConfig,
     preset,
     read_run_config,
@@ -120,8 +119,7 @@ def plan_prune_jobs(
 
     pruned = []
     for job in jobs:
-        has_law = AGENTS[job.config.agent]["actor"] in DICTIONARY_ACTORS.values()
-        if not has_law or job.config.prune.terms:
+        if not AGENTS[job.config.agent].has_law or job.config.prune.terms:
             continue
         episodes = default_fine_tuning_episodes(job.config)
         config = pruned_config(job.config, terms, episodes, per)

@@ -39,7 +39,6 @@ from sparsepolicy.experiments.build import build_agent, on_cpu
 from sparsepolicy.experiments.collect import COLLECTIONS
 from sparsepolicy.experiments.config import (
     AGENTS,
-    DICTIONARY_ACTORS,
     MAX_EPISODES,
     MAX_PRUNE_TERMS,
     PruneConfig,
@@ -99,7 +98,7 @@ class _Run:
     def __init__(self, config: TrainConfig):
         self.config = config
         require_valid_definition(config.pde_entry.pde)
-        method = AGENTS[config.agent].get("distill")
+        method = AGENTS[config.agent].distill
         if method is not None:
             try:  # before the teacher is trained, not after
                 require_method(method)
@@ -365,7 +364,7 @@ def pruned_config(
         ValueError: ``stored`` is not an unpruned polynomial run, or bad arguments (named).
     """
     source = source or f"run {stored.agent} seed {stored.seed}"
-    if AGENTS[stored.agent]["actor"] not in DICTIONARY_ACTORS.values():
+    if not AGENTS[stored.agent].has_law:
         raise ValueError(
             f"{source}: agent {stored.agent!r} has no sparse polynomial actor to prune "
             "(prune needs an l0-/l1-poly-* or l0-/l1-local-* run; a distilled law is pruned by its "
@@ -439,7 +438,7 @@ def _train_rounds(
             run.continue_l0_penalty()
             row = run.collect()
             done = run.round == config.rounds
-            if done and "distill" in AGENTS[config.agent]:
+            if done and AGENTS[config.agent].distill:
                 run.distilled = distill_stage(run.agent, config, run.pde, run_dir)
                 row["active_terms"] = int(run.distilled.active_terms().count)
             log.round(row)

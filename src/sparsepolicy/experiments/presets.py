@@ -1,0 +1,82 @@
+"""Experiment defaults per PDE: the training presets and what a config's ``"auto"`` means.
+
+A PDE brings its own (the class data ``ParametricPDE.presets`` and ``ParametricPDE.auto``, or
+the ``presets=`` and ``auto=`` of :func:`sparsepolicy.register_pde`, kept as given in its
+``PDEEntry``); the generic defaults here fill in the rest. So the environments know PDEs only,
+and the experiments decide what a run of one is.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from types import MappingProxyType
+from typing import Any
+
+from sparsepolicy.envs import PDEEntry
+
+__all__ = ["GENERIC_AUTO", "GENERIC_PRESETS", "pde_auto", "pde_presets"]
+
+# Presets. "smoke": seconds, for tests. "default": a laptop run that shows learning (the KS
+# reproduction's budget: 4 agents x 4 seeds fit in 90 minutes on 2 cores). "paper": the
+# authors' budget. A PDE's own presets are merged over these, preset by preset.
+GENERIC_PRESETS: Mapping[str, Mapping[str, Any]] = MappingProxyType(
+    {
+        "smoke": {
+            "episodes": 16,
+            "warmup_episodes": 8,
+            "num_envs": 8,
+            "updates_per_episode": 10,
+            "eval_every": 0,
+            "eval_episodes": 2,
+            "checkpoint_every": 8,
+            "buffer_size": 20_000,
+        },
+        "default": {"episodes": 200, "warmup_episodes": 24, "num_envs": 8, "eval_every": 40},
+        "paper": {
+            "episodes": 10_000,
+            "warmup_episodes": 500,
+            "num_envs": 8,
+            "eval_every": 100,
+            "checkpoint_every": 100,
+        },
+    }
+)
+
+#: What the config's ``"auto"`` values mean for a PDE that does not say: the learner bootstraps
+#: through the time limit, pruning keeps the largest contributions, ``reproduce`` prunes to 5
+#: terms per actuator, a shared law sees 3 sensors (KS's measured choices: docs/results.md "Time
+#: limits", docs/few-term-laws.md).
+GENERIC_AUTO: Mapping[str, Any] = MappingProxyType(
+    {
+        "time_limit": "bootstrap",
+        "prune_selection": "contribution",
+        "reproduce_prune_terms": 5,
+        "local_window": 3,
+    }
+)
+
+
+def pde_presets(entry: PDEEntry) -> dict[str, dict[str, Any]]:
+    """The training presets of ``entry``'s PDE, preset name -> ``TrainConfig`` fields: the
+    generic ones with the PDE's own merged over them, preset by preset."""
+    merged = {name: dict(fields) for name, fields in GENERIC_PRESETS.items()}
+    for name, fields in entry.presets.items():
+        merged[name] = {**merged.get(name, {}), **fields}
+    return merged
+
+
+def pde_auto(entry: PDEEntry) -> dict[str, Any]:
+    """What ``"auto"`` config values mean for ``entry``'s PDE: ``time_limit``,
+    ``prune_selection``, ``reproduce_prune_terms`` and ``local_window``, the PDE's own over
+    :data:`GENERIC_AUTO`.
+
+    Raises:
+        ValueError: The PDE sets a key that is none of these (naming it).
+    """
+    unknown = set(entry.auto) - set(GENERIC_AUTO)
+    if unknown:
+        raise ValueError(
+            f"PDE {entry.name!r}: unknown auto keys {sorted(unknown)}; "
+            f"allowed: {sorted(GENERIC_AUTO)}"
+        )
+    return {**GENERIC_AUTO, **entry.auto}
