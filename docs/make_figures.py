@@ -17,6 +17,7 @@ import numpy as np
 from sparsepolicy.cli import main
 from sparsepolicy.envs import make_vec, pde_entry
 from sparsepolicy.experiments.evaluate import EVAL_SEED, load_run_policy
+from sparsepolicy.experiments.figures import space_time_panel
 from sparsepolicy.experiments.rollout import run_episodes
 
 RUN = Path("runs/docs-figure")
@@ -48,19 +49,9 @@ def main_figure() -> Path:
     law = f"l0-local-td3, one {actor.active_terms().count}-term law for all 8 actuators"
     panels.append((law, *rollout(learned, mu)))
     lim = max(float(np.abs(y).max()) for _, y, _ in panels)
-    tl = pde.timeline
     fig, axes = plt.subplots(1, 2, figsize=(9, 2.6), sharey=True, constrained_layout=True)
     for ax, (title, y, c1) in zip(axes, panels, strict=True):
-        t_end = tl.control_start + tl.control_dt * (len(y) - 1)
-        im = ax.imshow(
-            y.T,
-            aspect="auto",
-            origin="lower",
-            cmap="RdBu_r",
-            vmin=-lim,
-            vmax=lim,
-            extent=[tl.control_start, t_end, 0, pde.grid.length],
-        )
+        im = space_time_panel(ax, y, pde, lim)
         ax.set_title(f"{title}: mean c1 = {c1:.3f}", fontsize=9)
         ax.set_xlabel("t")
     axes[0].set_ylabel(f"x   (KS, mu = {mu})")

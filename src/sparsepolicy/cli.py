@@ -150,26 +150,14 @@ def _space_time_figure(path: Path, pde, states: np.ndarray, actions: np.ndarray,
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    tl = pde.timeline
-    t = tl.control_start + tl.control_dt * np.arange(len(states))
+    from sparsepolicy.experiments.figures import space_time_panel
+
     u = (pde.action_scale * actions) @ pde.actuators
-    extent = [t[0], t[-1], 0, pde.grid.length]
     fig, axes = plt.subplots(2, 1, figsize=(9, 5), sharex=True, constrained_layout=True)
     for ax, field, label in ((axes[0], states, "state y(x, t)"), (axes[1], u, "actuation u(x, t)")):
-        lim = float(np.max(np.abs(field))) or 1.0
-        im = ax.imshow(
-            field.T,
-            aspect="auto",
-            origin="lower",
-            extent=extent,
-            cmap="RdBu_r",
-            vmin=-lim,
-            vmax=lim,
-            interpolation="nearest",
-        )
+        fig.colorbar(space_time_panel(ax, field, pde), ax=ax)
         ax.set_ylabel("x")
         ax.set_title(label)
-        fig.colorbar(im, ax=ax)
     axes[1].set_xlabel("t")
     names = ", ".join(f"{n} = {v:.4g}" for n, v in zip(pde.parameters.names, mu, strict=True))
     fig.suptitle(f"{pde.name.upper()}: {names}")

@@ -33,6 +33,7 @@ __all__ = [
     "frontier",
     "generalisation",
     "space_time",
+    "space_time_panel",
     "sparsity",
     "training_curves",
 ]
@@ -199,6 +200,29 @@ def _zero_policy(n_actuators: int):
     return zero
 
 
+def space_time_panel(ax, field: np.ndarray, pde, lim: float | None = None):
+    """Draw ``field`` ``(T + 1, Nx)`` (a state or actuation from the start of control, one row
+    per control step) on ``ax`` as a space-time image: time across, ``x`` up, a diverging map
+    symmetric about 0 with ``|field| <= lim`` (default: the field's own largest value).
+
+    Returns:
+        The image, for a colour bar.
+    """
+    tl = pde.timeline
+    lim = (float(np.max(np.abs(field))) or 1.0) if lim is None else lim
+    t_end = tl.control_start + tl.control_dt * (len(field) - 1)
+    return ax.imshow(
+        np.asarray(field).T,
+        aspect="auto",
+        origin="lower",
+        cmap="RdBu_r",
+        vmin=-lim,
+        vmax=lim,
+        interpolation="nearest",
+        extent=[tl.control_start, t_end, 0, pde.grid.length],
+    )
+
+
 def space_time(
     sweep_dir: str | Path | None,
     pde: PDEEntry,
@@ -231,23 +255,10 @@ def space_time(
     for j, mu in enumerate(mus):
         for i, (agent, policy) in enumerate(policies.items()):
             r = _rollout(entry, policy, mu)
-            tl = pde.timeline
-            t_end = tl.control_start + tl.control_dt * (len(r["y"]) - 1)
             fields = [("y", r["y"])] + ([] if agents == () else [("u", r["u"])])
             for k, (label, field) in enumerate(fields):
                 ax = axes[i * len(fields) + k, j]
-                lim = float(np.max(np.abs(field))) or 1.0
-                im = ax.imshow(
-                    field.T,
-                    aspect="auto",
-                    origin="lower",
-                    cmap="RdBu_r",
-                    vmin=-lim,
-                    vmax=lim,
-                    interpolation="nearest",
-                    extent=[tl.control_start, t_end, 0, pde.grid.length],
-                )
-                fig.colorbar(im, ax=ax, pad=0.01)
+                fig.colorbar(space_time_panel(ax, field, pde), ax=ax, pad=0.01)
                 ax.set_ylabel(f"{agent}\n{label}(x, t)" if j == 0 else "")
                 mu_text = ", ".join(
                     f"{n}={v:.3g}" for n, v in zip(pde.parameters.names, mu, strict=True)
