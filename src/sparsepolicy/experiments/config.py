@@ -211,156 +211,92 @@ SECTIONS = {
 }
 
 
+def _option(default: Any, help: str) -> Any:
+    """A config field with its help text as metadata (the CLI's ``--help`` reads it)."""
+    return field(default=default, metadata={"help": help})
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     """Everything that defines one training run (the run directory stores it resolved)."""
 
-    env: str = field(
-        default="ks",
-        metadata={"help": 'PDE: a registered name ("ks", "cdr", ...) or "module:Factory".'},
+    env: str = _option("ks", 'PDE: a registered name ("ks", "cdr", ...) or "module:Factory".')
+    agent: str = _option(
+        "l0-poly-td3",
+        "A key of ``AGENTS`` (e.g. td3, td3-no-param, l0-poly-td3, l1-poly-td3, td3-tuned).",
     )
-    agent: str = field(
-        default="l0-poly-td3",
-        metadata={
-            "help": "A key of ``AGENTS`` (e.g. td3, td3-no-param, l0-poly-td3, l1-poly-td3, "
-            "td3-tuned)."
-        },
+    seed: int = _option(1, "Seed of everything random in the run.")
+    episodes: int = _option(200, "Training episodes (each sub-env episode counts one).")
+    warmup_episodes: int = _option(
+        24, "Episodes with uniformly random actions before learning starts."
     )
-    seed: int = field(default=1, metadata={"help": "Seed of everything random in the run."})
-    episodes: int = field(
-        default=200,
-        metadata={"help": "Training episodes (each sub-env episode counts one)."},
+    num_envs: int = _option(8, "Parallel sub-envs collecting in lockstep.")
+    schedule: str = _option(
+        "episode",
+        '"episode": after each collected episode, updates_per_episode gradient steps '
+        '(authors\'); "step": updates_per_step gradient steps after every vector step.',
     )
-    warmup_episodes: int = field(
-        default=24,
-        metadata={"help": "Episodes with uniformly random actions before learning starts."},
+    updates_per_episode: int = _option(
+        100, 'Gradient steps per collected episode (schedule "episode").'
     )
-    num_envs: int = field(default=8, metadata={"help": "Parallel sub-envs collecting in lockstep."})
-    schedule: str = field(
-        default="episode",
-        metadata={
-            "help": (
-                '"episode": after each collected episode, updates_per_episode gradient steps '
-                '(authors\'); "step": updates_per_step gradient steps after every vector step.'
-            )
-        },
+    updates_per_step: int = _option(1, 'Gradient steps per vector step (schedule "step").')
+    max_episode_steps: int | None = _option(
+        None, "Episode length in control steps (None: the PDE's, 1000 KS / 50 CDR)."
     )
-    updates_per_episode: int = field(
-        default=100,
-        metadata={"help": 'Gradient steps per collected episode (schedule "episode").'},
+    buffer_size: int = _option(1_000_000, "Replay capacity in transitions.")
+    degree: int = _option(3, "Polynomial degree of the dictionary (polynomial agents).")
+    parameter_degree: int | None = _option(
+        None,
+        "Highest total degree of the PDE's parameters in a dictionary term (polynomial "
+        "and local agents that observe them); None: ``degree`` (the paper). 1 keeps the "
+        "law affine in the parameters (docs/shared-laws.md).",
     )
-    updates_per_step: int = field(
-        default=1,
-        metadata={"help": 'Gradient steps per vector step (schedule "step").'},
+    local_window: int | str = _option(
+        "auto",
+        "Sensors each actuator's shared law sees, the nearest ones (local agents), or "
+        '"auto" (the PDE\'s: 3 for collocated sensors, its own and one neighbour each '
+        "side; cdr 4, two on each side, as its sensors sit between the actuators).",
     )
-    max_episode_steps: int | None = field(
-        default=None,
-        metadata={"help": "Episode length in control steps (None: the PDE's, 1000 KS / 50 CDR)."},
+    l0_penalty: float = _option(5e-4, "Weight of the expected L0 norm (l0-poly-td3).")
+    l0_penalty_growth: float = _option(
+        1.0,
+        "L0 penalty continuation (l0-poly agents): the weight grows geometrically by this "
+        "factor from the end of the warm-up to the first pruning step (the last episode "
+        "without pruning), then stays; 1 keeps it constant (the paper). 3 is the measured "
+        "choice for few-term laws (docs/few-term-laws.md).",
     )
-    buffer_size: int = field(
-        default=1_000_000,
-        metadata={"help": "Replay capacity in transitions."},
+    l1_penalty: float = _option(5e-3, "Weight of the L1 norm (l1-poly-td3).")
+    eval_every: int = _option(
+        40, "Evaluate every this many training episodes (0: only at the end)."
     )
-    degree: int = field(
-        default=3,
-        metadata={"help": "Polynomial degree of the dictionary (polynomial agents)."},
+    eval_episodes: int = _option(4, "Parameters per evaluation set (interpolation, extrapolation).")
+    eval_noise: float = _option(0.25, "Sensor-noise std of the noisy evaluation.")
+    validation_episodes: int = _option(
+        8,
+        "Parameters of the validation set (inside the training box, off the grid, "
+        "disjoint from the test sets); the run keeps the actor with the best clean "
+        "validation return.",
     )
-    parameter_degree: int | None = field(
-        default=None,
-        metadata={
-            "help": (
-                "Highest total degree of the PDE's parameters in a dictionary term (polynomial "
-                "and local agents that observe them); None: ``degree`` (the paper). 1 keeps the "
-                "law affine in the parameters (docs/shared-laws.md)."
-            )
-        },
+    checkpoint_every: int = _option(40, "Checkpoint every this many training episodes.")
+    time_limit: str = _option(
+        "auto",
+        'How the learner treats the time limit: "bootstrap" (infinite-horizon discounted '
+        'value), "terminal" (finite horizon: no bootstrap at the time limit), '
+        '"time-to-go" (finite horizon, and the critic sees the fraction of the episode '
+        'left), or "auto" (the PDE\'s measured default: ks bootstrap, cdr time-to-go). The '
+        "env always reports a truncation.",
     )
-    local_window: int | str = field(
-        default="auto",
-        metadata={
-            "help": (
-                "Sensors each actuator's shared law sees, the nearest ones (local agents), or "
-                '"auto" (the PDE\'s: 3 for collocated sensors, its own and one neighbour each '
-                "side; cdr 4, two on each side, as its sensors sit between the actuators)."
-            )
-        },
+    device: str = _option(
+        "cpu",
+        'Where the agent learns: "cpu", or a torch device such as "cuda", "cuda:1" or '
+        '"mps" (networks, optimisers and batches there; the replay buffer stays in host '
+        "memory). Checked when the run starts, so a config names a device the machine "
+        "reading it may lack.",
     )
-    l0_penalty: float = field(
-        default=5e-4,
-        metadata={"help": "Weight of the expected L0 norm (l0-poly-td3)."},
-    )
-    l0_penalty_growth: float = field(
-        default=1.0,
-        metadata={
-            "help": (
-                "L0 penalty continuation (l0-poly agents): the weight grows geometrically by this "
-                "factor from the end of the warm-up to the first pruning step (the last episode "
-                "without pruning), then stays; 1 keeps it constant (the paper). 3 is the measured "
-                "choice for few-term laws (docs/few-term-laws.md)."
-            )
-        },
-    )
-    l1_penalty: float = field(
-        default=5e-3,
-        metadata={"help": "Weight of the L1 norm (l1-poly-td3)."},
-    )
-    eval_every: int = field(
-        default=40,
-        metadata={"help": "Evaluate every this many training episodes (0: only at the end)."},
-    )
-    eval_episodes: int = field(
-        default=4,
-        metadata={"help": "Parameters per evaluation set (interpolation, extrapolation)."},
-    )
-    eval_noise: float = field(
-        default=0.25,
-        metadata={"help": "Sensor-noise std of the noisy evaluation."},
-    )
-    validation_episodes: int = field(
-        default=8,
-        metadata={
-            "help": (
-                "Parameters of the validation set (inside the training box, off the grid, "
-                "disjoint from the test sets); the run keeps the actor with the best clean "
-                "validation return."
-            )
-        },
-    )
-    checkpoint_every: int = field(
-        default=40,
-        metadata={"help": "Checkpoint every this many training episodes."},
-    )
-    time_limit: str = field(
-        default="auto",
-        metadata={
-            "help": (
-                'How the learner treats the time limit: "bootstrap" (infinite-horizon discounted '
-                'value), "terminal" (finite horizon: no bootstrap at the time limit), '
-                '"time-to-go" (finite horizon, and the critic sees the fraction of the episode '
-                'left), or "auto" (the PDE\'s measured default: ks bootstrap, cdr time-to-go). The '
-                "env always reports a truncation."
-            )
-        },
-    )
-    device: str = field(
-        default="cpu",
-        metadata={
-            "help": (
-                'Where the agent learns: "cpu", or a torch device such as "cuda", "cuda:1" or '
-                '"mps" (networks, optimisers and batches there; the replay buffer stays in host '
-                "memory). Checked when the run starts, so a config names a device the machine "
-                "reading it may lack."
-            )
-        },
-    )
-    env_device: str = field(
-        default="cpu",
-        metadata={
-            "help": (
-                'Where the vector env steps the PDE: "cpu" (the compiled kernels), or a torch '
-                "device (the solvers' torch path, in float64): for thousands of envs on a GPU."
-            )
-        },
+    env_device: str = _option(
+        "cpu",
+        'Where the vector env steps the PDE: "cpu" (the compiled kernels), or a torch '
+        "device (the solvers' torch path, in float64): for thousands of envs on a GPU.",
     )
     td3: TD3Config = field(
         default_factory=TD3Config,
@@ -377,18 +313,14 @@ class TrainConfig:
     ppo: PPOConfig = field(
         default_factory=PPOConfig,
         metadata={
-            "help": (
-                "PPO hyperparameters (the ppo agents; PPO has no warm-up, replay or update "
-                "schedule: it learns from each round's episodes)."
-            )
+            "help": "PPO hyperparameters (the ppo agents; PPO has no warm-up, replay or update "
+            "schedule: it learns from each round's episodes)."
         },
     )
     prune: PruneConfig = field(
         default_factory=PruneConfig,
         metadata={
-            "help": (
-                "Pruning to a term budget and fine-tuning (polynomial agents; off by default)."
-            )
+            "help": "Pruning to a term budget and fine-tuning (polynomial agents; off by default)."
         },
     )
 
