@@ -13,18 +13,27 @@ from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.torch_layers import NatureCNN
 
 import sparsepolicy  # noqa: F401  (registers the environments)
+from sparsepolicy.envs import local_actor_layout, pde_entry
 from sparsepolicy.integrations.sb3 import (
     SparsePolyActor,
     SparsePolyTD3Policy,
     equations,
     sparse_actor,
 )
-from sparsepolicy.policies import Equations, SparsePolynomialActor
+from sparsepolicy.policies import Equations, LocalPolynomialActor, SparsePolynomialActor
 
 torch.set_num_threads(1)  # 2-core CI machines: oversubscribed threads are ~10x slower
 
 CDR = "sparsepolicy/ConvectionDiffusionReaction-v0"
 NAMES = [f"m{i}" for i in range(1, 9)] + ["nu", "c", "r"]
+#: Every actor the SB3 policy builds: the per-actuator law under each sparsity, the shared law.
+ACTOR_KINDS = {
+    "poly-l0": {"sparsity": "l0"},
+    "poly-l1": {"sparsity": "l1"},
+    "poly-none": {"sparsity": "none"},
+    "local-l0": {"sparsity": "l0", "local": local_actor_layout(pde_entry("cdr").pde, 4)},
+    "local-l1": {"sparsity": "l1", "local": local_actor_layout(pde_entry("cdr").pde, 4)},
+}
 
 
 def make_model(env, **policy_kwargs):
@@ -145,6 +154,27 @@ def test_save_load_round_trips_the_policy(trained, observations, tmp_path):
     )
 
 
+@pytest.mark.parametrize("kind", ACTOR_KINDS)
+def test_actor_and_model_save_load_for_every_actor_kind(env, observations, tmp_path, kind):
+    model = make_model(env, **ACTOR_KINDS[kind])
+    with torch.no_grad():  # away from the seeded initial law, so a load that drops it shows
+        for p in model.policy.actor.parameters():
+            p.add_(0.1 * torch.randn_like(p))
+    expected = model.predict(observations, deterministic=True)[0]
+    # the actor alone: SB3's BaseModel.save, then the class's load from its constructor arguments
+    model.policy.actor.save(tmp_path / "actor.pt")
+    actor = SparsePolyActor.load(tmp_path / "actor.pt")
+    assert actor.sparse_actor.config() == sparse_actor(model).config()
+    np.testing.assert_array_equal(actor.predict(observations, deterministic=True)[0], expected)
+    assert str(equations(actor)) == str(equations(model))
+    # the whole model
+    model.save(tmp_path / "model.zip")
+    loaded = TD3.load(tmp_path / "model.zip")
+    assert type(sparse_actor(loaded)) is type(sparse_actor(model))
+    np.testing.assert_array_equal(loaded.predict(observations, deterministic=True)[0], expected)
+    assert str(equations(loaded)) == str(equations(model))
+
+
 @pytest.mark.parametrize(
     ("kwargs", "name"),
     [
@@ -171,11 +201,7 @@ def test_sparse_actor_refuses_other_policies(env):
 def test_the_shared_local_law_trains_under_sb3_and_exports_as_the_policy(
     env, observations, tmp_path
 ):
-    from sparsepolicy.envs import local_actor_layout, pde_entry
-    from sparsepolicy.policies import LocalPolynomialActor
-
-    layout = local_actor_layout(pde_entry("cdr").pde, 4)
-    model = make_model(env, sparsity="l0", local=layout)
+    model = make_model(env, **ACTOR_KINDS["local-l0"])
     actor = sparse_actor(model)
     assert isinstance(actor, LocalPolynomialActor) and actor.library.n_features == 120
     before = actor.dictionary.xi.detach().clone()

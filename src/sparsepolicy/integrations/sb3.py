@@ -151,14 +151,17 @@ class SparsePolyActor(Actor):
         return self(observation)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
+        """SB3's arguments and the law's: ``library`` for the per-actuator law, ``local`` (its
+        whole config but the sizes and the penalty) for the shared one."""
         data = super()._get_constructor_parameters()
         config = self.mu.config()
-        data.update(
-            library=config["library"],
-            sparsity=config["sparsity"],
-            l0_penalty=config["l0_penalty"],
-            l1_penalty=config["l1_penalty"],
-        )
+        sparse = ("sparsity", "l0_penalty", "l1_penalty")
+        data.update({k: config[k] for k in sparse})
+        if isinstance(self.mu, LocalPolynomialActor):
+            skip = {"obs_dim", "act_dim", *sparse}
+            data["local"] = {k: v for k, v in config.items() if k not in skip}
+        else:
+            data["library"] = config["library"]
         return data
 
 
