@@ -1,21 +1,14 @@
-"""check_env for both ids, clear errors for bad input, blow-up handling."""
+"""Clear errors for bad input, time limits as truncations, blow-up handling (check_env: every
+registered PDE, tests/envs/test_registry.py)."""
 
 import gymnasium as gym
 import numpy as np
 import pytest
-from gymnasium.utils.env_checker import check_env
 
 import sparsepolicy  # noqa: F401
 from sparsepolicy.envs import ConvectionDiffusionReaction, ParametricPDEEnv, make_vec
 
 IDS = ["sparsepolicy/KuramotoSivashinsky-v0", "sparsepolicy/ConvectionDiffusionReaction-v0"]
-
-
-@pytest.mark.parametrize("env_id", IDS)
-def test_check_env(env_id):
-    env = gym.make(env_id)
-    check_env(env.unwrapped, skip_render_check=True)
-    assert env.spec.max_episode_steps == env.unwrapped.pde.timeline.n_control_steps
 
 
 def test_time_limit_is_truncation_through_gym_make():

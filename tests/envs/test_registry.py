@@ -123,8 +123,21 @@ def test_a_pde_missing_an_attribute_fails_where_it_is_built():
         BadSensors()
 
 
-def test_check_pde_passes_the_built_in_pdes_and_names_a_blow_up():
-    check_pde("cdr")
+#: Control steps of the registry-wide check_pde: CDR's whole episode, the shortest built-in
+#: one (each PDE's own tests check its whole episode; ks-88's alone takes 10 s).
+CHECK_STEPS = 50
+
+
+@pytest.mark.parametrize("name", registered_pdes())
+def test_every_registered_pde_passes_check_env_and_check_pde(name):
+    entry = pde_entry(name)
+    env = gym.make(entry.env_id)
+    check_env(env.unwrapped, skip_render_check=True)
+    assert env.spec.max_episode_steps == entry.pde.timeline.n_control_steps
+    check_pde(name, max_episode_steps=min(CHECK_STEPS, entry.pde.timeline.n_control_steps))
+
+
+def test_check_pde_passes_a_user_pde_and_names_a_blow_up():
     check_pde(Heat())
 
     class Unstable(Heat):
