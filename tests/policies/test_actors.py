@@ -36,10 +36,36 @@ def test_forward_shape_and_range(actor):
     assert actor(obs[0]).shape == (8,)
 
 
-def test_regularization_loss_is_a_scalar_tensor(actor):
+def _penalised(kind: str, sparsity: str, weight: float):
+    torch.manual_seed(0)
+    layout = ring_layout(8) if kind == "local_polynomial" else {}
+    weights = {"l0_penalty": weight, "l1_penalty": weight}
+    return make_actor(kind, obs_dim=9, act_dim=8, sparsity=sparsity, **weights, **layout)
+
+
+@pytest.mark.parametrize("sparsity", ["l0", "l1"])
+@pytest.mark.parametrize("kind", ["sparse_polynomial", "local_polynomial"])
+def test_regularization_loss_is_the_weighted_penalty_of_the_parameters(kind, sparsity):
+    """Not a constant: linear in the penalty weight, with a gradient on the parameters it
+    penalises (the gates' ``log_alpha`` under L0, ``Xi`` under L1), and 0 once pruned."""
+    actor = _penalised(kind, sparsity, 1e-3)
     loss = actor.regularization_loss()
-    assert isinstance(loss, torch.Tensor) and loss.shape == ()
-    (actor(torch.randn(4, 9)).sum() + loss).backward()  # joins the actor loss as is
+    assert isinstance(loss, torch.Tensor) and loss.shape == () and loss.item() > 0
+    torch.testing.assert_close(_penalised(kind, sparsity, 3e-3).regularization_loss(), 3 * loss)
+    penalised = actor.dictionary.gate.log_alpha if sparsity == "l0" else actor.dictionary.xi
+    (grad,) = torch.autograd.grad(loss, [penalised])
+    assert grad.abs().min() > 0  # every coefficient's penalty moves with its own parameter
+    (actor(torch.randn(4, 9)).sum() + actor.regularization_loss()).backward()  # joins as is
+    actor.fix_mask(torch.ones_like(actor.dictionary.xi, dtype=torch.bool))
+    assert actor.regularization_loss().item() == 0.0 and not actor.regularization_loss().grad_fn
+
+
+@pytest.mark.parametrize("kind", ["sparse_polynomial", "local_polynomial"])
+def test_no_sparsity_means_no_penalty(kind):
+    for actor in (_penalised(kind, "none", 1e-3), MLPActor(9, 8)):
+        loss = actor.regularization_loss()
+        assert loss.shape == () and loss.item() == 0.0
+        (actor(torch.randn(4, 9)).sum() + loss).backward()  # joins the actor loss as is
 
 
 def test_active_terms_count(actor):
