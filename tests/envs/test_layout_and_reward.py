@@ -61,11 +61,21 @@ def test_observation_costs_and_reward_by_hand(env_id, mu, scaled):
 
 
 def test_info_state_is_a_copy():
-    env = gym.make("sparsepolicy/KuramotoSivashinsky-v0", mu=0.0)
-    _, info = env.reset(seed=0)
-    info["state"][:] = 123.0
-    _, _, _, _, info2 = env.step(np.zeros(8, np.float32))
-    assert np.max(np.abs(info2["state"])) < 10
+    """Writing into a returned ``info["state"]`` leaves the env's state alone (the next steps
+    equal those of an untouched twin), and stepping leaves an earlier ``info["state"]`` alone."""
+    env, twin = (gym.make("sparsepolicy/KuramotoSivashinsky-v0", mu=0.1) for _ in range(2))
+    (_, info), (_, twin_info) = env.reset(seed=0), twin.reset(seed=0)
+    held, kept = twin_info["state"], twin_info["state"].copy()
+    action = np.full(8, 0.5, np.float32)
+    for _ in range(3):
+        info["state"] *= -3.0
+        *env_step, info = env.step(action)
+        *twin_step, twin_info = twin.step(action)
+        np.testing.assert_array_equal(info["state"], twin_info["state"])
+        assert info["state_cost"] == twin_info["state_cost"]
+        np.testing.assert_array_equal(env_step[0], twin_step[0])  # the observation
+        assert env_step[1:] == twin_step[1:]  # reward, terminated, truncated
+        np.testing.assert_array_equal(held, kept)
 
 
 def test_collocated_layout_puts_sensors_and_actuator_peaks_at_segment_middles():
