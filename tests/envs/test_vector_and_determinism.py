@@ -6,7 +6,7 @@ import pytest
 from gymnasium.vector import AutoresetMode
 
 import sparsepolicy  # noqa: F401
-from sparsepolicy.envs import TRANSIENT_CACHE, make_vec
+from sparsepolicy.envs import TRANSIENT_CACHE, ParametricPDEVectorEnv, make_vec
 
 IDS = ["sparsepolicy/KuramotoSivashinsky-v0", "sparsepolicy/ConvectionDiffusionReaction-v0"]
 
@@ -111,7 +111,9 @@ def test_reset_options_per_env_mu_and_mask():
 
 def test_gymnasium_make_vec_uses_the_batched_env():
     vec = gym.make_vec(IDS[0], num_envs=2, mu=0.1)
-    assert type(vec.unwrapped).__name__ == "ParametricPDEVectorEnv"
+    assert type(vec.unwrapped) is ParametricPDEVectorEnv  # the class itself, not a namesake
+    _, info = vec.reset(seed=0)
+    np.testing.assert_allclose(info["mu"], [[0.1], [0.1]])  # with the kwargs given
 
 
 def test_transient_cache_is_invisible_to_results():
