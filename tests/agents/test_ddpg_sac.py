@@ -12,27 +12,46 @@ from sparsepolicy.policies import PolynomialLibrary, SparsePolynomialActor
 from sparsepolicy.policies.stochastic import GaussianPolicy
 
 
-def test_ddpg_is_td3_without_its_three_tricks():
+def _ddpg(**config):
     torch.manual_seed(0)
-    agent = DDPG(LinearActor(3, 2), 3, 2, DDPGConfig(critic_hidden=(4,)), seed=1)
-    assert agent.critic.n_critics == 1 and agent.critic(
-        torch.zeros(5, 3), torch.zeros(5, 2)
-    ).shape == (1, 5)
+    return DDPG(LinearActor(3, 2), 3, 2, DDPGConfig(critic_hidden=(4,), **config), seed=1)
+
+
+def test_ddpg_has_one_critic_not_td3s_twin():
+    agent = _ddpg()
+    assert agent.critic.n_critics == agent.critic_target.n_critics == 1
+    assert agent.critic(torch.zeros(5, 3), torch.zeros(5, 2)).shape == (1, 5)
+
+
+def test_ddpg_targets_have_no_smoothing_noise():
+    """The target is ``r + gamma (1 - d) Q'(s', pi'(s'))`` exactly, call after call (smoothing
+    noise would be drawn afresh from the agent's generator on every call)."""
+    agent = _ddpg()
     b = batch(n=6, terminated=[0, 1, 0, 0, 0, 1])
-    # no smoothing noise: the target is deterministic, r + gamma (1 - d) Q'(s', pi'(s'))
     with torch.no_grad():
-        next_q = agent.critic_target(b.next_obs, agent.actor_target(b.next_obs))[0]
+        next_q = agent.critic_target(b.next_obs, agent.actor_target(b.next_obs)).min(0).values
     expected = b.reward + 0.99 * (1 - b.terminated) * next_q
-    torch.testing.assert_close(agent.target_values(b), expected)
-    torch.testing.assert_close(agent.target_values(b), expected)
-    # no policy delay: the actor (and the targets, tau 1e-3) move on every update
-    w0 = agent.actor.linear.weight.detach().clone()
-    metrics = agent.update(b)
-    assert "actor_loss" in metrics and not torch.equal(agent.actor.linear.weight, w0)
+    for _ in range(3):
+        torch.testing.assert_close(agent.target_values(b), expected, rtol=0, atol=0)
+
+
+def test_ddpg_updates_the_actor_and_the_targets_on_every_step():
+    agent = _ddpg()
+    b = batch(n=6)
+    for _ in range(3):  # TD3's policy_delay=2 would skip the actor on the first and third
+        actor, target = agent.actor.linear.weight.clone(), agent.actor_target.linear.weight.clone()
+        assert "actor_loss" in agent.update(b)
+        assert not torch.equal(agent.actor.linear.weight, actor)
+        assert not torch.equal(agent.actor_target.linear.weight, target)
+
+
+def test_ddpg_hyperparameters_are_the_papers():
     cfg = DDPGConfig()
     assert (cfg.actor_lr, cfg.critic_lr, cfg.tau, cfg.batch_size) == (1e-4, 1e-3, 1e-3, 64)
     assert cfg.critic_hidden == (400, 300) and cfg.critic_weight_decay == 1e-2
+    agent = _ddpg()
     assert agent.critic_optimizer.param_groups[0]["weight_decay"] == 1e-2
+    assert agent.actor_optimizer.param_groups[0]["weight_decay"] == 0
     with pytest.raises(ValueError, match=r"ddpg\.tau"):
         DDPGConfig(tau=0.0)
 
