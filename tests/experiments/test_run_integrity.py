@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from sparsepolicy.experiments import preset, train
-from sparsepolicy.experiments.runs import CsvLog, RunDirectoryBusy, run_lock
+from sparsepolicy.experiments.runs import CsvLog, RunDirectoryBusy, read_train_seconds, run_lock
 from sparsepolicy.experiments.sweep import Job, plan_jobs, run_job
 
 SMOKE = {"episodes": 32, "checkpoint_every": 0, "eval_every": 8}
@@ -52,6 +52,24 @@ def test_a_directory_holding_another_run_is_refused_unless_overwritten(tmp_path,
 def test_logs_have_one_line_ending_fresh_or_resumed(reference):
     for name in ("metrics.csv", "eval.csv"):
         assert b"\r" not in (reference / name).read_bytes(), name
+
+
+def test_the_training_time_is_summed_over_the_calls_that_trained_a_run(tmp_path):
+    config = preset("smoke", "cdr", episodes=24, checkpoint_every=8)  # a checkpoint per round
+    run_dir = tmp_path / "run"
+    start = time.perf_counter()
+    train(config, run_dir, stop_after_rounds=1)
+    first, first_call = read_train_seconds(run_dir), time.perf_counter() - start
+    assert 0 < first <= first_call
+    start = time.perf_counter()
+    train(config, run_dir, resume=True)
+    total, second_call = read_train_seconds(run_dir), time.perf_counter() - start
+    assert first < total <= first + second_call
+    # a run begun before the time was recorded stays unknown, not its last call's time
+    train(config, run_dir, overwrite=True, stop_after_rounds=1)
+    (run_dir / "timing.json").unlink()
+    train(config, run_dir, resume=True)
+    assert read_train_seconds(run_dir) is None
 
 
 def test_one_process_owns_a_run_directory(tmp_path):

@@ -4,6 +4,7 @@ Layout of a run directory::
 
     config.json       the resolved TrainConfig
     provenance.json   the code that began the run and each that resumed it
+    timing.json       the seconds its training took, summed over the calls that trained it
     metrics.csv       one row per collected batch of episodes
     eval.csv          one row per (evaluation, set, noise, parameter)
     checkpoint.pt     latest checkpoint (torch.save, loaded with weights_only=True)
@@ -44,8 +45,10 @@ __all__ = [
     "atomic_write_text",
     "clear_run",
     "load_checkpoint",
+    "read_train_seconds",
     "run_lock",
     "save_checkpoint",
+    "write_train_seconds",
 ]
 
 #: What a run writes into its directory (besides ``config.json`` and the lock).
@@ -61,6 +64,7 @@ RUN_FILES = (
     "distillation.json",
     "pruning.json",
     "provenance.json",
+    "timing.json",
     "tb",
 )
 
@@ -184,3 +188,29 @@ def _fmt(value: Any) -> Any:
 def write_json(path: Path, data: Mapping[str, Any]) -> None:
     """Atomically write pretty JSON."""
     atomic_write_text(path, json.dumps(data, indent=2, sort_keys=True) + "\n")
+
+
+def write_train_seconds(run_dir: Path, seconds: float) -> None:
+    """Record the wall time of a run's training up to its latest checkpoint (``timing.json``,
+    written beside each checkpoint, so a resumed call adds its own to what the checkpoint
+    holds; the logs, compared byte for byte with an uninterrupted run's, carry no time)."""
+    write_json(Path(run_dir) / "timing.json", {"train_seconds": float(seconds)})
+
+
+def read_train_seconds(run_dir: Path) -> float | None:
+    """The wall time in seconds of a run's training, summed over the calls that trained and
+    resumed it up to its latest checkpoint; ``None`` for a run trained before it was recorded.
+
+    Raises:
+        ValueError: ``timing.json`` is not a mapping with a number ``train_seconds``.
+    """
+    path = Path(run_dir) / "timing.json"
+    if not path.exists():
+        return None
+    try:
+        seconds = json.loads(path.read_text())["train_seconds"]
+    except (json.JSONDecodeError, KeyError, TypeError) as err:
+        raise ValueError(f"{path} must hold {{'train_seconds': <seconds>}}: {err}") from err
+    if isinstance(seconds, bool) or not isinstance(seconds, (int, float)):
+        raise ValueError(f"{path}: train_seconds must be a number, got {seconds!r}")
+    return float(seconds)

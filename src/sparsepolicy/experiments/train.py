@@ -52,9 +52,11 @@ from sparsepolicy.experiments.runs import (
     CsvLog,
     clear_run,
     load_checkpoint,
+    read_train_seconds,
     run_lock,
     save_checkpoint,
     write_json,
+    write_train_seconds,
 )
 from sparsepolicy.policies import (
     PolynomialLibrary,
@@ -670,13 +672,16 @@ def _train_rounds(
     source: tuple[Path, TrainConfig] | None = None,
 ) -> None:
     """The training loop: (prune,) collect and learn, log, evaluate and select, checkpoint."""
+    start = time.perf_counter()
     run = _Run(config, run_dir)
-    if (run_dir / "checkpoint.pt").exists():
+    resumed = (run_dir / "checkpoint.pt").exists()
+    if resumed:
         run.restore()
     elif source is not None:
         run.restore(source)
+    # the calls before this one, up to their last checkpoint (None: a run from before timing)
+    seconds_before = read_train_seconds(run_dir) if resumed else 0.0
     rounds_this_call = 0
-    start = time.perf_counter()
     board = _tensorboard(run_dir / "tb", purge_step=run.episodes_done)
     while run.round < config.rounds:
         for step_round, budget in config.prune_schedule:
@@ -706,6 +711,8 @@ def _train_rounds(
         ) or done:
             run.write_policy()
             run.checkpoint()
+            if seconds_before is not None:
+                write_train_seconds(run_dir, seconds_before + time.perf_counter() - start)
         if on_round is not None:
             on_round({**row, "wall_time": time.perf_counter() - start})
         rounds_this_call += 1
