@@ -3,11 +3,103 @@
 import csv
 import json
 import re
+import shutil
+import subprocess
 
+import matplotlib.image
+import numpy as np
 import pytest
 
 from sparsepolicy.cli import main
 from sparsepolicy.experiments.results import collect, summarize
+
+#: The headline's columns: one row per agent.
+HEADLINE = [
+    "agent",
+    "seeds",
+    "c1 interp. clean",
+    "c1 interp. noisy",
+    "c1 extrap. clean",
+    "c1 extrap. noisy",
+    "active terms",
+    "training time per run",
+]
+CELLS = [("interpolation", False), ("interpolation", True)]
+CELLS += [("extrapolation", False), ("extrapolation", True)]
+
+
+@pytest.fixture(scope="module")
+def dnn_report(tmp_path_factory):
+    """A reproduce of two DNN agents on two seeds (no law to prune or print: quick)."""
+    out = tmp_path_factory.mktemp("report") / "cdr"
+    argv = ["reproduce", "--env", "cdr", "--preset", "smoke", "--agents", "td3,td3-no-param"]
+    assert main([*argv, "--seeds", "1,7", "--episodes", "8", "--out", str(out), "--quiet"]) == 0
+    return out
+
+
+def _table(part: str) -> tuple[list[str], list[list[str]]]:
+    """The header and rows of the first Markdown table in ``part``."""
+    lines = [line for line in part.splitlines() if line.startswith("|")]
+    head, _, *rows = ([c.strip() for c in line.strip("|").split("|")] for line in lines)
+    return head, rows
+
+
+def test_the_headline_is_one_row_per_agent_the_zero_action_first(dnn_report):
+    report = (dnn_report / "report.md").read_text()
+    selected = report.split("### Selected policies (the headline)")[1].split("###")[0]
+    final = report.split("### Final policies")[1].split("##")[0]
+    assert _table(final)[0] == HEADLINE
+    assert [r[0] for r in _table(final)[1]] == ["zero-action", "td3", "td3-no-param"]
+    head, rows = _table(selected)
+    assert head == HEADLINE
+    assert [r[0] for r in rows] == ["zero-action", "td3", "td3-no-param"]
+    # each cell from the runs' files: results.csv (the selected policies and the reference)
+    # and each run's timing.json
+    results = list(csv.DictReader(open(dnn_report / "results.csv")))
+    for row in rows:
+        cells = dict(zip(HEADLINE, row, strict=True))
+        mine = [r for r in results if r["agent"] == cells["agent"] and r["policy"] != "final"]
+        for column, (set_name, noisy) in zip(HEADLINE[2:6], CELLS, strict=True):
+            by_seed: dict[str, list[float]] = {}
+            for r in mine:
+                if r["set"] == set_name and (float(r["noise"]) > 0) == noisy:
+                    by_seed.setdefault(r["seed"], []).append(float(r["c1"]))
+            means = [np.mean(v) for v in by_seed.values()]
+            mean, std = (float(v) for v in cells[column].split(" ± "))
+            assert (mean, std) == pytest.approx((np.mean(means), np.std(means)), abs=5e-4)
+        assert float(cells["active terms"]) == np.mean([int(r["active_terms"]) for r in mine])
+        if cells["agent"] == "zero-action":
+            assert cells["seeds"] == cells["training time per run"] == "-"
+            continue
+        runs = sorted((dnn_report / "runs" / "cdr" / cells["agent"]).iterdir())
+        seconds = [json.loads((run / "timing.json").read_text())["train_seconds"] for run in runs]
+        assert cells["seeds"] == "2"
+        number, unit = cells["training time per run"].split()
+        assert unit == "s" and float(number) == pytest.approx(np.mean(seconds), abs=0.5)
+
+
+@pytest.mark.slow
+def test_the_html_report_shows_its_figures_in_a_real_browser(dnn_report, tmp_path):
+    browser = shutil.which("chromium") or shutil.which("chromium-browser")
+    if browser is None:
+        pytest.skip("no chromium binary on PATH (Debian: apt-get install chromium)")
+    page = (dnn_report / "report.html").read_text()
+    # self-contained: every image inlined, nothing to fetch (no scripts, styles or frames)
+    sources = re.findall(r"\b(?:src|href)\s*=\s*[\"']?([^\"'\s>]+)", page)
+    assert len(sources) == 6 and all(v.startswith("data:image/png;base64,") for v in sources)
+    assert not re.search(r"<(?:script|link|iframe|object|embed)\b|@import|url\(", page)
+    shot = tmp_path / "report.png"
+    command = [browser, "--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars"]
+    command += [f"--screenshot={shot}", "--window-size=1200,2000"]
+    subprocess.run([*command, (dnn_report / "report.html").as_uri()], check=True, timeout=120)
+    pixels = matplotlib.image.imread(shot)[..., :3]  # (2000, 1200, 3) in [0, 1]
+    assert pixels.shape[:2] == (2000, 1200)
+    assert (pixels.min(axis=-1) < 0.9).mean() > 0.05  # not a blank page
+    # the figures: saturated pixels (lines and colour maps, not black text on white) over a
+    # figure's height, in many colours
+    coloured = pixels.max(axis=-1) - pixels.min(axis=-1) > 0.2
+    assert coloured.mean() > 0.01 and coloured.any(axis=1).sum() > 300
+    assert len(np.unique((pixels[coloured] * 31).round(), axis=0)) > 50
 
 
 @pytest.mark.parametrize("env", [pytest.param("cdr", marks=pytest.mark.slow), "ks"])
@@ -38,15 +130,15 @@ def test_reproduce_smoke_writes_every_artefact_from_the_runs(tmp_path, env):
     for fig in (*figures, "frontier"):
         for suffix in (".png", ".pdf", ".csv"):
             assert (out / "figures" / f"{fig}{suffix}").stat().st_size > 0, fig + suffix
-    # every number of the report's two tables is the summary of the runs' own files (and of
-    # the zero-action reference), read back independently here from eval.csv
+    # every number of the report's two long tables (folded below the headline) is the summary
+    # of the runs' own files (and of the zero-action reference), read back here from eval.csv
     summary = summarize(collect(out / "runs"))
     report = (out / "report.md").read_text()
-    selected_part, final_part = report.split("### Final policies")
-    final_part = final_part.split("\n## ")[0]  # up to the next section (frontier, laws)
     reference = [s for s in summary if s["agent"] == "zero-action"]
     assert len(reference) == 0  # collect() reads runs only; the reference is added by the report
-    for policy, part in (("selected", selected_part), ("final", final_part)):
+    for policy in ("selected", "final"):
+        part = report.split(f"<summary>{policy.capitalize()} policies</summary>")[1]
+        part = part.split("</details>")[0]
         lines = [line for line in part.splitlines() if line.startswith("| ")][1:]
         assert [c.split("|")[1].strip() for c in lines[:4]] == ["zero-action"] * 4
         agents = [s for s in summary if s["policy"] == policy]
@@ -59,10 +151,17 @@ def test_reproduce_smoke_writes_every_artefact_from_the_runs(tmp_path, env):
             expected = _mean_over_seeds(out / "runs", env, s, policy)
             assert mean == pytest.approx(expected[0], abs=0.051)
             assert std == pytest.approx(expected[1], abs=0.051)
-    assert (
-        "a1 = tanh(" in report
-        and '<img src="data:image/png;base64,' in (out / "report.html").read_text()
-    )
+    assert '<img src="data:image/png;base64,' in (out / "report.html").read_text()
+    # the laws: the long one folded, whole (its lines broken between terms only), the short open
+    laws = report.split("## Learned control laws")[1].split("### Law card")[0]
+    for agent in ("l0-poly-td3", "l0-poly-td3+prune2"):
+        text = laws.split(f"**{agent}** (seed-1):")[1].split("```")[1]
+        block = text.strip("\n").splitlines()
+        folded = "<details><summary>Show the 8 laws" in laws.split(f"**{agent}**")[1][:80]
+        assert folded == (agent == "l0-poly-td3"), agent
+        printed = (out / "runs" / env / agent / "seed-1" / "equations_selected.txt").read_text()
+        assert _unwrap(block) == printed
+        assert all(len(line) <= 96 or not re.search(r" [+-] ", line.strip()) for line in block)
     # results.csv holds exactly the collected evaluation rows and the zero-action reference
     rows = list(csv.DictReader(open(out / "results.csv")))
     reference = [r for r in rows if r["agent"] == "zero-action"]
@@ -81,6 +180,18 @@ def test_reproduce_smoke_writes_every_artefact_from_the_runs(tmp_path, env):
     assert cut == {(seed, b) for seed in ("1", "7") for b in budgets}
     assert {r["agent"] for r in frontier if r["kind"] == "fine-tuned"} == {"l0-poly-td3+prune2"}
     assert "## Sparsity-performance frontier" in report
+
+
+def _unwrap(block: list[str]) -> str:
+    """A law as the report prints it, its continuation lines (indented, starting with the sign
+    between two terms) joined back."""
+    out = []
+    for line in block:
+        if re.match(r"    [+-] ", line):
+            out[-1] += " " + line.strip()
+        else:
+            out.append(line)
+    return "\n".join(out) + "\n"
 
 
 def _mean_over_seeds(runs, env, summary_row, policy):

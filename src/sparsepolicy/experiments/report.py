@@ -1,7 +1,9 @@
 """``reproduce``: sweep, evaluation tables, figures and a report (Markdown and self-contained HTML).
 
 Every number in the report is read from the runs' files (``results.csv`` is built from the
-runs' ``eval.csv`` and ``metrics.csv``; the report table from ``results.csv``).
+runs' ``eval.csv`` and ``metrics.csv``; the report's tables from ``results.csv`` and each run's
+``timing.json``). The headline is one row per agent, the zero action first; the long table
+(agent x set x noise) follows folded, and long laws are folded whole, broken between terms.
 """
 
 from __future__ import annotations
@@ -10,6 +12,7 @@ import base64
 import html
 import json
 import platform
+import re
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -27,13 +30,16 @@ from sparsepolicy.experiments.laws import frontier_rows, run_law_cards
 from sparsepolicy.experiments.results import (
     COLUMNS,
     FRONTIER_COLUMNS,
+    HEADLINE_CELLS,
     REFERENCE_AGENT,
     SUMMARY_COLUMNS,
     collect,
+    headline,
     reference_rows,
     run_directories,
     summarize,
     summarize_frontier,
+    train_seconds,
     write_table,
 )
 from sparsepolicy.experiments.sweep import JobResult, plan_jobs, plan_prune_jobs, run_sweep
@@ -42,6 +48,12 @@ __all__ = ["SEEDS", "reproduce", "write_report"]
 
 #: The paper's training seeds.
 SEEDS = (1, 7, 92, 256)
+
+#: Laws with more terms than this are folded (``<details>``) in the report.
+FOLD_TERMS = 10
+
+#: Where a printed law may break: before the sign that joins two terms.
+_TERM_BREAK = re.compile(r" (?=[+-] )")
 
 
 def reproduce(
@@ -131,11 +143,16 @@ def write_report(
     }
     lines = [f"# sparsepolicy: {env.upper()} reproduction ({preset_name} preset)", ""]
     time_limits = sorted({read_run_config(d).learner_time_limit for d in run_directories(runs_dir)})
+    noises = sorted({r["noise"] for r in rows if r["noise"] > 0})
+    seconds = train_seconds(runs_dir, env)
     lines += [
-        "Mean ± std over seeds of each seed's mean over the evaluation parameters "
-        "(SPEC section 4); deterministic policies; noise = sensor-noise std; "
-        f"`{REFERENCE_AGENT}` is the uncontrolled PDE. Time limit as the learner treats it: "
-        f'{", ".join(time_limits) or "n/a"} (README, "Time limits").',
+        "c1 is the mean over seeds (± their std) of each seed's mean over the test set's "
+        "parameters; deterministic policies; noisy: sensor noise of std "
+        f"{', '.join(f'{n:g}' for n in noises) or 'n/a'}; `{REFERENCE_AGENT}` is the "
+        "uncontrolled PDE, the scale of every c1. Active terms: the law's nonzero coefficients "
+        "(a DNN's trainable parameters). Training time: the mean over seeds of each run's wall "
+        "time, resumes included (a pruned run's is its fine-tuning alone). Time limit as the "
+        f'learner treats it: {", ".join(time_limits) or "n/a"} (README, "Time limits").',
         "",
         "### Selected policies (the headline)",
         "",
@@ -143,16 +160,14 @@ def write_report(
         "box, off the grid, disjoint from both test sets); the test sets play no part in the "
         "choice.",
         "",
-    ]
-    lines += _summary_table(summary, "selected")
-    lines += [
+        *_headline_table(headline(summary, seconds, "selected")),
         "",
         "### Final policies",
         "",
         "Each run's actor at the end of training.",
         "",
+        *_headline_table(headline(summary, seconds, "final")),
     ]
-    lines += _summary_table(summary, "final")
     if any(s["agent"] == "td3-tuned" for s in summary):
         lines += [
             "",
@@ -174,6 +189,15 @@ def write_report(
             "",
         ]
     lines += _frontier_table(frontier_summary)
+    lines += [
+        "## Every agent, test set and noise",
+        "",
+        "The rows of `summary.csv` (every evaluation row is in `results.csv`): return, c1, "
+        "alpha c2 and active terms, mean ± std over seeds.",
+        "",
+    ]
+    for policy in ("selected", "final"):
+        lines += _folded(f"{policy.capitalize()} policies", _summary_table(summary, policy))
     lines += ["## Learned control laws (first seed, selected policy, physical parameters)", ""]
     lines += _equations(runs_dir, pde)
     lines += _law_cards(runs_dir, env)
@@ -194,6 +218,47 @@ def write_report(
     atomic_write_text(report, "\n".join(lines))
     atomic_write_text(out / "report.html", _html(lines, out))
     return report
+
+
+def _headline_table(rows: Sequence[dict]) -> list[str]:
+    """The Markdown table of :func:`results.headline` rows: one per agent."""
+    names = {"interpolation": "interp.", "extrapolation": "extrap."}
+    cells = [f"c1 {names[s]} {'noisy' if noisy else 'clean'}" for s, noisy in HEADLINE_CELLS]
+    lines = [
+        "| agent | seeds | " + " | ".join(cells) + " | active terms | training time per run |",
+        "|---|---:|" + "---:|" * len(cells) + "---:|---:|",
+    ]
+    for r in rows:
+        reference = r["agent"] == REFERENCE_AGENT
+        c1 = [_fmt(*r["c1"][cell], 3) if cell in r["c1"] else "-" for cell in HEADLINE_CELLS]
+        seeds = "-" if reference else str(r["n_seeds"])
+        wall = "-" if reference else _duration(r["train_seconds"])
+        lines.append(
+            f"| {r['agent']} | {seeds} | " + " | ".join(c1) + f" | {r['active_terms']:.0f} | "
+            f"{wall} |"
+        )
+    return lines
+
+
+def _duration(seconds: float | None) -> str:
+    """``"0.4 s"``, ``"42 s"``, ``"3.5 min"``, ``"2.1 h"``; ``"n/a"`` if unknown."""
+    if seconds is None:
+        return "n/a"
+    if seconds < 120:
+        return f"{seconds:.1f} s" if seconds < 10 else f"{seconds:.0f} s"
+    return f"{seconds / 60:.1f} min" if seconds < 7200 else f"{seconds / 3600:.1f} h"
+
+
+def _folded(summary: str, lines: Sequence[str]) -> list[str]:
+    """``lines`` (Markdown) inside ``<details>``, shown by clicking ``summary``."""
+    return [
+        f"<details><summary>{html.escape(summary)}</summary>",
+        "",
+        *lines,
+        "",
+        "</details>",
+        "",
+    ]
 
 
 def _summary_table(summary: Sequence[dict], policy: str) -> list[str]:
@@ -305,8 +370,30 @@ def _equations(runs_dir: Path, pde: PDEEntry) -> list[str]:
                 f"R^2 per actuator {', '.join(f'{r:.3f}' for r in report['holdout_r2'])}.",
                 "",
             ]
-        lines += ["```", str(actor.equations(physical=physical)), "```", ""]
+        law = actor.equations(physical=physical)
+        code = ["```", *(w for line in str(law).splitlines() for w in _wrap(line)), "```"]
+        terms = max(len(one.terms) for one in law.laws)
+        if terms <= FOLD_TERMS:
+            lines += [*code, ""]
+        else:
+            laws = f"law ({terms} terms)" if len(law.laws) == 1 else f"{len(law.laws)} laws"
+            each = "" if len(law.laws) == 1 else f" (up to {terms} terms each)"
+            lines += _folded(f"Show the {laws}{each}", code)
     return lines
+
+
+def _wrap(line: str, width: int = 96, indent: str = "    ") -> list[str]:
+    """``line`` broken before the `` + `` / `` - `` between two terms, into pieces of at most
+    ``width`` characters where the terms allow, the continuations indented: never inside a
+    term, and ``" ".join`` of the stripped pieces gives ``line`` back."""
+    pieces = _TERM_BREAK.split(line)
+    out = [pieces[0]]
+    for piece in pieces[1:]:
+        if len(out[-1]) + 1 + len(piece) <= width:
+            out[-1] += " " + piece
+        else:
+            out.append(indent + piece)
+    return out
 
 
 def _trained_by(run: Path) -> str:
@@ -333,8 +420,15 @@ def _first_config(runs_dir: Path, env: str) -> dict:
     return {}
 
 
+def _inline(text: str) -> str:
+    """One line of the report's Markdown as HTML: escaped, with ``**bold**`` and `` `code` ``."""
+    text = html.escape(text)
+    text = re.sub(r"\*\*(.+?)\*\*", r"<b>\1</b>", text)
+    return re.sub(r"`(.+?)`", r"<code>\1</code>", text)
+
+
 def _html(lines: Sequence[str], out: Path) -> str:
-    """A self-contained HTML page: the Markdown's text, tables and images (inlined)."""
+    """A self-contained HTML page: the Markdown's text, tables, folds and images (inlined)."""
     body, in_code, table = [], False, []
 
     def flush_table():
@@ -342,11 +436,10 @@ def _html(lines: Sequence[str], out: Path) -> str:
             head, *rest = table
             body.append(
                 "<table><tr>"
-                + "".join(f"<th>{html.escape(c)}</th>" for c in head)
+                + "".join(f"<th>{_inline(c)}</th>" for c in head)
                 + "</tr>"
                 + "".join(
-                    "<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in r) + "</tr>"
-                    for r in rest
+                    "<tr>" + "".join(f"<td>{_inline(c)}</td>" for c in r) + "</tr>" for r in rest
                 )
                 + "</table>"
             )
@@ -364,19 +457,21 @@ def _html(lines: Sequence[str], out: Path) -> str:
                 table.append(cells)
         else:
             flush_table()
-            if line.startswith("!["):
+            if line.startswith("<"):  # the report's own folds (<details>, <summary>)
+                body.append(line)
+            elif line.startswith("!["):
                 path = out / line[line.index("(") + 1 : line.index(")")]
                 data = base64.b64encode(path.read_bytes()).decode()
                 body.append(f'<img src="data:image/png;base64,{data}" style="max-width:100%">')
             elif line.startswith("#"):
                 level = len(line) - len(line.lstrip("#"))
-                body.append(f"<h{level}>{html.escape(line.lstrip('# '))}</h{level}>")
+                body.append(f"<h{level}>{_inline(line.lstrip('# '))}</h{level}>")
             elif line:
-                body.append(f"<p>{html.escape(line)}</p>")
+                body.append(f"<p>{_inline(line)}</p>")
     flush_table()
     style = (
         "body{font-family:sans-serif;max-width:1100px;margin:auto}"
         "table{border-collapse:collapse}td,th{border:1px solid #ccc;padding:2px 6px}"
-        "pre{background:#f6f6f6;white-space:pre-wrap}"
+        "pre{background:#f6f6f6;white-space:pre-wrap}summary{cursor:pointer;color:#1a5fb4}"
     )
     return f"<!doctype html><meta charset=utf-8><style>{style}</style>" + "\n".join(body)

@@ -5,8 +5,10 @@ Every number comes from the runs' own files. Each run contributes two policies: 
 evaluation rows of ``eval.csv`` at the last episode) and ``selected`` (the rows at the episode
 whose clean validation return was best, the actor kept as ``actor_selected.safetensors``); the
 active terms are those of ``metrics.csv`` at the same episode. :func:`collect` reads them,
-:func:`reference_rows` adds the zero action (the uncontrolled PDE) as agent ``zero-action``, and
-:func:`summarize` gives mean and std over seeds per (env, agent, policy, set, noise).
+:func:`reference_rows` adds the zero action (the uncontrolled PDE) as agent ``zero-action``,
+:func:`summarize` gives mean and std over seeds per (env, agent, policy, set, noise), and
+:func:`headline` folds a policy's summary into one row per agent (with each run's training time,
+:func:`train_seconds`).
 """
 
 from __future__ import annotations
@@ -23,17 +25,20 @@ import numpy as np
 from sparsepolicy._atomic import atomic_write_text
 from sparsepolicy.experiments.config import TrainConfig, read_run_config, run_label
 from sparsepolicy.experiments.evaluate import selected_episode, zero_action_rows
-from sparsepolicy.experiments.runs import CsvLog
+from sparsepolicy.experiments.runs import CsvLog, read_train_seconds
 
 __all__ = [
     "COLUMNS",
     "FRONTIER_COLUMNS",
+    "HEADLINE_CELLS",
     "REFERENCE_AGENT",
     "SUMMARY_COLUMNS",
     "collect",
+    "headline",
     "reference_rows",
     "summarize",
     "summarize_frontier",
+    "train_seconds",
     "write_table",
 ]
 
@@ -171,6 +176,65 @@ def summarize(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
             }
         )
     return out
+
+
+#: The c1 cells of a headline row, ``(test set, noisy)``, in the order a reader compares them.
+HEADLINE_CELLS = (
+    ("interpolation", False),
+    ("interpolation", True),
+    ("extrapolation", False),
+    ("extrapolation", True),
+)
+
+
+def train_seconds(sweep_dir: str | Path, env: str) -> dict[str, list[float | None]]:
+    """Per agent (``run_label``) of ``env``, the training wall time of each of its runs below
+    ``sweep_dir`` in seconds (``None`` for a run trained before the time was recorded)."""
+    out: dict[str, list[float | None]] = {}
+    for run in run_directories(sweep_dir):
+        config = read_run_config(run)
+        if config.env == env:
+            out.setdefault(run_label(config), []).append(read_train_seconds(run))
+    return out
+
+
+def headline(
+    summary: Sequence[dict[str, Any]],
+    seconds: dict[str, list[float | None]],
+    policy: str = "selected",
+) -> list[dict[str, Any]]:
+    """One row per agent: the zero-action reference first, then ``policy``'s agents in
+    ``summary`` order.
+
+    Args:
+        summary: Rows of :func:`summarize` (of one env).
+        seconds: :func:`train_seconds`.
+        policy: ``"selected"`` or ``"final"``.
+
+    Returns:
+        ``{agent, n_seeds, c1, active_terms, train_seconds}`` rows: ``c1[(set, noisy)]`` is
+        ``(mean, std)`` over seeds (a cell of :data:`HEADLINE_CELLS`, absent if not evaluated),
+        ``active_terms`` the mean over seeds, ``train_seconds`` the mean over the agent's runs
+        (``None`` for the reference, or if a run's time is unknown).
+    """
+    rows: dict[str, dict[str, Any]] = {}
+    for s in summary:
+        if s["agent"] != REFERENCE_AGENT and s["policy"] != policy:
+            continue
+        times = seconds.get(s["agent"], [])
+        row = rows.setdefault(
+            s["agent"],
+            {
+                "agent": s["agent"],
+                "n_seeds": s["n_seeds"],
+                "c1": {},
+                "active_terms": s["active_terms_mean"],
+                "train_seconds": None if not times or None in times else float(np.mean(times)),
+            },
+        )
+        row["c1"][(s["set"], s["noise"] > 0)] = (s["c1_mean"], s["c1_std"])
+    reference = [rows.pop(REFERENCE_AGENT)] if REFERENCE_AGENT in rows else []
+    return reference + list(rows.values())
 
 
 #: Columns of ``frontier.csv`` (one row per run, budget and evaluation episode).
