@@ -55,9 +55,11 @@ from sparsepolicy.experiments.runlog import UPDATE_METRICS, RunLog
 from sparsepolicy.experiments.runs import (
     clear_run,
     load_checkpoint,
+    read_train_seconds,
     run_lock,
     save_checkpoint,
     write_json,
+    write_train_seconds,
 )
 from sparsepolicy.experiments.stages import distill_stage, prune_stage
 from sparsepolicy.policies import save_actor
@@ -259,6 +261,7 @@ def train(
         ValueError: ``run_dir`` holds another run (and not ``overwrite``), or the run to resume
             has another config.
     """
+    start = time.perf_counter()
     run_dir = Path(run_dir)
     torch.set_num_threads(1)
     origin = None if source is None else _source_run(config, Path(source))
@@ -285,7 +288,9 @@ def train(
             if created:  # refused before its first round: the directory it made goes again
                 shutil.rmtree(run_dir, ignore_errors=True)
             raise
-        _train_rounds(run, run_dir, on_round, stop_after_rounds)
+        # the calls before this one, up to their last checkpoint (None: a run from before timing)
+        seconds_before = read_train_seconds(run_dir) if resuming else 0.0
+        _train_rounds(run, run_dir, on_round, stop_after_rounds, start, seconds_before)
     return run_dir
 
 
@@ -425,11 +430,15 @@ def _train_rounds(
     run_dir: Path,
     on_round: Callable[[dict[str, Any]], None] | None,
     stop_after_rounds: int | None,
+    start: float,
+    seconds_before: float | None,
 ) -> None:
-    """The training loop: (prune,) collect and learn, log, evaluate and select, checkpoint."""
+    """The training loop: (prune,) collect and learn, log, evaluate and select, checkpoint.
+
+    ``timing.json`` gets ``seconds_before`` (the earlier calls' training time, ``None`` for a
+    run begun before it was recorded) plus this call's since ``start`` at every checkpoint."""
     config = run.config
     rounds_this_call = 0
-    start = time.perf_counter()
     with RunLog(run_dir, run.episodes_done) as log:
         while run.round < config.rounds:
             for step_round, budget in config.prune_schedule:
@@ -447,6 +456,8 @@ def _train_rounds(
             if _due(config.checkpoint_every, run.episodes_done, config.num_envs) or done:
                 run.write_policy(run_dir)
                 run.checkpoint(run_dir / "checkpoint.pt")
+                if seconds_before is not None:
+                    write_train_seconds(run_dir, seconds_before + time.perf_counter() - start)
             if on_round is not None:
                 on_round({**row, "wall_time": time.perf_counter() - start})
             rounds_this_call += 1
