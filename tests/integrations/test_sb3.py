@@ -1,6 +1,8 @@
 """Stable-Baselines3's own TD3 trains the sparse polynomial actor, penalty included (real SB3, real
 CDR env, no mocks)."""
 
+from dataclasses import replace
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -14,6 +16,8 @@ from stable_baselines3.common.torch_layers import NatureCNN
 
 import sparsepolicy  # noqa: F401  (registers the environments)
 from sparsepolicy.envs import local_actor_layout, pde_entry
+from sparsepolicy.experiments import preset
+from sparsepolicy.experiments.build import build_actor
 from sparsepolicy.integrations.sb3 import (
     SparsePolyActor,
     SparsePolyTD3Policy,
@@ -33,6 +37,12 @@ ACTOR_KINDS = {
     "poly-none": {"sparsity": "none"},
     "local-l0": {"sparsity": "l0", "local": local_actor_layout(pde_entry("cdr").pde, 4)},
     "local-l1": {"sparsity": "l1", "local": local_actor_layout(pde_entry("cdr").pde, 4)},
+    "poly-parameter-degree": {"sparsity": "l0", "n_parameters": 3, "parameter_degree": 1},
+    "local-parameter-degree": {
+        "sparsity": "l0",
+        "local": local_actor_layout(pde_entry("cdr").pde, 4),
+        "parameter_degree": 1,
+    },
 }
 
 
@@ -189,6 +199,19 @@ def test_actor_and_model_save_load_for_every_actor_kind(env, observations, tmp_p
 def test_bad_policy_kwargs_raise_naming_the_argument(env, kwargs, name):
     with pytest.raises(ValueError, match=name):
         TD3(SparsePolyTD3Policy, env, buffer_size=100, policy_kwargs=kwargs)
+
+
+@pytest.mark.parametrize("parameter_degree", [None, 1])
+def test_the_sb3_law_has_the_library_training_builds(env, parameter_degree):
+    """One library builder: SB3's per-actuator and shared laws are the training run's."""
+    cdr = preset("smoke", "cdr", parameter_degree=parameter_degree)
+    pde = cdr.pde_entry.pde
+    model = make_model(env, n_parameters=3, parameter_degree=parameter_degree)
+    trained = build_actor(cdr, pde)
+    assert sparse_actor(model).library.config() == trained.library.config()
+    local = make_model(env, local=local_actor_layout(pde, 4), parameter_degree=parameter_degree)
+    shared = build_actor(replace(cdr, agent="l0-local-td3", local_window=4), pde)
+    assert sparse_actor(local).library.config() == shared.library.config()
 
 
 def test_sparse_actor_refuses_other_policies(env):

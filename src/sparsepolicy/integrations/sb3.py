@@ -48,7 +48,7 @@ from sparsepolicy.policies._validation import check_int, check_number
 from sparsepolicy.policies.actors import LocalPolynomialActor, SparsePolynomialActor
 from sparsepolicy.policies.dictionary import SPARSITIES, ActiveTerms
 from sparsepolicy.policies.equations import Equations
-from sparsepolicy.policies.libraries import PolynomialLibrary
+from sparsepolicy.policies.libraries import observation_library
 
 __all__ = ["SparsePolyActor", "SparsePolyTD3Policy", "equations", "sparse_actor"]
 
@@ -192,6 +192,10 @@ class SparsePolyTD3Policy(TD3Policy):
         l1_penalty: Weight of ``||Xi||_1`` (paper: 5e-3).
         input_names: ``obs_dim`` identifiers for the library's variables (e.g. ``m1..m8, mu``),
             default ``x1..``.
+        n_parameters: How many of the observation's last entries are the PDE's parameters
+            (KS: 1, ``mu``), whose joint degree ``parameter_degree`` caps.
+        parameter_degree: Highest total degree of the parameters in a term (``None``: only
+            ``degree``), as ``TrainConfig.parameter_degree``; also for the shared law.
         local: One law shared by every actuator instead of one per actuator: the layout
             arguments of ``LocalPolynomialActor``, for a registered PDE
             ``envs.local_actor_layout(pde, window)``; then ``input_names`` is
@@ -226,6 +230,8 @@ class SparsePolyTD3Policy(TD3Policy):
         l0_penalty: float = 5e-4,
         l1_penalty: float = 5e-3,
         input_names: Sequence[str] | None = None,
+        n_parameters: int = 0,
+        parameter_degree: int | None = None,
         local: Mapping[str, Any] | None = None,
     ) -> None:
         if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 1:
@@ -249,13 +255,15 @@ class SparsePolyTD3Policy(TD3Policy):
             "l1_penalty": float(l1_penalty),
         }
         self.degree, self.input_names = int(degree), input_names
+        self.n_parameters, self.parameter_degree = n_parameters, parameter_degree
+        degrees = {"degree": int(degree), "parameter_degree": parameter_degree}
         if local is not None:
-            self.sparse_kwargs["local"] = {**dict(local), "degree": int(degree)}
+            self.sparse_kwargs["local"] = {**dict(local), **degrees}
         else:
-            self.sparse_kwargs["library"] = PolynomialLibrary(
-                int(observation_space.shape[0]),
-                degree=degree,
-                input_names=None if input_names is None else list(input_names),
+            obs_dim = int(observation_space.shape[0])
+            names = input_names or [f"x{i + 1}" for i in range(obs_dim)]
+            self.sparse_kwargs["library"] = observation_library(
+                names, n_parameters=n_parameters, **degrees
             ).config()
         super().__init__(
             observation_space,
@@ -307,7 +315,11 @@ class SparsePolyTD3Policy(TD3Policy):
             l0_penalty=self.sparse_kwargs["l0_penalty"],
             l1_penalty=self.sparse_kwargs["l1_penalty"],
             input_names=None if self.input_names is None else list(self.input_names),
-            local=None if local is None else {k: v for k, v in local.items() if k != "degree"},
+            n_parameters=self.n_parameters,
+            parameter_degree=self.parameter_degree,
+            local=None
+            if local is None
+            else {k: v for k, v in local.items() if k not in ("degree", "parameter_degree")},
         )
         return data
 
