@@ -11,6 +11,9 @@ import numpy as np
 import pytest
 
 from sparsepolicy.cli import main
+from sparsepolicy.envs import pde_entry
+from sparsepolicy.experiments import figures
+from sparsepolicy.experiments.evaluate import run_policy
 from sparsepolicy.experiments.results import collect, summarize
 
 #: The headline's columns: one row per agent.
@@ -250,6 +253,21 @@ def test_figure_data_equals_the_evaluation_table(tmp_path):
     clean = [float(r["return"]) for r in evals if float(r["noise"]) == 0.0]
     point = [r for r in curves if r["panel"] == "evaluation, clean" and r["metric"] == "return"]
     assert float(point[-1]["mean"]) == pytest.approx(sum(clean) / len(clean), rel=1e-9)
+
+
+def test_the_figures_episodes_are_the_runs_own(tmp_path):
+    """A smoke run's episodes are short; its figures show those, not the PDE's whole episode."""
+    entry, mu = pde_entry("cdr"), [0.005, 0.2, 0.3]
+    zero = figures._zero_policy(entry.pde.n_actuators)
+    for steps in (5, None):
+        figures.space_time(None, entry, tmp_path / f"uncontrolled-{steps}", [mu], (), steps)
+        shown = next(csv.DictReader(open(tmp_path / f"uncontrolled-{steps}.csv")))
+        episode = run_policy(entry.env_id, zero, np.array([mu]), max_episode_steps=steps)
+        assert float(shown["c1"]) == pytest.approx(float(episode["c1"][0]), rel=1e-12)
+    short, whole = (
+        next(csv.DictReader(open(tmp_path / f"uncontrolled-{s}.csv"))) for s in (5, None)
+    )
+    assert short["c1"] != whole["c1"]
 
 
 def test_a_run_that_failed_before_its_first_evaluation_is_reported_not_plotted(tmp_path):

@@ -176,10 +176,12 @@ def _curve(run: Path, panel: str | None) -> dict[int, dict[str, float]]:
     }
 
 
-def _rollout(pde: PDEEntry, policy, mu: np.ndarray) -> dict[str, np.ndarray]:
+def _rollout(
+    pde: PDEEntry, policy, mu: np.ndarray, max_episode_steps: int | None = None
+) -> dict[str, np.ndarray]:
     """States ``(T + 1, Nx)`` and actuation ``(T, Nx)`` of one deterministic episode (the
-    evaluation's reset seed)."""
-    vec = make_vec(pde.env_id, 1, autoreset_mode="Disabled")
+    evaluation's reset seed) of at most ``max_episode_steps`` control steps."""
+    vec = make_vec(pde.env_id, 1, autoreset_mode="Disabled", max_episode_steps=max_episode_steps)
     episodes = run_episodes(vec, policy, seed=EVAL_SEED, mu=mu[None], record=True)
     pde, steps = vec.pde, int(episodes.steps[0])
     actions = episodes.actions[:steps, 0].astype(np.float64)
@@ -229,6 +231,7 @@ def space_time(
     out: str | Path,
     mus: Sequence[Sequence[float]] | None = None,
     agents: Sequence[str] | None = None,
+    max_episode_steps: int | None = None,
 ) -> list[Path]:
     """Fig. 4 / 6: y(x, t) and u(x, t) per agent (first seed, selected policy) at each
     parameter.
@@ -239,6 +242,8 @@ def space_time(
         out: Output path without suffix.
         mus: Parameters (default: the named interpolation and extrapolation points).
         agents: Agents to show (default: all in the sweep); ``()``: the uncontrolled PDE.
+        max_episode_steps: The episodes' control steps (default: the PDE's episode); the
+            report passes its runs' own.
     """
     entry, pde = pde, pde.pde
     mus = [np.array(m, float) for m in (mus or pde.parameters.test_points.values())]
@@ -254,7 +259,7 @@ def space_time(
     data = []
     for j, mu in enumerate(mus):
         for i, (agent, policy) in enumerate(policies.items()):
-            r = _rollout(entry, policy, mu)
+            r = _rollout(entry, policy, mu, max_episode_steps)
             fields = [("y", r["y"])] + ([] if agents == () else [("u", r["u"])])
             for k, (label, field) in enumerate(fields):
                 ax = axes[i * len(fields) + k, j]
@@ -341,10 +346,15 @@ def sparsity(sweep_dir: str | Path, pde: PDEEntry, out: str | Path) -> list[Path
 
 
 def generalisation(
-    sweep_dir: str | Path, pde: PDEEntry, out: str | Path, n: int = 11
+    sweep_dir: str | Path,
+    pde: PDEEntry,
+    out: str | Path,
+    n: int = 11,
+    max_episode_steps: int | None = None,
 ) -> list[Path]:
     """Return of the selected policies against the parameter across its full range (the first
-    parameter varied, the others at the interpolation point)."""
+    parameter varied, the others at the interpolation point), over episodes of at most
+    ``max_episode_steps`` control steps (default: the PDE's episode)."""
     space = pde.pde.parameters
     grid = np.linspace(space.low[0], space.high[0], n)
     base = np.array(space.test_points["interpolation"], float)
@@ -354,7 +364,15 @@ def generalisation(
     data = []
     for agent, dirs in _runs_by_agent(Path(sweep_dir), pde).items():
         returns = np.array(
-            [run_policy(pde.env_id, load_run_policy(d, "selected")[0], mus)["return"] for d in dirs]
+            [
+                run_policy(
+                    pde.env_id,
+                    load_run_policy(d, "selected")[0],
+                    mus,
+                    max_episode_steps=max_episode_steps,
+                )["return"]
+                for d in dirs
+            ]
         )
         mean, std = returns.mean(axis=0), returns.std(axis=0)
         color = _color(agent)

@@ -123,21 +123,29 @@ def write_report(
     write_table(out / "results.csv", rows, COLUMNS)
     write_table(out / "results.json", rows, COLUMNS)
     write_table(out / "summary.csv", summary, SUMMARY_COLUMNS)
+    # the figures' episodes are the runs' own (the smoke preset's short ones, else the PDE's)
+    horizons = {read_run_config(d).max_episode_steps for d in run_directories(runs_dir)}
+    horizon = horizons.pop() if len(horizons) == 1 else None
     pictures = {
         "Training and evaluation curves": figures.training_curves(
             runs_dir, pde, fig_dir / "training_curves"
         ),
         "Control at the named test points, selected policies": figures.space_time(
-            runs_dir, pde, fig_dir / "space_time"
+            runs_dir, pde, fig_dir / "space_time", max_episode_steps=horizon
         ),
         "Uncontrolled solutions": figures.space_time(
-            None, pde, fig_dir / "uncontrolled", agents=(), mus=_uncontrolled_mus(pde)
+            None,
+            pde,
+            fig_dir / "uncontrolled",
+            agents=(),
+            mus=_uncontrolled_mus(pde),
+            max_episode_steps=horizon,
         ),
         "Sparsity of the learned coefficients": figures.sparsity(
             runs_dir, pde, fig_dir / "sparsity"
         ),
         "Return across the parameter range": figures.generalisation(
-            runs_dir, pde, fig_dir / "generalisation"
+            runs_dir, pde, fig_dir / "generalisation", max_episode_steps=horizon
         ),
         "Sparsity-performance frontier": figures.frontier(frontier_summary, fig_dir / "frontier"),
     }
