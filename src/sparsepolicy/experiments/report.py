@@ -123,10 +123,48 @@ def write_report(
     write_table(out / "results.csv", rows, COLUMNS)
     write_table(out / "results.json", rows, COLUMNS)
     write_table(out / "summary.csv", summary, SUMMARY_COLUMNS)
+    pictures = _figures(runs_dir, pde, fig_dir, frontier_summary)
+    lines = [f"# sparsepolicy: {env.upper()} reproduction ({preset_name} preset)", ""]
+    lines += _headline_section(runs_dir, env, rows, summary)
+    if failed:
+        lines += ["", "**Failed jobs** (not in the table):", ""]
+        lines += [f"- {r.name}: {r.error.splitlines()[0]}" for r in failed]
+    lines += ["", "## Figures", ""]
+    for title, paths in pictures.items():
+        png = paths[0].relative_to(out)
+        lines += [
+            f"### {title}",
+            "",
+            f"![{title}]({png}) ([PDF]({paths[1].relative_to(out)}),"
+            f" [data]({png.with_suffix('.csv')}))",
+            "",
+        ]
+    lines += _frontier_table(frontier_summary)
+    lines += [
+        "## Every agent, test set and noise",
+        "",
+        "The rows of `summary.csv` (every evaluation row is in `results.csv`): return, c1, "
+        "alpha c2 and active terms, mean ± std over seeds.",
+        "",
+    ]
+    for policy in ("selected", "final"):
+        lines += _folded(f"{policy.capitalize()} policies", _summary_table(summary, policy))
+    lines += ["## Learned control laws (first seed, selected policy, physical parameters)", ""]
+    lines += _equations(runs_dir, pde)
+    lines += _law_cards(runs_dir, env)
+    lines += _provenance(runs_dir, results, wall_time, first)
+    report = out / "report.md"
+    atomic_write_text(report, "\n".join(lines))
+    atomic_write_text(out / "report.html", _html(lines, out))
+    return report
+
+
+def _figures(runs_dir: Path, pde, fig_dir: Path, frontier_summary) -> dict[str, list[Path]]:
+    """The report's figures, by title: each one's PNG, PDF and data files."""
     # the figures' episodes are the runs' own (the smoke preset's short ones, else the PDE's)
     horizons = {read_run_config(d).max_episode_steps for d in run_directories(runs_dir)}
     horizon = horizons.pop() if len(horizons) == 1 else None
-    pictures = {
+    return {
         "Training and evaluation curves": figures.training_curves(
             runs_dir, pde, fig_dir / "training_curves"
         ),
@@ -149,11 +187,14 @@ def write_report(
         ),
         "Sparsity-performance frontier": figures.frontier(frontier_summary, fig_dir / "frontier"),
     }
-    lines = [f"# sparsepolicy: {env.upper()} reproduction ({preset_name} preset)", ""]
+
+
+def _headline_section(runs_dir: Path, env: str, rows, summary) -> list[str]:
+    """What the numbers are, then the headline: one row per agent, selected and final."""
     time_limits = sorted({read_run_config(d).learner_time_limit for d in run_directories(runs_dir)})
     noises = sorted({r["noise"] for r in rows if r["noise"] > 0})
     seconds = train_seconds(runs_dir, env)
-    lines += [
+    lines = [
         "c1 is the mean over seeds (± their std) of each seed's mean over the test set's "
         "parameters (docs/contract.md); deterministic policies; noisy: sensor noise of std "
         f"{', '.join(f'{n:g}' for n in noises) or 'n/a'}; `{REFERENCE_AGENT}` is the "
@@ -183,34 +224,14 @@ def write_report(
             "normalisation fitted on the warm-up data, gradient-norm clipping at 10 and a "
             "near-zero initial output layer (`sparsepolicy.experiments.AGENTS`).",
         ]
-    if failed:
-        lines += ["", "**Failed jobs** (not in the table):", ""]
-        lines += [f"- {r.name}: {r.error.splitlines()[0]}" for r in failed]
-    lines += ["", "## Figures", ""]
-    for title, paths in pictures.items():
-        png = paths[0].relative_to(out)
-        lines += [
-            f"### {title}",
-            "",
-            f"![{title}]({png}) ([PDF]({paths[1].relative_to(out)}),"
-            f" [data]({png.with_suffix('.csv')}))",
-            "",
-        ]
-    lines += _frontier_table(frontier_summary)
-    lines += [
-        "## Every agent, test set and noise",
+    return lines
+
+
+def _provenance(runs_dir: Path, results, wall_time: float, first) -> list[str]:
+    """What produced the report: versions, machine, jobs and the code behind each run."""
+    return [
+        "## Provenance",
         "",
-        "The rows of `summary.csv` (every evaluation row is in `results.csv`): return, c1, "
-        "alpha c2 and active terms, mean ± std over seeds.",
-        "",
-    ]
-    for policy in ("selected", "final"):
-        lines += _folded(f"{policy.capitalize()} policies", _summary_table(summary, policy))
-    lines += ["## Learned control laws (first seed, selected policy, physical parameters)", ""]
-    lines += _equations(runs_dir, pde)
-    lines += _law_cards(runs_dir, env)
-    lines += ["## Provenance", ""]
-    lines += [
         f"- sparsepolicy {__version__}, torch {torch.__version__}, numpy {np.__version__}, "
         f"Python {platform.python_version()}",
         f"- machine: {platform.platform()}, {platform.processor() or platform.machine()}",
@@ -222,10 +243,6 @@ def write_report(
         f"`{json.dumps(first)}`",
         "",
     ]
-    report = out / "report.md"
-    atomic_write_text(report, "\n".join(lines))
-    atomic_write_text(out / "report.html", _html(lines, out))
-    return report
 
 
 def _headline_table(rows: Sequence[dict]) -> list[str]:
