@@ -8,6 +8,7 @@ from sparsepolicy.agents import ALGORITHMS, ReplayBuffer
 from sparsepolicy.experiments import preset, train
 from sparsepolicy.experiments.collect import COLLECTIONS, ReplayCollection, RolloutCollection
 from sparsepolicy.experiments.runs import load_checkpoint, save_checkpoint
+from sparsepolicy.experiments.train import _Run
 
 
 @pytest.mark.parametrize(
@@ -38,3 +39,13 @@ def test_a_ppo_checkpoint_with_the_replay_buffer_of_earlier_versions_resumes_exa
     train(config, run, resume=True)
     for name in ("metrics.csv", "eval.csv", "actor.safetensors", "equations.txt"):
         assert (run / name).read_bytes() == (reference / name).read_bytes(), name
+
+
+def test_non_finite_actions_are_reported_as_diverged_training_not_as_the_envs_input():
+    config = preset("smoke", "cdr", agent="l0-poly-td3", warmup_episodes=0)
+    run = _Run(config)
+    with torch.no_grad():
+        for p in run.agent.actor.parameters():
+            p.fill_(float("nan"))
+    with pytest.raises(ValueError, match="training diverged after 0 episodes: the policy's"):
+        run.collect()
