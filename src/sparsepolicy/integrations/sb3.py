@@ -261,7 +261,9 @@ class SparsePolyTD3Policy(TD3Policy):
             self.sparse_kwargs["local"] = {**dict(local), **degrees}
         else:
             obs_dim = int(observation_space.shape[0])
-            names = input_names or [f"x{i + 1}" for i in range(obs_dim)]
+            names = [f"x{i + 1}" for i in range(obs_dim)] if input_names is None else input_names
+            if isinstance(names, str) or len(names) != obs_dim:
+                raise ValueError(f"input_names must be {obs_dim} names (obs_dim); got {names!r}")
             self.sparse_kwargs["library"] = observation_library(
                 names, n_parameters=n_parameters, **degrees
             ).config()
