@@ -394,10 +394,14 @@ def prune_command(args: argparse.Namespace) -> int:
 
 def evaluate_command(args: argparse.Namespace) -> int:
     """Evaluate a run's final and selected actors on the validation and test sets."""
+    from sparsepolicy.experiments.config import read_run_config
     from sparsepolicy.experiments.evaluate import evaluate_run
 
+    trained_on = read_run_config(args.run_dir).env
+    if args.env is not None and args.env != trained_on:
+        print(f"trained on {trained_on}, evaluated zero-shot on {args.env}")
     for which in ("final", "selected") if args.policy == "both" else (args.policy,):
-        rows = evaluate_run(args.run_dir, args.n, which, args.mu)
+        rows = evaluate_run(args.run_dir, args.n, which, args.mu, args.env)
         if args.mu is not None:  # each parameter on its own row, then the mean
             print(f"{which} policy")
             print(f"{'mu':<24}{'noise':>6}{'return':>12}{'c1':>10}{'alpha*c2':>10}")
@@ -645,6 +649,13 @@ def _evaluate_parser(commands, debug: argparse.ArgumentParser) -> None:
         default=None,
         help="evaluate at this parameter instead of the protocol's sets (KS: mu; CDR: "
         "nu,c,r; repeat for several; --mu=-0.2 for a negative one); prints each",
+    )
+    ev.add_argument(
+        "--env",
+        type=_pde_name,
+        default=None,
+        help="apply the run's shared law (l0-local-*, l1-local-*) zero-shot to another PDE of "
+        "its family with the same window and local parameters (e.g. ks-88 for a ks run)",
     )
     ev.set_defaults(run=evaluate_command)
 

@@ -1,7 +1,8 @@
 """KS on larger domains with the paper's resolution and actuator density (L = 44 / 128 points /
-16 actuators, L = 88 / 256 / 32): the layout, extensive chaos (the attractor's energy density
-and its production-dissipation balance, fluctuations shrinking with the domain), the L/4
-shift symmetry, the exact mean balance and stability under saturated actions."""
+16 actuators, L = 88 / 256 / 32, L = 176 / 512 / 64, L = 352 / 1024 / 128): the layout,
+extensive chaos (the attractor's energy density and its production-dissipation balance,
+fluctuations shrinking with the domain), the L/4 shift symmetry, the exact mean balance and
+stability under saturated actions."""
 
 import numpy as np
 import pytest
@@ -9,15 +10,18 @@ import torch
 
 from sparsepolicy.envs import CNAB2, KuramotoSivashinsky, make_vec, pde_entry
 
-SIZES = [(44.0, 128, 16), (88.0, 256, 32)]
+SIZES = [(44.0, 128, 16), (88.0, 256, 32), (176.0, 512, 64), (352.0, 1024, 128)]
+NAMES = {44.0: "ks-44", 88.0: "ks-88", 176.0: "ks-176", 352.0: "ks-352"}
+IDS = [NAMES[size[0]] for size in SIZES]
 
 
 def ks(length, n_points, n_actuators, initial_condition="box"):
     return KuramotoSivashinsky(initial_condition, length, n_points, n_actuators)
 
 
-@pytest.mark.parametrize("name, size", [("ks-44", SIZES[0]), ("ks-88", SIZES[1])])
-def test_the_larger_domains_are_registered_with_the_papers_density(name, size):
+@pytest.mark.parametrize("size", SIZES, ids=IDS)
+def test_the_larger_domains_are_registered_with_the_papers_density(size):
+    name = NAMES[size[0]]
     entry = pde_entry(name)
     pde = entry.pde
     length, n_points, n_actuators = size
@@ -57,8 +61,9 @@ def attractor(pde, steps, batch=8, seed=1):
 
 
 def test_chaos_is_extensive_energy_density_and_balance_on_every_size():
-    # the attractor's energy density tends to a constant as L grows (measured 1.43, 1.67,
-    # 1.72 for L = 22, 44, 88) and its fluctuations shrink (more independent cells)
+    # the attractor's energy density tends to a constant as L grows (measured 1.43, 1.63,
+    # 1.71, 1.74, 1.73 for L = 22 to 352) and its fluctuations shrink (more independent
+    # cells: std 0.151, 0.103, 0.063, 0.056, 0.033)
     spreads = []
     for size in [(22.0, 64, 8), *SIZES]:
         energy, production, dissipation = attractor(ks(*size), steps=1500)
@@ -66,10 +71,10 @@ def test_chaos_is_extensive_energy_density_and_balance_on_every_size():
         if size[0] > 22:
             assert 1.5 < energy.mean() < 1.9, (size, energy.mean())
         spreads.append(energy.std())
-    assert spreads[0] > spreads[1] > spreads[2], spreads
+    assert spreads == sorted(spreads, reverse=True), spreads
 
 
-@pytest.mark.parametrize("size", SIZES, ids=["L44", "L88"])
+@pytest.mark.parametrize("size", SIZES, ids=IDS)
 def test_a_quarter_shift_maps_mu_to_minus_mu(size):
     pde = ks(*size)
     rng = np.random.default_rng(3)
@@ -85,10 +90,10 @@ def test_a_quarter_shift_maps_mu_to_minus_mu(size):
     np.testing.assert_allclose(np.roll(y.numpy(), quarter, axis=1), y_s.numpy(), atol=1e-9)
 
 
-@pytest.mark.parametrize("size", SIZES, ids=["L44", "L88"])
+@pytest.mark.parametrize("size", SIZES, ids=IDS)
 def test_saturated_actions_stay_finite_and_the_mean_follows_the_actuation(size):
     length, n_points, n_actuators = size
-    name = {44.0: "ks-44", 88.0: "ks-88"}[length]
+    name = NAMES[length]
     env = make_vec(pde_entry(name).env_id, 2, mu=0.2, max_episode_steps=300)
     _, info = env.reset(seed=0)
     pde = env.pde

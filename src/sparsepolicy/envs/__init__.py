@@ -3,8 +3,9 @@
 Importing :mod:`sparsepolicy` registers the built-in PDEs (:mod:`sparsepolicy.envs.registry`)
 
 - ``ks``: ``sparsepolicy/KuramotoSivashinsky-v0`` (1000 control steps, the paper's),
-- ``ks-44``, ``ks-88``: ``sparsepolicy/KuramotoSivashinsky-L44-v0`` and ``-L88-v0`` (KS on two
-  and four times the domain, with 16 and 32 actuators),
+- ``ks-44``, ``ks-88``, ``ks-176``, ``ks-352``: ``sparsepolicy/KuramotoSivashinsky-L44-v0``,
+  ``-L88-v0``, ``-L176-v0`` and ``-L352-v0`` (KS on 2, 4, 8 and 16 times the domain at the
+  paper's spacing, with 16, 32, 64 and 128 actuators),
 - ``cdr``: ``sparsepolicy/ConvectionDiffusionReaction-v0`` (50 control steps, the paper's),
 - ``burgers``: ``sparsepolicy/Burgers-v0`` (forced viscous Burgers, 200 control steps),
 - ``allen-cahn``: ``sparsepolicy/AllenCahn-v0`` (200 control steps),
@@ -112,6 +113,8 @@ BUILT_IN_PDES = {
     "ks": KuramotoSivashinsky,
     "ks-44": functools.partial(KuramotoSivashinsky, length=44.0, n_points=128, n_actuators=16),
     "ks-88": functools.partial(KuramotoSivashinsky, length=88.0, n_points=256, n_actuators=32),
+    "ks-176": functools.partial(KuramotoSivashinsky, length=176.0, n_points=512, n_actuators=64),
+    "ks-352": functools.partial(KuramotoSivashinsky, length=352.0, n_points=1024, n_actuators=128),
     "cdr": ConvectionDiffusionReaction,
     "burgers": Burgers,
     "allen-cahn": AllenCahn,
@@ -124,6 +127,8 @@ BUILT_IN_PDES = {
 BUILT_IN_IDS = {
     "ks-44": "sparsepolicy/KuramotoSivashinsky-L44-v0",
     "ks-88": "sparsepolicy/KuramotoSivashinsky-L88-v0",
+    "ks-176": "sparsepolicy/KuramotoSivashinsky-L176-v0",
+    "ks-352": "sparsepolicy/KuramotoSivashinsky-L352-v0",
 }
 
 

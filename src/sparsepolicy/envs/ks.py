@@ -4,7 +4,8 @@ y_t + y y_x + y_xx + y_xxxx + mu cos(4 pi x / L) = u(x, t),   x in [0, L), perio
 
 The paper's case is ``L = 22`` on 64 points with 8 collocated actuators; larger domains keep
 its grid spacing and actuator density (``L = 44``: 128 points, 16 actuators; ``L = 88``: 256,
-32), registered as ``ks-44`` and ``ks-88``.
+32; ``L = 176``: 512, 64; ``L = 352``: 1024, 128), registered as ``ks-44``, ``ks-88``,
+``ks-176`` and ``ks-352``.
 """
 
 from __future__ import annotations

@@ -17,10 +17,10 @@ from typing import Any
 import numpy as np
 import torch
 
-from sparsepolicy.envs import make_vec, require_valid_definition
+from sparsepolicy.envs import local_actor_layout, make_vec, pde_entry, require_valid_definition
 from sparsepolicy.experiments.config import AGENTS, TrainConfig, read_run_config
 from sparsepolicy.experiments.rollout import run_episodes
-from sparsepolicy.policies import load_actor
+from sparsepolicy.policies import LocalPolynomialActor, load_actor
 
 __all__ = [
     "EVAL_SEED",
@@ -219,10 +219,14 @@ def load_run_policy(run_dir, which: str = "final"):
 
 
 def evaluate_run(
-    run_dir, n: int | None = None, which: str = "final", mu: np.ndarray | None = None
+    run_dir,
+    n: int | None = None,
+    which: str = "final",
+    mu: np.ndarray | None = None,
+    env: str | None = None,
 ) -> list[dict]:
     """Evaluate a run's final or selected actor on the protocol's sets, or at parameters of
-    your choice.
+    your choice, on its own PDE or, for a shared law, zero-shot on another of its family.
 
     Args:
         run_dir: The run directory.
@@ -231,12 +235,21 @@ def evaluate_run(
         mu: ``(n, P)`` physical parameters (inside the PDE's full range) to evaluate at instead
             of the protocol's sets: rows of set ``"custom"``, clean and with the run's sensor
             noise.
+        env: Another registered PDE to apply the run's shared law to (its layout must match:
+            :func:`transferred_policy`); the protocol is then that PDE's, with the run's
+            other settings.
 
     Returns:
         Rows ``{set, noise, index, mu, return, c1, alpha_c2, blowup}`` (validation, then the
         test sets clean and noisy; or the custom set clean and noisy).
+
+    Raises:
+        ValueError: ``env`` is given for a run without a shared law, or one whose window or
+            local parameters ``env`` does not have (before any rollout).
     """
-    policy, _, config = load_run_policy(run_dir, which)
+    policy, actor, config = load_run_policy(run_dir, which)
+    if env is not None and pde_entry(env).name != config.env:
+        policy, config = transferred_policy(actor, config, env)
     if n is not None:
         config = TrainConfig.from_dict({"eval_episodes": n}, config)
     require_valid_definition(config.pde_entry.pde)  # a user's PDE may have changed since
@@ -249,3 +262,38 @@ def evaluate_run(
         mu = np.stack([parameters.validate(row) for row in mu])
         plan = [("custom", mu, 0.0), ("custom", mu, config.eval_noise)]
     return evaluate_policy(config.pde_entry.env_id, policy, plan, config.max_episode_steps)
+
+
+def transferred_policy(
+    actor: torch.nn.Module, config: TrainConfig, env: str
+) -> tuple[Callable[[np.ndarray], np.ndarray], TrainConfig]:
+    """A run's shared law on the PDE ``env`` of the same family: the law rebuilt on ``env``'s
+    local layout with the same coefficients (``LocalPolynomialActor.on_layout``), and the
+    run's config with ``env`` in place of its PDE.
+
+    Raises:
+        ValueError: The run's law is one per actuator (it is tied to its PDE's actuators), or
+            ``env`` lacks its window or local parameters, named.
+    """
+    if not isinstance(actor, LocalPolynomialActor):
+        raise ValueError(
+            f"the {config.agent} run's law is {type(actor).__name__}, one per actuator of "
+            f"{config.env}'s {config.pde_entry.pde.n_actuators}; only a shared law "
+            "(l0-local-*, l1-local-*) acts on another domain"
+        )
+    target = pde_entry(env)
+    layout = local_actor_layout(target.pde, len(actor.window_names))
+    try:
+        law = actor.on_layout(layout)
+    except ValueError as err:
+        raise ValueError(f"{config.env} -> {target.name}: {err}") from err
+    config = TrainConfig.from_dict(
+        {"env": target.name, "local_window": len(layout["window_names"])}, config
+    )
+    dtype = next(law.parameters()).dtype
+
+    @torch.no_grad()
+    def policy(obs: np.ndarray) -> np.ndarray:
+        return law(torch.as_tensor(obs, dtype=dtype)).numpy().astype(np.float32)
+
+    return policy, config

@@ -202,6 +202,55 @@ class LocalPolynomialActor(DictionaryActor):
         )
         return LocalEquations(self, law, names, physical, local)
 
+    #: The constructor arguments that say where the law acts (``envs.local_actor_layout``);
+    #: the rest of :meth:`config` and the state dict are the law itself.
+    LAYOUT_KEYS: ClassVar[tuple[str, ...]] = (
+        "sensor_windows",
+        "window_names",
+        "parameter_columns",
+        "parameter_weights",
+        "parameter_names",
+        "parameter_descriptions",
+        "observation_names",
+    )
+
+    def on_layout(self, layout: Mapping[str, Any]) -> LocalPolynomialActor:
+        """The same law acting on another layout: every actuator of another domain of the
+        family (KS on L = 88 for a law learned on L = 22), zero-shot.
+
+        The law reads a window of sensors and the local parameter features, so it transfers
+        wherever those are the same: the window's names (its offsets) and the features' names
+        (their meaning, e.g. ``fc`` the forcing at the actuator, whatever ``L`` it has).
+
+        Args:
+            layout: The :attr:`LAYOUT_KEYS` of the target, as ``envs.local_actor_layout``
+                gives them (``obs_dim`` and ``act_dim`` follow from them).
+
+        Returns:
+            A new actor with this one's coefficients, gates and mask.
+
+        Raises:
+            ValueError: The window or the local parameters differ (both named).
+        """
+        missing = sorted(set(self.LAYOUT_KEYS) - set(layout))
+        if missing:
+            raise ValueError(f"layout lacks {missing} (give envs.local_actor_layout's output)")
+        differences = [
+            f"{key} {list(getattr(self, key))} here, {list(layout[key])} there"
+            for key in ("window_names", "parameter_names")
+            if list(getattr(self, key)) != list(layout[key])
+        ]
+        if differences:
+            raise ValueError("the shared law does not fit that layout: " + "; ".join(differences))
+        config = {**self.config(), **{key: layout[key] for key in self.LAYOUT_KEYS}}
+        config |= {
+            "obs_dim": len(layout["observation_names"]),
+            "act_dim": len(layout["sensor_windows"]),
+        }
+        actor = type(self)(**config)
+        actor.load_state_dict(self.state_dict())
+        return actor
+
     def config(self) -> dict[str, Any]:
         """Constructor arguments (JSON-serialisable)."""
         return {
