@@ -240,15 +240,17 @@ def evaluate_run(
             other settings.
 
     Returns:
-        Rows ``{set, noise, index, mu, return, c1, alpha_c2, blowup}`` (validation, then the
-        test sets clean and noisy; or the custom set clean and noisy).
+        Rows ``{trained_on, env, set, noise, index, mu, return, c1, alpha_c2, blowup}``
+        (validation, then the test sets clean and noisy; or the custom set clean and noisy):
+        the PDE the run trained on and the one evaluated.
 
     Raises:
         ValueError: ``env`` is given for a run without a shared law, or one whose window or
             local parameters ``env`` does not have (before any rollout).
     """
     policy, actor, config = load_run_policy(run_dir, which)
-    if env is not None and pde_entry(env).name != config.env:
+    trained_on = config.env
+    if env is not None and pde_entry(env).name != trained_on:
         policy, config = transferred_policy(actor, config, env)
     if n is not None:
         config = TrainConfig.from_dict({"eval_episodes": n}, config)
@@ -261,7 +263,8 @@ def evaluate_run(
             raise ValueError("mu must hold at least one parameter vector")
         mu = np.stack([parameters.validate(row) for row in mu])
         plan = [("custom", mu, 0.0), ("custom", mu, config.eval_noise)]
-    return evaluate_policy(config.pde_entry.env_id, policy, plan, config.max_episode_steps)
+    rows = evaluate_policy(config.pde_entry.env_id, policy, plan, config.max_episode_steps)
+    return [{"trained_on": trained_on, "env": config.env, **r} for r in rows]
 
 
 def transferred_policy(

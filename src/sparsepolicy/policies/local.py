@@ -227,7 +227,8 @@ class LocalPolynomialActor(DictionaryActor):
                 gives them (``obs_dim`` and ``act_dim`` follow from them).
 
         Returns:
-            A new actor with this one's coefficients, gates and mask.
+            A new actor with this one's coefficients, gates and mask, in its mode (train or
+            eval).
 
         Raises:
             ValueError: The window or the local parameters differ (both named).
@@ -249,7 +250,7 @@ class LocalPolynomialActor(DictionaryActor):
         }
         actor = type(self)(**config)
         actor.load_state_dict(self.state_dict())
-        return actor
+        return actor.train(self.training)  # an evaluated law stays deterministic
 
     def config(self) -> dict[str, Any]:
         """Constructor arguments (JSON-serialisable)."""

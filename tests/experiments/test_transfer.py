@@ -1,0 +1,118 @@
+"""A shared law learned on one domain acts on another of its family, zero-shot: the same law
+(its coefficients, gates and mask) on the other layout, and a clear refusal where the layout
+differs or the law is one per actuator."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+from sparsepolicy.cli import main
+from sparsepolicy.envs import local_actor_layout, make_vec, pde_entry
+from sparsepolicy.experiments import preset, train
+from sparsepolicy.experiments.evaluate import (
+    evaluate_policy,
+    evaluate_run,
+    evaluation_plan,
+    load_run_policy,
+)
+from sparsepolicy.policies import make_actor
+
+
+def shared_law(name: str, seed: int = 0):
+    """An L0 shared law on ``name``'s layout with random coefficients and a few closed gates."""
+    pde = pde_entry(name).pde
+    layout = local_actor_layout(pde, 3)
+    torch.manual_seed(seed)
+    actor = make_actor(
+        "local_polynomial",
+        obs_dim=len(layout["observation_names"]),
+        act_dim=pde.n_actuators,
+        **layout,
+        sparsity="l0",
+    )
+    with torch.no_grad():
+        actor.dictionary.xi.normal_(0.0, 0.3)
+    actor.dictionary.fix_mask(torch.rand_like(actor.dictionary.xi) > 0.3)
+    return actor.eval()
+
+
+def observations(name: str, n: int = 4) -> np.ndarray:
+    env = make_vec(pde_entry(name).env_id, n, autoreset_mode="Disabled")
+    obs, _ = env.reset(seed=3)
+    return obs
+
+
+def test_the_law_moves_to_a_larger_domain_unchanged_and_back_exactly():
+    law = shared_law("ks")
+    larger = law.on_layout(local_actor_layout(pde_entry("ks-88").pde, 3))
+    assert (larger.obs_dim, larger.act_dim) == (33, 32)
+    assert str(larger.equations().laws) == str(law.equations().laws)  # one law, the same
+    assert larger.active_terms().count == law.active_terms().count
+    with torch.no_grad():
+        actions = larger(torch.as_tensor(observations("ks-88")))
+    assert actions.shape == (4, 32) and torch.all(actions.abs() <= 1)
+    back = larger.on_layout(local_actor_layout(pde_entry("ks").pde, 3))
+    obs = torch.as_tensor(observations("ks"))
+    with torch.no_grad():
+        torch.testing.assert_close(back(obs), law(obs), rtol=0, atol=0)
+
+
+def test_a_law_on_another_window_or_other_parameters_is_refused_naming_both():
+    law = shared_law("ks")
+    with pytest.raises(ValueError, match=r"window_names \['mL1', 'm0', 'mR1'\] here, "):
+        law.on_layout(local_actor_layout(pde_entry("cdr").pde, 3))
+    with pytest.raises(ValueError, match=r"parameter_names \['fc', 'fs'\] here, \['nu', 'c'"):
+        law.on_layout(
+            local_actor_layout(pde_entry("cdr").pde, 3) | {"window_names": ["mL1", "m0", "mR1"]}
+        )
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    out = tmp_path_factory.mktemp("transfer")
+    return {
+        agent: train(preset("smoke", "ks", agent=agent, episodes=8), out / agent)
+        for agent in ("l0-local-td3", "l0-poly-td3")
+    }
+
+
+def test_evaluate_on_another_pde_runs_the_shared_law_there_and_names_both(runs, capsys):
+    rows = evaluate_run(runs["l0-local-td3"], n=2, env="ks-88")
+    assert {(r["trained_on"], r["env"]) for r in rows} == {("ks", "ks-88")}
+    # the same as running the law rebuilt on ks-88 through ks-88's own protocol
+    _, actor, config = load_run_policy(runs["l0-local-td3"])
+    larger = actor.on_layout(local_actor_layout(pde_entry("ks-88").pde, 3))
+    plan = evaluation_plan(
+        pde_entry("ks-88").pde.parameters, replace(config, env="ks-88", eval_episodes=2)
+    )
+
+    @torch.no_grad()
+    def policy(obs):
+        return larger(torch.as_tensor(obs)).numpy()
+
+    expected = evaluate_policy(pde_entry("ks-88").env_id, policy, plan, config.max_episode_steps)
+    assert [r["c1"] for r in rows] == [r["c1"] for r in expected]
+    assert (
+        main(
+            [
+                "evaluate",
+                str(runs["l0-local-td3"]),
+                "--env",
+                "ks-88",
+                "--n",
+                "2",
+                "--policy",
+                "final",
+            ]
+        )
+        == 0
+    )
+    assert "trained on ks, evaluated zero-shot on ks-88" in capsys.readouterr().out
+
+
+def test_a_per_actuator_law_is_refused_before_any_rollout(runs, capsys):
+    assert main(["evaluate", str(runs["l0-poly-td3"]), "--env", "ks-88"]) == 2
+    err = capsys.readouterr().err
+    assert "one per actuator of ks's 8; only a shared law (l0-local-*, l1-local-*)" in err
