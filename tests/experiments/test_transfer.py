@@ -2,7 +2,10 @@
 (its coefficients, gates and mask) on the other layout, and a clear refusal where the layout
 differs or the law is one per actuator."""
 
+import subprocess
+import sys
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -116,3 +119,24 @@ def test_a_per_actuator_law_is_refused_before_any_rollout(runs, capsys):
     assert main(["evaluate", str(runs["l0-poly-td3"]), "--env", "ks-88"]) == 2
     err = capsys.readouterr().err
     assert "one per actuator of ks's 8; only a shared law (l0-local-*, l1-local-*)" in err
+
+
+def test_the_transfer_matrix_prints_the_laws_and_the_zero_action_per_size(runs):
+    script = Path(__file__).parents[2] / "benchmarks" / "transfer_matrix.py"
+    run = str(runs["l0-local-td3"])
+    out = subprocess.run(
+        [sys.executable, str(script), run, "--envs", "ks,ks-88"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
+    rows = {line.split()[0]: line for line in out.splitlines() if line.startswith("ks")}
+    assert rows["ks"].split()[1] == "8" and rows["ks-88"].split()[1] == "32"
+    c1 = np.mean(
+        [
+            r["c1"]
+            for r in evaluate_run(run, which="selected", env="ks-88")
+            if r["set"] == "interpolation" and r["noise"] == 0
+        ]
+    )
+    assert f"{c1:.3f} ± 0.000" in rows["ks-88"]
