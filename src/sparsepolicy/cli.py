@@ -502,6 +502,12 @@ def reproduce_command(args: argparse.Namespace) -> int:
     default_prune = pde_auto(pde_entry(args.env))["reproduce_prune_terms"]
     prune = default_prune if args.prune is None else args.prune
     polynomial = [a for a in agents if AGENTS[a].has_law]
+    transfer = [pde_entry(e).name for e in (args.transfer or "").split(",") if e]
+    if transfer and not any(AGENTS[a].actor == "local_polynomial" for a in agents):
+        raise ValueError(
+            "--transfer evaluates shared laws on other PDEs: add a shared-law agent to --agents "
+            "(l0-local-td3, l1-local-td3, ...)"
+        )
     jobs = (len(agents) + (len(polynomial) if prune else 0)) * len(seeds)
     with _job_progress("reproduce", jobs, args.quiet) as on_result:
         report = reproduce(
@@ -516,6 +522,7 @@ def reproduce_command(args: argparse.Namespace) -> int:
             overrides,
             on_result,
             prune_terms=prune,
+            transfer=transfer,
         )
     print(f"report: {report} (and {report.with_suffix('.html')})")
     return 0
@@ -626,6 +633,13 @@ def _sweep_parsers(commands, debug: argparse.ArgumentParser) -> None:
         metavar="K",
         help="prune every polynomial run to K terms per actuator and fine-tune it for a "
         "quarter of its episodes, reported as <agent>+pruneK (default: ks 5, cdr 10; 0: none)",
+    )
+    rp.add_argument(
+        "--transfer",
+        default=None,
+        metavar="ENVS",
+        help="also evaluate every shared-law run zero-shot on these comma-separated PDEs of "
+        "its family (e.g. ks-44,ks-88,ks-176): transfer.csv, a figure and a report section",
     )
     rp.set_defaults(run=reproduce_command)
 

@@ -2,6 +2,7 @@
 (its coefficients, gates and mask) on the other layout, and a clear refusal where the layout
 differs or the law is one per actuator."""
 
+import csv
 import subprocess
 import sys
 from dataclasses import replace
@@ -140,3 +141,40 @@ def test_the_transfer_matrix_prints_the_laws_and_the_zero_action_per_size(runs):
         ]
     )
     assert f"{c1:.3f} ± 0.000" in rows["ks-88"]
+
+
+def test_reproduce_transfer_evaluates_every_shared_law_on_the_named_sizes(tmp_path, capsys):
+    out = tmp_path / "rt"
+    args = ["reproduce", "--env", "ks", "--preset", "smoke", "--seeds", "1", "--episodes", "8"]
+    assert main([*args, "--agents", "td3", "--transfer", "ks-44", "--out", str(out)]) == 2
+    assert "add a shared-law agent to --agents" in capsys.readouterr().err
+    assert (
+        main(
+            [*args, "--agents", "l0-local-td3", "--transfer", "ks-44", "--out", str(out), "--quiet"]
+        )
+        == 0
+    )
+    rows = list(csv.DictReader(open(out / "transfer.csv")))
+    pairs = {(r["agent"], r["trained_on"], r["env"]) for r in rows}
+    assert pairs == {
+        ("l0-local-td3", "ks", "ks"),
+        ("l0-local-td3", "ks", "ks-44"),
+        ("l0-local-td3+prune5", "ks", "ks"),
+        ("l0-local-td3+prune5", "ks", "ks-44"),
+        ("zero-action", "", "ks"),
+        ("zero-action", "", "ks-44"),
+    }
+    run = out / "runs" / "ks" / "l0-local-td3" / "seed-1"
+    direct = [
+        r["c1"]
+        for r in evaluate_run(run, which="selected", env="ks-44")
+        if r["set"] != "validation"
+    ]
+    shown = [float(r["c1"]) for r in rows if r["agent"] == "l0-local-td3" and r["env"] == "ks-44"]
+    assert shown == direct
+    report = (out / "report.md").read_text()
+    assert (
+        "## Zero-shot transfer across domain sizes" in report
+        and "| ks (8) | ks-44 (16) |" in report
+    )
+    assert (out / "figures" / "transfer.png").exists()

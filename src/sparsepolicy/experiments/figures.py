@@ -24,7 +24,7 @@ import numpy as np
 from sparsepolicy.envs import PDEEntry, make_vec
 from sparsepolicy.experiments.config import AGENTS, read_run_config, run_label
 from sparsepolicy.experiments.evaluate import EVAL_SEED, load_run_policy, run_policy
-from sparsepolicy.experiments.results import run_directories, write_table
+from sparsepolicy.experiments.results import REFERENCE_AGENT, run_directories, write_table
 from sparsepolicy.experiments.rollout import run_episodes
 from sparsepolicy.experiments.runs import CsvLog
 
@@ -36,6 +36,7 @@ __all__ = [
     "space_time_panel",
     "sparsity",
     "training_curves",
+    "transfer",
 ]
 
 #: One colour per agent, used by every figure: the reproduction's agents fixed, the others
@@ -432,3 +433,33 @@ def _by(rows: Sequence[dict[str, Any]], keys: Sequence[str]) -> dict[tuple, list
     for r in rows:
         out.setdefault(tuple(r[k] for k in keys), []).append(r)
     return out
+
+
+def transfer(summary: Sequence[dict[str, Any]], out: str | Path) -> list[Path]:
+    """Zero-shot transfer: clean c1 against the number of actuators of the PDE a shared law
+    is evaluated on (the one it trained on included), one panel per test set, mean +- std over
+    seeds, the zero action of each PDE dashed beside. ``summary`` rows are those of
+    ``report.transfer_summary``."""
+    sets = ("interpolation", "extrapolation")
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4), constrained_layout=True, sharey=True)
+    clean = [r for r in summary if r["noise"] == 0]
+    for ax, set_name in zip(axes, sets, strict=True):
+        rows = [r for r in clean if r["set"] == set_name]
+        for (agent,), group in _by(rows, ("agent",)).items():
+            group = sorted(group, key=lambda r: r["actuators"])
+            x = [r["actuators"] for r in group]
+            y, err = [r["c1_mean"] for r in group], [r["c1_std"] for r in group]
+            zero = agent == REFERENCE_AGENT
+            style = {"color": "k", "linestyle": ":"} if zero else _line(agent)
+            style["fmt"] = "s" if zero else "o"
+            ax.errorbar(x, y, err, ms=4, label=agent, **style)
+        ax.set_xscale("log", base=2)
+        ax.set_yscale("log")
+        ax.set_xlabel("actuators of the PDE evaluated on")
+        ax.set_title(set_name)
+        ax.grid(alpha=0.3, which="both")
+    axes[0].set_ylabel("mean c1 (clean)")
+    axes[1].legend(frameon=False, fontsize=7)
+    columns = ["agent", "trained_on", "env", "actuators", "set", "noise", "c1_mean", "c1_std"]
+    write_table(Path(out).with_suffix(".csv"), summary, columns)
+    return _save(fig, Path(out))

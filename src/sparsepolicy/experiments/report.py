@@ -24,8 +24,14 @@ from sparsepolicy import __version__
 from sparsepolicy._atomic import atomic_write_text
 from sparsepolicy.envs import PDEEntry, pde_entry
 from sparsepolicy.experiments import figures, provenance
-from sparsepolicy.experiments.config import REPRODUCE_AGENTS, TrainConfig, read_run_config
-from sparsepolicy.experiments.evaluate import load_run_policy
+from sparsepolicy.experiments.config import (
+    AGENTS,
+    REPRODUCE_AGENTS,
+    TrainConfig,
+    read_run_config,
+    run_label,
+)
+from sparsepolicy.experiments.evaluate import evaluate_run, load_run_policy
 from sparsepolicy.experiments.laws import frontier_rows, run_law_cards
 from sparsepolicy.experiments.results import (
     COLUMNS,
@@ -44,7 +50,14 @@ from sparsepolicy.experiments.results import (
 )
 from sparsepolicy.experiments.sweep import JobResult, plan_jobs, plan_prune_jobs, run_sweep
 
-__all__ = ["SEEDS", "reproduce", "write_report"]
+__all__ = [
+    "SEEDS",
+    "TRANSFER_COLUMNS",
+    "reproduce",
+    "transfer_rows",
+    "transfer_summary",
+    "write_report",
+]
 
 #: The paper's training seeds.
 SEEDS = (1, 7, 92, 256)
@@ -68,12 +81,16 @@ def reproduce(
     overrides: dict | None = None,
     on_result: Callable[[JobResult], None] | None = None,
     prune_terms: int | None = None,
+    transfer: Sequence[str] = (),
 ) -> Path:
     """Sweep every agent x seed, then write the tables, figures and report under ``out``.
 
     Args:
         prune_terms: Also prune every polynomial run to this many terms per actuator and
             fine-tune it (``sweep.plan_prune_jobs``), reported as ``<agent>+prune<K>``.
+        transfer: PDEs of ``env``'s family on which every shared-law run (pruned ones
+            included) is also evaluated zero-shot (:func:`transfer_rows`): ``transfer.csv``,
+            a figure and a report section.
 
     Returns:
         The path of ``report.md``.
@@ -88,7 +105,8 @@ def reproduce(
         pruned = plan_prune_jobs(sources, prune_terms, out / "runs")
         results += run_sweep(pruned, backend, workers, address, on_result)
     failed = [r for r in results if r.status == "failed"]
-    return write_report(out, env, preset_name, results, time.perf_counter() - start, failed)
+    wall_time = time.perf_counter() - start
+    return write_report(out, env, preset_name, results, wall_time, failed, transfer)
 
 
 def _fmt(mean: float, std: float, digits: int) -> str:
@@ -102,8 +120,10 @@ def write_report(
     results: Sequence[JobResult],
     wall_time: float,
     failed: Sequence[JobResult] = (),
+    transfer: Sequence[str] = (),
 ) -> Path:
-    """Tables, figures and ``report.md`` / ``report.html`` for the runs under ``out/runs``."""
+    """Tables, figures and ``report.md`` / ``report.html`` for the runs under ``out/runs``
+    (with ``transfer``, the zero-shot table of :func:`transfer_rows` too)."""
     runs_dir, fig_dir = out / "runs", out / "figures"
     pde = pde_entry(env)
     rows = [r for r in collect(runs_dir) if r["env"] == env]
@@ -124,6 +144,13 @@ def write_report(
     write_table(out / "results.json", rows, COLUMNS)
     write_table(out / "summary.csv", summary, SUMMARY_COLUMNS)
     pictures = _figures(runs_dir, pde, fig_dir, frontier_summary)
+    moved: list[dict] = []
+    if transfer:
+        zero_shot = transfer_rows(runs_dir, env, transfer)
+        write_table(out / "transfer.csv", zero_shot, TRANSFER_COLUMNS)
+        moved = transfer_summary(zero_shot)
+        title = "Zero-shot transfer of the shared laws across domain sizes"
+        pictures[title] = figures.transfer(moved, fig_dir / "transfer")
     lines = [f"# sparsepolicy: {env.upper()} reproduction ({preset_name} preset)", ""]
     lines += _headline_section(runs_dir, env, rows, summary)
     if failed:
@@ -140,6 +167,7 @@ def write_report(
             "",
         ]
     lines += _frontier_table(frontier_summary)
+    lines += _transfer_table(moved)
     lines += [
         "## Every agent, test set and noise",
         "",
@@ -243,6 +271,100 @@ def _provenance(runs_dir: Path, results, wall_time: float, first) -> list[str]:
         f"`{json.dumps(first)}`",
         "",
     ]
+
+
+#: The columns of ``transfer.csv``: a result row with the PDE the run trained on.
+TRANSFER_COLUMNS = [
+    "trained_on",
+    "env",
+    "agent",
+    "seed",
+    "set",
+    "noise",
+    "index",
+    "mu",
+    "return",
+    "c1",
+    "alpha_c2",
+]
+
+
+def transfer_rows(runs_dir: Path, env: str, targets: Sequence[str]) -> list[dict]:
+    """Every shared-law run of ``env`` under ``runs_dir`` (pruned ones included), its selected
+    law evaluated zero-shot on each PDE of ``targets`` and on ``env`` itself with each PDE's
+    own test sets (``evaluate_run(env=)``), and each PDE's zero action: rows of
+    :data:`TRANSFER_COLUMNS` (``agent`` is the run's label, e.g. ``l0-local-td3+prune5``)."""
+    names = list(dict.fromkeys([env, *(pde_entry(t).name for t in targets)]))
+    rows, first = [], None
+    for run in run_directories(runs_dir):
+        config = read_run_config(run)
+        if config.env != env or AGENTS[config.agent].actor != "local_polynomial":
+            continue
+        first = first or config
+        for name in names:
+            rows += [
+                {"agent": run_label(config), "seed": config.seed, **r}
+                for r in evaluate_run(run, which="selected", env=name)
+                if r["set"] != "validation"
+            ]
+    for name in names if first else ():
+        zero = reference_rows(TrainConfig.from_dict({"env": name}, first))
+        rows += [{"trained_on": "", **r} for r in zero]
+    return [{k: r[k] for k in TRANSFER_COLUMNS} for r in rows]
+
+
+def transfer_summary(rows: Sequence[dict]) -> list[dict]:
+    """Mean and std over seeds of :func:`transfer_rows`' c1 per agent, PDE, set and noise
+    (each seed's mean over the set's parameters), with the PDE's number of actuators."""
+    groups: dict[tuple, dict] = {}
+    for r in rows:
+        key = (r["agent"], r["trained_on"], r["env"], r["set"], r["noise"])
+        groups.setdefault(key, {}).setdefault(r["seed"], []).append(r["c1"])
+    out = []
+    for (agent, trained_on, env, set_name, noise), by_seed in groups.items():
+        means = [float(np.mean(v)) for v in by_seed.values()]
+        out.append(
+            {
+                "agent": agent,
+                "trained_on": trained_on,
+                "env": env,
+                "actuators": pde_entry(env).pde.n_actuators,
+                "set": set_name,
+                "noise": noise,
+                "c1_mean": float(np.mean(means)),
+                "c1_std": float(np.std(means)),
+            }
+        )
+    return out
+
+
+def _transfer_table(summary: Sequence[dict]) -> list[str]:
+    """The report's zero-shot table: per agent and PDE, clean c1 on both test sets."""
+    if not summary:
+        return []
+    cell = {(r["agent"], r["env"], r["set"]): r for r in summary if r["noise"] == 0}
+    envs = list(dict.fromkeys(r["env"] for r in summary))
+    agents = list(dict.fromkeys(r["agent"] for r in summary))
+    agents = [REFERENCE_AGENT] + [a for a in agents if a != REFERENCE_AGENT]
+    lines = [
+        "## Zero-shot transfer across domain sizes",
+        "",
+        "Each shared law's selected policy (trained on the first PDE) evaluated on every PDE "
+        "with that PDE's own test sets; c1 clean, interpolation / extrapolation, mean ± std "
+        "over seeds (`transfer.csv` has every row, clean and noisy).",
+        "",
+        "| agent | " + " | ".join(f"{e} ({pde_entry(e).pde.n_actuators})" for e in envs) + " |",
+        "|---|" + "---|" * len(envs),
+    ]
+    for agent in agents:
+        values = []
+        for e in envs:
+            a, b = cell[(agent, e, "interpolation")], cell[(agent, e, "extrapolation")]
+            values.append(
+                f"{_fmt(a['c1_mean'], a['c1_std'], 3)} / {_fmt(b['c1_mean'], b['c1_std'], 3)}"
+            )
+        lines.append(f"| {agent} | " + " | ".join(values) + " |")
+    return [*lines, ""]
 
 
 def _headline_table(rows: Sequence[dict]) -> list[str]:
