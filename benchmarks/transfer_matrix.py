@@ -20,20 +20,15 @@ import numpy as np
 from sparsepolicy.envs import pde_entry
 from sparsepolicy.experiments.config import TrainConfig, read_run_config
 from sparsepolicy.experiments.evaluate import evaluate_run, zero_action_rows
-
-CELLS = [
-    ("interpolation", False),
-    ("interpolation", True),
-    ("extrapolation", False),
-    ("extrapolation", True),
-]
+from sparsepolicy.experiments.results import HEADLINE_CELLS
 
 
 def cells(rows: list[dict]) -> list[float]:
-    """Mean c1 per (test set, noisy) of one policy's evaluation rows, in :data:`CELLS` order."""
+    """Mean c1 per (test set, noisy) of one policy's evaluation rows, in the headline's order
+    (``results.HEADLINE_CELLS``)."""
     return [
         float(np.mean([r["c1"] for r in rows if r["set"] == s and (r["noise"] > 0) == noisy]))
-        for s, noisy in CELLS
+        for s, noisy in HEADLINE_CELLS
     ]
 
 

@@ -208,6 +208,13 @@ def load_run_policy(run_dir, which: str = "final"):
         )
     actor = load_actor(actor_path).eval()
     n_seen = None if AGENTS[config.agent].observe_mu else actor.obs_dim
+    return _policy_of(actor, n_seen), actor, config
+
+
+def _policy_of(actor: torch.nn.Module, n_seen: int | None = None):
+    """``actor`` as a deterministic numpy policy on full env observations ``(n, obs_dim)``,
+    reading only their first ``n_seen`` columns if given (an agent that does not observe
+    ``mu``)."""
     dtype = next(actor.parameters()).dtype
 
     @torch.no_grad()
@@ -215,7 +222,7 @@ def load_run_policy(run_dir, which: str = "final"):
         x = torch.as_tensor(obs if n_seen is None else obs[:, :n_seen], dtype=dtype)
         return actor(x).numpy().astype(np.float32)
 
-    return policy, actor, config
+    return policy
 
 
 def evaluate_run(
@@ -293,10 +300,4 @@ def transferred_policy(
     config = TrainConfig.from_dict(
         {"env": target.name, "local_window": len(layout["window_names"])}, config
     )
-    dtype = next(law.parameters()).dtype
-
-    @torch.no_grad()
-    def policy(obs: np.ndarray) -> np.ndarray:
-        return law(torch.as_tensor(obs, dtype=dtype)).numpy().astype(np.float32)
-
-    return policy, config
+    return _policy_of(law), config

@@ -460,6 +460,6 @@ def transfer(summary: Sequence[dict[str, Any]], out: str | Path) -> list[Path]:
         ax.grid(alpha=0.3, which="both")
     axes[0].set_ylabel("mean c1 (clean)")
     axes[1].legend(frameon=False, fontsize=7)
-    columns = ["agent", "trained_on", "env", "actuators", "set", "noise", "c1_mean", "c1_std"]
+    columns = ["agent", "env", "actuators", "set", "noise", "n_seeds", "c1_mean", "c1_std"]
     write_table(Path(out).with_suffix(".csv"), summary, columns)
     return _save(fig, Path(out))

@@ -273,20 +273,9 @@ def _provenance(runs_dir: Path, results, wall_time: float, first) -> list[str]:
     ]
 
 
-#: The columns of ``transfer.csv``: a result row with the PDE the run trained on.
-TRANSFER_COLUMNS = [
-    "trained_on",
-    "env",
-    "agent",
-    "seed",
-    "set",
-    "noise",
-    "index",
-    "mu",
-    "return",
-    "c1",
-    "alpha_c2",
-]
+#: The columns of ``transfer.csv``: a result row (``results.COLUMNS``; ``env`` is the PDE
+#: evaluated) with the PDE the run trained on.
+TRANSFER_COLUMNS = ["trained_on", *COLUMNS]
 
 
 def transfer_rows(runs_dir: Path, env: str, targets: Sequence[str]) -> list[dict]:
@@ -301,9 +290,11 @@ def transfer_rows(runs_dir: Path, env: str, targets: Sequence[str]) -> list[dict
         if config.env != env or AGENTS[config.agent].actor != "local_polynomial":
             continue
         first = first or config
+        terms = int(load_run_policy(run, "selected")[1].active_terms().count)
+        law = {"agent": run_label(config), "seed": config.seed, "policy": "selected"}
         for name in names:
             rows += [
-                {"agent": run_label(config), "seed": config.seed, **r}
+                {**law, "episode": "", "active_terms": terms, **r}
                 for r in evaluate_run(run, which="selected", env=name)
                 if r["set"] != "validation"
             ]
@@ -314,28 +305,9 @@ def transfer_rows(runs_dir: Path, env: str, targets: Sequence[str]) -> list[dict
 
 
 def transfer_summary(rows: Sequence[dict]) -> list[dict]:
-    """Mean and std over seeds of :func:`transfer_rows`' c1 per agent, PDE, set and noise
-    (each seed's mean over the set's parameters), with the PDE's number of actuators."""
-    groups: dict[tuple, dict] = {}
-    for r in rows:
-        key = (r["agent"], r["trained_on"], r["env"], r["set"], r["noise"])
-        groups.setdefault(key, {}).setdefault(r["seed"], []).append(r["c1"])
-    out = []
-    for (agent, trained_on, env, set_name, noise), by_seed in groups.items():
-        means = [float(np.mean(v)) for v in by_seed.values()]
-        out.append(
-            {
-                "agent": agent,
-                "trained_on": trained_on,
-                "env": env,
-                "actuators": pde_entry(env).pde.n_actuators,
-                "set": set_name,
-                "noise": noise,
-                "c1_mean": float(np.mean(means)),
-                "c1_std": float(np.std(means)),
-            }
-        )
-    return out
+    """:func:`results.summarize` of :func:`transfer_rows` (mean and std over seeds per agent,
+    evaluated PDE, set and noise), with each PDE's number of actuators."""
+    return [{**r, "actuators": pde_entry(r["env"]).pde.n_actuators} for r in summarize(rows)]
 
 
 def _transfer_table(summary: Sequence[dict]) -> list[str]:
