@@ -70,7 +70,7 @@ class BatchedControl:
         self.obs_dim = pde.n_sensors + pde.parameters.dim
         grid, B = pde.grid, self.num_envs
         self._actuators = np.ascontiguousarray(pde.actuators, dtype=np.float64)
-        self._actuator_hat = np.fft.rfft(self._actuators)
+        self._actuator_hat = grid.forward(torch.from_numpy(self._actuators)).numpy()
         self.device = solver.device
         self.Y = torch.zeros(B, grid.n_modes, dtype=torch.complex128, device=self.device)
         self.y = torch.zeros(B, grid.n_points, dtype=torch.float64, device=self.device)
@@ -116,7 +116,7 @@ class BatchedControl:
         if missing:
             mu_t = torch.as_tensor(mu[missing])
             forcing = self._on_device(self.pde.parametric_forcing(mu_t))
-            Y0 = torch.fft.rfft(torch.as_tensor(y0[missing], device=self.device))
+            Y0 = self.pde.grid.forward(torch.as_tensor(y0[missing], device=self.device))
             if forcing is None:
                 forcing = torch.zeros_like(Y0)
             Y, _ = self.solver.advance(

@@ -18,7 +18,7 @@ import torch
 from sparsepolicy.envs.grid import PeriodicGrid, collocated_layout
 from sparsepolicy.envs.parameters import ParameterSpace
 from sparsepolicy.envs.pde import ParametricPDE, Timeline
-from sparsepolicy.envs.symmetry import LocalParameters
+from sparsepolicy.envs.symmetry import LocalParameters, phase_parameters
 
 __all__ = ["KS_PARAMETERS", "KuramotoSivashinsky"]
 
@@ -113,9 +113,8 @@ class KuramotoSivashinsky(ParametricPDE):
         forcing's phase at its actuator as well as its amplitude."""
         x = self.grid.x[np.argmax(self.actuators, axis=1)]
         phase = 4.0 * np.pi * x / self.grid.length
-        weights = np.stack([np.cos(phase), np.sin(phase)], axis=1)[:, :, None]  # (Na, 2, 1)
         where = f"4 pi x_i / {self.grid.length:g}"
-        return LocalParameters(weights, ("fc", "fs"), (f"mu cos({where})", f"mu sin({where})"))
+        return phase_parameters(np.ones(1), phase[:, None], "f", (where,))
 
     def initial_condition(self, rng: np.random.Generator) -> np.ndarray:
         if self.initial_condition_kind == "box":

@@ -1,6 +1,6 @@
 """What a controlled parametric PDE is, independent of how it is integrated.
 
-A PDE on a periodic 1-D domain is written in Fourier space as
+A PDE on a periodic 1-D or 2-D domain is written in Fourier space as
 
     Y_t = l(k; mu) Y + s(mu) G(k) F[flux(y)] + f(k; mu) + F[u],
 
@@ -8,7 +8,10 @@ with a diagonal linear symbol ``l``, an optional pointwise nonlinearity ``s G F[
 (``G = -i k`` for the conservative ``-d/dx flux(y)``, ``G = 1`` for a reaction; ``s`` a
 per-parameter factor, 1 by default), a parametric forcing ``f`` and the actuation
 ``u(x) = sum_i a_i psi_i(x)``, additive as written or bilinear, ``F[u y]`` in its place (the
-control modulates a reaction rate: harvesting, a toxin, a catalyst). A new PDE is one small
+control modulates a reaction rate: harvesting, a toxin, a catalyst). A nonlinearity that is no
+pointwise flux (2-D advection ``-u . grad w``, KS's ``-|grad y|^2 / 2``) is given whole, in
+Fourier space, by :meth:`ParametricPDE.nonlinearity` in place of ``s G F[flux(y)]``. Fields and
+spectra are flat arrays in 2-D too (:mod:`sparsepolicy.envs.grid`). A new PDE is one small
 subclass of :class:`ParametricPDE` that supplies these pieces; the solvers in
 :mod:`sparsepolicy.envs.solvers` do the time stepping and the environments do the rest. The
 registry (:mod:`sparsepolicy.envs.registry`) makes it a gymnasium id, a ``--env`` name and a set
@@ -25,7 +28,7 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 
-from sparsepolicy.envs.grid import PeriodicGrid
+from sparsepolicy.envs.grid import PeriodicGrid, PeriodicGrid2D
 from sparsepolicy.envs.parameters import ParameterSpace
 from sparsepolicy.envs.symmetry import LocalLayout, LocalParameters, local_layout
 
@@ -92,7 +95,7 @@ class ParametricPDE(abc.ABC, metaclass=_CheckedAtConstruction):
     Attributes:
         name: Identifier of the dynamics in cache keys (default: the class's module and
             qualified name, so two PDEs never share cached transients).
-        grid: The periodic grid.
+        grid: The periodic grid, 1-D or 2-D (fields are flat arrays of ``grid.n_points``).
         parameters: The parameter space of ``mu``.
         timeline: The episode time line.
         actuators: Actuator shapes ``(Na, Nx)``; ``u = (action_scale * a) @ actuators``.
@@ -141,9 +144,19 @@ class ParametricPDE(abc.ABC, metaclass=_CheckedAtConstruction):
             cls.name = f"{cls.__module__}.{cls.__qualname__}"
 
     @property
+    def has_nonlinearity(self) -> bool:
+        """Whether the PDE gives its nonlinear term whole (:meth:`nonlinearity`)."""
+        return type(self).nonlinearity is not ParametricPDE.nonlinearity
+
+    @property
     def is_linear(self) -> bool:
-        """Whether the PDE has no flux term (no ``polynomial_flux``, no :meth:`flux`)."""
-        return self.polynomial_flux is None and type(self).flux is ParametricPDE.flux
+        """Whether the PDE has no nonlinear term (no ``polynomial_flux``, :meth:`flux` or
+        :meth:`nonlinearity`)."""
+        return (
+            self.polynomial_flux is None
+            and type(self).flux is ParametricPDE.flux
+            and not self.has_nonlinearity
+        )
 
     @property
     def solvers(self) -> tuple[str, ...]:
@@ -165,12 +178,13 @@ class ParametricPDE(abc.ABC, metaclass=_CheckedAtConstruction):
         if missing:
             raise TypeError(f"{cls} must set {missing} (see ParametricPDE's attributes)")
         for attribute, kind in (
-            ("grid", PeriodicGrid),
-            ("parameters", ParameterSpace),
-            ("timeline", Timeline),
+            ("grid", (PeriodicGrid, PeriodicGrid2D)),
+            ("parameters", (ParameterSpace,)),
+            ("timeline", (Timeline,)),
         ):
             if not isinstance(getattr(self, attribute), kind):
-                raise TypeError(f"{cls}.{attribute} must be a {kind.__name__}")
+                names = " or ".join(k.__name__ for k in kind)
+                raise TypeError(f"{cls}.{attribute} must be a {names}")
         nx = self.grid.n_points
         actuators = np.asarray(self.actuators)
         if actuators.ndim != 2 or actuators.shape[1] != nx or actuators.shape[0] < 1:
@@ -211,8 +225,17 @@ class ParametricPDE(abc.ABC, metaclass=_CheckedAtConstruction):
             raise ValueError(
                 f"{cls}.actuation must be one of {list(ACTUATIONS)}; got {self.actuation!r}"
             )
+        if self.has_nonlinearity and (
+            self.polynomial_flux is not None or type(self).flux is not ParametricPDE.flux
+        ):
+            raise ValueError(
+                f"{cls}: give the nonlinear term either as a flux (polynomial_flux or flux) or "
+                "whole (nonlinearity), not both"
+            )
         if self.actuation == "bilinear" and (
-            self.is_linear or not np.all(np.asarray(self.flux_symbol) == 1)
+            self.is_linear
+            or self.has_nonlinearity
+            or not np.all(np.asarray(self.flux_symbol) == 1)
         ):
             raise ValueError(
                 f"{cls}: a bilinear actuation needs a reaction flux (polynomial_flux or flux, "
@@ -258,11 +281,28 @@ class ParametricPDE(abc.ABC, metaclass=_CheckedAtConstruction):
         """Spectral multiplier ``G(k)`` of the flux term, ``N = G * F[flux(y)]``, ``(n_modes,)``.
 
         Default ``-i k`` (the conservative ``-d/dx flux``), with the Nyquist wavenumber zeroed
-        because an odd derivative cannot act on the real Nyquist mode of a real signal.
+        because an odd derivative cannot act on the real Nyquist mode of a real signal; on a
+        2-D grid, which has no one direction, 1 (a reaction).
         """
+        if self.grid.ndim == 2:
+            return np.ones(self.grid.n_modes, dtype=np.complex128)
         k = self.grid.wavenumbers.copy()
         k[-1] = 0.0
         return -1j * k
+
+    def nonlinearity(self, Y: torch.Tensor, y: torch.Tensor) -> torch.Tensor | None:
+        """The whole nonlinear term ``N(y)`` in Fourier space, for a PDE whose nonlinearity is
+        no pointwise flux (it then leaves ``polynomial_flux`` and :meth:`flux` unset; the
+        solvers take ``G = 1`` and ``s = 1``). Not overridden by default.
+
+        Args:
+            Y: Spectral states ``(B, n_modes)``, complex128.
+            y: The same states in physical space, ``(B, n_points)``, float64.
+
+        Returns:
+            ``(B, n_modes)`` complex128.
+        """
+        return None
 
     def flux_scale(self, mu: torch.Tensor) -> torch.Tensor | None:
         """Per-row factor ``s(mu)`` of the flux term, ``N = s(mu) G F[flux(y)]``, ``(B, 1)``
@@ -275,7 +315,8 @@ class ParametricPDE(abc.ABC, metaclass=_CheckedAtConstruction):
 
     @abc.abstractmethod
     def initial_condition(self, rng: np.random.Generator) -> np.ndarray:
-        """Draw the state at ``t = 0``, shape ``(Nx,)``, from the env's generator."""
+        """Draw the state at ``t = 0``, shape ``(n_points,)`` (flat in 2-D), from the env's
+        generator."""
 
     def local_parameters(self) -> LocalParameters:
         """The parameter as it acts at each actuator, for a shared local law

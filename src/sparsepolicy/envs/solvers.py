@@ -1,6 +1,7 @@
 """Batched pseudo-spectral time steppers for :class:`~sparsepolicy.envs.pde.ParametricPDE`.
 
-Every solver advances a batch of spectral states ``Y`` of shape ``(B, n_modes)`` (complex128) by
+Every solver advances a batch of flat spectral states ``Y`` of shape ``(B, n_modes)`` (complex128,
+the grid's real FFT, 1-D or 2-D: :mod:`sparsepolicy.envs.grid`) by
 whole solver steps of length ``pde.timeline.dt`` with the forcing held constant, and returns the
 new spectral and physical states. Rows never interact, so a row's result does not depend on the
 batch it is computed in (tested bitwise): single and vector environments share these solvers.
@@ -42,6 +43,7 @@ class Solver(abc.ABC):
         self.pde = pde
         self.device = torch.device(device)
         self.dt = pde.timeline.dt
+        self.grid = pde.grid
         self.n_points = pde.grid.n_points
         self._coefficients: dict[int, tuple] = {}
 
@@ -51,8 +53,8 @@ class Solver(abc.ABC):
         return (self.name,)
 
     def physical(self, Y: torch.Tensor) -> torch.Tensor:
-        """Physical state ``(B, Nx)`` of spectral states ``(B, n_modes)``."""
-        return torch.fft.irfft(Y, n=self.n_points)
+        """Physical state ``(B, n_points)`` of spectral states ``(B, n_modes)``."""
+        return self.grid.inverse(Y)
 
     def _coefficients_for(
         self, L: torch.Tensor, level: int, flux_scale: torch.Tensor | None = None
@@ -120,7 +122,9 @@ class _FluxSolver(Solver):
         self.substeps = substeps
         self.cfl_max = cfl_max
         self.max_level = max_level
-        self.G = torch.as_tensor(pde.flux_symbol, device=self.device)
+        # A nonlinearity given whole carries its own G and s (pde.nonlinearity).
+        symbol = np.ones(pde.grid.n_modes) if pde.has_nonlinearity else pde.flux_symbol
+        self.G = torch.as_tensor(symbol, dtype=torch.complex128, device=self.device)
         self._rate = self._rate_coefficients(pde)
         if pde.actuation == "bilinear":  # the term u y adds its rate max |u|, whatever the state
             peak = float(np.max(np.sum(np.abs(pde.actuators), axis=0)))
@@ -153,21 +157,25 @@ class _FluxSolver(Solver):
         """``(r0, r1, r2)``: the nonlinear term's fastest rate times the sub-step, ``r0 + r1 p
         + r2 p^2`` for a state of peak ``p``: ``max|G| |flux'(y)|``, with ``|flux'| <= |c1| +
         2 |c2| p + 3 |c3| p^2`` for a polynomial flux (KS, Burgers: ``k_max p``; KdV's
-        ``-3 i k (y^2)``: six times that; a reaction ``-y^3``: ``3 p^2``). A flux given as code
-        is taken as Burgers-type, ``k_max p``."""
+        ``-3 i k (y^2)``: six times that; a reaction ``-y^3``: ``3 p^2``). A flux or a
+        nonlinearity given as code is taken as advection-type, ``k_max p``."""
         if pde.polynomial_flux is None:
-            return (0.0, float(pde.grid.wavenumbers[:-1].max()) * self.dt / self.substeps, 0.0)
+            return (0.0, pde.grid.max_wavenumber * self.dt / self.substeps, 0.0)
         g = float(np.max(np.abs(pde.flux_symbol)))
         c = _flux_coefficients(pde.polynomial_flux)
         slopes = (abs(c[1]), 2 * abs(c[2]), 3 * abs(c[3]))
         r0, r1, r2 = (g * slope * self.dt / self.substeps if slope else 0.0 for slope in slopes)
         return r0, r1, r2
 
-    def nonlinear(self, y: torch.Tensor, multiplier: torch.Tensor | None) -> torch.Tensor:
+    def nonlinear(
+        self, Y: torch.Tensor, y: torch.Tensor, multiplier: torch.Tensor | None
+    ) -> torch.Tensor:
         """``F[flux(y) (+ w y)]`` without the symbol ``G`` (solvers fold ``G`` into their
-        coefficients)."""
+        coefficients), or the PDE's whole :meth:`~ParametricPDE.nonlinearity`."""
+        if self.pde.has_nonlinearity:
+            return self.pde.nonlinearity(Y, y)
         flux = self.pde.flux(y)
-        return torch.fft.rfft(flux if multiplier is None else flux + multiplier * y)
+        return self.grid.forward(flux if multiplier is None else flux + multiplier * y)
 
     def flux_symbol(self, flux_scale: torch.Tensor | None) -> torch.Tensor:
         """``s(mu) G``: ``(n_modes,)`` without a scale, else ``(B, n_modes)``."""
@@ -237,7 +245,7 @@ class CNAB2(_FluxSolver):
         self.num_threads = int(num_threads)
         n = pde.grid.n_points
         polynomial = pde.polynomial_flux is not None
-        fusable = compiled and self.device.type == "cpu" and polynomial
+        fusable = compiled and self.device.type == "cpu" and polynomial and pde.grid.ndim == 1
         self._plan = kernels.rfft_plan(n) if fusable and (n // 2) & (n // 2 - 1) == 0 else None
         self._flux = None if not polynomial else _flux_coefficients(pde.polynomial_flux)
         self._kernel_cache: dict[int, tuple[torch.Tensor, tuple[np.ndarray, ...]]] = {}
@@ -257,13 +265,13 @@ class CNAB2(_FluxSolver):
     def _solver_step(self, Y, y, coefficients, forcing, multiplier, level):
         A, BG, B = coefficients
         C = B * forcing
-        F = self.nonlinear(y, multiplier)
+        F = self.nonlinear(Y, y, multiplier)
         F_prev = F
         for _ in range(self.substeps * 2**level):
             # Y <- A Y + h/(1 - h L/2) (G (3/2 N^n - 1/2 N^{n-1}) + f)
             Y = torch.addcmul(C, A, Y).addcmul_(BG, torch.lerp(F_prev, F, 1.5))
             y = self.physical(Y)
-            F_prev, F = F, self.nonlinear(y, multiplier)
+            F_prev, F = F, self.nonlinear(Y, y, multiplier)
         return Y, y
 
     def _kernel_coefficients(self, L, level, flux_scale) -> tuple[np.ndarray, ...]:
@@ -391,14 +399,14 @@ class ETDRK4(_FluxSolver):
         forced_f = f_sum * forcing
         w = multiplier
         for _ in range(self.substeps * 2**level):
-            Nv = self.nonlinear(y, w)
+            Nv = self.nonlinear(Y, y, w)
             E2Y = E2 * Y  # shared by the first two stages
             a = E2Y + qG * Nv + forced_q
-            Na = self.nonlinear(self.physical(a), w)
+            Na = self.nonlinear(a, self.physical(a), w)
             b = E2Y + qG * Na + forced_q
-            Nb = self.nonlinear(self.physical(b), w)
+            Nb = self.nonlinear(b, self.physical(b), w)
             c = E2 * a + qG * (2 * Nb - Nv) + forced_q
-            Nc = self.nonlinear(self.physical(c), w)
+            Nc = self.nonlinear(c, self.physical(c), w)
             Y = E * Y + f1G * Nv + 2 * f2G * (Na + Nb) + f3G * Nc + forced_f
             y = self.physical(Y)
         return Y, y
@@ -416,7 +424,7 @@ class ExactLinear(Solver):
 
     def __init__(self, pde: ParametricPDE, device: str | torch.device = "cpu"):
         super().__init__(pde, device)
-        if pde.flux(torch.zeros(1, pde.grid.n_points, dtype=torch.float64)) is not None:
+        if not pde.is_linear:
             raise ValueError(f"solver 'exact' needs a linear PDE; {pde.name} has a flux")
 
     def _build(self, L, level, flux_scale) -> tuple[torch.Tensor, ...]:

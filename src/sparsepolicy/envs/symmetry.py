@@ -25,6 +25,7 @@ __all__ = [
     "local_actor_layout",
     "local_layout",
     "observation_names",
+    "phase_parameters",
 ]
 
 
@@ -52,9 +53,12 @@ class LocalLayout:
         sensor_windows: ``(Na, W)`` sensor numbers (``0 .. Ns - 1``, the observation's
             columns) of actuator ``i``'s window, ordered by their offset from the actuator,
             the same offsets for every actuator.
-        window_names: ``W`` relative names: ``m0`` the sensor at the actuator, ``mL1, mL2, ..``
-            the nearest to its left, ``mR1, mR2, ..`` to its right.
-        offsets: ``(W,)`` the sensors' offsets from their actuator, in grid cells.
+        window_names: ``W`` relative names: ``m0`` the sensor at the actuator; in 1-D
+            ``mL1, mL2, ..`` the nearest to its left, ``mR1, mR2, ..`` to its right; in 2-D
+            the compass direction of the lattice neighbour (``mN``, ``mS``, ``mE``, ``mW``,
+            ``mNE``, ..., ``y`` pointing north).
+        offsets: The sensors' offsets from their actuator in grid cells, ``(W,)`` in 1-D,
+            ``(W, 2)`` as ``(dx, dy)`` in 2-D.
         parameters: The local parameter features.
     """
 
@@ -68,10 +72,40 @@ class LocalLayout:
         return self.sensor_windows.shape[0]
 
 
-def _signed_offsets(sensors: np.ndarray, centres: np.ndarray, n_points: int) -> np.ndarray:
-    """``(Na, Ns)`` periodic offset of each sensor from each actuator, in ``[-N/2, N/2)``."""
-    d = sensors[None, :] - centres[:, None]
-    return (d + n_points // 2) % n_points - n_points // 2
+def _shifted(field: np.ndarray, grid, offset: np.ndarray) -> np.ndarray:
+    """A flat field shifted periodically by ``offset`` cells (``(dx,)`` or ``(dx, dy)``)."""
+    if grid.ndim == 1:
+        return np.roll(field, int(offset[0]))
+    moved = np.roll(field.reshape(grid.shape), (int(offset[1]), int(offset[0])), axis=(0, 1))
+    return moved.ravel()
+
+
+#: Compass names of the lattice neighbours in 2-D, by the signs of ``(dx, dy)`` (``y`` north).
+_COMPASS = {(0, 1): "N", (0, -1): "S", (1, 0): "E", (-1, 0): "W"}
+
+
+def _window_names(offsets: np.ndarray, cls: str) -> list[str]:
+    """Relative names of a window's sensors from their offsets ``(W, ndim)``: ``m0``; in 1-D
+    ``mL1, mL2, ..`` / ``mR1, ..`` by distance; in 2-D the compass direction (``mN``, ``mSE``)."""
+    if offsets.shape[1] == 1:
+        d = offsets[:, 0]
+        left = sorted(-d[d < 0])  # distances, nearest first
+        right = sorted(d[d > 0])
+        return [
+            "m0" if v == 0 else f"mL{left.index(-v) + 1}" if v < 0 else f"mR{right.index(v) + 1}"
+            for v in d
+        ]
+    names = []
+    for dx, dy in offsets:
+        ns = _COMPASS.get((0, int(np.sign(dy))), "")
+        ew = _COMPASS.get((int(np.sign(dx)), 0), "")
+        names.append(f"m{ns}{ew}" if (dx, dy) != (0, 0) else "m0")
+    if len(set(names)) != len(names):
+        raise ValueError(
+            f"{cls}: two sensors of the window lie in the same direction ({names}); a 2-D window "
+            "holds the sensor at the actuator and its nearest lattice neighbours"
+        )
+    return names
 
 
 def local_layout(pde, window: int) -> LocalLayout:
@@ -79,49 +113,59 @@ def local_layout(pde, window: int) -> LocalLayout:
 
     Args:
         pde: A :class:`~sparsepolicy.envs.pde.ParametricPDE`.
-        window: Sensors per actuator, the nearest ones (``1 <= window <= n_sensors``; odd for
-            collocated sensors, so that the window is symmetric; ties go left).
+        window: Sensors per actuator, the nearest ones (``1 <= window <= n_sensors``). In 1-D
+            odd for collocated sensors, so that the window is symmetric (ties go left); in 2-D
+            whole shells of equally near sensors, 5 (the actuator's and its 4 lattice
+            neighbours) or 9 (and the diagonal ones) on a square lattice.
 
     Raises:
-        ValueError: ``window`` out of range, or a placement that is not shift-equivariant
-            (actuators that are not shifts of each other, or sensors at different offsets
-            from their actuators), named.
+        ValueError: ``window`` out of range or splitting a shell (2-D), or a placement that is
+            not shift-equivariant (actuators that are not shifts of each other, or sensors at
+            different offsets from their actuators), named.
     """
     n_sensors = pde.n_sensors
     if int(window) != window or not 1 <= window <= n_sensors:
         raise ValueError(f"window must be an integer in [1, n_sensors={n_sensors}]; got {window}")
     window = int(window)
-    cls = type(pde).__name__
+    cls, grid = type(pde).__name__, pde.grid
     shapes = np.asarray(pde.actuators, dtype=np.float64)
-    n_points = pde.grid.n_points
     centres = np.argmax(shapes, axis=1)
     for i in range(1, len(shapes)):
-        shifted = np.roll(shapes[0], centres[i] - centres[0])
+        shifted = _shifted(shapes[0], grid, grid.cell_offsets(centres[0], centres[i]))
         if not np.allclose(shapes[i], shifted, rtol=0.0, atol=1e-12 * np.abs(shapes).max()):
             raise ValueError(
                 f"{cls}: actuator {i + 1} is not actuator 1 shifted to its centre; a local "
                 "law shared by the actuators needs identical actuators"
             )
     sensors = np.asarray(pde.sensor_indices, dtype=np.int64)
-    offsets = _signed_offsets(sensors, centres, n_points)
-    # nearest first, ties to the left (stable on (|d|, d)), then the chosen ones left to right
-    order = np.lexsort((offsets, np.abs(offsets)), axis=1)[:, :window]
-    chosen = np.take_along_axis(offsets, order, axis=1)
-    by_offset = np.argsort(chosen, axis=1, kind="stable")
+    offsets = grid.cell_offsets(centres[:, None], sensors[None, :])  # (Na, Ns, ndim)
+    distance = np.sum(offsets.astype(np.float64) ** 2, axis=-1)
+    if grid.ndim == 1:
+        # nearest first, ties to the left (stable on (|d|, d)), then the chosen ones left to right
+        order = np.lexsort((offsets[..., 0], distance), axis=1)
+    else:
+        # nearest first, then by direction (dy, dx): whole shells only, so no tie is broken
+        order = np.lexsort((offsets[..., 0], offsets[..., 1], distance), axis=1)
+        nearest = np.sort(distance, axis=1)
+        if window < n_sensors and np.any(nearest[:, window - 1] == nearest[:, window]):
+            shells = np.cumsum(np.unique(nearest[0], return_counts=True)[1]).tolist()
+            raise ValueError(
+                f"{cls}: window={window} splits a shell of equally near sensors; in 2-D the "
+                f"window must be one of {shells}"
+            )
+    order = order[:, :window]
+    chosen = np.take_along_axis(offsets, order[..., None], axis=1)  # (Na, W, ndim)
+    # the chosen ones in one order for every actuator: by offset (y, then x)
+    keys = chosen[..., 0] + (chosen[..., -1] * (2 * grid.n_points) if grid.ndim == 2 else 0)
+    by_offset = np.argsort(keys, axis=1, kind="stable")
     windows = np.take_along_axis(order, by_offset, axis=1)  # sensor numbers: observation columns
-    window_offsets = np.take_along_axis(chosen, by_offset, axis=1)
+    window_offsets = np.take_along_axis(chosen, by_offset[..., None], axis=1)
     if not np.all(window_offsets == window_offsets[0]):
         raise ValueError(
             f"{cls}: the sensors sit at different offsets from their actuators "
             f"({window_offsets.tolist()}); a shared local law needs the same window for each"
         )
-    offsets0 = window_offsets[0]
-    left = sorted(-offsets0[offsets0 < 0])  # distances, nearest first
-    right = sorted(offsets0[offsets0 > 0])
-    names = [
-        "m0" if d == 0 else f"mL{left.index(-d) + 1}" if d < 0 else f"mR{right.index(d) + 1}"
-        for d in offsets0
-    ]
+    names = _window_names(window_offsets[0], cls)
     parameters = pde.local_parameters()
     expected = (len(shapes), len(parameters.names), pde.parameters.dim)
     if np.shape(parameters.weights) != expected:
@@ -131,7 +175,40 @@ def local_layout(pde, window: int) -> LocalLayout:
         )
     if len(parameters.descriptions) != len(parameters.names):
         raise ValueError(f"{cls}.local_parameters(): one description per name")
-    return LocalLayout(windows, tuple(names), offsets0.astype(np.float64), parameters)
+    offsets0 = window_offsets[0].astype(np.float64)
+    return LocalLayout(
+        windows, tuple(names), offsets0[:, 0] if grid.ndim == 1 else offsets0, parameters
+    )
+
+
+def phase_parameters(
+    weights: np.ndarray, phases: np.ndarray, name: str, where: str
+) -> LocalParameters:
+    """Local features of a parameter that acts as ``mu cos(phase)`` in space: at actuator ``i``
+    ``mu cos(phase_i)`` and ``mu sin(phase_i)`` (a shift turns one into the other), the ones
+    that vanish at every actuator of the layout dropped.
+
+    Args:
+        weights: ``(P,)`` the combination of parameters that multiplies the spatial profile.
+        phases: ``(Na, A)`` the profile's phase at each actuator for each of ``A`` profiles
+            (``A = 1`` in 1-D; 2-D KS's ``cos(4 pi x / L) + cos(4 pi y / L)``: ``A = 2``).
+        name: Stem of the features' names (``f``: ``fc``, ``fs``; with ``A = 2``: ``fcx``...).
+        where: How each phase reads in a description, one per profile (``4 pi x_i / 22``).
+    """
+    phases = np.asarray(phases, dtype=np.float64)
+    weights = np.asarray(weights, dtype=np.float64)
+    axes = [""] if phases.shape[1] == 1 else ["x", "y", "z"][: phases.shape[1]]
+    features, names, descriptions = [], [], []
+    for a, axis in enumerate(axes):
+        for kind, value in (("c", np.cos(phases[:, a])), ("s", np.sin(phases[:, a]))):
+            value = np.where(np.abs(value) < 1e-12, 0.0, value)
+            if not value.any():
+                continue
+            features.append(value[:, None] * weights[None, :])
+            names.append(f"{name}{kind}{axis}")
+            function = "cos" if kind == "c" else "sin"
+            descriptions.append(f"mu {function}({where[a]})")
+    return LocalParameters(np.stack(features, axis=1), tuple(names), tuple(descriptions))
 
 
 def observation_names(pde) -> list[str]:
