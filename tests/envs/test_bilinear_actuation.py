@@ -78,7 +78,7 @@ def test_the_fused_kernel_with_a_multiplier_equals_the_torch_path_on_mixed_level
     x = FISHER_KPP.grid.x
     amplitudes = (0.1, 0.5, 200.0, 800.0)  # rows far apart: different sub-step levels
     y0 = np.stack([a * (1.2 + np.sin(x + a)) for a in amplitudes])
-    assert len(set(fused.levels(y0).tolist())) > 1
+    assert len(set(fused.levels(np.abs(y0).max(axis=1)).tolist())) > 1
     mu = torch.tensor([[0.05, 1.2], [0.1, 0.3], [0.5, 0.2], [0.3, 0.9]], dtype=torch.float64)
     rng = np.random.default_rng(1)
     w = torch.as_tensor(rng.uniform(-3, 3, (4, 1)) * (1 + np.cos(x))[None, :])

@@ -79,7 +79,7 @@ def test_the_coefficients_of_a_symbol_per_row_are_built_once_per_level_not_per_s
 
     solver, x = Counting(KDV), KDV.grid.x
     y0 = np.stack([soliton(x, c, 1.0, 8.0) for c in (1.0, 1.5, 40.0)])  # the last on level > 0
-    assert len(set(solver.levels(y0))) > 1
+    assert len(set(solver.levels(np.abs(y0).max(axis=1)))) > 1
     mu = torch.tensor([[1.0], [2.0], [3.0]], dtype=torch.float64)
     L, Y = KDV.linear_symbol(mu), torch.fft.rfft(torch.as_tensor(y0))
     solver.advance(Y, L, torch.zeros_like(Y), 6)

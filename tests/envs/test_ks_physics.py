@@ -175,7 +175,7 @@ def test_rows_at_different_refinement_levels_do_not_interact():
     Y0 = attractor_states(2, seed=7)
     Y0[1, 0] += 50.0 * PDE.grid.n_points  # lift row 1 to mean 50: a finer level than row 0
     L, zero = PDE.linear_symbol(None), unforced(2)
-    assert solver.levels(solver.physical(Y0)).tolist() == [0, 2]
+    assert solver.levels(solver.peaks(Y0, solver.physical(Y0))).tolist() == [0, 2]
     _, together = solver.advance(Y0, L, zero, 5)
     _, alone_0 = solver.advance(Y0[:1], L, zero[:1], 5)
     _, alone_1 = solver.advance(Y0[1:], L, zero[1:], 5)

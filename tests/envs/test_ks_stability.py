@@ -32,9 +32,9 @@ def test_refinement_is_inactive_in_the_normal_regime_and_active_when_saturated()
 
     normal = torch.as_tensor(3.0 * np.sin(2 * np.pi * pde.grid.x / pde.grid.length))[None]
     lifted = normal + 50.0
-    assert solver.levels(normal).item() == 0
-    assert solver.levels(lifted).item() >= 2
-    assert solver.levels(torch.full((1, 64), float("nan"))).item() == 0
+    assert solver.levels(normal.abs().amax(1).numpy()).item() == 0
+    assert solver.levels(lifted.abs().amax(1).numpy()).item() >= 2
+    assert solver.levels(np.array([np.nan])).item() == 0
 
 
 def test_refined_solution_converges_at_second_order_in_the_lifted_regime():

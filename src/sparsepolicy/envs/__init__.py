@@ -11,6 +11,9 @@ Importing :mod:`sparsepolicy` registers the built-in PDEs (:mod:`sparsepolicy.en
 - ``allen-cahn``: ``sparsepolicy/AllenCahn-v0`` (200 control steps),
 - ``fisher-kpp``: ``sparsepolicy/FisherKPP-v0`` (200 control steps),
 - ``kdv``: ``sparsepolicy/KortewegDeVries-v0`` (100 control steps),
+- ``ks2d``: ``sparsepolicy/KuramotoSivashinsky2D-v0`` (2-D KS, 4 x 4 jets, 250 control steps),
+- ``kolmogorov``: ``sparsepolicy/KolmogorovFlow-v0`` (2-D Navier-Stokes, 4 x 4 torques, 250
+  control steps),
 
 each with a natively batched ``vector_entry_point`` used by :func:`make_vec`; a user's PDE
 registers through the same :func:`register_pde`.
@@ -30,9 +33,17 @@ from sparsepolicy.envs.core import BatchedControl
 from sparsepolicy.envs.env import ParametricPDEEnv, build_control, check_device
 from sparsepolicy.envs.errors import PDEBlowUp, PDECheckError, PDEDefinitionError
 from sparsepolicy.envs.fisher_kpp import FISHER_KPP_PARAMETERS, FisherKPP
-from sparsepolicy.envs.grid import PeriodicGrid, collocated_layout, gaussian_actuators
+from sparsepolicy.envs.grid import (
+    PeriodicGrid,
+    PeriodicGrid2D,
+    collocated_layout,
+    gaussian_actuators,
+    lattice_layout,
+)
 from sparsepolicy.envs.kdv import KDV_PARAMETERS, KortewegDeVries
+from sparsepolicy.envs.kolmogorov import KOLMOGOROV_PARAMETERS, KolmogorovFlow
 from sparsepolicy.envs.ks import KS_PARAMETERS, KuramotoSivashinsky
+from sparsepolicy.envs.ks2d import KuramotoSivashinsky2D
 from sparsepolicy.envs.parameters import ParameterSpace
 from sparsepolicy.envs.pde import ParametricPDE, Timeline
 from sparsepolicy.envs.registry import (
@@ -51,6 +62,7 @@ from sparsepolicy.envs.symmetry import (
     local_actor_layout,
     local_layout,
     observation_names,
+    phase_parameters,
 )
 from sparsepolicy.envs.vector import ParametricPDEVectorEnv
 
@@ -63,6 +75,7 @@ __all__ = [
     "ETDRK4",
     "FISHER_KPP_PARAMETERS",
     "KDV_PARAMETERS",
+    "KOLMOGOROV_PARAMETERS",
     "KS_PARAMETERS",
     "SOLVERS",
     "TRANSIENT_CACHE",
@@ -72,8 +85,10 @@ __all__ = [
     "ConvectionDiffusionReaction",
     "ExactLinear",
     "FisherKPP",
+    "KolmogorovFlow",
     "KortewegDeVries",
     "KuramotoSivashinsky",
+    "KuramotoSivashinsky2D",
     "LocalLayout",
     "LocalParameters",
     "PDEBlowUp",
@@ -85,6 +100,7 @@ __all__ = [
     "ParametricPDEEnv",
     "ParametricPDEVectorEnv",
     "PeriodicGrid",
+    "PeriodicGrid2D",
     "Solver",
     "Timeline",
     "TransientCache",
@@ -96,10 +112,12 @@ __all__ = [
     "ensure_registered",
     "entry_for_id",
     "gaussian_actuators",
+    "lattice_layout",
     "local_actor_layout",
     "local_layout",
     "make_vec",
     "observation_names",
+    "phase_parameters",
     "pde_entry",
     "register_envs",
     "register_pde",
@@ -120,6 +138,8 @@ BUILT_IN_PDES = {
     "allen-cahn": AllenCahn,
     "fisher-kpp": FisherKPP,
     "kdv": KortewegDeVries,
+    "ks2d": KuramotoSivashinsky2D,
+    "kolmogorov": KolmogorovFlow,
 }
 
 

@@ -47,7 +47,8 @@ def definition_failures(pde: ParametricPDE) -> list[str]:
     The parameter-dependent pieces are evaluated on the batch of :func:`_checked_points`
     (``B`` rows): ``linear_symbol`` must be ``(B or 1, n_modes)``, ``parametric_forcing`` and
     ``flux_scale`` ``None`` or ``(B or 1, n_modes)`` / ``(B or 1, 1)``, ``flux`` the shape of
-    its input, ``initial_condition`` ``(n_points,)``; every value finite.
+    its input, ``nonlinearity`` and ``advection_speed`` those of a spectrum and of a row each,
+    ``initial_condition`` ``(n_points,)``; every value finite.
     """
     try:
         mus, _ = _checked_points(pde)
@@ -87,11 +88,15 @@ def definition_failures(pde: ParametricPDE) -> list[str]:
         [None, (batch, n_modes), (1, n_modes)],
     )
     check("flux_scale(mu)", lambda: pde.flux_scale(mu), [None, (batch, 1), (1, 1)])
-    if not pde.is_linear:
-        check("flux_symbol", lambda: pde.flux_symbol, [(n_modes,)])
-        if y0 is not None:
-            y = torch.as_tensor(np.tile(y0, (2, 1)))
+    if not pde.is_linear and y0 is not None:
+        y = torch.as_tensor(np.tile(y0, (2, 1)))
+        Y = pde.grid.forward(y)
+        if pde.has_nonlinearity:
+            check("nonlinearity(Y, y)", lambda: pde.nonlinearity(Y, y), [(2, n_modes)])
+        else:
+            check("flux_symbol", lambda: pde.flux_symbol, [(n_modes,)])
             check("flux(y)", lambda: pde.flux(y), [(2, nx)])
+        check("advection_speed(Y, y)", lambda: pde.advection_speed(Y, y), [None, (2,)])
     check("observe(mu)", lambda: pde.parameters.observe(mus), [(batch, pde.parameters.dim)])
     weights = (pde.n_actuators, len(pde.local_parameters().names), pde.parameters.dim)
     check("local_parameters().weights", lambda: pde.local_parameters().weights, [weights])

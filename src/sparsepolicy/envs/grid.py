@@ -183,15 +183,22 @@ class PeriodicGrid2D:
         return float(np.sqrt(kx**2 + ky**2).max())
 
     def forward(self, y: torch.Tensor) -> torch.Tensor:
-        """Flat spectra ``(..., n_modes)`` of flat fields ``(..., n_points)``."""
+        """Flat spectra ``(..., n_modes)`` of flat fields ``(..., n_points)``.
+
+        One axis at a time: torch's batched ``rfft2`` (MKL) rounds a row differently in
+        batches of different sizes, its 1-D transforms do not, so a row's result does not
+        depend on its batch (tested bitwise), at the cost of about 20%.
+        """
         lead = y.shape[:-1]
-        return torch.fft.rfft2(y.reshape(*lead, self.ny, self.nx)).reshape(*lead, self.n_modes)
+        rows = torch.fft.rfft(y.reshape(*lead, self.ny, self.nx), dim=-1)
+        return torch.fft.fft(rows, dim=-2).reshape(*lead, self.n_modes)
 
     def inverse(self, Y: torch.Tensor) -> torch.Tensor:
-        """Flat fields ``(..., n_points)`` of flat spectra ``(..., n_modes)``."""
+        """Flat fields ``(..., n_points)`` of flat spectra ``(..., n_modes)`` (one axis at a
+        time, as :meth:`forward`)."""
         lead = Y.shape[:-1]
-        field = torch.fft.irfft2(Y.reshape(*lead, self.ny, self.nx // 2 + 1), s=self.shape)
-        return field.reshape(*lead, self.n_points)
+        columns = torch.fft.ifft(Y.reshape(*lead, self.ny, self.nx // 2 + 1), dim=-2)
+        return torch.fft.irfft(columns, n=self.nx, dim=-1).reshape(*lead, self.n_points)
 
     def cell_offsets(self, index_a: np.ndarray, index_b: np.ndarray) -> np.ndarray:
         """Signed periodic offsets ``b - a`` of flat grid indices, ``(..., 2)`` as ``(dx, dy)``

@@ -304,6 +304,13 @@ class ParametricPDE(abc.ABC, metaclass=_CheckedAtConstruction):
         """
         return None
 
+    def advection_speed(self, Y: torch.Tensor, y: torch.Tensor) -> torch.Tensor | None:
+        """Per row, the largest speed at which the nonlinear term carries the state, ``(B,)``:
+        the flux solvers refine their sub-steps when ``speed * k_max * h`` exceeds their
+        ``cfl_max``. Default ``None``: ``max |y|``, right for a Burgers-type flux; a
+        :meth:`nonlinearity` says better (2-D flow: ``max |velocity|``)."""
+        return None
+
     def flux_scale(self, mu: torch.Tensor) -> torch.Tensor | None:
         """Per-row factor ``s(mu)`` of the flux term, ``N = s(mu) G F[flux(y)]``, ``(B, 1)``
         (Fisher-KPP's rate ``r`` in ``r y (1 - y)``); ``None`` (the default) for 1."""

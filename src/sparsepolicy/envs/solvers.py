@@ -135,17 +135,19 @@ class _FluxSolver(Solver):
     def cache_key(self) -> tuple:
         return (self.name, self.substeps, self.cfl_max)
 
-    def levels(self, y: torch.Tensor | np.ndarray, axis: int = 1) -> np.ndarray:
+    def peaks(self, Y: torch.Tensor, y: torch.Tensor) -> np.ndarray:
+        """Per row, what the step control bounds: ``max |y|``, or the PDE's
+        :meth:`~ParametricPDE.advection_speed` where it has one, ``(B,)``."""
+        speed = self.pde.advection_speed(Y, y)
+        peak = y.abs().amax(dim=1) if speed is None else speed
+        return peak.cpu().numpy()  # the row peaks only leave the device
+
+    def levels(self, peak: np.ndarray) -> np.ndarray:
         """Sub-step refinement level per row: ``substeps * 2**level`` sub-steps, int ``(B,)``.
 
         Args:
-            y: Physical states, rows along the other axis than ``axis`` (grid points).
-            axis: The grid axis of ``y``.
+            peak: Per row, ``max |y|`` or the advection speed (:meth:`peaks`), ``(B,)``.
         """
-        if isinstance(y, torch.Tensor):  # the row peaks only leave the device
-            peak = y.abs().amax(dim=axis).cpu().numpy()
-        else:
-            peak = np.max(np.abs(y), axis=axis)
         peak = np.where(np.isfinite(peak), peak, 0.0)  # a blown-up row is caught by the env
         r0, r1, r2 = self._rate
         with np.errstate(over="ignore"):  # an overflowing rate is simply the top level
@@ -158,7 +160,8 @@ class _FluxSolver(Solver):
         + r2 p^2`` for a state of peak ``p``: ``max|G| |flux'(y)|``, with ``|flux'| <= |c1| +
         2 |c2| p + 3 |c3| p^2`` for a polynomial flux (KS, Burgers: ``k_max p``; KdV's
         ``-3 i k (y^2)``: six times that; a reaction ``-y^3``: ``3 p^2``). A flux or a
-        nonlinearity given as code is taken as advection-type, ``k_max p``."""
+        nonlinearity given as code is taken as advection-type, ``k_max p``, with ``p`` the
+        PDE's advection speed where it gives one."""
         if pde.polynomial_flux is None:
             return (0.0, pde.grid.max_wavenumber * self.dt / self.substeps, 0.0)
         g = float(np.max(np.abs(pde.flux_symbol)))
@@ -185,7 +188,7 @@ class _FluxSolver(Solver):
         y = self.physical(Y)
         batch = Y.shape[0]
         for _ in range(n_steps):
-            level = self.levels(y)
+            level = self.levels(self.peaks(Y, y))
             top = int(level.max()) if level.size else 0
             if top == 0:
                 coefficients = self._coefficients_for(L, 0, flux_scale)
@@ -289,10 +292,10 @@ class CNAB2(_FluxSolver):
         Fi = np.ascontiguousarray(forcing.imag.numpy().T)
         W = None if multiplier is None else np.ascontiguousarray(multiplier.numpy().T)
         y = np.empty((self.n_points, Y.shape[0]))
-        level = self.levels(self.physical(Y))
+        level = self.levels(self.peaks(Y, self.physical(Y)))
         for step in range(n_steps):
             if step:
-                level = self.levels(y, axis=0)
+                level = self.levels(np.max(np.abs(y), axis=0))
             for lev in np.unique(level):
                 lev = int(lev)
                 hit = self._kernel_cache.get(lev)

@@ -14,6 +14,7 @@ never import each other.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -182,7 +183,11 @@ def local_layout(pde, window: int) -> LocalLayout:
 
 
 def phase_parameters(
-    weights: np.ndarray, phases: np.ndarray, name: str, where: str
+    weights: np.ndarray,
+    phases: np.ndarray,
+    name: str,
+    where: Sequence[str],
+    parameter: str = "mu",
 ) -> LocalParameters:
     """Local features of a parameter that acts as ``mu cos(phase)`` in space: at actuator ``i``
     ``mu cos(phase_i)`` and ``mu sin(phase_i)`` (a shift turns one into the other), the ones
@@ -194,6 +199,7 @@ def phase_parameters(
             (``A = 1`` in 1-D; 2-D KS's ``cos(4 pi x / L) + cos(4 pi y / L)``: ``A = 2``).
         name: Stem of the features' names (``f``: ``fc``, ``fs``; with ``A = 2``: ``fcx``...).
         where: How each phase reads in a description, one per profile (``4 pi x_i / 22``).
+        parameter: How the descriptions name the parameter combination.
     """
     phases = np.asarray(phases, dtype=np.float64)
     weights = np.asarray(weights, dtype=np.float64)
@@ -207,7 +213,7 @@ def phase_parameters(
             features.append(value[:, None] * weights[None, :])
             names.append(f"{name}{kind}{axis}")
             function = "cos" if kind == "c" else "sin"
-            descriptions.append(f"mu {function}({where[a]})")
+            descriptions.append(f"{parameter} {function}({where[a]})")
     return LocalParameters(np.stack(features, axis=1), tuple(names), tuple(descriptions))
 
 
