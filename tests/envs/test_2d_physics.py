@@ -270,7 +270,5 @@ def test_a_row_does_not_depend_on_its_batch():
             forcing = pde.parametric_forcing(mu)
             forcing = torch.zeros_like(Y) if forcing is None else forcing.expand_as(Y).clone()
             _, together = solver.advance(Y, pde.linear_symbol(mu), forcing, 3)
-            _, alone = solver.advance(
-                Y[1:], pde.linear_symbol(mu[1:]), forcing[1:], 3
-            )
+            _, alone = solver.advance(Y[1:], pde.linear_symbol(mu[1:]), forcing[1:], 3)
             assert torch.equal(together[1:], alone), type(pde).__name__

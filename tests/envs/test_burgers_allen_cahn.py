@@ -35,7 +35,6 @@ def cole_hopf(nu: np.ndarray, t: float, x: np.ndarray, c: float = 1.5) -> np.nda
 
 
 def test_a_large_burgers_row_takes_more_sub_steps_than_the_others():
-    x = BURGERS.grid.x
     levels = CNAB2(BURGERS).levels(np.array([0.2, 1.0, 4.0, 25.0]))
     assert levels.tolist() == [0, 0, 0, 2]
 

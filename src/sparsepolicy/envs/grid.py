@@ -136,7 +136,7 @@ class PeriodicGrid2D:
 
     @property
     def n_modes(self) -> int:
-        """Number of real-FFT coefficients ``ny * (nx // 2 + 1)`` (the length of a flat spectrum)."""
+        """Number of real-FFT coefficients ``ny * (nx // 2 + 1)`` (a flat spectrum's length)."""
         return self.ny * (self.nx // 2 + 1)
 
     @property

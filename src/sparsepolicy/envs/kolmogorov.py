@@ -72,9 +72,7 @@ class KolmogorovFlow(ParametricPDE):
         if (n_points, per_side) != (32, 4):
             self.name = f"kolmogorov-n{n_points}-a{per_side}"
         self.parameters = KOLMOGOROV_PARAMETERS
-        self.timeline = Timeline(
-            dt=0.25, warmup_steps=400, steps_per_action=1, n_control_steps=250
-        )
+        self.timeline = Timeline(dt=0.25, warmup_steps=400, steps_per_action=1, n_control_steps=250)
         # Wide, overlapping torques (a third of the spacing) and a peak source 4 times the
         # laminar flow's vorticity forcing at Re = 64: among the widths 0.2 to 0.5 of the
         # spacing and peaks 1 to 8 this pair lets a proportional feedback remove the most c1

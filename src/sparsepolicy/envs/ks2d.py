@@ -63,15 +63,15 @@ class KuramotoSivashinsky2D(ParametricPDE):
                 f"initial_condition must be 'fixed' or 'random'; got {initial_condition!r}"
             )
         if not (length > 0 and float(length / 11.0).is_integer()):
-            raise ValueError(f"length must be a multiple of 11 (the forcing's wavelength); got {length}")
+            raise ValueError(
+                f"length must be a multiple of 11 (the forcing's wavelength); got {length}"
+            )
         self.initial_condition_kind = initial_condition
         self.grid = PeriodicGrid2D(nx=n_points, ny=n_points, length_x=length, length_y=length)
         if (length, n_points, per_side) != (11.0, 32, 4):
             self.name = f"ks2d-L{length:g}-n{n_points}-a{per_side}"
         self.parameters = KS_PARAMETERS
-        self.timeline = Timeline(
-            dt=0.1, warmup_steps=1000, steps_per_action=2, n_control_steps=250
-        )
+        self.timeline = Timeline(dt=0.1, warmup_steps=1000, steps_per_action=2, n_control_steps=250)
         # a jet's width is a fifth of the lattice spacing, as narrow as the grid resolves at 8 x 8
         self.sensor_indices, self.actuators = lattice_layout(
             self.grid, per_side, sigma_cells=0.2 * n_points / per_side, mean_zero=True

@@ -233,9 +233,7 @@ class ParametricPDE(abc.ABC, metaclass=_CheckedAtConstruction):
                 "whole (nonlinearity), not both"
             )
         if self.actuation == "bilinear" and (
-            self.is_linear
-            or self.has_nonlinearity
-            or not np.all(np.asarray(self.flux_symbol) == 1)
+            self.is_linear or self.has_nonlinearity or not np.all(np.asarray(self.flux_symbol) == 1)
         ):
             raise ValueError(
                 f"{cls}: a bilinear actuation needs a reaction flux (polynomial_flux or flux, "
