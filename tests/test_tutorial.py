@@ -41,3 +41,21 @@ def test_the_tutorial_pde_fits_in_40_lines_and_runs_the_whole_pipeline(tmp_path)
     assert (tmp_path / "runs" / "mypde" / "equations.txt").exists()
     report = (tmp_path / "runs" / "reproduce-mypde:MyPDE" / "report.md").read_text()
     assert "| l0-poly-td3 |" in report and "| td3 |" in report
+
+
+def test_the_2d_tutorial_pde_runs_check_pde_and_trains_a_shared_law(tmp_path):
+    source = tutorial_block("mypde2d.py")
+    assert len(source.splitlines()) <= 40
+    (tmp_path / "mypde2d.py").write_text(source)
+    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
+    env.pop("PYTHONPATH", None)
+    commands = tutorial_block("commands-2d").splitlines()
+    assert [c.split()[:2] for c in commands] == [["python", "-c"], ["sparsepolicy", "train"]]
+    for command in commands:
+        argv = shlex.split(command)
+        argv[0] = sys.executable if argv[0] == "python" else argv[0]
+        done = subprocess.run(argv, cwd=tmp_path, env=env, capture_output=True, text=True)
+        assert done.returncode == 0, f"{command}\n{done.stdout}\n{done.stderr}"
+    law = (tmp_path / "runs" / "ac2d" / "equations.txt").read_text()
+    assert "(one law for every actuator i = 1..16)" in law
+    assert "a1: mS = m13, mW = m4, m0 = m1, mE = m2, mN = m5" in law

@@ -150,15 +150,22 @@ def _space_time_figure(path: Path, pde, states: np.ndarray, actions: np.ndarray,
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from sparsepolicy.experiments.figures import space_time_panel
+    from sparsepolicy.experiments.figures import field_panel
 
     u = (pde.action_scale * actions) @ pde.actuators
-    fig, axes = plt.subplots(2, 1, figsize=(9, 5), sharex=True, constrained_layout=True)
-    for ax, field, label in ((axes[0], states, "state y(x, t)"), (axes[1], u, "actuation u(x, t)")):
-        fig.colorbar(space_time_panel(ax, field, pde), ax=ax)
-        ax.set_ylabel("x")
-        ax.set_title(label)
-    axes[1].set_xlabel("t")
+    flat = pde.grid.ndim == 1
+    fig, axes = plt.subplots(
+        *((2, 1) if flat else (1, 2)),
+        figsize=(9, 5) if flat else (9, 4),
+        sharex=flat,
+        constrained_layout=True,
+    )
+    where = "(x, t)" if flat else "(x, y) at the end"
+    for ax, field, label in ((axes[0], states, "state y"), (axes[1], u, "actuation u")):
+        fig.colorbar(field_panel(ax, field, pde), ax=ax)
+        ax.set_ylabel("x" if flat else "")
+        ax.set_title(label + where)
+    axes[-1].set_xlabel("t" if flat else "x")
     names = ", ".join(f"{n} = {v:.4g}" for n, v in zip(pde.parameters.names, mu, strict=True))
     fig.suptitle(f"{pde.name.upper()}: {names}")
     tmp = path.with_name(f".{path.name}.tmp.png")

@@ -14,6 +14,7 @@ Importing :mod:`sparsepolicy` registers the built-in PDEs (:mod:`sparsepolicy.en
 - ``ks2d``: ``sparsepolicy/KuramotoSivashinsky2D-v0`` (2-D KS, 4 x 4 jets, 250 control steps),
 - ``kolmogorov``: ``sparsepolicy/KolmogorovFlow-v0`` (2-D Navier-Stokes, 4 x 4 torques, 250
   control steps),
+- ``ks2d-8x8``, ``kolmogorov-8x8``: ``...-8x8-v0``, the same on an 8 x 8 lattice,
 
 each with a natively batched ``vector_entry_point`` used by :func:`make_vec`; a user's PDE
 registers through the same :func:`register_pde`.
@@ -139,7 +140,9 @@ BUILT_IN_PDES = {
     "fisher-kpp": FisherKPP,
     "kdv": KortewegDeVries,
     "ks2d": KuramotoSivashinsky2D,
+    "ks2d-8x8": functools.partial(KuramotoSivashinsky2D, per_side=8),
     "kolmogorov": KolmogorovFlow,
+    "kolmogorov-8x8": functools.partial(KolmogorovFlow, per_side=8),
 }
 
 
@@ -149,6 +152,8 @@ BUILT_IN_IDS = {
     "ks-88": "sparsepolicy/KuramotoSivashinsky-L88-v0",
     "ks-176": "sparsepolicy/KuramotoSivashinsky-L176-v0",
     "ks-352": "sparsepolicy/KuramotoSivashinsky-L352-v0",
+    "ks2d-8x8": "sparsepolicy/KuramotoSivashinsky2D-8x8-v0",
+    "kolmogorov-8x8": "sparsepolicy/KolmogorovFlow-8x8-v0",
 }
 
 

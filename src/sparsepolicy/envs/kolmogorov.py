@@ -60,6 +60,9 @@ class KolmogorovFlow(ParametricPDE):
     name = "kolmogorov"
     forcing_wavenumber = 4
     presets: ClassVar[dict[str, dict[str, Any]]] = {"smoke": {"max_episode_steps": 10}}
+    # a shared law sees its own sensor and the 4 lattice neighbours (9 adds the diagonals);
+    # reproduce prunes it to 15 terms
+    auto: ClassVar[dict[str, Any]] = {"local_window": 5, "reproduce_prune_terms": 15}
 
     def __init__(self, initial_condition: str = "fixed", n_points: int = 32, per_side: int = 4):
         if initial_condition not in ("fixed", "random"):
@@ -73,12 +76,12 @@ class KolmogorovFlow(ParametricPDE):
             self.name = f"kolmogorov-n{n_points}-a{per_side}"
         self.parameters = KOLMOGOROV_PARAMETERS
         self.timeline = Timeline(dt=0.25, warmup_steps=400, steps_per_action=1, n_control_steps=250)
-        # Wide, overlapping torques (a third of the spacing) and a peak source 4 times the
-        # laminar flow's vorticity forcing at Re = 64: among the widths 0.2 to 0.5 of the
-        # spacing and peaks 1 to 8 this pair lets a proportional feedback remove the most c1
-        # (measured; docs/environments.md), though at most 20%: the law has more to find.
+        # Wide torques (half the spacing) with a peak source 4 times the laminar flow's
+        # vorticity forcing at Re = 64: of the widths 0.2, 0.35, 0.5 of the spacing and peaks
+        # 1 to 8, a pair with which a proportional feedback removes the most c1, though at
+        # most a quarter (docs/environments.md): the law has more to find.
         self.sensor_indices, self.actuators = lattice_layout(
-            self.grid, per_side, sigma_cells=0.35 * n_points / per_side, mean_zero=True
+            self.grid, per_side, sigma_cells=0.5 * n_points / per_side, mean_zero=True
         )
         self.action_scale = 4.0
         # the departure's vorticity stays O(10) on the range; far above that is a failure

@@ -1,21 +1,23 @@
 """Parametric 2-D Kuramoto-Sivashinsky equation on a square periodic domain.
 
 y_t + lap(y) + lap^2(y) + |grad y|^2 / 2 + mu f(x, y) = u(x, y, t),
-f = cos(4 pi x / 22) + cos(4 pi y / 22),   (x, y) in [0, L)^2, periodic,
+f = cos(4 pi x / L) + cos(4 pi y / L),   (x, y) in [0, L)^2, periodic,
 
-the 1-D paper's forcing (wavelength 11) along both axes.
+the 1-D paper's forcing (the domain's second mode) along both axes.
 
 Only derivatives of ``y`` enter the dynamics, so the state is taken modulo a constant: the
 mean of ``|grad y|^2 / 2``, which would only lower ``y`` uniformly without end, is left out,
 the forcing has zero mean and the jets inject none (mean-zero shapes), so ``mean(y)`` keeps its
 initial value 0 and ``c1 = mean(y^2)`` measures the fluctuation (the physics test checks that
 the full equation's mean obeys ``d mean(y) / dt = -mean(|grad y|^2) / 2`` and its fluctuation is
-this state). The default ``L = 11`` on 32 x 32 points with 4 x 4 jets keeps the 1-D paper's
-resolution (``dx = 0.34``) and actuator spacing (2.75) along both axes; the uncontrolled flow
-is chaotic there (leading Lyapunov exponent 0.35 at ``mu = 0``, measured by
-``benchmarks/lyapunov.py``; docs/environments.md). The forcing keeps the square's symmetries
-about the origin, the quarter turns and the reflections, which map the lattice onto itself;
-at ``mu = 0`` the lattice shifts are symmetries too (tested).
+this state). The default is the 1-D paper's domain along both axes, ``L = 22``, on 32 x 32
+points (``dx = 0.69``: the 32 modes that resolve 1-D KS on ``L = 22``; 64 x 64 gives the same
+Lyapunov exponent to 15%) with 4 x 4 jets (8 x 8 has the 1-D paper's spacing, 2.75). The
+uncontrolled flow is chaotic at every ``mu``: leading Lyapunov exponent 0.14 to 0.18 per time
+unit (``benchmarks/lyapunov.py``; on ``L = 11`` the forced flow settles, with exponents below 0
+at ``mu = +-0.2``). The forcing keeps the square's symmetries about the origin, the quarter
+turns and the reflections, which map the lattice onto itself; a diagonal shift by half the
+domain with ``mu -> -mu``; at ``mu = 0`` every lattice shift (tested).
 """
 
 from __future__ import annotations
@@ -43,18 +45,21 @@ class KuramotoSivashinsky2D(ParametricPDE):
             warm-up transient is cached per ``mu``) or ``"random"`` (a smooth field drawn from
             the env's generator): the Fourier modes with ``|m|, |n| <= 2`` of the domain, with
             ``N(0, 0.1^2)`` amplitudes, mean zero.
-        length: Side ``L`` of the square, a multiple of the forcing's wavelength 11.
+        length: Side ``L`` of the square.
         n_points: Points per side (even; a multiple of ``2 * per_side``).
         per_side: Jets per side (4: 4 x 4; 8: 8 x 8).
     """
 
     name = "ks2d"
     presets: ClassVar[dict[str, dict[str, Any]]] = {"smoke": {"max_episode_steps": 10}}
+    # a shared law sees its own sensor and the 4 lattice neighbours (9 adds the diagonals);
+    # reproduce prunes it to 15 terms
+    auto: ClassVar[dict[str, Any]] = {"local_window": 5, "reproduce_prune_terms": 15}
 
     def __init__(
         self,
         initial_condition: str = "fixed",
-        length: float = 11.0,
+        length: float = 22.0,
         n_points: int = 32,
         per_side: int = 4,
     ):
@@ -62,24 +67,19 @@ class KuramotoSivashinsky2D(ParametricPDE):
             raise ValueError(
                 f"initial_condition must be 'fixed' or 'random'; got {initial_condition!r}"
             )
-        if not (length > 0 and float(length / 11.0).is_integer()):
-            raise ValueError(
-                f"length must be a multiple of 11 (the forcing's wavelength); got {length}"
-            )
         self.initial_condition_kind = initial_condition
         self.grid = PeriodicGrid2D(nx=n_points, ny=n_points, length_x=length, length_y=length)
-        if (length, n_points, per_side) != (11.0, 32, 4):
+        if (length, n_points, per_side) != (22.0, 32, 4):
             self.name = f"ks2d-L{length:g}-n{n_points}-a{per_side}"
         self.parameters = KS_PARAMETERS
         self.timeline = Timeline(dt=0.1, warmup_steps=1000, steps_per_action=2, n_control_steps=250)
-        # a jet's width is a fifth of the lattice spacing, as narrow as the grid resolves at 8 x 8
+        # Wide jets (half the spacing) at twice 1-D KS's amplitude: of the widths 0.2, 0.35,
+        # 0.5 of the spacing and peaks 1, 2, 4, the pair with which a proportional feedback
+        # a = -g m0 removes the most c1 (35 to 45%, g = 0.3; docs/environments.md).
         self.sensor_indices, self.actuators = lattice_layout(
-            self.grid, per_side, sigma_cells=0.2 * n_points / per_side, mean_zero=True
+            self.grid, per_side, sigma_cells=0.5 * n_points / per_side, mean_zero=True
         )
-        # Four times 1-D KS's: a proportional feedback a = -m0 then removes 99% of c1
-        # (at 1.0 it removes 40%; measured, docs/environments.md), so the lattice can
-        # control the flow and the law decides how.
-        self.action_scale = 4.0
+        self.action_scale = 2.0
         # the chaotic state stays O(3); far above that is a failure
         self.blowup_bound = 1.0e3
         kx, ky = self.grid.wavevectors
@@ -91,7 +91,7 @@ class KuramotoSivashinsky2D(ParametricPDE):
         mask[0] = 0.0  # the mean of |grad y|^2 / 2 only shifts y: left out (module docstring)
         self._mask = torch.as_tensor(mask)[None, :]
         x, y = self.grid.coordinates
-        self._phase = 4.0 * np.pi / 22.0
+        self._phase = 4.0 * np.pi / length
         profile = np.cos(self._phase * x) + np.cos(self._phase * y)
         self._f_hat = self.grid.forward(torch.as_tensor(profile))[None, :]
 
@@ -115,7 +115,7 @@ class KuramotoSivashinsky2D(ParametricPDE):
         the same in ``y``), those that vanish at every jet of the lattice dropped."""
         x, y = (c[np.argmax(self.actuators, axis=1)] for c in self.grid.coordinates)
         phases = self._phase * np.stack([x, y], axis=1)
-        where = ("4 pi x_i / 22", "4 pi y_i / 22")
+        where = tuple(f"4 pi {c}_i / {self.grid.length_x:g}" for c in "xy")
         return phase_parameters(np.ones(1), phases, "f", where)
 
     def initial_condition(self, rng: np.random.Generator) -> np.ndarray:

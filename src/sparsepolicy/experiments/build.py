@@ -16,9 +16,26 @@ from sparsepolicy._hardware import resolve_precision
 from sparsepolicy.agents import ALGORITHMS, Agent
 from sparsepolicy.envs import local_actor_layout, observation_names
 from sparsepolicy.experiments.config import AGENTS, TrainConfig
-from sparsepolicy.policies import PolynomialLibrary, make_actor, observation_library
+from sparsepolicy.policies import (
+    PolynomialLibrary,
+    make_actor,
+    observation_library,
+    observation_library_size,
+)
 
-__all__ = ["build_actor", "build_agent", "dictionary_library", "on_cpu"]
+__all__ = [
+    "MAX_DICTIONARY_COEFFICIENTS",
+    "build_actor",
+    "build_agent",
+    "dictionary_library",
+    "on_cpu",
+    "require_buildable",
+]
+
+#: The most coefficients a law per actuator may have (its library's terms times the actuators).
+#: At 32 actuators (``ks-88``, 228,480) such a law already learns nothing where the shared law
+#: learns (docs/shared-laws.md); a 2-D lattice of 8 x 8 would need 3.2 million.
+MAX_DICTIONARY_COEFFICIENTS = 1_000_000
 
 
 def dictionary_library(
@@ -40,14 +57,47 @@ def _observed_columns(config: TrainConfig, pde) -> list[int]:
     )
 
 
+def require_buildable(config: TrainConfig, pde) -> None:
+    """Refuse, before anything is built, an agent whose actor would be a law per actuator
+    with more than :data:`MAX_DICTIONARY_COEFFICIENTS` coefficients.
+
+    Raises:
+        ValueError: Naming the terms, the actuators and the shared law's size instead.
+    """
+    if AGENTS[config.agent].actor != "sparse_polynomial":
+        return
+    obs_dim = len(_observed_columns(config, pde))
+    terms = observation_library_size(
+        obs_dim, config.degree, obs_dim - pde.n_sensors, config.parameter_degree
+    )
+    coefficients = terms * pde.n_actuators
+    if coefficients <= MAX_DICTIONARY_COEFFICIENTS:
+        return
+    window = local_actor_layout(pde, config.window)
+    shared = observation_library_size(
+        len(window["window_names"]) + len(window["parameter_names"]),
+        config.degree,
+        len(window["parameter_names"]),
+        config.parameter_degree,
+    )
+    raise ValueError(
+        f"agent {config.agent!r} on {config.env!r}: a degree-{config.degree} law per actuator "
+        f"has {terms:,} terms x {pde.n_actuators} actuators = {coefficients:,} coefficients, "
+        f"more than the {MAX_DICTIONARY_COEFFICIENTS:,} such a law can learn with; use "
+        f"'l0-local-td3', one law shared by the actuators ({shared} terms)"
+    )
+
+
 def build_actor(config: TrainConfig, pde) -> torch.nn.Module:
     """The actor of ``config.agent`` for ``pde``, initialised from the global torch generator
     (:func:`build_agent` seeds it).
 
     Raises:
         ValueError: The config asks for a layout the PDE does not have (e.g. a local window
-            larger than its sensors), named.
+            larger than its sensors), or a law per actuator too large to learn
+            (:func:`require_buildable`), named.
     """
+    require_buildable(config, pde)
     spec = AGENTS[config.agent]
     obs_dim, act_dim = len(_observed_columns(config, pde)), pde.n_actuators
     hyper = config.algorithm_config

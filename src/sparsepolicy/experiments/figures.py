@@ -226,6 +226,40 @@ def space_time_panel(ax, field: np.ndarray, pde, lim: float | None = None):
     )
 
 
+def snapshot_panel(ax, field: np.ndarray, pde, lim: float | None = None):
+    """Draw a 2-D PDE's flat ``field`` ``(n_points,)`` on ``ax`` as an image of the domain
+    (``x`` across, ``y`` up), the sensors as dots, with a diverging map symmetric about 0 with
+    ``|field| <= lim`` (default: the field's own largest value).
+
+    Returns:
+        The image, for a colour bar.
+    """
+    grid = pde.grid
+    lim = (float(np.max(np.abs(field))) or 1.0) if lim is None else lim
+    image = ax.imshow(
+        np.asarray(field).reshape(grid.shape),
+        origin="lower",
+        cmap="RdBu_r",
+        vmin=-lim,
+        vmax=lim,
+        interpolation="bilinear",
+        extent=[0, grid.length_x, 0, grid.length_y],
+    )
+    x, y = (c[pde.sensor_indices] for c in grid.coordinates)
+    ax.plot(x + 0.5 * grid.length_x / grid.nx, y + 0.5 * grid.length_y / grid.ny, "k.", ms=2)
+    ax.set_xticks([])
+    ax.set_yticks([])
+    return image
+
+
+def field_panel(ax, field: np.ndarray, pde, lim: float | None = None):
+    """A field's history ``(T + 1, n_points)`` on ``ax``: space-time in 1-D
+    (:func:`space_time_panel`), the last snapshot in 2-D (:func:`snapshot_panel`)."""
+    if pde.grid.ndim == 2:
+        return snapshot_panel(ax, np.asarray(field)[-1], pde, lim)
+    return space_time_panel(ax, field, pde, lim)
+
+
 def space_time(
     sweep_dir: str | Path | None,
     pde: PDEEntry,
@@ -235,7 +269,8 @@ def space_time(
     max_episode_steps: int | None = None,
 ) -> list[Path]:
     """Fig. 4 / 6: y(x, t) and u(x, t) per agent (first seed, selected policy) at each
-    parameter.
+    parameter; for a 2-D PDE the state and the actuation at the episode's end, the
+    uncontrolled state beside them.
 
     Args:
         sweep_dir: The sweep (``None`` with ``agents=()``: uncontrolled only).
@@ -250,22 +285,31 @@ def space_time(
     mus = [np.array(m, float) for m in (mus or pde.parameters.test_points.values())]
     runs = _runs_by_agent(Path(sweep_dir), entry) if sweep_dir else {}
     names = list(runs) if agents is None else list(agents)
-    policies = {a: load_run_policy(sorted(runs[a])[0], "selected")[0] for a in names} or {
-        "uncontrolled": _zero_policy(pde.n_actuators)
-    }
-    rows = len(policies) * (1 if agents == () else 2)
+    policies = {a: load_run_policy(sorted(runs[a])[0], "selected")[0] for a in names}
+    if not policies or (pde.grid.ndim == 2 and agents != ()):
+        policies = {"uncontrolled": _zero_policy(pde.n_actuators), **policies}
+    fields_per_policy = {a: 1 if agents == () or a == "uncontrolled" else 2 for a in policies}
+    rows = sum(fields_per_policy.values())
+    size = (5.2, 2.3) if pde.grid.ndim == 1 else (3.2, 2.8)
     fig, axes = plt.subplots(
-        rows, len(mus), figsize=(5.2 * len(mus), 2.3 * rows), squeeze=False, constrained_layout=True
+        rows,
+        len(mus),
+        figsize=(size[0] * len(mus), size[1] * rows),
+        squeeze=False,
+        constrained_layout=True,
     )
+    where = "(x, t)" if pde.grid.ndim == 1 else "(x, y) at the end"
     data = []
     for j, mu in enumerate(mus):
-        for i, (agent, policy) in enumerate(policies.items()):
+        row = 0
+        for agent, policy in policies.items():
             r = _rollout(entry, policy, mu, max_episode_steps)
-            fields = [("y", r["y"])] + ([] if agents == () else [("u", r["u"])])
-            for k, (label, field) in enumerate(fields):
-                ax = axes[i * len(fields) + k, j]
-                fig.colorbar(space_time_panel(ax, field, pde), ax=ax, pad=0.01)
-                ax.set_ylabel(f"{agent}\n{label}(x, t)" if j == 0 else "")
+            fields = [("y", r["y"]), ("u", r["u"])][: fields_per_policy[agent]]
+            for label, field in fields:
+                ax = axes[row, j]
+                row += 1
+                fig.colorbar(field_panel(ax, field, pde), ax=ax, pad=0.01)
+                ax.set_ylabel(f"{agent}\n{label}{where}" if j == 0 else "")
                 mu_text = ", ".join(
                     f"{n}={v:.3g}" for n, v in zip(pde.parameters.names, mu, strict=True)
                 )
@@ -281,7 +325,7 @@ def space_time(
                 }
             )
     for ax in axes[-1]:
-        ax.set_xlabel("t")
+        ax.set_xlabel("t" if pde.grid.ndim == 1 else "x")
     write_table(Path(out).with_suffix(".csv"), data, ["agent", "mu", "c1", "alpha_c2"])
     return _save(fig, Path(out))
 

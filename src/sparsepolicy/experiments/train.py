@@ -35,7 +35,7 @@ from sparsepolicy._atomic import atomic_write_text
 from sparsepolicy.agents import ALGORITHMS
 from sparsepolicy.envs import check_device, make_vec, require_valid_definition
 from sparsepolicy.experiments import provenance
-from sparsepolicy.experiments.build import build_agent, on_cpu
+from sparsepolicy.experiments.build import build_agent, on_cpu, require_buildable
 from sparsepolicy.experiments.collect import COLLECTIONS
 from sparsepolicy.experiments.config import (
     AGENTS,
@@ -100,6 +100,7 @@ class _Run:
     def __init__(self, config: TrainConfig):
         self.config = config
         require_valid_definition(config.pde_entry.pde)
+        require_buildable(config, config.pde_entry.pde)
         method = AGENTS[config.agent].distill
         if method is not None:
             try:  # before the teacher is trained, not after

@@ -36,6 +36,7 @@ from sparsepolicy.policies.libraries import (
     PolynomialLibrary,
     library_from_config,
     observation_library,
+    observation_library_size,
 )
 from sparsepolicy.policies.local import LocalEquations, LocalPolynomialActor
 from sparsepolicy.policies.normalization import InputNormalizer
@@ -81,6 +82,7 @@ __all__ = [
     "load_regressor",
     "make_actor",
     "observation_library",
+    "observation_library_size",
     "prune",
     "save_actor",
     "save_regressor",

@@ -316,6 +316,22 @@ class FourierLibrary(Library):
         }
 
 
+def observation_library_size(
+    n_inputs: int, degree: int = 3, n_parameters: int = 0, parameter_degree: int | None = None
+) -> int:
+    """How many features :func:`observation_library` would have, counted without building it:
+    the monomials of total degree ``<= degree`` in ``n_inputs - n_parameters`` state inputs and
+    ``n_parameters`` parameters whose joint degree is at most ``parameter_degree``."""
+    n_state = n_inputs - n_parameters
+    cap = degree if parameter_degree is None else min(parameter_degree, degree)
+    # parameter monomials of degree j, times state monomials of degree <= degree - j
+    parameter_monomials = [1] + [math.comb(n_parameters + j - 1, j) for j in range(1, cap + 1)]
+    return sum(
+        count * math.comb(n_state + degree - j, degree - j)
+        for j, count in enumerate(parameter_monomials)
+    )
+
+
 def observation_library(
     input_names: Sequence[str],
     degree: int = 3,

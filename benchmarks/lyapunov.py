@@ -1,0 +1,66 @@
+"""Leading Lyapunov exponent of the uncontrolled PDEs: is the flow chaotic?
+
+Benettin's method: a reference trajectory from the env's warmed-up state and a copy
+perturbed by ``1e-7`` (mean-free), renormalised every ``--every`` solver steps; the exponent is
+the mean log growth per time unit after ``--skip`` renormalisations. One row per parameter
+(the named test points and the training range's ends), all rows in one batch.
+
+    python benchmarks/lyapunov.py [--pdes ks,ks2d,kolmogorov] [--renormalisations 60]
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import torch
+
+from sparsepolicy.envs import build_control, pde_entry
+
+
+def lyapunov(name: str, renormalisations: int, every: int, skip: int) -> list[tuple]:
+    """``(mu, exponent, rms of the state)`` per parameter of ``name``."""
+    pde = pde_entry(name).make()
+    space = pde.parameters
+    mus = [space.train_low, space.train_high, *map(np.array, space.test_points.values())]
+    control = build_control(pde, len(mus), max_episode_steps=1)
+    rngs = [np.random.default_rng(0) for _ in mus]
+    control.reset(np.arange(len(mus)), rngs, list(mus))
+    solver, L = control.solver, control.L
+    forcing = torch.as_tensor(control._parametric)
+    Y = control.Y
+    y = solver.physical(Y)
+    eps = 1e-7
+    noise = torch.as_tensor(np.random.default_rng(1).normal(size=y.shape))
+    noise -= noise.mean(dim=1, keepdim=True)
+    Yp = pde.grid.forward(y + eps * noise / noise.norm(dim=1, keepdim=True))
+    logs, rms = [], []
+    for _ in range(renormalisations):
+        Y, y = solver.advance(Y, L, forcing, every, control.flux_scale)
+        Yp, yp = solver.advance(Yp, L, forcing, every, control.flux_scale)
+        distance = (yp - y).norm(dim=1)
+        logs.append(torch.log(distance / eps).numpy())
+        rms.append(y.pow(2).mean(dim=1).sqrt().numpy())
+        Yp = pde.grid.forward(y + eps * (yp - y) / distance[:, None])
+    window = every * pde.timeline.dt
+    exponents = np.mean(logs[skip:], axis=0) / window
+    return [(m, e, r) for m, e, r in zip(mus, exponents, np.mean(rms, axis=0), strict=True)]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--pdes", default="ks,ks2d,kolmogorov")
+    parser.add_argument("--renormalisations", type=int, default=60)
+    parser.add_argument("--every", type=int, default=20, help="solver steps between them")
+    parser.add_argument("--skip", type=int, default=10, help="first ones left out")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    print(f"{'pde':<12}{'mu':>16}{'exponent (1/time)':>19}{'rms y':>8}")
+    for name in args.pdes.split(","):
+        for mu, exponent, rms in lyapunov(name, args.renormalisations, args.every, args.skip):
+            mu_text = ", ".join(f"{v:g}" for v in mu)
+            print(f"{name:<12}{mu_text:>16}{exponent:>19.3f}{rms:>8.2f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,58 @@
+"""The pipeline on the 2-D PDEs: a law per actuator on a lattice is refused before anything is
+built, its size is counted without building it, and the figures show 2-D fields."""
+
+import itertools
+
+import numpy as np
+import pytest
+
+from sparsepolicy.cli import main
+from sparsepolicy.envs import pde_entry
+from sparsepolicy.experiments import figures
+from sparsepolicy.experiments.build import MAX_DICTIONARY_COEFFICIENTS, build_actor
+from sparsepolicy.experiments.config import preset
+from sparsepolicy.policies import observation_library, observation_library_size
+
+
+@pytest.mark.parametrize(
+    ("n_inputs", "n_parameters", "degree", "parameter_degree"),
+    list(itertools.product((1, 4, 9), (0, 1, 3), (0, 1, 3), (None, 0, 2))),
+)
+def test_the_library_size_is_counted_without_building_it(
+    n_inputs, n_parameters, degree, parameter_degree
+):
+    if n_parameters > n_inputs:
+        return
+    names = [f"x{i}" for i in range(n_inputs)]
+    library = observation_library(names, degree, n_parameters, parameter_degree)
+    assert observation_library_size(n_inputs, degree, n_parameters, parameter_degree) == (
+        library.n_features
+    )
+
+
+def test_a_law_per_actuator_on_an_8x8_lattice_is_refused_with_its_size(tmp_path, capsys):
+    out = tmp_path / "run"
+    argv = ["train", "--env", "ks2d-8x8", "--agent", "l0-poly-td3", "--preset", "smoke"]
+    assert main([*argv, "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "50,116 terms x 64 actuators = 3,207,424 coefficients" in err
+    assert "'l0-local-td3', one law shared by the actuators (220 terms)" in err
+    assert not out.exists()
+    # the same refusal where the Python API builds an actor; 4 x 4 is built
+    with pytest.raises(ValueError, match="3,207,424 coefficients"):
+        config = preset("smoke", "ks2d-8x8", agent="l0-poly-td3")
+        build_actor(config, config.pde_entry.pde)
+    config = preset("smoke", "ks2d", agent="l0-poly-td3")
+    actor = build_actor(config, config.pde_entry.pde)
+    assert actor.library.n_features * 16 <= MAX_DICTIONARY_COEFFICIENTS
+
+
+def test_the_2d_figures_show_the_uncontrolled_and_the_end_of_the_episode(tmp_path):
+    entry = pde_entry("kolmogorov")
+    paths = figures.space_time(None, entry, tmp_path / "snapshots", max_episode_steps=3)
+    assert {p.suffix for p in paths} >= {".png", ".pdf"}
+    rows = (tmp_path / "snapshots.csv").read_text().splitlines()
+    assert rows[0] == "agent,mu,c1,alpha_c2" and len(rows) == 1 + 2  # two test points
+    assert all(r.startswith("uncontrolled,") for r in rows[1:])
+    c1 = np.array([float(r.split(",")[2]) for r in rows[1:]])
+    assert np.all(c1 > 1.0)  # the departure from the laminar flow, uncontrolled
