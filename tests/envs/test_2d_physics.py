@@ -272,3 +272,17 @@ def test_a_row_does_not_depend_on_its_batch():
             _, together = solver.advance(Y, pde.linear_symbol(mu), forcing, 3)
             _, alone = solver.advance(Y[1:], pde.linear_symbol(mu[1:]), forcing[1:], 3)
             assert torch.equal(together[1:], alone), type(pde).__name__
+
+
+def test_a_2d_initial_condition_given_as_an_image_is_named_with_the_fix():
+    from sparsepolicy.envs import definition_failures
+
+    class Image(KolmogorovFlow):
+        def initial_condition(self, rng):
+            return super().initial_condition(rng).reshape(self.grid.shape)
+
+    (failure,) = definition_failures(Image())
+    assert failure == (
+        "initial_condition(rng) must have shape (1024,); got (32, 32) (fields are flat on a "
+        "2-D grid: return field.ravel())"
+    )

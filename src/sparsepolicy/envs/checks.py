@@ -81,6 +81,8 @@ def definition_failures(pde: ParametricPDE) -> list[str]:
 
     rng = np.random.default_rng(0)
     y0 = check("initial_condition(rng)", lambda: pde.initial_condition(rng), [(nx,)])
+    if pde.grid.ndim == 2 and f"got {pde.grid.shape}" in (failures[-1] if failures else ""):
+        failures[-1] += " (fields are flat on a 2-D grid: return field.ravel())"
     check("linear_symbol(mu)", lambda: pde.linear_symbol(mu), [(batch, n_modes), (1, n_modes)])
     check(
         "parametric_forcing(mu)",
