@@ -56,8 +56,7 @@ def main() -> None:
         inside = env_seconds(pstats.Stats(profile))
         steps = config.max_episode_steps or config.pde_entry.pde.timeline.n_control_steps
         print(
-            f"{env:<12}{args.episodes:>9}{steps:>7}{wall:>9.1f}{inside:>8.1f}"
-            f"{inside / wall:>10.0%}"
+            f"{env:<12}{args.episodes:>9}{steps:>7}{wall:>9.1f}{inside:>8.1f}{inside / wall:>10.0%}"
         )
 
 

@@ -200,6 +200,22 @@ class PeriodicGrid2D:
         columns = torch.fft.ifft(Y.reshape(*lead, self.ny, self.nx // 2 + 1), dim=-2)
         return torch.fft.irfft(columns, n=self.nx, dim=-1).reshape(*lead, self.n_points)
 
+    def smooth_field(self, rng: np.random.Generator, max_mode: int, std: float) -> np.ndarray:
+        """A smooth random flat field of mean 0: the Fourier modes ``(m, n)`` of the domain with
+        ``|m|, n <= max_mode`` (each real mode once), cosine and sine amplitudes ``N(0,
+        std^2)`` drawn from ``rng`` mode by mode."""
+        x, y = self.coordinates
+        k, aspect = 2.0 * np.pi / self.length_x, self.length_x / self.length_y
+        field = np.zeros(self.n_points)
+        for m in range(-max_mode, max_mode + 1):
+            for n in range(max_mode + 1):
+                if n == 0 and m <= 0:
+                    continue  # each real mode once; no mean
+                a, b = rng.normal(0.0, std, size=2)
+                phase = k * (m * x + n * y * aspect)
+                field += a * np.cos(phase) + b * np.sin(phase)
+        return field
+
     def cell_offsets(self, index_a: np.ndarray, index_b: np.ndarray) -> np.ndarray:
         """Signed periodic offsets ``b - a`` of flat grid indices, ``(..., 2)`` as ``(dx, dy)``
         in grid cells, each in ``[-n/2, n/2)``."""

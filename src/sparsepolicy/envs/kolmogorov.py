@@ -134,12 +134,4 @@ class KolmogorovFlow(ParametricPDE):
     def initial_condition(self, rng: np.random.Generator) -> np.ndarray:
         if self.initial_condition_kind == "fixed":
             rng = np.random.default_rng(2024)
-        x, y = self.grid.coordinates
-        field = np.zeros(self.grid.n_points)
-        for m in range(-3, 4):
-            for n in range(0, 4):
-                if n == 0 and m <= 0:
-                    continue  # each real mode once; no mean
-                a, b = rng.normal(0.0, 0.2, size=2)
-                field += a * np.cos(m * x + n * y) + b * np.sin(m * x + n * y)
-        return field
+        return self.grid.smooth_field(rng, max_mode=3, std=0.2)

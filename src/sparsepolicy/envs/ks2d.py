@@ -121,14 +121,4 @@ class KuramotoSivashinsky2D(ParametricPDE):
     def initial_condition(self, rng: np.random.Generator) -> np.ndarray:
         if self.initial_condition_kind == "fixed":
             rng = np.random.default_rng(2024)
-        x, y = self.grid.coordinates
-        k = 2.0 * np.pi / self.grid.length_x
-        field = np.zeros(self.grid.n_points)
-        for m in range(-2, 3):
-            for n in range(0, 3):
-                if n == 0 and m <= 0:
-                    continue  # each real mode once; no mean
-                a, b = rng.normal(0.0, 0.1, size=2)
-                phase = k * (m * x + n * y)
-                field += a * np.cos(phase) + b * np.sin(phase)
-        return field
+        return self.grid.smooth_field(rng, max_mode=2, std=0.1)
