@@ -212,7 +212,7 @@ def test_a_state_on_its_way_to_blowing_up_gets_the_top_level_not_an_error(pde):
     # a finite state far beyond any bound, as a finite-time blow-up passes through it
     y = np.stack([np.full(pde.grid.n_points, 1e200), np.zeros(pde.grid.n_points)])
     solver = CNAB2(pde)
-    assert solver.levels(y).tolist() == [solver.max_level, 0]
+    assert solver.levels(np.abs(y).max(axis=1)).tolist() == [solver.max_level, 0]
 
 
 def test_a_blowing_up_state_is_observed_as_finite_float32():
