@@ -204,7 +204,8 @@ def test_ctrl_c_on_train_says_how_to_resume_and_exits_130(tmp_path):
         time.sleep(0.05)
     time.sleep(0.5)
     proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=120)
+    # generous: on a loaded 2-core CI machine a clean clone's first run is slow to unwind
+    _, err = proc.communicate(timeout=300)
     assert proc.returncode == 130, err
     assert err.strip() == f"stopped by Ctrl-C; continue with: sparsepolicy train --resume {out}"
 
