@@ -20,42 +20,38 @@ def tutorial_block(name: str) -> str:
     return match.group(1)
 
 
-def test_the_tutorial_pde_fits_in_40_lines_and_runs_the_whole_pipeline(tmp_path):
-    source = tutorial_block("mypde.py")
+def run_tutorial(tmp_path: Path, module: str, commands_block: str) -> list[list[str]]:
+    """Write the tutorial's module ``module`` (at most 40 lines) into ``tmp_path`` and run its
+    commands there, as a user's shell would (this environment's console scripts, no
+    ``PYTHONPATH``); each must succeed. Returns each command's first two words."""
+    source = tutorial_block(f"{module}.py")
     assert len(source.splitlines()) <= 40
-    (tmp_path / "mypde.py").write_text(source)
-    # the console scripts of this environment, as a user's shell finds them
+    (tmp_path / f"{module}.py").write_text(source)
     env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
     env.pop("PYTHONPATH", None)
-    commands = tutorial_block("commands").splitlines()
-    assert [c.split()[:2] for c in commands] == [
-        ["python", "-c"],
-        ["sparsepolicy", "train"],
-        ["sparsepolicy", "reproduce"],
-    ]
+    commands = tutorial_block(commands_block).splitlines()
     for command in commands:
         argv = shlex.split(command)
         argv[0] = sys.executable if argv[0] == "python" else argv[0]
         done = subprocess.run(argv, cwd=tmp_path, env=env, capture_output=True, text=True)
         assert done.returncode == 0, f"{command}\n{done.stdout}\n{done.stderr}"
+    return [c.split()[:2] for c in commands]
+
+
+def test_the_tutorial_pde_fits_in_40_lines_and_runs_the_whole_pipeline(tmp_path):
+    assert run_tutorial(tmp_path, "mypde", "commands") == [
+        ["python", "-c"],
+        ["sparsepolicy", "train"],
+        ["sparsepolicy", "reproduce"],
+    ]
     assert (tmp_path / "runs" / "mypde" / "equations.txt").exists()
     report = (tmp_path / "runs" / "reproduce-mypde:MyPDE" / "report.md").read_text()
     assert "| l0-poly-td3 |" in report and "| td3 |" in report
 
 
 def test_the_2d_tutorial_pde_runs_check_pde_and_trains_a_shared_law(tmp_path):
-    source = tutorial_block("mypde2d.py")
-    assert len(source.splitlines()) <= 40
-    (tmp_path / "mypde2d.py").write_text(source)
-    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
-    env.pop("PYTHONPATH", None)
-    commands = tutorial_block("commands-2d").splitlines()
-    assert [c.split()[:2] for c in commands] == [["python", "-c"], ["sparsepolicy", "train"]]
-    for command in commands:
-        argv = shlex.split(command)
-        argv[0] = sys.executable if argv[0] == "python" else argv[0]
-        done = subprocess.run(argv, cwd=tmp_path, env=env, capture_output=True, text=True)
-        assert done.returncode == 0, f"{command}\n{done.stdout}\n{done.stderr}"
+    commands = run_tutorial(tmp_path, "mypde2d", "commands-2d")
+    assert commands == [["python", "-c"], ["sparsepolicy", "train"]]
     law = (tmp_path / "runs" / "ac2d" / "equations.txt").read_text()
     assert "(one law for every actuator i = 1..16)" in law
     assert "a1: mS = m13, mW = m4, m0 = m1, mE = m2, mN = m5" in law
