@@ -32,6 +32,7 @@ from sparsepolicy.envs.cdr import CDR_PARAMETERS, ConvectionDiffusionReaction
 from sparsepolicy.envs.checks import check_pde, definition_failures, require_valid_definition
 from sparsepolicy.envs.core import BatchedControl
 from sparsepolicy.envs.env import ParametricPDEEnv, build_control, check_device
+from sparsepolicy.envs.equivariance import LayoutSymmetry, layout_symmetries
 from sparsepolicy.envs.errors import PDEBlowUp, PDECheckError, PDEDefinitionError
 from sparsepolicy.envs.fisher_kpp import FISHER_KPP_PARAMETERS, FisherKPP
 from sparsepolicy.envs.grid import (
@@ -90,6 +91,7 @@ __all__ = [
     "KortewegDeVries",
     "KuramotoSivashinsky",
     "KuramotoSivashinsky2D",
+    "LayoutSymmetry",
     "LocalLayout",
     "LocalParameters",
     "PDEBlowUp",
@@ -114,6 +116,7 @@ __all__ = [
     "entry_for_id",
     "gaussian_actuators",
     "lattice_layout",
+    "layout_symmetries",
     "local_actor_layout",
     "local_layout",
     "make_vec",

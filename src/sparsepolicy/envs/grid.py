@@ -84,6 +84,16 @@ class PeriodicGrid:
         """Fields ``(..., n_points)`` of spectra ``(..., n_modes)``."""
         return torch.fft.irfft(Y, n=self.n_points)
 
+    def smooth_field(self, rng: np.random.Generator, max_mode: int, std: float) -> np.ndarray:
+        """A smooth random field of mean 0: the Fourier modes ``1 .. max_mode`` of the domain,
+        cosine and sine amplitudes ``N(0, std^2)`` drawn from ``rng`` mode by mode."""
+        field = np.zeros(self.n_points)
+        for n in range(1, max_mode + 1):
+            a, b = rng.normal(0.0, std, size=2)
+            phase = 2.0 * np.pi * n * self.x / self.length
+            field += a * np.cos(phase) + b * np.sin(phase)
+        return field
+
     def cell_offsets(self, index_a: np.ndarray, index_b: np.ndarray) -> np.ndarray:
         """Signed periodic offsets ``b - a`` of flat grid indices in grid cells, in
         ``[-n/2, n/2)``, with a trailing axis of length ``ndim``."""

@@ -23,10 +23,18 @@ from dataclasses import dataclass
 import numpy as np
 
 from sparsepolicy.agents import ReplayBuffer, Rollout
+from sparsepolicy.envs import LayoutSymmetry, layout_symmetries
 from sparsepolicy.experiments.config import TrainConfig
 from sparsepolicy.experiments.rollout import Episodes, Step, run_episodes
 
-__all__ = ["COLLECTIONS", "Collection", "ReplayCollection", "RolloutCollection", "RoundResult"]
+__all__ = [
+    "COLLECTIONS",
+    "Collection",
+    "ReplayCollection",
+    "RolloutCollection",
+    "RoundResult",
+    "replay_symmetries",
+]
 
 #: Fraction of executed action components with ``|a|`` at least this (clipped or saturated).
 SATURATED = 0.99
@@ -141,6 +149,7 @@ class ReplayCollection(Collection):
         )
         self.warmup = True
         self.step_updates: list[dict[str, float]] = []  # schedule "step": this round's
+        self.symmetries = replay_symmetries(config, env.pde)
 
     def begin(self, episodes_done: int) -> None:
         self.warmup = episodes_done < self.config.warmup_episodes
@@ -158,9 +167,15 @@ class ReplayCollection(Collection):
 
     def store(self, step, seen, seen_next, terminal, ended, rng) -> None:
         rows = np.flatnonzero(step.alive)
-        self.buffer.add(
-            seen[rows], step.action[rows], step.reward[rows], seen_next[rows], terminal[rows]
-        )
+        obs, action, next_obs = seen[rows], step.action[rows], seen_next[rows]
+        for g in self.symmetries:  # the identity first: the transition as it happened
+            self.buffer.add(
+                g.observations(obs),
+                g.actions(action),
+                step.reward[rows],
+                g.observations(next_obs),
+                terminal[rows],
+            )
         if self.config.schedule == "step" and not self.warmup:
             self.step_updates += [self._update(rng) for _ in range(self.config.updates_per_step)]
 
@@ -204,6 +219,25 @@ class RolloutCollection(Collection):
         columns = (np.stack(column) for column in zip(*self.rollout, strict=True))
         self.rollout = []
         return [self.agent.learn(Rollout(*columns))]
+
+
+def replay_symmetries(config: TrainConfig, pde) -> list[LayoutSymmetry]:
+    """The symmetries under which a replay collection stores each transition: the PDE's
+    layout symmetries with ``symmetry_replay`` (the identity first), else the identity only.
+
+    Raises:
+        ValueError: ``symmetry_replay`` on a PDE whose layout has no symmetry but the identity.
+    """
+    if not config.symmetry_replay:
+        return [LayoutSymmetry.identity(pde)]
+    symmetries = layout_symmetries(pde)
+    if len(symmetries) == 1:
+        raise ValueError(
+            f"symmetry_replay: the PDE {config.env!r} has no shift symmetry (none maps its "
+            "sensors, actuators and dynamics onto themselves, with any sign flip of the "
+            "parameters whose box is symmetric), so there is nothing to add to the replay"
+        )
+    return symmetries
 
 
 #: ``Agent.collection`` -> the collection class that feeds it.

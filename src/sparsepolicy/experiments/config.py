@@ -244,6 +244,13 @@ class TrainConfig:
         None, "Episode length in control steps (None: the PDE's, 1000 KS / 50 CDR)."
     )
     buffer_size: int = _option(1_000_000, "Replay capacity in transitions.")
+    symmetry_replay: bool = _option(
+        False,
+        "Store every transition also under each shift symmetry of the PDE's layout (the "
+        "shifts that map its sensors, actuators and dynamics onto themselves, with their "
+        "parameter maps: ks L/4 with mu -> -mu), so the critic learns the symmetry too "
+        "(off-policy agents; docs/shared-laws.md).",
+    )
     degree: int = _option(3, "Polynomial degree of the dictionary (polynomial agents).")
     parameter_degree: int | None = _option(
         None,
@@ -392,6 +399,11 @@ class TrainConfig:
             raise ValueError(
                 f"l0_penalty_growth: agent {self.agent!r} has no L0 penalty to grow (it needs "
                 f"an l0-poly-* or l0-local-* agent); got {self.l0_penalty_growth}"
+            )
+        if self.symmetry_replay and ALGORITHMS[self.algorithm][0].collection != "replay":
+            raise ValueError(
+                f"symmetry_replay: agent {self.agent!r} learns from its own rollouts, not from "
+                "a replay buffer (symmetry replay needs an off-policy agent: td3, ddpg, sac)"
             )
         if getattr(self.algorithm_config, "normalize", False) and self.warmup_episodes == 0:
             raise ValueError(
@@ -547,12 +559,14 @@ def preset(name: str, env: str, **overrides: Any) -> TrainConfig:
 
 
 def run_label(config: TrainConfig) -> str:
-    """The agent, with ``+prune<K>`` (``+prune<K>total``) for a run pruned to a term budget:
-    how results, reports and sweep directories tell the variants apart."""
+    """The agent, with ``+sym`` for a run with symmetry replay and ``+prune<K>``
+    (``+prune<K>total``) for a run pruned to a term budget: how results, reports and sweep
+    directories tell the variants apart."""
+    label = config.agent + ("+sym" if config.symmetry_replay else "")
     if not config.prune.terms:
-        return config.agent
+        return label
     scope = "" if config.prune.per == "actuator" else "total"
-    return f"{config.agent}+prune{config.prune.terms}{scope}"
+    return f"{label}+prune{config.prune.terms}{scope}"
 
 
 #: The fields of the first ``config.json`` format: every stored config holds them, so one that
