@@ -3,6 +3,7 @@
 differs or the law is one per actuator."""
 
 import csv
+import json
 import subprocess
 import sys
 from dataclasses import replace
@@ -21,6 +22,8 @@ from sparsepolicy.experiments.evaluate import (
     evaluation_plan,
     load_run_policy,
 )
+from sparsepolicy.experiments.runs import load_checkpoint
+from sparsepolicy.experiments.train import _Run
 from sparsepolicy.policies import make_actor
 
 
@@ -178,3 +181,50 @@ def test_reproduce_transfer_evaluates_every_shared_law_on_the_named_sizes(tmp_pa
         and "| ks (8) | ks-44 (16) |" in report
     )
     assert (out / "figures" / "transfer.png").exists()
+
+
+def test_a_warm_start_begins_with_the_source_law_on_the_new_layout(runs):
+    source = runs["l0-local-td3"]
+    run = _Run(preset("smoke", "ks-44", agent="l0-local-td3", init_from=str(source)))
+    _, law, _ = load_run_policy(source, "selected")
+    larger = law.on_layout(local_actor_layout(pde_entry("ks-44").pde, 3))
+    obs = torch.as_tensor(observations("ks-44"))
+    with torch.no_grad():
+        torch.testing.assert_close(run.agent.actor.eval()(obs), larger(obs), rtol=0, atol=0)
+        torch.testing.assert_close(run.agent.actor_target(obs), larger(obs), rtol=0, atol=0)
+    # its warm-up explores from the law (TD3's Gaussian noise around it), not at random
+    rng = np.random.default_rng(0)
+    run.collection.begin(0)
+    assert run.collection.warmup
+    actions = run.collection.action(obs.numpy(), rng)
+    noise = run.agent.config.exploration_noise
+    assert np.abs(actions - larger(obs).detach().numpy()).max() < 5 * noise
+    assert "fresh: they read the observation and the action, 9 + 8" in run.warm_start.critics_note
+
+
+def test_a_warm_start_on_the_same_pde_copies_the_critics_and_says_so(runs, tmp_path):
+    source = runs["l0-local-td3"]
+    config = preset("smoke", "ks", agent="l0-local-td3", init_from=str(source), episodes=8)
+    run_dir = train(config, tmp_path / "run")
+    record = json.loads((run_dir / "init.json").read_text())
+    assert record["trained_on"] == "ks"
+    assert record["critics"].startswith("copied from the source run's final checkpoint")
+    critic = load_checkpoint(source / "checkpoint.pt")["agent"]["critic"]
+    fresh = _Run(config).agent.critic.state_dict()
+    for key, value in critic.items():
+        torch.testing.assert_close(fresh[key], value, rtol=0, atol=0)
+
+
+def test_a_warm_start_is_refused_where_the_law_does_not_fit(runs):
+    local, per_actuator = str(runs["l0-local-td3"]), str(runs["l0-poly-td3"])
+    with pytest.raises(ValueError, match="init_from: agent 'td3' has no shared law"):
+        preset("smoke", "ks", agent="td3", init_from=local)
+    cases = [
+        ("ks-44", "l0-local-td3", per_actuator, "its l0-poly-td3 law is one per actuator of ks"),
+        ("ks-44", "l1-local-td3", local, "the dictionaries differ: sparsity 'l0' here, 'l1' there"),
+        ("ks2d", "l0-local-td3", local, r"window_names \['mL1', 'm0', 'mR1'\] here, \['mS'"),
+        ("ks", "l0-local-td3", "/nowhere", "init_from '/nowhere': /nowhere is not a run"),
+    ]
+    for env, agent, source, message in cases:
+        with pytest.raises(ValueError, match=message):
+            _Run(preset("smoke", env, agent=agent, init_from=source))

@@ -9,6 +9,8 @@ its sparsity. Training, the benchmarks and the tests build agents here and nowhe
 from __future__ import annotations
 
 import copy
+from dataclasses import dataclass, replace
+from pathlib import Path
 
 import torch
 
@@ -17,6 +19,7 @@ from sparsepolicy.agents import ALGORITHMS, Agent
 from sparsepolicy.envs import local_actor_layout, observation_names
 from sparsepolicy.experiments.config import AGENTS, TrainConfig
 from sparsepolicy.policies import (
+    LocalPolynomialActor,
     PolynomialLibrary,
     make_actor,
     observation_library,
@@ -25,11 +28,13 @@ from sparsepolicy.policies import (
 
 __all__ = [
     "MAX_DICTIONARY_COEFFICIENTS",
+    "WarmStart",
     "build_actor",
     "build_agent",
     "dictionary_library",
     "on_cpu",
     "require_buildable",
+    "warm_start",
 ]
 
 #: The most coefficients a law per actuator may have (its library's terms times the actuators).
@@ -129,14 +134,18 @@ def build_actor(config: TrainConfig, pde) -> torch.nn.Module:
     )
 
 
-def build_agent(config: TrainConfig, pde) -> Agent:
+def build_agent(config: TrainConfig, pde, start: WarmStart | None = None) -> Agent:
     """The agent of ``config.agent`` for ``pde`` (TD3, DDPG, SAC or PPO around its actor),
-    seeded by ``config.seed``."""
+    seeded by ``config.seed``; with ``config.init_from`` started from that run: ``start``
+    (:func:`warm_start`, read here if not given)."""
     columns = _observed_columns(config, pde)
     torch.manual_seed(config.seed)
     actor = build_actor(config, pde)
+    source = start if start is not None else warm_start(config, pde)
+    if source is not None:
+        actor.load_state_dict(source.law.state_dict())  # before the agent copies it (targets)
     agent_cls, _ = ALGORITHMS[config.algorithm]
-    return agent_cls(
+    agent = agent_cls(
         actor,
         len(columns),
         pde.n_actuators,
@@ -144,6 +153,124 @@ def build_agent(config: TrainConfig, pde) -> Agent:
         seed=config.seed,
         observation_indices=None if AGENTS[config.agent].observe_mu else columns,
         time_feature=config.learner_time_limit == "time-to-go",
+    )
+    if source is not None:
+        source.copy_critics(agent)
+    return agent
+
+
+@dataclass(frozen=True)
+class WarmStart:
+    """What a run started from another (``config.init_from``) takes of it.
+
+    Attributes:
+        run: The source run directory.
+        trained_on: The PDE the source run trained on.
+        law: The source's selected law rebuilt on this run's layout.
+        critics: The source agent's modules other than its actor (its final checkpoint's),
+            ``{name: state_dict}``, where this run's algorithm and their shapes match, else
+            empty.
+        critics_note: How the critics start, said plainly (``init.json``).
+    """
+
+    run: Path
+    trained_on: str
+    law: torch.nn.Module
+    critics: dict[str, dict]
+    critics_note: str
+
+    def copy_critics(self, agent: Agent) -> None:
+        for name, state in self.critics.items():
+            getattr(agent, name).load_state_dict(state)
+
+    def describe(self) -> dict[str, str]:
+        """The ``init.json`` record."""
+        return {
+            "init_from": str(self.run),
+            "trained_on": self.trained_on,
+            "law": "actor_selected.safetensors, rebuilt on this PDE's layout",
+            "critics": self.critics_note,
+        }
+
+
+def warm_start(config: TrainConfig, pde) -> WarmStart | None:
+    """What ``config.init_from`` gives a run on ``pde`` (``None`` without it).
+
+    Raises:
+        ValueError: The source is no finished shared-law run, or its law does not fit this
+            run's actor (another window, other local parameters, another degree or sparsity),
+            named; before anything is trained.
+    """
+    return None if config.init_from is None else _source_run(config, pde)
+
+
+def _source_run(config: TrainConfig, pde) -> WarmStart:
+    # late import: evaluate reads runs, build makes them (no cycle at import time)
+    from sparsepolicy.experiments.evaluate import load_run_policy
+
+    source = Path(config.init_from)
+    where = f"init_from {str(source)!r}"
+    try:
+        _, law, source_config = load_run_policy(source, "selected")
+    except (ValueError, FileNotFoundError) as err:
+        raise ValueError(f"{where}: {err}") from err
+    if not isinstance(law, LocalPolynomialActor):
+        raise ValueError(
+            f"{where}: its {source_config.agent} law is one per actuator of "
+            f"{source_config.env}; only a shared law (l0-local-*, l1-local-*) starts a run"
+        )
+    target = build_actor(config, pde)
+    differences = [
+        f"{key} {law.config()[key]!r} here, {target.config()[key]!r} there"
+        for key in ("degree", "parameter_degree", "sparsity")
+        if law.config()[key] != target.config()[key]
+    ]
+    try:
+        if differences:
+            raise ValueError("the dictionaries differ: " + "; ".join(differences))
+        target.load_state_dict(law.on_layout(local_actor_layout(pde, config.window)).state_dict())
+    except ValueError as err:
+        raise ValueError(
+            f"{where}: its {source_config.agent} law from {source_config.env} does not fit "
+            f"{config.agent} on {config.env}: {err}"
+        ) from err
+    return WarmStart(
+        source, source_config.env, target, *_source_critics(config, pde, source_config, source)
+    )
+
+
+def _source_critics(
+    config: TrainConfig, pde, source_config: TrainConfig, source: Path
+) -> tuple[dict[str, dict], str]:
+    """The source run's critics where they fit this run's (``WarmStart.critics``), and how
+    the critics start."""
+    from sparsepolicy.experiments.runs import load_checkpoint
+
+    if source_config.algorithm != config.algorithm:
+        return {}, f"fresh: the source learned with {source_config.algorithm}"
+    checkpoint = source / "checkpoint.pt"
+    if not checkpoint.is_file():
+        return {}, "fresh: the source run kept no checkpoint"
+    mine = build_agent(replace(config, init_from=None), pde)
+    theirs = build_agent(replace(source_config, init_from=None), source_config.pde_entry.pde)
+    sizes = [(a.critic_obs_dim, a.act_dim) for a in (theirs, mine)]
+    if sizes[0] != sizes[1]:
+        (obs_there, act_there), (obs_here, act_here) = sizes
+        return {}, (
+            f"fresh: they read the observation and the action, {obs_there} + {act_there} "
+            f"inputs in the source ({source_config.env}) and {obs_here} + {act_here} here"
+        )
+    modules = ALGORITHMS[config.algorithm][0].checkpointed_modules
+    names = [n for n in modules if "actor" not in n and n != "policy"]
+    state = load_checkpoint(checkpoint)["agent"]
+
+    def shapes(module_states):
+        return {n: {k: tuple(v.shape) for k, v in module_states[n].items()} for n in names}
+
+    if shapes(state) != shapes({n: getattr(mine, n).state_dict() for n in names}):
+        return {}, "fresh: the source's critics have other widths"
+    return {n: state[n] for n in names}, (
+        f"copied from the source run's final checkpoint ({', '.join(names)})"
     )
 
 

@@ -138,7 +138,8 @@ class Collection(abc.ABC):
 
 class ReplayCollection(Collection):
     """Off-policy collection into a replay buffer (TD3, DDPG, SAC): random actions for the
-    first ``warmup_episodes``, then the agent's exploration; ``updates_per_step`` gradient
+    first ``warmup_episodes`` (the agent's exploration for a warm-started run), then the
+    agent's exploration; ``updates_per_step`` gradient
     steps after every vector step (``schedule="step"``) or ``updates_per_episode`` per
     collected episode after the round (``"episode"``, the authors')."""
 
@@ -160,7 +161,8 @@ class ReplayCollection(Collection):
             self.agent.fit_normalization(self.buffer.obs[:size], self.buffer.reward[:size])
 
     def action(self, seen: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        if self.warmup:
+        # a warm-started law explores from where it is, not from random actions
+        if self.warmup and self.config.init_from is None:
             shape = (len(seen), self.env.pde.n_actuators)
             return rng.uniform(-1, 1, shape).astype(np.float32)
         return self.agent.act(seen, rng)

@@ -244,6 +244,14 @@ class TrainConfig:
         None, "Episode length in control steps (None: the PDE's, 1000 KS / 50 CDR)."
     )
     buffer_size: int = _option(1_000_000, "Replay capacity in transitions.")
+    init_from: str | None = _option(
+        None,
+        "A finished run directory whose selected shared law (an l0-local-* or l1-local-* "
+        "run, on this PDE or another of its family: ks -> ks-176) starts this run's actor, "
+        "rebuilt on this PDE's layout; the warm-up episodes act with that law and the "
+        "agent's exploration noise instead of random actions. The critics start fresh, or "
+        "are copied where the source run has this run's algorithm and sizes.",
+    )
     symmetry_replay: bool = _option(
         False,
         "Store every transition also under each shift symmetry of the PDE's layout (the "
@@ -399,6 +407,11 @@ class TrainConfig:
             raise ValueError(
                 f"l0_penalty_growth: agent {self.agent!r} has no L0 penalty to grow (it needs "
                 f"an l0-poly-* or l0-local-* agent); got {self.l0_penalty_growth}"
+            )
+        if self.init_from is not None and AGENTS[self.agent].actor != "local_polynomial":
+            raise ValueError(
+                f"init_from: agent {self.agent!r} has no shared law to start from a run (it "
+                "needs an l0-local-* or l1-local-* agent)"
             )
         if self.symmetry_replay and ALGORITHMS[self.algorithm][0].collection != "replay":
             raise ValueError(

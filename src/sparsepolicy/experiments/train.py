@@ -35,7 +35,7 @@ from sparsepolicy._atomic import atomic_write_text
 from sparsepolicy.agents import ALGORITHMS
 from sparsepolicy.envs import check_device, make_vec, require_valid_definition
 from sparsepolicy.experiments import provenance
-from sparsepolicy.experiments.build import build_agent, on_cpu, require_buildable
+from sparsepolicy.experiments.build import build_agent, on_cpu, require_buildable, warm_start
 from sparsepolicy.experiments.collect import COLLECTIONS
 from sparsepolicy.experiments.config import (
     AGENTS,
@@ -115,7 +115,8 @@ class _Run:
             device=config.env_device,
         )
         self.pde = self.env.pde
-        self.agent = build_agent(config, self.pde).to(check_device(config.device))
+        self.warm_start = warm_start(config, self.pde)
+        self.agent = build_agent(config, self.pde, self.warm_start).to(check_device(config.device))
         agent_cls, _ = ALGORITHMS[config.algorithm]
         self.collection = COLLECTIONS[agent_cls.collection](config, self.env, self.agent)
         self.rng = np.random.default_rng(config.seed)
@@ -281,6 +282,8 @@ def train(
             )
             auto = "auto" in precisions
             provenance.record(run_dir, resuming, strict_provenance, auto_precision=auto)
+            if run.warm_start is not None and not resuming:
+                write_json(run_dir / "init.json", run.warm_start.describe())
             if resuming:
                 run.restore(run_dir / "checkpoint.pt")
             elif origin is not None:  # refused here if the source run is not finished
