@@ -133,10 +133,14 @@ def test_every_agent_is_a_typed_spec_of_a_registered_algorithm():
         assert spec.has_law == (spec.actor in DICTIONARY_ACTORS.values())
         assert (spec.sparsity in ("l0", "l1")) if spec.has_law else spec.sparsity is None
         assert spec.distill is None or (spec.distill in DISTILL_METHODS and not spec.has_law)
-    for algorithm in ALGORITHMS:  # each algorithm: its DNN and its four sparse laws
-        laws = {f"{s}-{a}-{algorithm}" for s in ("l0", "l1") for a in DICTIONARY_ACTORS}
-        assert {algorithm, *laws} <= set(AGENTS)
-        assert AGENTS[algorithm].actor == "mlp" and AGENTS[algorithm].observe_mu
+    for algorithm, (agent_cls, _) in ALGORITHMS.items():
+        # each algorithm: its DNN (unless it trains none: ARS) and its sparse laws
+        laws = {f"{s}-{a}-{algorithm}" for s in agent_cls.sparsities for a in DICTIONARY_ACTORS}
+        assert laws <= set(AGENTS)
+        if agent_cls.trains_mlp:
+            assert AGENTS[algorithm].actor == "mlp" and AGENTS[algorithm].observe_mu
+        else:
+            assert algorithm not in AGENTS
 
 
 def test_every_algorithm_has_its_config_section_and_every_section_an_algorithm():

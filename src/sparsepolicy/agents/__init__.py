@@ -1,6 +1,7 @@
 """Reinforcement-learning agents: replay buffer, critics, and TD3, DDPG, SAC and PPO with a
-pluggable actor."""
+pluggable actor; random search (ARS) over a sparse law's coefficients, without a critic."""
 
+from sparsepolicy.agents.ars import ARS, ARSConfig
 from sparsepolicy.agents.base import Agent
 from sparsepolicy.agents.buffer import ReplayBuffer, Transitions
 from sparsepolicy.agents.critics import StackedQ
@@ -14,14 +15,17 @@ ALGORITHMS = {
     "ddpg": (DDPG, DDPGConfig),
     "sac": (SAC, SACConfig),
     "ppo": (PPO, PPOConfig),
+    "ars": (ARS, ARSConfig),
 }
 
 __all__ = [
     "ALGORITHMS",
+    "ARS",
     "DDPG",
     "PPO",
     "SAC",
     "TD3",
+    "ARSConfig",
     "Agent",
     "DDPGConfig",
     "PPOConfig",

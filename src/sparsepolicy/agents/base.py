@@ -54,6 +54,10 @@ class Agent:
     checkpointed_optimizers: ClassVar[tuple[str, ...]] = ()
     checkpointed_tensors: ClassVar[tuple[str, ...]] = ()
     checkpointed_numbers: ClassVar[tuple[str, ...]] = ("updates",)
+    #: What ``AGENTS`` builds of the algorithm: its DNN agent (``trains_mlp``) and its sparse
+    #: laws, per actuator and shared, with these sparsities.
+    trains_mlp: ClassVar[bool] = True
+    sparsities: ClassVar[tuple[str, ...]] = ("l0", "l1")
 
     def __init__(
         self,

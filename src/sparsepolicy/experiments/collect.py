@@ -1,4 +1,4 @@
-"""Collection: how a round's episodes become learning, one interface with two implementations.
+"""Collection: how a round's episodes become learning, one interface, three implementations.
 
 A round runs ``num_envs`` lockstep episodes (:func:`~sparsepolicy.experiments.rollout.run_episodes`)
 and then the round's learning. What happens in between is the algorithm's, and each agent
@@ -8,7 +8,9 @@ class declares which it needs (``Agent.collection``):
   buffer, acts randomly during warm-up, and takes the schedule's gradient steps (after every
   vector step or after the round);
 - :class:`RolloutCollection` (``"rollout"``: PPO) keeps the round's rollout with the behaviour
-  policy's samples and log-densities, and learns from it once the round is done.
+  policy's samples and log-densities, and learns from it once the round is done;
+- :class:`SearchCollection` (``"search"``: ARS) runs the round's perturbed laws, one per
+  sub-env, and steps from their returns: no critic.
 
 Both tell the learner what the config's ``time_limit`` says about the episode's end, append the
 time-to-go column under ``"time-to-go"``, and count how often the actions sit at the bound.
@@ -23,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sparsepolicy.agents import ReplayBuffer, Rollout
-from sparsepolicy.envs import LayoutSymmetry, layout_symmetries
+from sparsepolicy.envs import LayoutSymmetry, layout_symmetries, make_vec
 from sparsepolicy.experiments.config import TrainConfig
 from sparsepolicy.experiments.rollout import Episodes, Step, run_episodes
 
@@ -33,6 +35,7 @@ __all__ = [
     "ReplayCollection",
     "RolloutCollection",
     "RoundResult",
+    "SearchCollection",
     "replay_symmetries",
 ]
 
@@ -70,7 +73,7 @@ class Collection(abc.ABC):
             ValueError: The policy's actions are not finite (the learning diverged).
         """
         n = self.config.num_envs
-        self.begin(round_index * n)
+        mu = self.begin(round_index * n, rng)
         taken = np.zeros(n)  # control steps each sub-env has taken
         saturated = np.zeros(n)
 
@@ -92,7 +95,7 @@ class Collection(abc.ABC):
             taken[:] = step.steps + step.alive
 
         seed = self.config.seed * 1_000_003 + round_index * n
-        episodes = run_episodes(self.env, act, seed=seed, on_step=on_step)
+        episodes = run_episodes(self.env, act, seed=seed, mu=mu, on_step=on_step)
         updates = self.learn(rng)
         return RoundResult(episodes, updates, float(saturated.sum() / episodes.steps.sum()))
 
@@ -104,8 +107,10 @@ class Collection(abc.ABC):
         left = ((self.horizon - steps) / self.horizon).astype(np.float32)
         return np.concatenate([obs, left[:, None]], axis=1)
 
-    def begin(self, episodes_done: int) -> None:  # noqa: B027 (a hook: most need nothing)
-        """Prepare the round that starts after ``episodes_done`` episodes."""
+    def begin(self, episodes_done: int, rng: np.random.Generator) -> np.ndarray | None:
+        """Prepare the round that starts after ``episodes_done`` episodes; the parameters of
+        its episodes ``(num_envs, P)``, or ``None`` to draw them from the training grid."""
+        return None
 
     @abc.abstractmethod
     def action(self, seen: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -152,7 +157,7 @@ class ReplayCollection(Collection):
         self.step_updates: list[dict[str, float]] = []  # schedule "step": this round's
         self.symmetries = replay_symmetries(config, env.pde)
 
-    def begin(self, episodes_done: int) -> None:
+    def begin(self, episodes_done: int, rng: np.random.Generator) -> None:
         self.warmup = episodes_done < self.config.warmup_episodes
         self.step_updates = []
         normalize = getattr(self.config.algorithm_config, "normalize", False)
@@ -223,6 +228,47 @@ class RolloutCollection(Collection):
         return [self.agent.learn(Rollout(*columns))]
 
 
+class SearchCollection(Collection):
+    """Random search (ARS): each round runs the agent's perturbed laws, the two of each
+    direction on the same ``num_envs / (2 directions)`` parameters of the training grid (drawn
+    without replacement while the grid lasts), for ``ars.horizon`` control steps, and the
+    agent steps from their returns."""
+
+    def __init__(self, config: TrainConfig, env, agent) -> None:
+        horizon = agent.config.horizon
+        if horizon is not None and horizon != env.control.max_episode_steps:
+            env = make_vec(
+                config.pde_entry.env_id,
+                config.num_envs,
+                autoreset_mode="Disabled",
+                max_episode_steps=horizon,
+                device=config.env_device,
+            )
+        super().__init__(config, env, agent)
+        self.per_direction = config.num_envs // (2 * agent.config.directions)
+        self.deltas = np.zeros(0)
+        self.weights = None
+        self.returns = np.zeros(config.num_envs)
+
+    def begin(self, episodes_done: int, rng: np.random.Generator) -> np.ndarray:
+        grid = self.env.pde.parameters.grid_points()
+        k = self.per_direction
+        mu = grid[rng.choice(len(grid), k, replace=k > len(grid))]
+        self.deltas = self.agent.directions(rng)
+        self.weights = self.agent.round_weights(self.deltas, k)
+        self.returns = np.zeros(self.config.num_envs)
+        return np.tile(mu, (2 * self.agent.config.directions, 1))
+
+    def action(self, seen: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        return self.agent.act_with(seen, self.weights)
+
+    def store(self, step, seen, seen_next, terminal, ended, rng) -> None:
+        self.returns += np.where(step.alive, step.reward, 0.0)
+
+    def learn(self, rng: np.random.Generator) -> list[dict[str, float]]:
+        return [self.agent.update(self.returns, self.deltas)]
+
+
 def replay_symmetries(config: TrainConfig, pde) -> list[LayoutSymmetry]:
     """The symmetries under which a replay collection stores each transition: the PDE's
     layout symmetries with ``symmetry_replay`` (the identity first), else the identity only.
@@ -246,6 +292,7 @@ def replay_symmetries(config: TrainConfig, pde) -> list[LayoutSymmetry]:
 COLLECTIONS: dict[str, Callable[..., Collection]] = {
     "replay": ReplayCollection,
     "rollout": RolloutCollection,
+    "search": SearchCollection,
 }
 
 

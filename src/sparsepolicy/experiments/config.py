@@ -14,7 +14,14 @@ import torch
 import yaml
 
 from sparsepolicy._fields import Rule, check_fields
-from sparsepolicy.agents import ALGORITHMS, DDPGConfig, PPOConfig, SACConfig, TD3Config
+from sparsepolicy.agents import (
+    ALGORITHMS,
+    ARSConfig,
+    DDPGConfig,
+    PPOConfig,
+    SACConfig,
+    TD3Config,
+)
 from sparsepolicy.envs import PDEEntry, pde_entry
 from sparsepolicy.experiments.presets import pde_auto, pde_presets
 from sparsepolicy.policies.pruning import BUDGET_SCOPES, SELECTIONS
@@ -109,14 +116,30 @@ _VARIANTS = {
 }
 #: Measured config defaults by agent (docs/shared-laws.md): the one shared law learns 1.6x
 #: faster with a 3x larger actor step and ends as good; the per-actuator laws keep the paper's.
-_MEASURED_DEFAULTS = {"l0-local-td3": {"td3": {"actor_lr": 1e-3}}}
+#: Random search runs 2 x 8 directions x 9 parameters (KS's training grid) per round, for 60
+#: rounds of 100-step episodes (docs/algorithms.md), evaluated every 10 rounds.
+_SEARCH = {
+    "num_envs": 144,
+    "episodes": 144 * 60,
+    "warmup_episodes": 0,
+    "eval_every": 144 * 10,
+    "checkpoint_every": 144 * 10,
+    "ars": {"horizon": 100},
+}
+_MEASURED_DEFAULTS = {
+    "l0-local-td3": {"td3": {"actor_lr": 1e-3}},
+    "l1-poly-ars": _SEARCH,
+    "l1-local-ars": _SEARCH,
+}
 
 
 def _agents_of(algorithm: str) -> list[AgentSpec]:
     """The agents of ``algorithm``: its DNN (named after it), its variants, then its sparse laws
     ``l0-poly-<algorithm>``, ``l0-local-<algorithm>``, ``l1-poly-...``, ``l1-local-...``."""
-    agents = [AgentSpec(algorithm, algorithm), *_VARIANTS.get(algorithm, ())]
-    for sparsity in ("l0", "l1"):
+    agent_cls, _ = ALGORITHMS[algorithm]
+    agents = [AgentSpec(algorithm, algorithm)] if agent_cls.trains_mlp else []
+    agents += _VARIANTS.get(algorithm, ())
+    for sparsity in agent_cls.sparsities:
         for short, actor in DICTIONARY_ACTORS.items():
             name = f"{sparsity}-{short}-{algorithm}"
             defaults = _MEASURED_DEFAULTS.get(name, {})
@@ -332,6 +355,14 @@ class TrainConfig:
             "schedule: it learns from each round's episodes)."
         },
     )
+    ars: ARSConfig = field(
+        default_factory=ARSConfig,
+        metadata={
+            "help": "Random-search hyperparameters (the ars agents, l1-poly-ars and "
+            "l1-local-ars: no critic, no warm-up or replay; each round is num_envs = 2 x "
+            "directions x parameters episodes)."
+        },
+    )
     prune: PruneConfig = field(
         default_factory=PruneConfig,
         metadata={
@@ -412,6 +443,11 @@ class TrainConfig:
             raise ValueError(
                 f"init_from: agent {self.agent!r} has no shared law to start from a run (it "
                 "needs an l0-local-* or l1-local-* agent)"
+            )
+        if self.algorithm == "ars" and self.num_envs % (2 * self.ars.directions):
+            raise ValueError(
+                f"num_envs must be a multiple of 2 x ars.directions = {2 * self.ars.directions} "
+                f"(each direction's two laws run on the same parameters); got {self.num_envs}"
             )
         if self.symmetry_replay and ALGORITHMS[self.algorithm][0].collection != "replay":
             raise ValueError(
@@ -566,9 +602,14 @@ def preset(name: str, env: str, **overrides: Any) -> TrainConfig:
         raise ValueError(f"preset must be one of {sorted(presets)} for {env}; got {name!r}")
     fields_ = {"env": env, **presets[name]}
     agent = overrides.get("agent", fields_.get("agent", TrainConfig.agent))
-    base = TrainConfig.from_dict({**fields_, "agent": agent})
-    base = TrainConfig.from_dict(AGENTS[agent].defaults, base)
-    return TrainConfig.from_dict(overrides, base)
+    # one config from the three, checked once (the agent's defaults may be what makes the
+    # preset valid for it: ARS's num_envs)
+    merged = {**fields_, "agent": agent}
+    for values in (AGENTS[agent].defaults, overrides):
+        for key, value in values.items():
+            nested = isinstance(value, Mapping) and isinstance(merged.get(key), Mapping)
+            merged[key] = {**merged[key], **value} if nested else value
+    return TrainConfig.from_dict(merged)
 
 
 def run_label(config: TrainConfig) -> str:

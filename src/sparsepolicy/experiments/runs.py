@@ -63,6 +63,7 @@ RUN_FILES = (
     "teacher.safetensors",
     "distillation.json",
     "pruning.json",
+    "init.json",
     "provenance.json",
     "timing.json",
     "tb",

@@ -104,6 +104,10 @@ class SparsePolynomialActor(DictionaryActor):
         """``(..., obs_dim) -> (..., act_dim)``: ``Theta(s) (Xi . Z)``, before the ``tanh``."""
         return self.dictionary(obs)
 
+    def batched_preactivation(self, obs: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
+        """``(B, obs_dim), (B, n_features, act_dim) -> (B, act_dim)``: ``Theta(s_b) W_b``."""
+        return torch.einsum("bf,bfo->bo", self.library(obs), weight)
+
     def equations(
         self,
         precision: int = 3,

@@ -213,6 +213,18 @@ class DictionaryActor(nn.Module):
         """``(..., obs_dim) -> (..., act_dim)`` actions in ``[-action_scale, action_scale]``."""
         return self.action_scale * torch.tanh(self.preactivation(obs))
 
+    def batched_preactivation(self, obs: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
+        raise NotImplementedError
+
+    def forward_with(self, obs: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
+        """The actions of ``B`` laws at once: row ``b`` of ``obs`` ``(B, obs_dim)`` under the
+        coefficient matrix ``weight[b]`` ``(B, n_features, n_laws)`` (random search runs its
+        perturbed laws in one batch); a fixed mask applies to every row, no gate does.
+        Returns ``(B, act_dim)``."""
+        if self.is_pruned:
+            weight = weight * self.dictionary.mask
+        return self.action_scale * torch.tanh(self.batched_preactivation(obs, weight))
+
     def regularization_loss(self) -> torch.Tensor:
         """``l0_penalty * E[L0]`` (L0), ``l1_penalty * ||Xi||_1`` (L1) or 0, a scalar tensor."""
         return self.dictionary.regularization_loss()

@@ -153,6 +153,13 @@ class LocalPolynomialActor(DictionaryActor):
         rows = self.local_inputs(obs).reshape(-1, self.library.n_inputs)  # 2-D: faster matmuls
         return self.dictionary(rows).reshape(*obs.shape[:-1], self.act_dim)
 
+    def batched_preactivation(self, obs: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
+        """``(B, obs_dim), (B, n_features, 1) -> (B, Na)``: row ``b``'s law ``W_b`` on each of
+        its actuators' inputs."""
+        rows = self.local_inputs(obs).reshape(-1, self.library.n_inputs)
+        features = self.library(rows).reshape(obs.shape[0], self.act_dim, -1)
+        return torch.einsum("baf,bf->ba", features, weight[..., 0])
+
     def local_scales(self, physical: Mapping[str, float]) -> dict[str, float]:
         """``{local parameter: s}`` for the local parameters that can be written in physical
         units: those whose observed parameters all carry the same ``s * physical``."""
