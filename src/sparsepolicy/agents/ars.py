@@ -52,8 +52,8 @@ class ARSConfig:
     shrinkage: float = 0.0
     """The L1 proximal step per round, in coefficient units (0: no sparsity)."""
     horizon: int | None = None
-    """Control steps of the search's episodes (None: the run's ``max_episode_steps``); the
-    evaluation always runs the protocol's."""
+    """Control steps of the search's episodes, at most the run's ``max_episode_steps`` (None:
+    those); the evaluation always runs the protocol's."""
 
     def __post_init__(self) -> None:
         check_fields(

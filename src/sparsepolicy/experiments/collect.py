@@ -231,17 +231,17 @@ class RolloutCollection(Collection):
 class SearchCollection(Collection):
     """Random search (ARS): each round runs the agent's perturbed laws, the two of each
     direction on the same ``num_envs / (2 directions)`` parameters of the training grid (drawn
-    without replacement while the grid lasts), for ``ars.horizon`` control steps, and the
-    agent steps from their returns."""
+    without replacement while the grid lasts), for ``ars.horizon`` control steps (at most the
+    run's episode), and the agent steps from their returns."""
 
     def __init__(self, config: TrainConfig, env, agent) -> None:
-        horizon = agent.config.horizon
-        if horizon is not None and horizon != env.control.max_episode_steps:
+        horizon = min(agent.config.horizon or np.inf, env.control.max_episode_steps)
+        if horizon != env.control.max_episode_steps:
             env = make_vec(
                 config.pde_entry.env_id,
                 config.num_envs,
                 autoreset_mode="Disabled",
-                max_episode_steps=horizon,
+                max_episode_steps=int(horizon),
                 device=config.env_device,
             )
         super().__init__(config, env, agent)

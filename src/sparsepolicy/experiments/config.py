@@ -116,15 +116,15 @@ _VARIANTS = {
 }
 #: Measured config defaults by agent (docs/shared-laws.md): the one shared law learns 1.6x
 #: faster with a 3x larger actor step and ends as good; the per-actuator laws keep the paper's.
-#: Random search runs 2 x 8 directions x 9 parameters (KS's training grid) per round, for 60
-#: rounds of 100-step episodes (docs/algorithms.md), evaluated every 10 rounds.
+#: Random search runs 2 x 8 directions x 9 parameters (KS's training grid) per round, for 40
+#: rounds of 250-step episodes, evaluated every 10 rounds (measured on KS: docs/algorithms.md).
 _SEARCH = {
     "num_envs": 144,
-    "episodes": 144 * 60,
+    "episodes": 144 * 40,
     "warmup_episodes": 0,
     "eval_every": 144 * 10,
     "checkpoint_every": 144 * 10,
-    "ars": {"horizon": 100},
+    "ars": {"horizon": 250},
 }
 _MEASURED_DEFAULTS = {
     "l0-local-td3": {"td3": {"actor_lr": 1e-3}},
