@@ -194,7 +194,7 @@ def test_a_warm_start_begins_with_the_source_law_on_the_new_layout(runs):
         torch.testing.assert_close(run.agent.actor_target(obs), larger(obs), rtol=0, atol=0)
     # its warm-up explores from the law (TD3's Gaussian noise around it), not at random
     rng = np.random.default_rng(0)
-    run.collection.begin(0)
+    run.collection.begin(0, rng)
     assert run.collection.warmup
     actions = run.collection.action(obs.numpy(), rng)
     noise = run.agent.config.exploration_noise
@@ -221,10 +221,24 @@ def test_a_warm_start_is_refused_where_the_law_does_not_fit(runs):
         preset("smoke", "ks", agent="td3", init_from=local)
     cases = [
         ("ks-44", "l0-local-td3", per_actuator, "its l0-poly-td3 law is one per actuator of ks"),
-        ("ks-44", "l1-local-td3", local, "the dictionaries differ: sparsity 'l0' here, 'l1' there"),
+        ("ks-44", "l0-local-td3", local, "the dictionaries differ: degree 3 here, 2 there"),
         ("ks2d", "l0-local-td3", local, r"window_names \['mL1', 'm0', 'mR1'\] here, \['mS'"),
         ("ks", "l0-local-td3", "/nowhere", "init_from '/nowhere': /nowhere is not a run"),
     ]
     for env, agent, source, message in cases:
+        degree = {"degree": 2} if "degree" in message else {}
         with pytest.raises(ValueError, match=message):
-            _Run(preset("smoke", env, agent=agent, init_from=source))
+            _Run(preset("smoke", env, agent=agent, init_from=source, **degree))
+
+
+def test_an_l0_law_moves_into_a_law_without_gates_as_the_same_function(runs):
+    """A TD3 run's L0 law starts a random search (or an L1 run) on another size: its test-time
+    coefficients, so the same actions."""
+    source = runs["l0-local-td3"]
+    run = _Run(preset("default", "ks-44", agent="l1-local-ars", init_from=str(source)))
+    _, law, _ = load_run_policy(source, "selected")
+    larger = law.on_layout(local_actor_layout(pde_entry("ks-44").pde, 3))
+    obs = torch.as_tensor(observations("ks-44"))
+    with torch.no_grad():
+        torch.testing.assert_close(run.agent.actor.eval()(obs), larger(obs), rtol=1e-6, atol=1e-7)
+    assert run.warm_start.critics_note == "fresh: the source learned with td3"

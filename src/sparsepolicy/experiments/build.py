@@ -220,15 +220,26 @@ def _source_run(config: TrainConfig, pde) -> WarmStart:
             f"{source_config.env}; only a shared law (l0-local-*, l1-local-*) starts a run"
         )
     target = build_actor(config, pde)
+    # an L0 law moves into a dictionary without gates (an ARS run's) by its test-time
+    # coefficients, the same function; the other way its gates would have to be made up
+    gateless = target.dictionary.gate is None
+    compared = ("degree", "parameter_degree") + (() if gateless else ("sparsity",))
     differences = [
         f"{key} {law.config()[key]!r} here, {target.config()[key]!r} there"
-        for key in ("degree", "parameter_degree", "sparsity")
+        for key in compared
         if law.config()[key] != target.config()[key]
     ]
     try:
         if differences:
             raise ValueError("the dictionaries differ: " + "; ".join(differences))
-        target.load_state_dict(law.on_layout(local_actor_layout(pde, config.window)).state_dict())
+        rebuilt = law.on_layout(local_actor_layout(pde, config.window))
+        if gateless:
+            with torch.no_grad():
+                target.dictionary.xi.copy_(rebuilt.dictionary.coefficients())
+            if rebuilt.is_pruned:
+                target.fix_mask(rebuilt.dictionary.mask)
+        else:
+            target.load_state_dict(rebuilt.state_dict())
     except ValueError as err:
         raise ValueError(
             f"{where}: its {source_config.agent} law from {source_config.env} does not fit "

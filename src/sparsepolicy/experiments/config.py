@@ -605,7 +605,8 @@ def preset(name: str, env: str, **overrides: Any) -> TrainConfig:
     # one config from the three, checked once (the agent's defaults may be what makes the
     # preset valid for it: ARS's num_envs)
     merged = {**fields_, "agent": agent}
-    for values in (AGENTS[agent].defaults, overrides):
+    defaults = AGENTS[agent].defaults if agent in AGENTS else {}  # else refused just below
+    for values in (defaults, overrides):
         for key, value in values.items():
             nested = isinstance(value, Mapping) and isinstance(merged.get(key), Mapping)
             merged[key] = {**merged[key], **value} if nested else value
