@@ -201,10 +201,10 @@ def warm_start(config: TrainConfig, pde) -> WarmStart | None:
             run's actor (another window, other local parameters, another degree or sparsity),
             named; before anything is trained.
     """
-    return None if config.init_from is None else _source_run(config, pde)
+    return None if config.init_from is None else _read_warm_start(config, pde)
 
 
-def _source_run(config: TrainConfig, pde) -> WarmStart:
+def _read_warm_start(config: TrainConfig, pde) -> WarmStart:
     # late import: evaluate reads runs, build makes them (no cycle at import time)
     from sparsepolicy.experiments.evaluate import load_run_policy
 
