@@ -52,13 +52,13 @@ def test_forced_burgers_has_none_and_the_unforced_pdes_every_actuator_shift():
         assert len(found) == pde.n_actuators, name
 
 
-def test_the_identity_comes_first_and_equals_its_constructor():
+def test_the_identity_comes_first():
     pde = pde_entry("ks").pde
-    first, identity = layout_symmetries(pde)[0], LayoutSymmetry.identity(pde)
-    assert first.offset == identity.offset == (0,)
+    first = layout_symmetries(pde)[0]
+    assert first.offset == (0,)
     for a, b in zip(
         (first.sensor_source, first.actuator_source, first.parameter_signs),
-        (identity.sensor_source, identity.actuator_source, identity.parameter_signs),
+        (np.arange(pde.n_sensors), np.arange(pde.n_actuators), np.ones(1)),
         strict=True,
     ):
         np.testing.assert_array_equal(a, b)

@@ -6,6 +6,7 @@ import pytest
 import torch
 
 from sparsepolicy.agents import ALGORITHMS, ReplayBuffer
+from sparsepolicy.envs import layout_symmetries
 from sparsepolicy.experiments import preset, train
 from sparsepolicy.experiments.collect import COLLECTIONS, ReplayCollection, RolloutCollection
 from sparsepolicy.experiments.config import run_label
@@ -56,8 +57,9 @@ def test_non_finite_actions_are_reported_as_diverged_training_not_as_the_envs_in
 def test_symmetry_replay_stores_each_transition_under_every_layout_symmetry():
     config = preset("smoke", "ks", agent="l0-local-td3", symmetry_replay=True, episodes=8)
     run = _Run(config)
-    group = run.collection.symmetries
+    group = layout_symmetries(run.pde)  # the identity, then the images the replay adds
     assert group[0].offset == (0,) and len(group) == 4
+    assert [g.offset for g in run.collection.images] == [g.offset for g in group[1:]]
     run.collect()
     buffer = run.collection.buffer
     n = len(buffer)

@@ -183,12 +183,17 @@ def test_reproduce_transfer_evaluates_every_shared_law_on_the_named_sizes(tmp_pa
     assert (out / "figures" / "transfer.png").exists()
 
 
-def test_a_warm_start_begins_with_the_source_law_on_the_new_layout(runs):
-    source = runs["l0-local-td3"]
-    run = _Run(preset("smoke", "ks-44", agent="l0-local-td3", init_from=str(source)))
+def warm_started(source, preset_name: str, agent: str):
+    """A run on ks-44 started from ``source``, the source's selected law rebuilt on ks-44, and
+    ks-44 observations."""
+    run = _Run(preset(preset_name, "ks-44", agent=agent, init_from=str(source)))
     _, law, _ = load_run_policy(source, "selected")
     larger = law.on_layout(local_actor_layout(pde_entry("ks-44").pde, 3))
-    obs = torch.as_tensor(observations("ks-44"))
+    return run, larger, torch.as_tensor(observations("ks-44"))
+
+
+def test_a_warm_start_begins_with_the_source_law_on_the_new_layout(runs):
+    run, larger, obs = warm_started(runs["l0-local-td3"], "smoke", "l0-local-td3")
     with torch.no_grad():
         torch.testing.assert_close(run.agent.actor.eval()(obs), larger(obs), rtol=0, atol=0)
         torch.testing.assert_close(run.agent.actor_target(obs), larger(obs), rtol=0, atol=0)
@@ -234,11 +239,7 @@ def test_a_warm_start_is_refused_where_the_law_does_not_fit(runs):
 def test_an_l0_law_moves_into_a_law_without_gates_as_the_same_function(runs):
     """A TD3 run's L0 law starts a random search (or an L1 run) on another size: its test-time
     coefficients, so the same actions."""
-    source = runs["l0-local-td3"]
-    run = _Run(preset("default", "ks-44", agent="l1-local-ars", init_from=str(source)))
-    _, law, _ = load_run_policy(source, "selected")
-    larger = law.on_layout(local_actor_layout(pde_entry("ks-44").pde, 3))
-    obs = torch.as_tensor(observations("ks-44"))
+    run, larger, obs = warm_started(runs["l0-local-td3"], "default", "l1-local-ars")
     with torch.no_grad():
         torch.testing.assert_close(run.agent.actor.eval()(obs), larger(obs), rtol=1e-6, atol=1e-7)
     assert run.warm_start.critics_note == "fresh: the source learned with td3"

@@ -56,18 +56,6 @@ class LayoutSymmetry:
     actuator_source: np.ndarray
     parameter_signs: np.ndarray
 
-    @classmethod
-    def identity(cls, pde: ParametricPDE) -> LayoutSymmetry:
-        """The shift by 0 (no check needed)."""
-        ndim = pde.grid.ndim
-        return cls(
-            (0,) * ndim,
-            (0.0,) * ndim,
-            np.arange(pde.n_sensors),
-            np.arange(pde.n_actuators),
-            np.ones(pde.parameters.dim),
-        )
-
     def observations(self, obs: np.ndarray) -> np.ndarray:
         """The images of observations ``(n, Ns + P + extra)``: sensors moved, parameters
         mapped, trailing columns (a time feature) unchanged."""

@@ -36,7 +36,7 @@ __all__ = [
     "RolloutCollection",
     "RoundResult",
     "SearchCollection",
-    "replay_symmetries",
+    "replay_images",
 ]
 
 #: Fraction of executed action components with ``|a|`` at least this (clipped or saturated).
@@ -155,7 +155,7 @@ class ReplayCollection(Collection):
         )
         self.warmup = True
         self.step_updates: list[dict[str, float]] = []  # schedule "step": this round's
-        self.symmetries = replay_symmetries(config, env.pde)
+        self.images = replay_images(config, env.pde)
 
     def begin(self, episodes_done: int, rng: np.random.Generator) -> None:
         self.warmup = episodes_done < self.config.warmup_episodes
@@ -174,12 +174,18 @@ class ReplayCollection(Collection):
 
     def store(self, step, seen, seen_next, terminal, ended, rng) -> None:
         rows = np.flatnonzero(step.alive)
-        obs, action, next_obs = seen[rows], step.action[rows], seen_next[rows]
-        for g in self.symmetries:  # the identity first: the transition as it happened
+        obs, action, reward, next_obs = (
+            seen[rows],
+            step.action[rows],
+            step.reward[rows],
+            seen_next[rows],
+        )
+        self.buffer.add(obs, action, reward, next_obs, terminal[rows])
+        for g in self.images:
             self.buffer.add(
                 g.observations(obs),
                 g.actions(action),
-                step.reward[rows],
+                reward,
                 g.observations(next_obs),
                 terminal[rows],
             )
@@ -269,23 +275,23 @@ class SearchCollection(Collection):
         return [self.agent.update(self.returns, self.deltas)]
 
 
-def replay_symmetries(config: TrainConfig, pde) -> list[LayoutSymmetry]:
-    """The symmetries under which a replay collection stores each transition: the PDE's
-    layout symmetries with ``symmetry_replay`` (the identity first), else the identity only.
+def replay_images(config: TrainConfig, pde) -> list[LayoutSymmetry]:
+    """The symmetries under whose images a replay collection also stores each transition: the
+    PDE's layout symmetries but the identity with ``symmetry_replay``, else none.
 
     Raises:
         ValueError: ``symmetry_replay`` on a PDE whose layout has no symmetry but the identity.
     """
     if not config.symmetry_replay:
-        return [LayoutSymmetry.identity(pde)]
-    symmetries = layout_symmetries(pde)
-    if len(symmetries) == 1:
+        return []
+    images = layout_symmetries(pde)[1:]
+    if not images:
         raise ValueError(
             f"symmetry_replay: the PDE {config.env!r} has no shift symmetry (none maps its "
             "sensors, actuators and dynamics onto themselves, with any sign flip of the "
             "parameters whose box is symmetric), so there is nothing to add to the replay"
         )
-    return symmetries
+    return images
 
 
 #: ``Agent.collection`` -> the collection class that feeds it.
