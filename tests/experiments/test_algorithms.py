@@ -1,5 +1,5 @@
 """The paper's TD3 agents besides l0-poly-td3 (which has its KS test), DDPG, SAC and PPO (DNN
-and sparse actors) and the distilled baseline, end to end on CDR/KS.
+and sparse actors), random search and the distilled baseline, end to end on CDR/KS.
 
 The learning tests follow the TD3 one: a short CDR run must beat the zero-action policy on the
 same evaluation parameters by a clear margin (return at most 0.7x the zero policy's).
@@ -77,6 +77,21 @@ SLOW = [
 def test_agent_learns_on_cdr(tmp_path, agent, episodes):
     run = train(short_cdr(agent, episodes), tmp_path / "run")
     assert_beats_zero_action(run)
+
+
+def test_random_search_learns_a_law_per_actuator_on_cdr(tmp_path):
+    """ARS's per-actuator law (the shared one has its KS test in tests/agents/test_ars.py):
+    10 rounds of the agent's defaults, about 5 s."""
+    config = preset(
+        "default",
+        "cdr",
+        agent="l1-poly-ars",
+        episodes=144 * 10,
+        eval_every=0,
+        eval_episodes=4,
+        checkpoint_every=0,
+    )
+    assert_beats_zero_action(train(config, tmp_path / "run"))
 
 
 @pytest.mark.parametrize("agent", ["l0-poly-sac", "l0-poly-ppo", "ddpg"])

@@ -8,7 +8,12 @@ import torch
 from sparsepolicy.agents import ALGORITHMS, ReplayBuffer
 from sparsepolicy.envs import layout_symmetries
 from sparsepolicy.experiments import preset, train
-from sparsepolicy.experiments.collect import COLLECTIONS, ReplayCollection, RolloutCollection
+from sparsepolicy.experiments.collect import (
+    COLLECTIONS,
+    ReplayCollection,
+    RolloutCollection,
+    SearchCollection,
+)
 from sparsepolicy.experiments.config import run_label
 from sparsepolicy.experiments.runs import load_checkpoint, save_checkpoint
 from sparsepolicy.experiments.train import _Run
@@ -21,6 +26,7 @@ from sparsepolicy.experiments.train import _Run
         ("ddpg", ReplayCollection),
         ("sac", ReplayCollection),
         ("ppo", RolloutCollection),
+        ("ars", SearchCollection),
     ],
 )
 def test_each_algorithm_declares_the_collection_that_feeds_it(algorithm, collection):
