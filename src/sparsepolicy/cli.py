@@ -537,8 +537,7 @@ def reproduce_command(args: argparse.Namespace) -> int:
 
 def _sweep_flags(parser: argparse.ArgumentParser, out_help: str, out_required: bool) -> None:
     """The flags ``sweep`` and ``reproduce`` share."""
-    from sparsepolicy.experiments.config import REPRODUCE_AGENTS, TIME_LIMITS
-    from sparsepolicy.experiments.report import SEEDS
+    from sparsepolicy.experiments.config import REPRODUCE_AGENTS, SEEDS, TIME_LIMITS
     from sparsepolicy.experiments.sweep import BACKENDS
 
     _env_flag(parser)

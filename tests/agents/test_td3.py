@@ -236,3 +236,84 @@ def test_test_mode_restores_the_mode_it_found():
     agent.actor.train()
     agent.act(np.zeros((2, 3), np.float32))
     assert agent.actor.training
+
+
+def _plain_td3_updates(agent: TD3, batches, cfg: TD3Config):
+    """TD3 as usually written, from copies of the agent's networks: each critic its own MLP
+    (``F.linear`` per layer), unfused Adam, a full backward per loss, a Python Polyak loop.
+    Returns the online and target parameters after the updates."""
+    import copy
+
+    from torch.nn import functional as F
+
+    def split(stack):  # StackedQ -> per critic [(W (out, in), b (out,)), ...] as leaf tensors
+        return [
+            [
+                (
+                    w[i].detach().T.clone().requires_grad_(),
+                    b[i, 0].detach().clone().requires_grad_(),
+                )
+                for w, b in zip(stack.weights, stack.biases, strict=True)
+            ]
+            for i in range(stack.n_critics)
+        ]
+
+    def q(layers, obs, action):
+        x = torch.cat([obs, action], dim=1)
+        for j, (w, b) in enumerate(layers):
+            x = F.linear(x, w, b)
+            if j < len(layers) - 1:
+                x = torch.relu(x)
+        return x[:, 0]
+
+    critics, targets = split(agent.critic), split(agent.critic_target)
+    actor, actor_target = copy.deepcopy(agent.actor), copy.deepcopy(agent.actor_target)
+    critic_params = [p for layers in critics for pair in layers for p in pair]
+    critic_opt = torch.optim.Adam(critic_params, lr=cfg.critic_lr, foreach=False)
+    actor_opt = torch.optim.Adam(actor.parameters(), lr=cfg.actor_lr, foreach=False)
+    generator = torch.Generator().set_state(agent.generator.get_state())
+    for step, b in enumerate(batches, start=1):
+        with torch.no_grad():
+            noise = torch.randn(b.action.shape, generator=generator) * cfg.target_noise
+            noise = noise.clamp(-cfg.target_noise_clip, cfg.target_noise_clip)
+            next_action = (actor_target(b.next_obs) + noise).clamp(-1, 1)
+            next_q = torch.min(*(q(t, b.next_obs, next_action) for t in targets))
+            target = b.reward + cfg.gamma * (1 - b.terminated) * next_q
+        loss = sum(F.mse_loss(q(layers, b.obs, b.action), target) for layers in critics)
+        critic_opt.zero_grad()
+        loss.backward()
+        critic_opt.step()
+        if step % cfg.policy_delay == 0:
+            actor_loss = -q(critics[0], b.obs, actor(b.obs)).mean() + actor.regularization_loss()
+            actor_opt.zero_grad()
+            actor_loss.backward()
+            actor_opt.step()
+            with torch.no_grad():
+                online = [*actor.parameters(), *critic_params]
+                target_params = [*actor_target.parameters()]
+                target_params += [p for layers in targets for pair in layers for p in pair]
+                for p, tp in zip(online, target_params, strict=True):
+                    tp.copy_((1 - cfg.tau) * tp + cfg.tau * p)
+    return critics, targets, actor, actor_target
+
+
+def test_update_equals_td3_as_usually_written_over_several_steps():
+    # The stacked critics, the one-unit output layer as a product and sum, fused Adam, the
+    # actor-only gradients and the foreach Polyak step are optimisations: the numbers must be
+    # TD3's, with target noise, on wide enough layers for the matmul kernels to block.
+    torch.manual_seed(0)
+    cfg = TD3Config(critic_hidden=(64, 48), tau=0.1, actor_lr=1e-2, critic_lr=1e-2)
+    agent = TD3(LinearActor(3, 2, penalty=0.1), obs_dim=3, act_dim=2, config=cfg, seed=1)
+    batches = [batch(n=32, seed=s) for s in range(6)]
+    critics, targets, actor, actor_target = _plain_td3_updates(agent, batches, cfg)
+    for b in batches:
+        agent.update(b)
+    for stack, plain in ((agent.critic, critics), (agent.critic_target, targets)):
+        for i, layers in enumerate(plain):
+            for (w, b), sw, sb in zip(layers, stack.weights, stack.biases, strict=True):
+                torch.testing.assert_close(sw[i].detach(), w.detach().T, rtol=1e-5, atol=1e-6)
+                torch.testing.assert_close(sb[i, 0].detach(), b.detach(), rtol=1e-5, atol=1e-6)
+    for ours, plain in ((agent.actor, actor), (agent.actor_target, actor_target)):
+        torch.testing.assert_close(ours.linear.weight, plain.linear.weight, rtol=1e-5, atol=1e-6)
+    # the updates moved the networks, so the comparison is not of initial weights
+    assert not torch.allclose(agent.actor.linear.weight, agent.actor_target.linear.weight)

@@ -53,6 +53,27 @@ def test_vector_env_rows_equal_single_envs_bitwise(env_id):
         np.testing.assert_array_equal(vec_rewards[:, i], single_rewards)
 
 
+def test_per_row_sensor_noise_rows_equal_the_single_envs_of_their_noise():
+    # One env of clean and noisy rows (a batched evaluation) gives each row the episode of a
+    # single env with that row's noise, bit for bit; a clean row draws no noise.
+    n, seed, steps, stds = 3, 2, 10, np.array([0.0, 0.25, 0.5])
+    vec = make_vec(IDS[0], n, sensor_noise=stds)
+    obs, _ = vec.reset(seed=seed)
+    rngs = [np.random.default_rng(seed + i) for i in range(n)]
+    vec_obs = [obs]
+    for _ in range(steps):
+        obs, *_ = vec.step(np.stack([r.uniform(-1, 1, 8) for r in rngs]).astype(np.float32))
+        vec_obs.append(obs)
+    vec_obs = np.array(vec_obs)
+    for i in range(n):
+        single_obs, _, _ = rollout_single(IDS[0], seed + i, steps, sensor_noise=stds[i])
+        np.testing.assert_array_equal(vec_obs[:, i], single_obs)
+    with pytest.raises(ValueError, match=r"sensor_noise must be one std or one per env \(3,\)"):
+        make_vec(IDS[0], 3, sensor_noise=[0.1, 0.2])
+    with pytest.raises(ValueError, match="sensor_noise must be a finite std >= 0"):
+        make_vec(IDS[0], 2, sensor_noise=[0.1, -0.2])
+
+
 def test_vector_determinism_and_independent_noise_streams():
     def run(seed):
         vec = make_vec(IDS[0], 8, mu=0.05, sensor_noise=0.25)

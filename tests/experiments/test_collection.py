@@ -1,4 +1,4 @@
-"""Collection, one interface with two implementations: each algorithm declares which one feeds
+"""Collection, one interface with four implementations: each algorithm declares which one feeds
 it, and a run written before collection had its own module still resumes to the same files."""
 
 import numpy as np
@@ -10,6 +10,7 @@ from sparsepolicy.envs import layout_symmetries
 from sparsepolicy.experiments import preset, train
 from sparsepolicy.experiments.collect import (
     COLLECTIONS,
+    GradientCollection,
     ReplayCollection,
     RolloutCollection,
     SearchCollection,
@@ -27,6 +28,7 @@ from sparsepolicy.experiments.train import _Run
         ("sac", ReplayCollection),
         ("ppo", RolloutCollection),
         ("ars", SearchCollection),
+        ("apg", GradientCollection),
     ],
 )
 def test_each_algorithm_declares_the_collection_that_feeds_it(algorithm, collection):

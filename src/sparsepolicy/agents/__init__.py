@@ -1,6 +1,8 @@
 """Reinforcement-learning agents: replay buffer, critics, and TD3, DDPG, SAC and PPO with a
-pluggable actor; random search (ARS) over a sparse law's coefficients, without a critic."""
+pluggable actor; without a critic, random search (ARS) over a sparse law's coefficients and
+analytic policy gradients (APG) through the solver."""
 
+from sparsepolicy.agents.apg import APG, APGConfig
 from sparsepolicy.agents.ars import ARS, ARSConfig
 from sparsepolicy.agents.base import Agent
 from sparsepolicy.agents.buffer import ReplayBuffer, Transitions
@@ -16,15 +18,18 @@ ALGORITHMS = {
     "sac": (SAC, SACConfig),
     "ppo": (PPO, PPOConfig),
     "ars": (ARS, ARSConfig),
+    "apg": (APG, APGConfig),
 }
 
 __all__ = [
     "ALGORITHMS",
+    "APG",
     "ARS",
     "DDPG",
     "PPO",
     "SAC",
     "TD3",
+    "APGConfig",
     "ARSConfig",
     "Agent",
     "DDPGConfig",

@@ -59,23 +59,21 @@ class StackedQ(nn.Module):
             )
 
     def _mlp(self, x: torch.Tensor, n: int) -> torch.Tensor:
-        last = len(self.weights) - 1
-        dtype = self.compute_dtype
-        if dtype == torch.float32:
-            for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
-                x = torch.baddbmm(b[:n], x, w[:n])
-                if i < last:
-                    x = torch.relu(x)
-            return x.squeeze(-1)
-        # bf16: the hidden activations stay in bf16 (each layer's input is rounded to bf16 for
-        # the product anyway, so this only saves the conversions); the output layer returns
-        # fp32, since Q values of a few hundred would lose their units digit in bf16.
+        weights, biases = list(self.weights), list(self.biases)
+        if n != self.n_critics:
+            # Only a part of the stack (``q1``). The whole stack is never sliced: the backward
+            # of a slice writes a zero-filled copy of every weight.
+            weights, biases = [w[:n] for w in weights], [b[:n] for b in biases]
+        dtype = self.compute_dtype  # bf16: products and hidden activations (``to`` is free in fp32)
         x = x.to(dtype)
-        for w, b in zip(self.weights[:last], self.biases[:last], strict=True):
-            x = torch.relu(torch.baddbmm(b[:n].to(dtype), x, w[:n].to(dtype)))
-        return (
-            torch.bmm(x, self.weights[last][:n].to(dtype)).float() + self.biases[last][:n]
-        ).squeeze(-1)
+        for w, b in zip(weights[:-1], biases[:-1], strict=True):
+            x = torch.relu(torch.baddbmm(b.to(dtype), x, w.to(dtype)))
+        # The output layer has one unit: a product and an fp32 sum over the hidden units. A
+        # bmm with a single output column runs at 2% of the matmul rate on the CPU and took a
+        # fifth of the critic step (docs/speed.md, "TD3 updates"). Q is returned in fp32, since
+        # Q values of a few hundred would lose their units digit in bf16.
+        w, b = weights[-1], biases[-1]
+        return (x * w.to(dtype).transpose(1, 2)).sum(-1, dtype=torch.float32) + b[..., 0]
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """Every Q value, ``(n_critics, B)``."""

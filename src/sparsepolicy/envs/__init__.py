@@ -31,6 +31,12 @@ from sparsepolicy.envs.cache import TRANSIENT_CACHE, TransientCache
 from sparsepolicy.envs.cdr import CDR_PARAMETERS, ConvectionDiffusionReaction
 from sparsepolicy.envs.checks import check_pde, definition_failures, require_valid_definition
 from sparsepolicy.envs.core import BatchedControl
+from sparsepolicy.envs.differentiable import (
+    ControlState,
+    DifferentiableControl,
+    ParameterTerms,
+    StepResult,
+)
 from sparsepolicy.envs.env import ParametricPDEEnv, build_control, check_device
 from sparsepolicy.envs.equivariance import LayoutSymmetry, layout_symmetries
 from sparsepolicy.envs.errors import PDEBlowUp, PDECheckError, PDEDefinitionError
@@ -84,7 +90,9 @@ __all__ = [
     "AllenCahn",
     "BatchedControl",
     "Burgers",
+    "ControlState",
     "ConvectionDiffusionReaction",
+    "DifferentiableControl",
     "ExactLinear",
     "FisherKPP",
     "KolmogorovFlow",
@@ -99,12 +107,14 @@ __all__ = [
     "PDEDefinitionError",
     "PDEEntry",
     "ParameterSpace",
+    "ParameterTerms",
     "ParametricPDE",
     "ParametricPDEEnv",
     "ParametricPDEVectorEnv",
     "PeriodicGrid",
     "PeriodicGrid2D",
     "Solver",
+    "StepResult",
     "Timeline",
     "TransientCache",
     "build_control",

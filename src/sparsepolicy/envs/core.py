@@ -38,7 +38,9 @@ class BatchedControl:
         solver: A solver bound to ``pde``.
         num_envs: Number of rows ``B``.
         mu: A fixed parameter for every episode, or ``None`` to draw the training grid at reset.
-        sensor_noise: Standard deviation of Gaussian noise on the sensor readings (not on ``mu``).
+        sensor_noise: Standard deviation of Gaussian noise on the sensor readings (not on ``mu``):
+            one for every row, or one per row ``(num_envs,)`` (a batched evaluation of clean
+            and noisy episodes; a row of std 0 draws no noise, as a clean env).
         max_episode_steps: Episode length in control steps (default: the PDE's time line; a
             shorter horizon is handy for quick experiments).
         cache: Transient cache (default: the process-wide one).
@@ -50,15 +52,21 @@ class BatchedControl:
         solver: Solver,
         num_envs: int,
         mu: float | Sequence[float] | None = None,
-        sensor_noise: float = 0.0,
+        sensor_noise: float | Sequence[float] = 0.0,
         max_episode_steps: int | None = None,
         cache: TransientCache = TRANSIENT_CACHE,
     ):
         if int(num_envs) != num_envs or num_envs < 1:
             raise ValueError(f"num_envs must be an integer >= 1; got {num_envs}")
-        sensor_noise = float(sensor_noise)
-        if not np.isfinite(sensor_noise) or sensor_noise < 0:
+        noise = np.asarray(sensor_noise, dtype=np.float64)
+        if noise.shape not in ((), (num_envs,)):
+            raise ValueError(
+                f"sensor_noise must be one std or one per env ({num_envs},); got shape "
+                f"{noise.shape}"
+            )
+        if not np.all(np.isfinite(noise)) or np.any(noise < 0):
             raise ValueError(f"sensor_noise must be a finite std >= 0; got {sensor_noise}")
+        sensor_noise = float(noise) if noise.ndim == 0 else noise
         self.pde, self.solver, self.num_envs = pde, solver, int(num_envs)
         self.fixed_mu = None if mu is None else pde.parameters.validate(mu, "mu")
         self.sensor_noise = sensor_noise
@@ -287,9 +295,11 @@ class BatchedControl:
     # ---------------------------------------------------------------------------- observation
     def _observe(self, rows, y: np.ndarray, rngs) -> np.ndarray:
         sensors = y[:, self.pde.sensor_indices]
-        if self.sensor_noise > 0:
-            noise = np.stack([r.normal(0.0, self.sensor_noise, self.pde.n_sensors) for r in rngs])
-            sensors = sensors + noise
+        std = np.broadcast_to(self.sensor_noise, (self.num_envs,))[rows]
+        noisy = np.flatnonzero(std > 0)
+        if noisy.size:  # sensors is a copy (fancy indexing); clean rows are left untouched
+            n = self.pde.n_sensors
+            sensors[noisy] += np.stack([rngs[j].normal(0.0, std[j], n) for j in noisy])
         obs = np.concatenate([sensors, self.pde.parameters.observe(self.mu[rows])], axis=1)
         # A blowing-up state reads as 0 where float32 cannot hold it (NaN, inf, or finite
         # beyond its range, which the cast would turn into inf): observations, and so the

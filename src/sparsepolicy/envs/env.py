@@ -21,7 +21,7 @@ def build_control(
     pde: str | ParametricPDE,
     num_envs: int,
     mu: float | Sequence[float] | None = None,
-    sensor_noise: float = 0.0,
+    sensor_noise: float | Sequence[float] = 0.0,
     solver: str | None = None,
     max_episode_steps: int | None = None,
     num_threads: int = 1,
@@ -36,7 +36,8 @@ def build_control(
         num_envs: Number of episodes simulated together.
         mu: Fix the parameter (a float for KS, ``[nu, c, r]`` for CDR); ``None`` draws the
             training grid at every reset.
-        sensor_noise: Std of Gaussian noise on the sensor readings.
+        sensor_noise: Std of Gaussian noise on the sensor readings, or one per episode
+            ``(num_envs,)``.
         solver: Solver name (PDE default if ``None``): ``"cnab2"`` or ``"etdrk4"`` for KS.
         max_episode_steps: Episode length in control steps (default: the PDE's time line).
         num_threads: Threads of the compiled KS kernel (pays for large batches on idle cores).

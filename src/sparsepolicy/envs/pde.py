@@ -269,10 +269,18 @@ class ParametricPDE(abc.ABC, metaclass=_CheckedAtConstruction):
         ``polynomial_flux`` evaluated if it is set, ``None`` for a linear PDE."""
         if self.polynomial_flux is None:
             return None
-        out = torch.zeros_like(y)
-        for c in reversed(self.polynomial_flux):  # Horner, as the fused kernel
-            out = out * y + c
-        return out
+        # Horner from the top coefficient, as the fused kernel, without the steps that cannot
+        # change a finite value (a product by 1, a sum with 0): KS's y^2 is one product, where
+        # a plain Horner took seven operations, half of a differentiable solver step's.
+        coefficients = list(self.polynomial_flux)
+        while len(coefficients) > 1 and coefficients[-1] == 0:
+            coefficients.pop()
+        out: torch.Tensor | float = coefficients.pop()
+        for c in reversed(coefficients):
+            out = y if isinstance(out, float) and out == 1.0 else out * y
+            if c != 0:
+                out = out + c
+        return out if isinstance(out, torch.Tensor) else torch.full_like(y, out)
 
     @property
     def flux_symbol(self) -> np.ndarray:

@@ -56,6 +56,12 @@ class Solver(abc.ABC):
         """Physical state ``(B, n_points)`` of spectral states ``(B, n_modes)``."""
         return self.grid.inverse(Y)
 
+    def differentiable(self) -> Solver:
+        """This solver on a path of torch operations only, which autograd follows through
+        :meth:`advance` (:mod:`sparsepolicy.envs.differentiable`): the solver itself, unless
+        it runs a compiled kernel."""
+        return self
+
     def _coefficients_for(
         self, L: torch.Tensor, level: int, flux_scale: torch.Tensor | None = None
     ) -> tuple[torch.Tensor, ...]:
@@ -140,7 +146,7 @@ class _FluxSolver(Solver):
         :meth:`~ParametricPDE.advection_speed` where it has one, ``(B,)``."""
         speed = self.pde.advection_speed(Y, y)
         peak = y.abs().amax(dim=1) if speed is None else speed
-        return peak.cpu().numpy()  # the row peaks only leave the device
+        return peak.detach().cpu().numpy()  # the row peaks only leave the device
 
     def levels(self, peak: np.ndarray) -> np.ndarray:
         """Sub-step refinement level per row: ``substeps * 2**level`` sub-steps, int ``(B,)``.
@@ -259,6 +265,12 @@ class CNAB2(_FluxSolver):
         A = (1.0 + 0.5 * h * L) / denominator
         B = h / denominator
         return A, B * self.flux_symbol(flux_scale), B
+
+    def differentiable(self) -> CNAB2:
+        """The same scheme on the torch path (``compiled=False``) where this one is fused."""
+        if self._plan is None:
+            return self
+        return CNAB2(self.pde, self.substeps, self.cfl_max, device=self.device, compiled=False)
 
     def advance(self, Y, L, forcing, n_steps, flux_scale=None, multiplier=None):
         fused = self._plan is not None and not torch.is_complex(L)

@@ -48,7 +48,7 @@ class ParametricPDEVectorEnv(VectorEnv):
         num_envs: int,
         pde: str | ParametricPDE = "ks",
         mu: float | Sequence[float] | None = None,
-        sensor_noise: float = 0.0,
+        sensor_noise: float | Sequence[float] = 0.0,
         solver: str | None = None,
         autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
         max_episode_steps: int | None = None,

@@ -1,7 +1,9 @@
-"""Collection: how a round's episodes become learning, one interface, three implementations.
+"""Collection: how a round's episodes become learning, one interface, four implementations.
 
-A round runs ``num_envs`` lockstep episodes (:func:`~sparsepolicy.experiments.rollout.run_episodes`)
-and then the round's learning. What happens in between is the algorithm's, and each agent
+A round runs ``num_envs`` episodes and the learning they feed (:meth:`Collection.run_round`).
+Three collections step the gymnasium vector env in lockstep
+(:func:`~sparsepolicy.experiments.rollout.run_episodes`, :class:`EpisodeCollection`) and differ
+in what they do between the steps; the fourth steps the differentiable control. Each agent
 class declares which it needs (``Agent.collection``):
 
 - :class:`ReplayCollection` (``"replay"``: TD3, DDPG, SAC) stores transitions in a replay
@@ -10,10 +12,14 @@ class declares which it needs (``Agent.collection``):
 - :class:`RolloutCollection` (``"rollout"``: PPO) keeps the round's rollout with the behaviour
   policy's samples and log-densities, and learns from it once the round is done;
 - :class:`SearchCollection` (``"search"``: ARS) runs the round's perturbed laws, one per
-  sub-env, and steps from their returns: no critic.
+  sub-env, and steps from their returns: no critic;
+- :class:`GradientCollection` (``"gradient"``: APG) rolls the episodes out through the
+  solver in torch (:class:`~sparsepolicy.envs.DifferentiableControl`) and gives the agent each
+  window's differentiable return: no critic, no numpy in between.
 
-Both tell the learner what the config's ``time_limit`` says about the episode's end, append the
-time-to-go column under ``"time-to-go"``, and count how often the actions sit at the bound.
+The env-stepping ones tell the learner what the config's ``time_limit`` says about the
+episode's end and append the time-to-go column under ``"time-to-go"``; all count how often the
+actions sit at the bound.
 """
 
 from __future__ import annotations
@@ -23,15 +29,24 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+import torch
 
 from sparsepolicy.agents import ReplayBuffer, Rollout
-from sparsepolicy.envs import LayoutSymmetry, layout_symmetries, make_vec
+from sparsepolicy.envs import (
+    ControlState,
+    DifferentiableControl,
+    LayoutSymmetry,
+    layout_symmetries,
+    make_vec,
+)
 from sparsepolicy.experiments.config import TrainConfig
 from sparsepolicy.experiments.rollout import Episodes, Step, run_episodes
 
 __all__ = [
     "COLLECTIONS",
     "Collection",
+    "EpisodeCollection",
+    "GradientCollection",
     "ReplayCollection",
     "RolloutCollection",
     "RoundResult",
@@ -66,12 +81,37 @@ class Collection(abc.ABC):
         self.config, self.env, self.agent = config, env, agent
         self.horizon = env.control.max_episode_steps
 
+    @abc.abstractmethod
     def run_round(self, rng: np.random.Generator, round_index: int) -> RoundResult:
         """Collect round ``round_index``'s episodes with ``rng``, then learn from them.
 
         Raises:
             ValueError: The policy's actions are not finite (the learning diverged).
         """
+
+    def state_dict(self) -> dict[str, np.ndarray]:
+        """What a checkpoint must hold of the collection besides the agent (``{}``: nothing)."""
+        return {}
+
+    def load_state_dict(self, state: dict[str, np.ndarray]) -> None:  # noqa: B027
+        """Restore :meth:`state_dict`."""
+
+    def reset_seed(self, round_index: int) -> int:
+        """The vector env's reset seed of round ``round_index`` (sub-env ``i``: ``+ i``)."""
+        return self.config.seed * 1_000_003 + round_index * self.config.num_envs
+
+    def grid_parameters(self, k: int, rng: np.random.Generator) -> np.ndarray:
+        """``k`` parameters ``(k, P)`` of the training grid, without replacement while the grid
+        lasts."""
+        grid = self.env.pde.parameters.grid_points()
+        return grid[rng.choice(len(grid), k, replace=k > len(grid))]
+
+
+class EpisodeCollection(Collection):
+    """A round as lockstep episodes of the vector env, with the algorithm's work between the
+    steps (:meth:`action`, :meth:`store`) and after them (:meth:`learn`)."""
+
+    def run_round(self, rng: np.random.Generator, round_index: int) -> RoundResult:
         n = self.config.num_envs
         mu = self.begin(round_index * n, rng)
         taken = np.zeros(n)  # control steps each sub-env has taken
@@ -94,8 +134,9 @@ class Collection(abc.ABC):
             saturated[:] += np.where(step.alive, near_bound, 0.0)
             taken[:] = step.steps + step.alive
 
-        seed = self.config.seed * 1_000_003 + round_index * n
-        episodes = run_episodes(self.env, act, seed=seed, mu=mu, on_step=on_step)
+        episodes = run_episodes(
+            self.env, act, seed=self.reset_seed(round_index), mu=mu, on_step=on_step
+        )
         updates = self.learn(rng)
         return RoundResult(episodes, updates, float(saturated.sum() / episodes.steps.sum()))
 
@@ -133,15 +174,8 @@ class Collection(abc.ABC):
     def learn(self, rng: np.random.Generator) -> list[dict[str, float]]:
         """The round's learning after its episodes; each update's statistics."""
 
-    def state_dict(self) -> dict[str, np.ndarray]:
-        """What a checkpoint must hold of the collection besides the agent (``{}``: nothing)."""
-        return {}
 
-    def load_state_dict(self, state: dict[str, np.ndarray]) -> None:  # noqa: B027
-        """Restore :meth:`state_dict`."""
-
-
-class ReplayCollection(Collection):
+class ReplayCollection(EpisodeCollection):
     """Off-policy collection into a replay buffer (TD3, DDPG, SAC): random actions for the
     first ``warmup_episodes`` (the agent's exploration for a warm-started run), then the
     agent's exploration; ``updates_per_step`` gradient
@@ -209,7 +243,7 @@ class ReplayCollection(Collection):
         self.buffer.load_state_dict(state)
 
 
-class RolloutCollection(Collection):
+class RolloutCollection(EpisodeCollection):
     """On-policy collection (PPO): the round's rollout, with the behaviour policy's unclipped
     samples and their log-densities, is learned from once (``agent.learn``) and dropped."""
 
@@ -234,7 +268,7 @@ class RolloutCollection(Collection):
         return [self.agent.learn(Rollout(*columns))]
 
 
-class SearchCollection(Collection):
+class SearchCollection(EpisodeCollection):
     """Random search (ARS): each round runs the agent's perturbed laws, the two of each
     direction on the same ``num_envs / (2 directions)`` parameters of the training grid (drawn
     without replacement while the grid lasts), for ``ars.horizon`` control steps (at most the
@@ -257,9 +291,8 @@ class SearchCollection(Collection):
         self.returns = np.zeros(config.num_envs)
 
     def begin(self, episodes_done: int, rng: np.random.Generator) -> np.ndarray:
-        grid = self.env.pde.parameters.grid_points()
         k = self.per_direction
-        mu = grid[rng.choice(len(grid), k, replace=k > len(grid))]
+        mu = self.grid_parameters(k, rng)
         self.deltas = self.agent.directions(rng)
         self.weights = self.agent.round_weights(self.deltas, k)
         self.returns = np.zeros(self.config.num_envs)
@@ -273,6 +306,73 @@ class SearchCollection(Collection):
 
     def learn(self, rng: np.random.Generator) -> list[dict[str, float]]:
         return [self.agent.update(self.returns, self.deltas)]
+
+
+class GradientCollection(Collection):
+    """Analytic policy gradients (APG): each round's ``num_envs`` episodes on parameters of
+    the training grid (without replacement while it lasts) run for ``apg.horizon`` control
+    steps (at most the run's episode) through the differentiable control step, from the env's
+    reset states. After every ``apg.window`` steps the agent takes a gradient step on the
+    window's mean reward per step and episode, and the state goes on detached (truncated
+    backpropagation through time). A row that blows up stops counting (its return takes the
+    env's penalty for the steps left) and restarts from zero at the next window."""
+
+    def __init__(self, config: TrainConfig, env, agent) -> None:
+        super().__init__(config, env, agent)
+        self.horizon = int(min(agent.config.horizon or np.inf, env.control.max_episode_steps))
+        self.dynamics = DifferentiableControl(env.pde, env.control.solver)
+
+    def run_round(self, rng: np.random.Generator, round_index: int) -> RoundResult:
+        n, pde, window = self.config.num_envs, self.env.pde, self.agent.config.window
+        self.env.reset(
+            seed=self.reset_seed(round_index), options={"mu": self.grid_parameters(n, rng)}
+        )
+        control = self.env.control
+        terms = self.dynamics.terms(torch.as_tensor(control.mu))
+        state = self.dynamics.state(control.Y.clone())
+        alive = torch.ones(n, dtype=torch.bool)
+        sums = torch.zeros(4, n, dtype=torch.float64)  # return, c1, c2, saturated, per row
+        steps = torch.zeros(n, dtype=torch.float64)
+        updates = []
+        for start in range(0, self.horizon, window):
+            stop = min(start + window, self.horizon)
+            window_reward = torch.zeros((), dtype=torch.float64)
+            for t in range(start, stop):
+                action = self.agent.policy(self.dynamics.observe(state, terms))
+                if not torch.isfinite(action).all():
+                    raise ValueError(_diverged(round_index * n))
+                result = self.dynamics.step(state, action, terms)
+                window_reward = window_reward + torch.where(alive, result.reward, 0.0).sum() / n
+                with torch.no_grad():
+                    saturated = (action.abs() >= SATURATED).double().mean(dim=1)
+                    row = torch.stack(
+                        [result.reward, result.state_cost, result.action_cost, saturated]
+                    )
+                    sums += torch.where(alive, row, 0.0)
+                    steps += alive
+                    ended = alive & result.blowup  # the env's penalty replaces the step's
+                    left = (self.horizon - t) * pde.reward_bound()
+                    sums[0] -= torch.where(ended, left + result.reward, 0.0)
+                    alive = alive & ~result.blowup
+                # a blown-up row goes on from zero, out of the gradient (a zero gradient into
+                # a finite state stays zero; one that overflowed makes the step skip)
+                live = alive[:, None]
+                state = ControlState(
+                    torch.where(live, result.state.Y, 0.0), torch.where(live, result.state.y, 0.0)
+                )
+            updates.append(self.agent.update(window_reward / (stop - start)))
+            state = ControlState(state.Y.detach(), state.y.detach())
+        returns, c1, c2, saturated = sums.numpy()
+        taken = steps.numpy()
+        episodes = Episodes(
+            mu=control.mu.copy(),
+            returns=returns,
+            c1=c1 / taken,
+            alpha_c2=pde.alpha * c2 / taken,
+            steps=taken.astype(np.int64),
+            blowup=~alive.numpy(),
+        )
+        return RoundResult(episodes, updates, float(saturated.sum() / taken.sum()))
 
 
 def replay_images(config: TrainConfig, pde) -> list[LayoutSymmetry]:
@@ -299,6 +399,7 @@ COLLECTIONS: dict[str, Callable[..., Collection]] = {
     "replay": ReplayCollection,
     "rollout": RolloutCollection,
     "search": SearchCollection,
+    "gradient": GradientCollection,
 }
 
 

@@ -16,6 +16,7 @@ import yaml
 from sparsepolicy._fields import Rule, check_fields
 from sparsepolicy.agents import (
     ALGORITHMS,
+    APGConfig,
     ARSConfig,
     DDPGConfig,
     PPOConfig,
@@ -32,6 +33,7 @@ __all__ = [
     "FIRST_FORMAT_FIELDS",
     "REPRODUCE_AGENTS",
     "SECTIONS",
+    "SEEDS",
     "TIME_LIMITS",
     "AgentSpec",
     "PruneConfig",
@@ -126,10 +128,25 @@ _SEARCH = {
     "checkpoint_every": 144 * 10,
     "ars": {"horizon": 250},
 }
+#: Analytic policy gradients run 18 episodes (2 per KS training parameter) of 250 steps per
+#: round, for 4 rounds with one evaluation at the end, at a 4x larger L0 penalty than TD3's
+#: (measured on KS and CDR: docs/algorithms.md, "Gradients through the solver").
+_GRADIENT = {
+    "num_envs": 18,
+    "episodes": 18 * 4,
+    "warmup_episodes": 0,
+    "eval_every": 18 * 4,
+    "checkpoint_every": 18 * 4,
+    "apg": {"horizon": 250},
+}
 _MEASURED_DEFAULTS = {
     "l0-local-td3": {"td3": {"actor_lr": 1e-3}},
     "l1-poly-ars": _SEARCH,
     "l1-local-ars": _SEARCH,
+    "l0-poly-apg": {**_GRADIENT, "l0_penalty": 2e-3},
+    "l0-local-apg": {**_GRADIENT, "l0_penalty": 2e-3},
+    "l1-poly-apg": _GRADIENT,
+    "l1-local-apg": _GRADIENT,
 }
 
 
@@ -168,6 +185,8 @@ AGENTS: Mapping[str, AgentSpec] = MappingProxyType(
 
 #: What ``reproduce`` runs by default: the paper's four agents and the tuned DNN baseline.
 REPRODUCE_AGENTS = ("td3", "td3-no-param", "l0-poly-td3", "l1-poly-td3", "td3-tuned")
+#: The paper's training seeds.
+SEEDS = (1, 7, 92, 256)
 
 
 @dataclass(frozen=True)
@@ -361,6 +380,14 @@ class TrainConfig:
             "help": "Random-search hyperparameters (the ars agents, l1-poly-ars and "
             "l1-local-ars: no critic, no warm-up or replay; each round is num_envs = 2 x "
             "directions x parameters episodes)."
+        },
+    )
+    apg: APGConfig = field(
+        default_factory=APGConfig,
+        metadata={
+            "help": "Analytic-policy-gradient hyperparameters (the apg agents, l0-poly-apg, "
+            "l0-local-apg, ...: no critic, no warm-up or replay; each round's num_envs "
+            "episodes run through the differentiable solver, a gradient step per window)."
         },
     )
     prune: PruneConfig = field(

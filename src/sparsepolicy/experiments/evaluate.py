@@ -135,25 +135,42 @@ def evaluate_policy(
     plan: Sequence[tuple[str, np.ndarray, float]],
     max_episode_steps: int | None = None,
 ) -> list[dict[str, Any]]:
-    """Run ``policy`` on every entry of an :func:`evaluation_plan`.
+    """Run ``policy`` on every entry of an :func:`evaluation_plan`, all entries in one batched
+    vector env: entry ``(set, mu, noise)``'s episode ``i`` is seeded ``EVAL_SEED + i`` and read
+    with that entry's sensor noise, so each row is the episode :func:`run_policy` gives the
+    entry alone (the env's rows never interact), at the cost of one batch instead of one per
+    entry.
 
     Returns:
         One row per episode: ``{set, noise, index, mu, return, c1, alpha_c2, blowup}``.
     """
+    mu = np.concatenate([m for _, m, _ in plan])
+    noise = np.concatenate([np.full(len(m), n, dtype=np.float64) for _, m, n in plan])
+    seeds = [EVAL_SEED + i for _, m, _ in plan for i in range(len(m))]
+    env = make_vec(
+        env_id,
+        len(mu),
+        sensor_noise=noise,
+        autoreset_mode="Disabled",
+        max_episode_steps=max_episode_steps,
+    )
+    episodes = run_episodes(env, policy, seed=seeds, mu=mu)
     rows = []
-    for set_name, mu, noise in plan:
-        result = run_policy(env_id, policy, mu, noise, max_episode_steps)
-        for i in range(mu.shape[0]):
-            rows.append(
-                {
-                    "set": set_name,
-                    "noise": noise,
-                    "index": i,
-                    "mu": " ".join(f"{m:.6g}" for m in mu[i]),
-                    **{k: float(result[k][i]) for k in ("return", "c1", "alpha_c2")},
-                    "blowup": int(result["blowup"][i]),
-                }
-            )
+    for row, (set_name, entry_noise, i) in enumerate(
+        (set_name, n, i) for set_name, m, n in plan for i in range(len(m))
+    ):
+        rows.append(
+            {
+                "set": set_name,
+                "noise": entry_noise,
+                "index": i,
+                "mu": " ".join(f"{m:.6g}" for m in mu[row]),
+                "return": float(episodes.returns[row]),
+                "c1": float(episodes.c1[row]),
+                "alpha_c2": float(episodes.alpha_c2[row]),
+                "blowup": int(episodes.blowup[row]),
+            }
+        )
     return rows
 
 

@@ -27,6 +27,7 @@ from sparsepolicy.experiments import figures, provenance
 from sparsepolicy.experiments.config import (
     AGENTS,
     REPRODUCE_AGENTS,
+    SEEDS,
     TrainConfig,
     read_run_config,
     run_label,
@@ -51,16 +52,12 @@ from sparsepolicy.experiments.results import (
 from sparsepolicy.experiments.sweep import JobResult, plan_jobs, plan_prune_jobs, run_sweep
 
 __all__ = [
-    "SEEDS",
     "TRANSFER_COLUMNS",
     "reproduce",
     "transfer_rows",
     "transfer_summary",
     "write_report",
 ]
-
-#: The paper's training seeds.
-SEEDS = (1, 7, 92, 256)
 
 #: Laws with more terms than this are folded (``<details>``) in the report.
 FOLD_TERMS = 10

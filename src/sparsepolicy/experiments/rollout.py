@@ -7,7 +7,7 @@ between them is the policy, what a hook does with each step, and whether states 
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -55,7 +55,7 @@ class Episodes:
 def run_episodes(
     env,
     policy: Callable[[np.ndarray], np.ndarray],
-    seed: int,
+    seed: int | Sequence[int],
     mu: np.ndarray | None = None,
     on_step: Callable[[Step], None] | None = None,
     record: bool = False,
@@ -65,7 +65,7 @@ def run_episodes(
     Args:
         env: A ``ParametricPDEVectorEnv`` with ``autoreset_mode="Disabled"``.
         policy: ``(n, obs_dim) float32 -> (n, act_dim)`` actions in ``[-1, 1]``.
-        seed: Reset seed (sub-env ``i`` gets ``seed + i``).
+        seed: Reset seed (sub-env ``i`` gets ``seed + i``), or one per sub-env.
         mu: Parameters ``(n, P)`` (``None``: drawn from the training grid).
         on_step: Called after every vector step (training stores transitions and learns here).
         record: Keep the states and actions (figures, ``simulate``).
