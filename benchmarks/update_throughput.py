@@ -20,9 +20,14 @@ the fastest that update can be at that precision; ``x authors' limit`` is how fa
 authors' structure that floor would put it.
 
     python benchmarks/update_throughput.py [--repeats 5] [--steps 100] [--device cuda]
+        [--precisions float32] [--profile]
 
 ``--device`` puts our agents (and the peak's matmuls) on that device; the baselines stay on the
 CPU, where the authors' structure computes its features.
+
+``--profile`` prints, before the timings, the ``torch.profiler`` table of where 100 updates of
+``td3`` and ``l0-poly-td3`` spend their time (self CPU time per op, the top rows), so a change
+to the update can be judged op by op.
 
 bf16 rows run the critics' and the DNN actor's hidden layers in bf16 (``critic_precision`` and
 ``actor_precision``; ``auto`` picks them where the CPU has AMX, see ``sparsepolicy._hardware``).
@@ -224,23 +229,50 @@ def critic_step_ms(n_seeds: int, device: str, steps: int) -> float:
     return 1000 / rate(step, steps) / n_seeds
 
 
+def profile_table(update, steps: int = 100, rows: int = 12) -> str:
+    """The ``torch.profiler`` table of ``steps`` updates (after 10 unprofiled), by self CPU."""
+    from torch.profiler import ProfilerActivity, profile
+
+    for _ in range(10):
+        update()
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        for _ in range(steps):
+            update()
+    table = prof.key_averages().table(
+        sort_by="self_cpu_time_total", row_limit=rows, max_name_column_width=40
+    )
+    return table
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--steps", type=int, default=100)
     parser.add_argument("--device", default="cpu", help="where our agents learn")
+    parser.add_argument(
+        "--precisions", default="float32,bfloat16", help="comma-separated critic precisions"
+    )
+    parser.add_argument("--profile", action="store_true", help="print the profiler tables")
     args = parser.parse_args()
+    dtypes = {"float32": torch.float32, "bfloat16": torch.bfloat16}
+    precisions = args.precisions.split(",")
+    if not precisions or not set(precisions) <= set(dtypes):
+        parser.error(f"--precisions must be a comma-separated subset of {list(dtypes)}")
     torch.set_num_threads(1)
     pde, buf = KuramotoSivashinsky(), filled_buffer()
     powers = PolynomialLibrary(OBS, degree=3).powers.numpy()
     ours = {}
     for name in ("td3", "td3-no-param", "l0-poly-td3", "l1-poly-td3"):
-        for precision in ("float32", "bfloat16"):
+        for precision in precisions:
             td3 = {"critic_precision": precision, "actor_precision": precision}
             cfg = preset("default", "ks", agent=name, td3=td3)
             agent, rng = build_agent(cfg, pde).to(args.device), np.random.default_rng(0)
             label = name if precision == "float32" else f"{name} (bf16)"
             ours[label] = lambda a=agent, r=rng: a.update(buf.sample(BATCH, r, a.device))
+    if args.profile:
+        for name in ("td3", "l0-poly-td3"):
+            print(f"torch.profiler, 100 updates of {name} (self CPU time per op):")
+            print(profile_table(ours[name]))
     baselines = {  # (agent family, kind) -> the baseline's update
         ("td3", "straightforward"): mlp([OBS, 256, 256, ACT]).append(nn.Tanh()),
         ("l0-poly-td3", "straightforward"): NumpyFeatureActor(powers),
@@ -259,7 +291,7 @@ def main() -> None:
     }
     flops = {name: update_flops(fn) for name, fn in rows.items()}
     results = {name: [] for name in rows}
-    peaks = {torch.float32: [], torch.bfloat16: []}
+    peaks = {dtypes[p]: [] for p in precisions}
     for _ in range(args.repeats):  # interleaved, so machine noise hits every row alike
         for name, fn in rows.items():
             results[name].append(rate(fn, args.steps))
@@ -291,10 +323,8 @@ def main() -> None:
         f"{stacked[4]:.2f} ms per seed with 4 seeds in one batched matmul "
         f"({stacked[1] / stacked[4]:.2f}x)"
     )
-    print(
-        f"\nPhysical limit: one core's matmul peak here (bmm of 2 x 256^3) is "
-        f"{peak[torch.float32] / 1e9:.1f} GFLOP/s in fp32, {peak[torch.bfloat16] / 1e9:.1f} in bf16"
-    )
+    peaks_text = ", ".join(f"{v / 1e9:.1f} GFLOP/s in {str(k)[6:]}" for k, v in peak.items())
+    print(f"\nPhysical limit: one core's matmul peak here (bmm of 2 x 256^3): {peaks_text}")
     print(f"{'agent':<30}{'MFLOP/update':>13}{'GFLOP/s':>9}{'of peak':>9}{'floor ms':>10}", end="")
     print(f"{'x authors limit':>17}")
     for name in results:
