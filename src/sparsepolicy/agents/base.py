@@ -27,7 +27,7 @@ def valid_widths(value: tuple[int, ...]) -> bool:
 
 
 class Agent:
-    """Base of TD3, DDPG, SAC and PPO (no learning of its own).
+    """Base of TD3, DDPG, SAC, PPO, ARS and APG (no learning of its own).
 
     Args:
         actor: The deterministic actor (the test-time policy).
@@ -45,8 +45,10 @@ class Agent:
     """
 
     #: How the agent learns from its episodes: ``"replay"`` (transitions into a replay buffer,
-    #: gradient steps on samples of it) or ``"rollout"`` (each round's rollout, learned from
-    #: once with ``explore`` and ``learn``); training picks its collection by it.
+    #: gradient steps on samples of it), ``"rollout"`` (each round's rollout, learned from
+    #: once with ``explore`` and ``learn``), ``"search"`` (the returns of perturbed laws: ARS)
+    #: or ``"gradient"`` (windows of a differentiable rollout: APG); training picks its
+    #: collection by it.
     collection: ClassVar[str] = "replay"
     #: What :meth:`state_dict` holds, by attribute name (each algorithm names its own): modules
     #: and optimisers (their state dicts), tensors (copied) and plain numbers.
