@@ -119,3 +119,36 @@ def test_a_gradient_run_learns_a_law_on_cdr_and_resumes_bit_for_bit(tmp_path):
     train(config, run, resume=True)
     for name in ("metrics.csv", "eval.csv", "actor.safetensors", "equations.txt"):
         assert (run / name).read_bytes() == (reference / name).read_bytes(), name
+
+
+def test_a_row_that_blows_up_leaves_the_gradient_and_takes_the_envs_penalty():
+    # A blow-up bound that the strongest of three episodes crosses and the weakest does not:
+    # the logged returns (with the env's penalty), steps and flags are the env's episodes',
+    # and the window's gradient step stays finite.
+    config = preset(
+        "smoke", "cdr", agent="l1-local-apg", num_envs=3, apg={"window": 20, "horizon": 20}
+    )
+    run = _Run(config)
+    with torch.no_grad():  # a strong law, so that the states move
+        run.agent.actor.dictionary.xi.normal_(0.0, 2.0, generator=torch.Generator().manual_seed(3))
+    law = copy.deepcopy(run.agent)
+    mu = run.collection.grid_parameters(3, copy.deepcopy(run.rng))
+    seed = run.collection.reset_seed(0)
+
+    def env_episodes():
+        env = make_vec(config.pde_entry.env_id, 3, autoreset_mode="Disabled", max_episode_steps=20)
+        env.pde.blowup_bound = run.env.pde.blowup_bound
+        return run_episodes(env, law.act, seed=seed, mu=mu, record=True)
+
+    probe = env_episodes()
+    peaks = np.abs(probe.states).max(axis=2)  # (T + 1, 3)
+    bound = float(np.sort(peaks[1:].max(axis=0))[1])  # the middle episode's largest peak
+    assert bound > peaks[0].max()  # above every reset state: the warm-up passes
+    run.env.pde.blowup_bound = bound
+    result = run.collection.run_round(run.rng, 0)
+    expected = env_episodes()
+    assert expected.blowup.tolist().count(True) == 1
+    np.testing.assert_array_equal(result.episodes.blowup, expected.blowup)
+    np.testing.assert_array_equal(result.episodes.steps, expected.steps)
+    np.testing.assert_allclose(result.episodes.returns, expected.returns, rtol=1e-9)
+    assert run.agent.updates == 1 and np.isfinite(result.updates[0]["grad_norm"])
