@@ -199,15 +199,9 @@ def test_ctrl_c_on_train_says_how_to_resume_and_exits_130(tmp_path):
         [*command, "--out", str(out)], stderr=subprocess.PIPE, text=True, cwd=tmp_path
     )
     deadline = time.time() + 120
-
-    def rounds_logged() -> int:  # metrics.csv's rows after its header (created at the start)
-        path = out / "metrics.csv"
-        return max(len(path.read_text().splitlines()) - 1, 0) if path.exists() else 0
-
-    # Interrupted in training, after its first round: not in the first call of a compiled
-    # kernel, where numba loads it and a Ctrl-C can leave the interpreter unable to exit
-    # (seen as an exit by SIGINT, or a hang, in about 1 of 10 tries).
-    while not rounds_logged() and proc.poll() is None:
+    # metrics.csv appears before the first round: the interrupt lands in the run's first
+    # seconds (TensorBoard's writer starting, numba loading its kernels), the hardest place
+    while not (out / "metrics.csv").exists() and proc.poll() is None:
         assert time.time() < deadline, "the run did not start"
         time.sleep(0.05)
     time.sleep(0.5)

@@ -821,5 +821,19 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
 
+def entry() -> None:
+    """The console script: :func:`main`, then the exit. After Ctrl-C the process ends at once
+    (``os._exit``, once stdout and stderr are flushed): the run's files are closed by then and
+    crash-safe, and a library's thread that the interrupt left running would otherwise keep
+    the interpreter from exiting (seen on CI: a train process still alive 300 s after its
+    Ctrl-C)."""
+    code = main()
+    if code == 130:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    raise SystemExit(code)
+
+
 if __name__ == "__main__":
-    raise SystemExit(main())
+    entry()
