@@ -196,7 +196,13 @@ def test_ctrl_c_on_train_says_how_to_resume_and_exits_130(tmp_path):
     out = tmp_path / "run"
     command = [sys.executable, "-m", "sparsepolicy.cli", "train", "--env", "cdr", "--quiet"]
     proc = subprocess.Popen(
-        [*command, "--out", str(out)], stderr=subprocess.PIPE, text=True, cwd=tmp_path
+        [*command, "--out", str(out)],
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=tmp_path,
+        # a terminal's Ctrl-C reaches the process: undo a SIG_IGN inherited from the test's
+        # own launcher (a background job of a non-interactive shell ignores SIGINT)
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     deadline = time.time() + 120
     # metrics.csv appears before the first round: the interrupt lands in the run's first
