@@ -70,6 +70,7 @@ class BatchedControl:
         self.pde, self.solver, self.num_envs = pde, solver, int(num_envs)
         self.fixed_mu = None if mu is None else pde.parameters.validate(mu, "mu")
         self.sensor_noise = sensor_noise
+        self._noise_std = np.broadcast_to(np.asarray(sensor_noise, np.float64), (self.num_envs,))
         horizon = pde.timeline.n_control_steps if max_episode_steps is None else max_episode_steps
         if int(horizon) != horizon or horizon < 1:
             raise ValueError(f"max_episode_steps must be an integer >= 1; got {max_episode_steps}")
@@ -295,7 +296,7 @@ class BatchedControl:
     # ---------------------------------------------------------------------------- observation
     def _observe(self, rows, y: np.ndarray, rngs) -> np.ndarray:
         sensors = y[:, self.pde.sensor_indices]
-        std = np.broadcast_to(self.sensor_noise, (self.num_envs,))[rows]
+        std = self._noise_std[rows]
         noisy = np.flatnonzero(std > 0)
         if noisy.size:  # sensors is a copy (fancy indexing); clean rows are left untouched
             n = self.pde.n_sensors

@@ -36,12 +36,14 @@ class ControlState:
 
 @dataclass(frozen=True)
 class ParameterTerms:
-    """What the parameters ``mu (B, P)`` (physical units, float64) put into the dynamics:
-    the linear symbol, the flux scale (or ``None``) and the parametric forcing
-    ``(B, n_modes)``. Built once per rollout (:meth:`DifferentiableControl.terms`): the solver
-    caches its coefficients by the symbol's identity."""
+    """What the parameters ``mu (B, P)`` (physical units, float64) put into the dynamics and
+    the observations: the observed parameters ``mu / obs_scale``, the linear symbol, the flux
+    scale (or ``None``) and the parametric forcing ``(B, n_modes)``. Built once per rollout
+    (:meth:`DifferentiableControl.terms`): the solver caches its coefficients by the symbol's
+    identity."""
 
     mu: torch.Tensor
+    observed: torch.Tensor
     L: torch.Tensor
     flux_scale: torch.Tensor | None
     forcing: torch.Tensor
@@ -90,6 +92,7 @@ class DifferentiableControl:
         flux_scale = pde.flux_scale(mu)
         return ParameterTerms(
             mu=mu,
+            observed=mu.to(self.device) / self._obs_scale,
             L=pde.linear_symbol(mu).to(self.device),
             flux_scale=None if flux_scale is None else flux_scale.to(self.device),
             forcing=forcing.to(self.device).expand(shape),
@@ -102,8 +105,7 @@ class DifferentiableControl:
     def observe(self, state: ControlState, terms: ParameterTerms) -> torch.Tensor:
         """Noise-free observations ``(B, n_sensors + P)`` float64: the sensor readings, then
         the observed parameters ``mu / obs_scale``, as the env returns them."""
-        sensors = state.y[:, self._sensors]
-        return torch.cat([sensors, terms.mu.to(self.device) / self._obs_scale], dim=1)
+        return torch.cat([state.y[:, self._sensors], terms.observed], dim=1)
 
     def step(self, state: ControlState, action: torch.Tensor, terms: ParameterTerms) -> StepResult:
         """One control step of normalised actions ``(B, n_actuators)`` in ``[-1, 1]`` (not

@@ -275,12 +275,16 @@ class ParametricPDE(abc.ABC, metaclass=_CheckedAtConstruction):
         coefficients = list(self.polynomial_flux)
         while len(coefficients) > 1 and coefficients[-1] == 0:
             coefficients.pop()
-        out: torch.Tensor | float = coefficients.pop()
-        for c in reversed(coefficients):
-            out = y if isinstance(out, float) and out == 1.0 else out * y
+        *lower, top = coefficients
+        if not lower:
+            return torch.full_like(y, top)
+        out = y if top == 1 else top * y
+        for k, c in enumerate(reversed(lower)):
+            if k:
+                out = out * y
             if c != 0:
                 out = out + c
-        return out if isinstance(out, torch.Tensor) else torch.full_like(y, out)
+        return out
 
     @property
     def flux_symbol(self) -> np.ndarray:

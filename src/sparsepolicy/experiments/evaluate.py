@@ -144,25 +144,23 @@ def evaluate_policy(
     Returns:
         One row per episode: ``{set, noise, index, mu, return, c1, alpha_c2, blowup}``.
     """
+    labels = [(set_name, noise, i) for set_name, m, noise in plan for i in range(len(m))]
     mu = np.concatenate([m for _, m, _ in plan])
-    noise = np.concatenate([np.full(len(m), n, dtype=np.float64) for _, m, n in plan])
-    seeds = [EVAL_SEED + i for _, m, _ in plan for i in range(len(m))]
     env = make_vec(
         env_id,
         len(mu),
-        sensor_noise=noise,
+        sensor_noise=np.array([noise for _, noise, _ in labels], dtype=np.float64),
         autoreset_mode="Disabled",
         max_episode_steps=max_episode_steps,
     )
+    seeds = [EVAL_SEED + i for _, _, i in labels]
     episodes = run_episodes(env, policy, seed=seeds, mu=mu)
     rows = []
-    for row, (set_name, entry_noise, i) in enumerate(
-        (set_name, n, i) for set_name, m, n in plan for i in range(len(m))
-    ):
+    for row, (set_name, noise, i) in enumerate(labels):
         rows.append(
             {
                 "set": set_name,
-                "noise": entry_noise,
+                "noise": noise,
                 "index": i,
                 "mu": " ".join(f"{m:.6g}" for m in mu[row]),
                 "return": float(episodes.returns[row]),
