@@ -131,6 +131,22 @@ def test_resume_tells_the_flags_given_from_the_parsers_own_defaults():
     assert _config_flags_given(args) == [*flags[::2], "--prune-terms"]
 
 
+def test_a_preset_that_names_its_agent_is_the_default_agent_of_every_command():
+    from sparsepolicy.cli import _sweep_plan, _train_config, build_parser
+    from sparsepolicy.experiments.config import REPRODUCE_AGENTS
+
+    parse = build_parser().parse_args
+    assert _train_config(parse(["train", "--preset", "fast"])).agent == "l0-local-apg"
+    assert _train_config(parse(["train", "--env", "cdr", "--preset", "fast"])).agent == (
+        "l1-local-ars"
+    )
+    assert _train_config(parse(["train"])).agent == "l0-poly-td3"
+    assert _sweep_plan(parse(["sweep", "--out", "d", "--preset", "fast"]))[0] == ["l0-local-apg"]
+    assert _sweep_plan(parse(["reproduce"]))[0] == list(REPRODUCE_AGENTS)
+    with pytest.raises(ValueError, match="agent: the preset 'fast' of ks trains"):
+        _train_config(parse(["train", "--preset", "fast", "--agent", "l0-local-td3"]))
+
+
 def test_sweep_command_runs_and_reports(tmp_path, capsys):
     argv = [
         "sweep",

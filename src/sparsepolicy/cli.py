@@ -50,8 +50,8 @@ def _preset_flag(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--preset",
         default="default",
-        help="smoke (seconds), default (a laptop run), paper (the authors' budget), or one of "
-        "the PDE's own",
+        help="smoke (seconds), default (a laptop run), fast (the quickest good law measured: "
+        "its own trainer and budget), paper (the authors' budget), or one of the PDE's own",
     )
 
 
@@ -452,7 +452,13 @@ def equations_command(args: argparse.Namespace) -> int:
 
 def _sweep_plan(args: argparse.Namespace) -> tuple[list[str], list[int], dict]:
     """Agents, seeds and config overrides of the ``sweep`` / ``reproduce`` flags."""
-    agents = [a for a in args.agents.split(",") if a]
+    from sparsepolicy.experiments.config import REPRODUCE_AGENTS, preset_agent
+
+    if args.agents is None:
+        own = preset_agent(args.preset, args.env)
+        agents = [own] if own else list(REPRODUCE_AGENTS)
+    else:
+        agents = [a for a in args.agents.split(",") if a]
     try:
         seeds = [int(s) for s in args.seeds.split(",") if s]
     except ValueError as err:
@@ -543,8 +549,9 @@ def _sweep_flags(parser: argparse.ArgumentParser, out_help: str, out_required: b
     _env_flag(parser)
     parser.add_argument(
         "--agents",
-        default=",".join(REPRODUCE_AGENTS),
-        help="comma-separated agents (default: the paper's four and td3-tuned)",
+        default=None,
+        help="comma-separated agents (default: the preset's agent where it names one, as "
+        f"fast does, else the paper's four and td3-tuned: {','.join(REPRODUCE_AGENTS)})",
     )
     parser.add_argument("--seeds", default=",".join(map(str, SEEDS)), help="comma-separated seeds")
     _preset_flag(parser)
@@ -598,7 +605,14 @@ def _train_parser(commands, debug: argparse.ArgumentParser) -> None:
         "train", help="train one agent (any algorithm) on a PDE", parents=[debug]
     )
     _env_flag(tr)
-    tr.add_argument("--agent", choices=sorted(AGENTS), default=TrainConfig.agent)
+    tr.add_argument(
+        "--agent",
+        choices=sorted(AGENTS),
+        default=None,
+        metavar="AGENT",
+        help=f"one of: {', '.join(sorted(AGENTS))} (default: the preset's, else "
+        f"{TrainConfig.agent})",
+    )
     tr.add_argument("--seed", type=int, default=TrainConfig.seed)
     _preset_flag(tr)
     tr.add_argument("--out", default=None, help="run directory")

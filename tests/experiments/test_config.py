@@ -4,6 +4,7 @@ import pytest
 
 from sparsepolicy.agents import TD3Config
 from sparsepolicy.experiments import TrainConfig, load_config, preset
+from sparsepolicy.experiments.config import preset_agent
 
 
 def test_presets_exist_for_both_pdes_and_validate():
@@ -13,6 +14,27 @@ def test_presets_exist_for_both_pdes_and_validate():
             assert cfg.env == env
     assert preset("paper", "ks").episodes == 10_000
     assert preset("paper", "ks").warmup_episodes == 500
+
+
+def test_the_fast_preset_trains_the_pdes_quickest_measured_law():
+    ks = preset("fast", "ks")
+    # the agent's own measured budget, not the default preset's 200 TD3 episodes
+    assert (ks.agent, ks.episodes, ks.num_envs, ks.l0_penalty) == ("l0-local-apg", 72, 18, 2e-3)
+    assert preset("fast", "ks", agent="l0-local-apg", seed=7) == preset("fast", "ks", seed=7)
+    assert preset("fast", "ks", agent=None) == ks  # None: the CLI's "not given"
+    cdr = preset("fast", "cdr")  # CDR's own: random search pruned to 10 terms
+    assert (cdr.agent, cdr.num_envs, cdr.prune.terms, cdr.prune.at_episode) == (
+        "l1-local-ars",
+        144,
+        10,
+        4320,
+    )
+    assert preset_agent("fast", "burgers") == "l0-local-apg"
+    assert preset_agent("default", "ks") is None
+    with pytest.raises(ValueError, match="agent: the preset 'fast' of ks trains 'l0-local-apg'"):
+        preset("fast", "ks", agent="td3")
+    with pytest.raises(ValueError, match=r"preset must be one of \['default', 'fast'"):
+        preset_agent("quick", "ks")
 
 
 @pytest.mark.parametrize(

@@ -42,7 +42,8 @@ class ConvectionDiffusionReaction(ParametricPDE):
 
     name = "cdr"
     forcing_is_increment = True
-    # 50-step episodes: more of them, in larger rounds (docs/results.md "Time limits").
+    # 50-step episodes: more of them, in larger rounds (docs/results.md "Time limits"). The
+    # quickest good law is random search pruned to 10 terms (docs/algorithms.md).
     presets: ClassVar[dict[str, dict[str, Any]]] = {
         "default": {
             "episodes": 800,
@@ -50,7 +51,8 @@ class ConvectionDiffusionReaction(ParametricPDE):
             "num_envs": 16,
             "eval_every": 80,
             "checkpoint_every": 160,
-        }
+        },
+        "fast": {"agent": "l1-local-ars", "prune": {"terms": 10, "at_episode": 4320}},
     }
     # Measured (docs/results.md "Time limits", docs/few-term-laws.md): the bootstrap diverges
     # the CDR critic; the greedy refit keeps both sets at 10 terms per actuator.

@@ -40,6 +40,7 @@ __all__ = [
     "TrainConfig",
     "load_config",
     "preset",
+    "preset_agent",
     "read_run_config",
     "run_label",
 ]
@@ -620,18 +621,36 @@ def _env_entry(env: str) -> PDEEntry:
     return entry
 
 
-def preset(name: str, env: str, **overrides: Any) -> TrainConfig:
-    """The preset ``name`` ("smoke", "default", "paper", or one of the PDE's own) of the PDE
-    ``env`` (``presets.pde_presets``), then the agent's measured ``defaults`` (``AGENTS``),
-    then ``overrides`` (which win: a flag the user sets is never replaced)."""
+def preset_agent(name: str, env: str) -> str | None:
+    """The agent that the preset ``name`` of the PDE ``env`` trains (``fast``: its measured
+    quickest law), or None for a preset that leaves the agent to the user."""
     presets = pde_presets(_env_entry(env))
     if name not in presets:
         raise ValueError(f"preset must be one of {sorted(presets)} for {env}; got {name!r}")
-    fields_ = {"env": env, **presets[name]}
-    agent = overrides.get("agent", fields_.get("agent", TrainConfig.agent))
+    return presets[name].get("agent")
+
+
+def preset(name: str, env: str, **overrides: Any) -> TrainConfig:
+    """The preset ``name`` ("smoke", "default", "fast", "paper", or one of the PDE's own) of
+    the PDE ``env`` (``presets.pde_presets``), then the agent's measured ``defaults``
+    (``AGENTS``), then ``overrides`` (which win: a flag the user sets is never replaced).
+
+    An ``agent`` of None in ``overrides`` means "not given". A preset that names its agent
+    (``fast``) is measured for that agent only, so another agent is refused.
+    """
+    own_agent = preset_agent(name, env)
+    if overrides.get("agent") is None:
+        overrides.pop("agent", None)
+    agent = overrides.get("agent", own_agent or TrainConfig.agent)
+    if own_agent is not None and agent != own_agent:
+        raise ValueError(
+            f"agent: the preset {name!r} of {env} trains {own_agent!r} (the budget measured "
+            f"for it); got {agent!r}: leave the agent out, or choose another preset "
+            "(default, paper)"
+        )
     # one config from the three, checked once (the agent's defaults may be what makes the
     # preset valid for it: ARS's num_envs)
-    merged = {**fields_, "agent": agent}
+    merged = {"env": env, **pde_presets(_env_entry(env))[name], "agent": agent}
     defaults = AGENTS[agent].defaults if agent in AGENTS else {}  # else refused just below
     for values in (defaults, overrides):
         for key, value in values.items():

@@ -18,7 +18,9 @@ __all__ = ["GENERIC_AUTO", "GENERIC_PRESETS", "pde_auto", "pde_presets"]
 
 # Presets. "smoke": seconds, for tests. "default": a laptop run that shows learning (the KS
 # reproduction's budget: 4 agents x 4 seeds fit in 90 minutes on 2 cores). "paper": the
-# authors' budget. A PDE's own presets are merged over these, preset by preset.
+# authors' budget. "fast": the quickest good law measured, a trainer with its own budget (the
+# agent's defaults): the shared L0 law by gradients through the solver (KS: docs/algorithms.md,
+# "The fast preset"). A PDE's own presets are merged over these, preset by preset.
 GENERIC_PRESETS: Mapping[str, Mapping[str, Any]] = MappingProxyType(
     {
         "smoke": {
@@ -32,6 +34,7 @@ GENERIC_PRESETS: Mapping[str, Mapping[str, Any]] = MappingProxyType(
             "buffer_size": 20_000,
         },
         "default": {"episodes": 200, "warmup_episodes": 24, "num_envs": 8, "eval_every": 40},
+        "fast": {"agent": "l0-local-apg"},
         "paper": {
             "episodes": 10_000,
             "warmup_episodes": 500,

@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from sparsepolicy._atomic import atomic_write_text
+from sparsepolicy.experiments import confidence
 from sparsepolicy.experiments.config import TrainConfig, read_run_config, run_label
 from sparsepolicy.experiments.evaluate import selected_episode, zero_action_rows
 from sparsepolicy.experiments.runs import CsvLog, read_train_seconds
@@ -71,6 +72,11 @@ SUMMARY_COLUMNS = [
     "return_std",
     "c1_mean",
     "c1_std",
+    "c1_mean_low",
+    "c1_mean_high",
+    "c1_iqm",
+    "c1_iqm_low",
+    "c1_iqm_high",
     "alpha_c2_mean",
     "alpha_c2_std",
     "active_terms_mean",
@@ -148,17 +154,24 @@ def reference_rows(config: TrainConfig) -> list[dict[str, Any]]:
 
 
 def summarize(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
-    """Mean and std over seeds (of each seed's mean over parameters)."""
+    """Mean and std over seeds (of each seed's mean over parameters), and for c1 the mean and
+    the interquartile mean with their 95% stratified-bootstrap intervals over seeds
+    (:mod:`confidence`: a seed is a run, an entry of the set a task)."""
+    c1 = confidence.score_matrices(rows)
     groups: dict[tuple, dict[int, list[dict[str, Any]]]] = {}
     for r in rows:
         key = (r["env"], r["agent"], r["policy"], r["set"], r["noise"])
         groups.setdefault(key, {}).setdefault(r["seed"], []).append(r)
     out = []
-    for (env, agent, policy, set_name, noise), by_seed in sorted(groups.items()):
+    for key, by_seed in sorted(groups.items()):
+        env, agent, policy, set_name, noise = key
         per_seed = {
             k: np.array([np.mean([r[k] for r in v]) for v in by_seed.values()])
             for k in ("return", "c1", "alpha_c2", "active_terms")
         }
+        scores = c1[key][1]
+        mean_low, mean_high = confidence.interval(scores, confidence.aggregate_mean)
+        iqm_low, iqm_high = confidence.interval(scores, confidence.aggregate_iqm)
         out.append(
             {
                 "env": env,
@@ -172,6 +185,11 @@ def summarize(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
                     for k in ("return", "c1", "alpha_c2")
                     for stat in ("mean", "std")
                 },
+                "c1_mean_low": mean_low,
+                "c1_mean_high": mean_high,
+                "c1_iqm": float(confidence.aggregate_iqm(scores)),
+                "c1_iqm_low": iqm_low,
+                "c1_iqm_high": iqm_high,
                 "active_terms_mean": float(per_seed["active_terms"].mean()),
             }
         )
