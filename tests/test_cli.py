@@ -147,6 +147,21 @@ def test_a_preset_that_names_its_agent_is_the_default_agent_of_every_command():
         _train_config(parse(["train", "--preset", "fast", "--agent", "l0-local-td3"]))
 
 
+def test_seeds_are_a_count_or_a_list():
+    from sparsepolicy.cli import _sweep_plan, build_parser
+
+    def seeds(text):
+        return _sweep_plan(build_parser().parse_args(["reproduce", "--seeds", text]))[1]
+
+    assert seeds("8") == [1, 7, 92, 256, 2, 3, 4, 5]  # the paper's four, then the smallest
+    assert seeds("2") == [1, 7] and seeds("1") == [1]
+    assert seeds("7,") == [7] and seeds("256,1") == [256, 1]
+    with pytest.raises(ValueError, match="a count must be >= 1; got 0"):
+        seeds("0")
+    with pytest.raises(ValueError, match="a count or comma-separated integers; got 'x'"):
+        seeds("x")
+
+
 def test_sweep_command_runs_and_reports(tmp_path, capsys):
     argv = [
         "sweep",

@@ -452,7 +452,7 @@ def equations_command(args: argparse.Namespace) -> int:
 
 def _sweep_plan(args: argparse.Namespace) -> tuple[list[str], list[int], dict]:
     """Agents, seeds and config overrides of the ``sweep`` / ``reproduce`` flags."""
-    from sparsepolicy.experiments.config import REPRODUCE_AGENTS, preset_agent
+    from sparsepolicy.experiments.config import REPRODUCE_AGENTS, preset_agent, seed_sequence
 
     if args.agents is None:
         own = preset_agent(args.preset, args.env)
@@ -462,7 +462,11 @@ def _sweep_plan(args: argparse.Namespace) -> tuple[list[str], list[int], dict]:
     try:
         seeds = [int(s) for s in args.seeds.split(",") if s]
     except ValueError as err:
-        raise ValueError(f"--seeds must be comma-separated integers; got {args.seeds!r}") from err
+        raise ValueError(
+            f"--seeds must be a count or comma-separated integers; got {args.seeds!r}"
+        ) from err
+    if "," not in args.seeds:  # a count: the paper's seeds, then 2, 3, 4, ...
+        seeds = seed_sequence(seeds[0]) if seeds else seeds
     overrides = {"episodes": args.episodes} if args.episodes is not None else {}
     if args.time_limit is not None:
         overrides["time_limit"] = args.time_limit
@@ -553,7 +557,12 @@ def _sweep_flags(parser: argparse.ArgumentParser, out_help: str, out_required: b
         help="comma-separated agents (default: the preset's agent where it names one, as "
         f"fast does, else the paper's four and td3-tuned: {','.join(REPRODUCE_AGENTS)})",
     )
-    parser.add_argument("--seeds", default=",".join(map(str, SEEDS)), help="comma-separated seeds")
+    parser.add_argument(
+        "--seeds",
+        default=",".join(map(str, SEEDS)),
+        help="a count N (the paper's seeds 1,7,92,256, then 2,3,4,5,6,8,...: --seeds 8) or "
+        "comma-separated seeds (one seed: '7,')",
+    )
     _preset_flag(parser)
     parser.add_argument("--episodes", type=int, default=None, help="override the preset's budget")
     parser.add_argument(

@@ -8,7 +8,7 @@ from sparsepolicy.experiments.config import preset_agent
 
 
 def test_presets_exist_for_both_pdes_and_validate():
-    for name in ("smoke", "default", "paper"):
+    for name in ("smoke", "default", "fast", "paper"):
         for env in ("ks", "cdr"):
             cfg = preset(name, env)
             assert cfg.env == env

@@ -13,6 +13,7 @@ import pytest
 from sparsepolicy.cli import main
 from sparsepolicy.envs import pde_entry
 from sparsepolicy.experiments import figures
+from sparsepolicy.experiments.confidence import improvement_interval, interval
 from sparsepolicy.experiments.evaluate import run_policy
 from sparsepolicy.experiments.results import collect, summarize
 
@@ -67,9 +68,11 @@ def test_the_headline_is_one_row_per_agent_the_zero_action_first(dnn_report):
             for r in mine:
                 if r["set"] == set_name and (float(r["noise"]) > 0) == noisy:
                     by_seed.setdefault(r["seed"], []).append(float(r["c1"]))
-            means = [np.mean(v) for v in by_seed.values()]
-            mean, std = (float(v) for v in cells[column].split(" ± "))
-            assert (mean, std) == pytest.approx((np.mean(means), np.std(means)), abs=5e-4)
+            scores = np.array([by_seed[seed] for seed in sorted(by_seed)])  # seeds x entries
+            mean, low, high = (float(v) for v in re.findall(r"-?\d+\.\d+", cells[column]))
+            assert mean == pytest.approx(scores.mean(), abs=5e-4)
+            assert (low, high) == pytest.approx(interval(scores), abs=5e-4)
+            assert low <= mean <= high
         assert float(cells["active terms"]) == np.mean([int(r["active_terms"]) for r in mine])
         if cells["agent"] == "zero-action":
             assert cells["seeds"] == cells["training time per run"] == "-"
@@ -79,6 +82,38 @@ def test_the_headline_is_one_row_per_agent_the_zero_action_first(dnn_report):
         assert cells["seeds"] == "2"
         number, unit = cells["training time per run"].split()
         assert unit == "s" and float(number) == pytest.approx(np.mean(seconds), abs=0.5)
+
+
+def test_the_verdicts_are_the_claims_probabilities_from_the_runs(dnn_report):
+    report = (dnn_report / "report.md").read_text()
+    section = report.split("### Verdicts (selected policies)")[1].split("###")[0]
+    head, rows = _table(section)
+    assert head == ["claim (X vs Y, seeds)", *(h.removeprefix("c1 ") for h in HEADLINE[2:6])]
+    # td3 and td3-no-param ran: the one paper claim between them, on every set and noise
+    assert [r[0] for r in rows] == [
+        "observing the parameter helps the DNN (td3 vs td3-no-param, 2 / 2)"
+    ]
+    results = list(csv.DictReader(open(dnn_report / "results.csv")))
+    verdicts = list(csv.DictReader(open(dnn_report / "verdicts.csv")))
+    assert len(verdicts) == 4
+    for column, (set_name, noisy) in zip(head[1:], CELLS, strict=True):
+        matrices = []
+        for agent in ("td3", "td3-no-param"):
+            by_seed: dict[str, list[float]] = {}
+            for r in results:
+                if (r["agent"], r["policy"], r["set"]) == (agent, "selected", set_name) and (
+                    float(r["noise"]) > 0
+                ) == noisy:
+                    by_seed.setdefault(r["seed"], []).append(float(r["c1"]))
+            matrices.append(np.array([by_seed[seed] for seed in sorted(by_seed)]))
+        p, low, high = improvement_interval(*matrices)
+        cell = dict(zip(head, rows[0], strict=True))[column]
+        assert [float(v) for v in re.findall(r"\d\.\d+", cell)] == pytest.approx(
+            [p, low, high], abs=5e-3
+        )
+        word = "yes" if low > 0.5 else "no" if high < 0.5 else "undecided"
+        assert cell.endswith(f"**{word}**")
+    assert (dnn_report / "figures" / "performance_profiles.png").stat().st_size > 0
 
 
 @pytest.mark.slow
@@ -127,10 +162,11 @@ def test_reproduce_smoke_writes_every_artefact_from_the_runs(tmp_path, env):
         "--quiet",
     ]
     assert main(argv) == 0
-    for name in ("report.md", "report.html", "results.csv", "results.json", "summary.csv"):
+    artefacts = ("report.md", "report.html", "results.csv", "results.json", "summary.csv")
+    for name in (*artefacts, "verdicts.csv"):
         assert (out / name).stat().st_size > 0, name
     figures = ("training_curves", "space_time", "uncontrolled", "sparsity", "generalisation")
-    for fig in (*figures, "frontier"):
+    for fig in (*figures, "frontier", "performance_profiles"):
         for suffix in (".png", ".pdf", ".csv"):
             assert (out / "figures" / f"{fig}{suffix}").stat().st_size > 0, fig + suffix
     # every number of the report's two long tables (folded below the headline) is the summary

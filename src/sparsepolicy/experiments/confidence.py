@@ -36,6 +36,7 @@ __all__ = [
     "BOOTSTRAP_REPS",
     "CONFIDENCE",
     "PAPER_CLAIMS",
+    "VERDICT_COLUMNS",
     "aggregate_iqm",
     "aggregate_mean",
     "improvement_interval",
@@ -64,6 +65,23 @@ PAPER_CLAIMS = (
     ("td3", "td3-no-param", "observing the parameter helps the DNN"),
     ("l0-poly-td3", "td3-tuned", "the L0 law beats the tuned DNN"),
 )
+
+
+#: The columns of a :func:`verdicts` row (``verdicts.csv``).
+VERDICT_COLUMNS = [
+    "claim",
+    "x",
+    "y",
+    "env",
+    "set",
+    "noise",
+    "runs_x",
+    "runs_y",
+    "p",
+    "low",
+    "high",
+    "verdict",
+]
 
 
 def aggregate_mean(scores: np.ndarray) -> np.ndarray:

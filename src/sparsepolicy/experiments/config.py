@@ -41,6 +41,7 @@ __all__ = [
     "load_config",
     "preset",
     "preset_agent",
+    "seed_sequence",
     "read_run_config",
     "run_label",
 ]
@@ -188,6 +189,21 @@ AGENTS: Mapping[str, AgentSpec] = MappingProxyType(
 REPRODUCE_AGENTS = ("td3", "td3-no-param", "l0-poly-td3", "l1-poly-td3", "td3-tuned")
 #: The paper's training seeds.
 SEEDS = (1, 7, 92, 256)
+
+
+def seed_sequence(count: int) -> list[int]:
+    """The first ``count`` training seeds: the paper's four (:data:`SEEDS`), then the smallest
+    positive integers that are not among them (2, 3, 4, 5, 6, 8, ...), so that a study with
+    more seeds contains the smaller one's runs."""
+    if count < 1:
+        raise ValueError(f"seeds: a count must be >= 1; got {count}")
+    seeds = list(SEEDS[:count])
+    candidate = 1
+    while len(seeds) < count:
+        if candidate not in SEEDS:
+            seeds.append(candidate)
+        candidate += 1
+    return seeds
 
 
 @dataclass(frozen=True)

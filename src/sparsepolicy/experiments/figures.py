@@ -7,6 +7,8 @@
 - ``sparsity``: the learned coefficient pattern (features x actuators) and active terms over
   training.
 - ``generalisation``: return against mu across the full parameter range, per agent.
+- ``performance_profiles``: the fraction of runs' test episodes at or below each c1, per agent,
+  with its bootstrap band (Agarwal et al. 2021).
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from sparsepolicy.envs import PDEEntry, make_vec
+from sparsepolicy.experiments import confidence
 from sparsepolicy.experiments.config import AGENTS, read_run_config, run_label
 from sparsepolicy.experiments.evaluate import EVAL_SEED, load_run_policy, run_policy
 from sparsepolicy.experiments.results import REFERENCE_AGENT, run_directories, write_table
@@ -32,6 +35,7 @@ __all__ = [
     "AGENT_COLORS",
     "frontier",
     "generalisation",
+    "performance_profiles",
     "space_time",
     "space_time_panel",
     "sparsity",
@@ -469,6 +473,68 @@ def frontier(summary: Sequence[dict[str, Any]], out: str | Path) -> list[Path]:
         axes[0].text(0.5, 0.5, "no laws in this sweep", ha="center", transform=axes[0].transAxes)
     columns = ["agent", "kind", "budget", "set", "noise", "terms_per_actuator", "c1_mean", "c1_std"]
     write_table(Path(out).with_suffix(".csv"), summary, columns)
+    return _save(fig, Path(out))
+
+
+def performance_profiles(
+    rows: Sequence[dict[str, Any]], out: str | Path, policy: str = "selected"
+) -> list[Path]:
+    """The fraction of test episodes (all runs of an agent pooled, every entry of the set) whose
+    c1 is at or below each threshold, per agent (``policy``'s, the zero action dotted), one
+    panel per test set and noise, with the pointwise 95% band of the bootstrap over runs: a
+    curve to the upper left is better everywhere, and curves that cross say the mean hides
+    something. ``rows`` are result rows (``results.COLUMNS``)."""
+    matrices = {
+        key: scores
+        for key, (_, scores) in confidence.score_matrices(rows).items()
+        if key[2] == policy or key[1] == REFERENCE_AGENT
+    }
+    cells = sorted({(k[3], k[4]) for k in matrices}, key=lambda c: (c[1], c[0] != "interpolation"))
+    fig, axes = plt.subplots(
+        1,
+        max(len(cells), 1),
+        figsize=(4.2 * max(len(cells), 1), 3.8),
+        squeeze=False,
+        constrained_layout=True,
+        sharey=True,
+    )
+    c1 = np.concatenate([m.ravel() for m in matrices.values()]) if matrices else np.ones(1)
+    positive = c1[c1 > 0]
+    low = positive.min() if positive.size else 1e-3
+    thresholds = np.geomspace(low / 1.5, max(c1.max(), low) * 1.5, 120)
+    data = []
+    for ax, (set_name, noise) in zip(axes[0], cells, strict=False):
+        for (_, agent, _, s, n), scores in matrices.items():
+            if (s, n) != (set_name, noise):
+                continue
+            fraction, band_low, band_high = confidence.performance_profile(scores, thresholds)
+            zero = agent == REFERENCE_AGENT
+            style = {"color": "k", "linestyle": ":"} if zero else _line(agent)
+            ax.plot(thresholds, fraction, label=f"{agent} ({scores.shape[0]})", **style)
+            if not zero:
+                ax.fill_between(thresholds, band_low, band_high, color=style["color"], alpha=0.15)
+            data += [
+                {
+                    "agent": agent,
+                    "set": s,
+                    "noise": n,
+                    "runs": scores.shape[0],
+                    "c1": t,
+                    "fraction": f,
+                    "low": lo,
+                    "high": hi,
+                }
+                for t, f, lo, hi in zip(thresholds, fraction, band_low, band_high, strict=True)
+            ]
+        ax.set_xscale("log")
+        ax.set_xlabel("c1 threshold")
+        ax.set_title(f"{set_name}, {'noisy' if noise else 'clean'}")
+        ax.grid(alpha=0.3, which="both")
+    axes[0][0].set_ylabel("fraction of episodes with c1 <= threshold")
+    if cells:
+        axes[0][-1].legend(frameon=False, fontsize=7, title="agent (runs)")
+    columns = ["agent", "set", "noise", "runs", "c1", "fraction", "low", "high"]
+    write_table(Path(out).with_suffix(".csv"), data, columns)
     return _save(fig, Path(out))
 
 

@@ -23,7 +23,7 @@ import torch
 from sparsepolicy import __version__
 from sparsepolicy._atomic import atomic_write_text
 from sparsepolicy.envs import PDEEntry, pde_entry
-from sparsepolicy.experiments import figures, provenance
+from sparsepolicy.experiments import confidence, figures, provenance
 from sparsepolicy.experiments.config import (
     AGENTS,
     REPRODUCE_AGENTS,
@@ -110,6 +110,11 @@ def _fmt(mean: float, std: float, digits: int) -> str:
     return f"{mean:.{digits}f} ± {std:.{digits}f}"
 
 
+def _interval(value: float, low: float, high: float, digits: int) -> str:
+    """``"0.052 [0.047, 0.058]"``: an estimate and its 95% interval."""
+    return f"{value:.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]"
+
+
 def write_report(
     out: Path,
     env: str,
@@ -140,7 +145,8 @@ def write_report(
     write_table(out / "results.csv", rows, COLUMNS)
     write_table(out / "results.json", rows, COLUMNS)
     write_table(out / "summary.csv", summary, SUMMARY_COLUMNS)
-    pictures = _figures(runs_dir, pde, fig_dir, frontier_summary)
+    write_table(out / "verdicts.csv", confidence.verdicts(rows), confidence.VERDICT_COLUMNS)
+    pictures = _figures(runs_dir, pde, fig_dir, frontier_summary, rows)
     moved: list[dict] = []
     if transfer:
         zero_shot = transfer_rows(runs_dir, env, transfer)
@@ -169,7 +175,8 @@ def write_report(
         "## Every agent, test set and noise",
         "",
         "The rows of `summary.csv` (every evaluation row is in `results.csv`): return, c1, "
-        "alpha c2 and active terms, mean ± std over seeds.",
+        "alpha c2 and active terms, mean ± std over seeds; c1's mean and interquartile mean "
+        "(IQM) with their 95% bootstrap intervals over seeds.",
         "",
     ]
     for policy in ("selected", "final"):
@@ -184,7 +191,7 @@ def write_report(
     return report
 
 
-def _figures(runs_dir: Path, pde, fig_dir: Path, frontier_summary) -> dict[str, list[Path]]:
+def _figures(runs_dir: Path, pde, fig_dir: Path, frontier_summary, rows) -> dict[str, list[Path]]:
     """The report's figures, by title: each one's PNG, PDF and data files."""
     # the figures' episodes are the runs' own (the smoke preset's short ones, else the PDE's)
     horizons = {read_run_config(d).max_episode_steps for d in run_directories(runs_dir)}
@@ -211,6 +218,9 @@ def _figures(runs_dir: Path, pde, fig_dir: Path, frontier_summary) -> dict[str, 
             runs_dir, pde, fig_dir / "generalisation", max_episode_steps=horizon
         ),
         "Sparsity-performance frontier": figures.frontier(frontier_summary, fig_dir / "frontier"),
+        "Performance profiles, selected policies": figures.performance_profiles(
+            rows, fig_dir / "performance_profiles"
+        ),
     }
 
 
@@ -220,8 +230,9 @@ def _headline_section(runs_dir: Path, env: str, rows, summary) -> list[str]:
     noises = sorted({r["noise"] for r in rows if r["noise"] > 0})
     seconds = train_seconds(runs_dir, env)
     lines = [
-        "c1 is the mean over seeds (± their std) of each seed's mean over the test set's "
-        "parameters (docs/contract.md); deterministic policies; noisy: sensor noise of std "
+        "c1 is the mean over seeds of each seed's mean over the test set's parameters "
+        "(docs/contract.md), then [its 95% bootstrap interval over seeds]; deterministic "
+        "policies; noisy: sensor noise of std "
         f"{', '.join(f'{n:g}' for n in noises) or 'n/a'}; `{REFERENCE_AGENT}` is the "
         "uncontrolled PDE, the scale of every c1. Active terms: the law's nonzero coefficients "
         "(a DNN's trainable parameters). Training time: the mean over seeds of each run's wall "
@@ -236,6 +247,7 @@ def _headline_section(runs_dir: Path, env: str, rows, summary) -> list[str]:
         "",
         *_headline_table(headline(summary, seconds, "selected")),
         "",
+        *_verdict_section(rows),
         "### Final policies",
         "",
         "Each run's actor at the end of training.",
@@ -250,6 +262,39 @@ def _headline_section(runs_dir: Path, env: str, rows, summary) -> list[str]:
             "near-zero initial output layer (`sparsepolicy.experiments.AGENTS`).",
         ]
     return lines
+
+
+def _verdict_section(rows) -> list[str]:
+    """The paper's claims as probabilities of improvement with their verdicts (selected
+    policies; ``confidence.verdicts``), one row per claim, a cell per test set and noise; also
+    written as ``verdicts.csv`` by :func:`write_report`."""
+    table = confidence.verdicts(rows)
+    if not table:
+        return []
+    names = {"interpolation": "interp.", "extrapolation": "extrap."}
+    cells = [(s, n > 0) for s, n in HEADLINE_CELLS]
+    heads = [f"{names[s]} {'noisy' if noisy else 'clean'}" for s, noisy in cells]
+    by_claim: dict[tuple, dict] = {}
+    for r in table:
+        key = (r["claim"], r["x"], r["y"], r["runs_x"], r["runs_y"])
+        p = _interval(r["p"], r["low"], r["high"], 2)
+        by_claim.setdefault(key, {})[(r["set"], r["noise"] > 0)] = f"{p} **{r['verdict']}**"
+    lines = [
+        "### Verdicts (selected policies)",
+        "",
+        'Each claim "X beats Y" as the probability that a run of X ends an episode with a '
+        "lower c1 than a run of Y on the same entry of the set (ties half), averaged over the "
+        "set's entries, with its 95% bootstrap interval over both agents' seeds (Agarwal et al. "
+        "2021). The rule: **yes** when the interval lies above 0.5, **no** when it lies below, "
+        '**undecided** otherwise (docs/results.md, "Intervals and verdicts").',
+        "",
+        "| claim (X vs Y, seeds) | " + " | ".join(heads) + " |",
+        "|---|" + "---|" * len(cells),
+    ]
+    for (claim, x, y, runs_x, runs_y), values in by_claim.items():
+        row = [values.get((s, noisy), "-") for s, noisy in cells]
+        lines.append(f"| {claim} ({x} vs {y}, {runs_x} / {runs_y}) | " + " | ".join(row) + " |")
+    return [*lines, ""]
 
 
 def _provenance(runs_dir: Path, results, wall_time: float, first) -> list[str]:
@@ -346,7 +391,7 @@ def _headline_table(rows: Sequence[dict]) -> list[str]:
     ]
     for r in rows:
         reference = r["agent"] == REFERENCE_AGENT
-        c1 = [_fmt(*r["c1"][cell], 3) if cell in r["c1"] else "-" for cell in HEADLINE_CELLS]
+        c1 = [_interval(*r["c1"][cell], 3) if cell in r["c1"] else "-" for cell in HEADLINE_CELLS]
         seeds = "-" if reference else str(r["n_seeds"])
         wall = "-" if reference else _duration(r["train_seconds"])
         lines.append(
@@ -380,8 +425,9 @@ def _folded(summary: str, lines: Sequence[str]) -> list[str]:
 def _summary_table(summary: Sequence[dict], policy: str) -> list[str]:
     """The Markdown table of one policy's summary rows, the zero-action reference first."""
     lines = [
-        "| agent | set | noise | seeds | return | c1 | alpha c2 | active terms |",
-        "|---|---|---:|---:|---:|---:|---:|---:|",
+        "| agent | set | noise | seeds | return | c1 | c1 mean [95%] | c1 IQM [95%] | alpha c2 "
+        "| active terms |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     rows = [s for s in summary if s["agent"] == REFERENCE_AGENT]
     rows += [s for s in summary if s["policy"] == policy]
@@ -390,6 +436,8 @@ def _summary_table(summary: Sequence[dict], policy: str) -> list[str]:
             f"| {s['agent']} | {s['set']} | {s['noise']:g} | {s['n_seeds']} | "
             f"{_fmt(s['return_mean'], s['return_std'], 1)} | "
             f"{_fmt(s['c1_mean'], s['c1_std'], 4)} | "
+            f"{_interval(s['c1_mean'], s['c1_mean_low'], s['c1_mean_high'], 4)} | "
+            f"{_interval(s['c1_iqm'], s['c1_iqm_low'], s['c1_iqm_high'], 4)} | "
             f"{_fmt(s['alpha_c2_mean'], s['alpha_c2_std'], 4)} | "
             f"{s['active_terms_mean']:.0f} |"
         )

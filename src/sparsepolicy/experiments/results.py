@@ -231,7 +231,8 @@ def headline(
 
     Returns:
         ``{agent, n_seeds, c1, active_terms, train_seconds}`` rows: ``c1[(set, noisy)]`` is
-        ``(mean, std)`` over seeds (a cell of :data:`HEADLINE_CELLS`, absent if not evaluated),
+        the mean over seeds and its 95% bootstrap interval, ``(mean, low, high)`` (a cell of
+        :data:`HEADLINE_CELLS`, absent if not evaluated),
         ``active_terms`` the mean over seeds, ``train_seconds`` the mean over the agent's runs
         (``None`` for the reference, or if a run's time is unknown).
     """
@@ -250,7 +251,7 @@ def headline(
                 "train_seconds": None if not times or None in times else float(np.mean(times)),
             },
         )
-        row["c1"][(s["set"], s["noise"] > 0)] = (s["c1_mean"], s["c1_std"])
+        row["c1"][(s["set"], s["noise"] > 0)] = (s["c1_mean"], s["c1_mean_low"], s["c1_mean_high"])
     reference = [rows.pop(REFERENCE_AGENT)] if REFERENCE_AGENT in rows else []
     return reference + list(rows.values())
 
