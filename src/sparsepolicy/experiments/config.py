@@ -41,9 +41,9 @@ __all__ = [
     "load_config",
     "preset",
     "preset_agent",
-    "seed_sequence",
     "read_run_config",
     "run_label",
+    "seed_sequence",
 ]
 
 #: Bounds against mistyped or forged configs (checked before anything is built). A polynomial
