@@ -109,7 +109,8 @@ def test_the_verdicts_are_the_claims_probabilities_from_the_runs(dnn_report):
         p, low, high = improvement_interval(*matrices)
         cell = dict(zip(head, rows[0], strict=True))[column]
         assert [float(v) for v in re.findall(r"\d\.\d+", cell)] == pytest.approx(
-            [p, low, high], abs=5e-3
+            [p, low, high],
+            abs=5.1e-3,  # printed to 2 digits: 0.875 is "0.88"
         )
         word = "yes" if low > 0.5 else "no" if high < 0.5 else "undecided"
         assert cell.endswith(f"**{word}**")

@@ -490,20 +490,25 @@ def performance_profiles(
         if key[2] == policy or key[1] == REFERENCE_AGENT
     }
     cells = sorted({(k[3], k[4]) for k in matrices}, key=lambda c: (c[1], c[0] != "interpolation"))
+    # clean above noisy, interpolation left of extrapolation
+    columns = min(len(cells), 2) or 1
+    rows_ = max(-(-len(cells) // columns), 1)
     fig, axes = plt.subplots(
-        1,
-        max(len(cells), 1),
-        figsize=(4.2 * max(len(cells), 1), 3.8),
+        rows_,
+        columns,
+        figsize=(5.2 * columns, 3.6 * rows_),
         squeeze=False,
         constrained_layout=True,
+        sharex=True,
         sharey=True,
     )
+    axes = axes.ravel()
     c1 = np.concatenate([m.ravel() for m in matrices.values()]) if matrices else np.ones(1)
     positive = c1[c1 > 0]
     low = positive.min() if positive.size else 1e-3
     thresholds = np.geomspace(low / 1.5, max(c1.max(), low) * 1.5, 120)
     data = []
-    for ax, (set_name, noise) in zip(axes[0], cells, strict=False):
+    for ax, (set_name, noise) in zip(axes, cells, strict=False):
         for (_, agent, _, s, n), scores in matrices.items():
             if (s, n) != (set_name, noise):
                 continue
@@ -530,9 +535,10 @@ def performance_profiles(
         ax.set_xlabel("c1 threshold")
         ax.set_title(f"{set_name}, {'noisy' if noise else 'clean'}")
         ax.grid(alpha=0.3, which="both")
-    axes[0][0].set_ylabel("fraction of episodes with c1 <= threshold")
+    for ax in axes[::columns]:
+        ax.set_ylabel("fraction of episodes\nwith c1 <= threshold")
     if cells:
-        axes[0][-1].legend(frameon=False, fontsize=7, title="agent (runs)")
+        axes[0].legend(frameon=False, fontsize=7, title="agent (runs)", loc="lower right")
     columns = ["agent", "set", "noise", "runs", "c1", "fraction", "low", "high"]
     write_table(Path(out).with_suffix(".csv"), data, columns)
     return _save(fig, Path(out))
