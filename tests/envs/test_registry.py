@@ -103,7 +103,9 @@ def test_names_and_ids_are_unique_and_errors_name_what_is_wrong(isolated_registr
         pde_entry("navier-stokes")
     with pytest.raises(ValueError, match="env: no PDE named 'navier-stokes'"):
         preset("smoke", "navier-stokes")
-    with pytest.raises(ValueError, match=r"preset must be one of \['default', 'paper', 'smoke'\]"):
+    with pytest.raises(
+        ValueError, match=r"preset must be one of \['default', 'fast', 'paper', 'smoke'\]"
+    ):
         preset("long", "heat")
 
 
