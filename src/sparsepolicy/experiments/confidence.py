@@ -140,10 +140,14 @@ def probability_of_improvement(x: np.ndarray, y: np.ndarray) -> float:
     x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
     if x.shape[1:] != y.shape[1:]:
         raise ValueError(f"x and y must score the same tasks; got {x.shape} and {y.shape}")
-    # (runs_x, runs_y, tasks): every pair of runs on each task
-    less = x[:, None, :] < y[None, :, :]
-    ties = x[:, None, :] == y[None, :, :]
-    return float(np.mean(less + 0.5 * ties))
+    return float(_improvement(x, y))
+
+
+def _improvement(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """``P(X < Y)`` of ``(..., runs_x, tasks)`` and ``(..., runs_y, tasks)`` scores, over
+    every pair of runs on each task (ties half), averaged: one value per leading index."""
+    pairs_x, pairs_y = x[..., :, None, :], y[..., None, :, :]  # (..., runs_x, runs_y, tasks)
+    return ((pairs_x < pairs_y) + 0.5 * (pairs_x == pairs_y)).mean(axis=(-3, -2, -1))
 
 
 def improvement_interval(
@@ -161,10 +165,8 @@ def improvement_interval(
     """
     x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
     rng = np.random.default_rng(seed)
-    xs, ys = _resample(x, rng, reps), _resample(y, rng, reps)
-    less = (xs[:, :, None, :] < ys[:, None, :, :]).mean(axis=(1, 2, 3))
-    ties = (xs[:, :, None, :] == ys[:, None, :, :]).mean(axis=(1, 2, 3))
-    return (probability_of_improvement(x, y), *_percentiles(less + 0.5 * ties, confidence))
+    copies = _improvement(_resample(x, rng, reps), _resample(y, rng, reps))
+    return (probability_of_improvement(x, y), *_percentiles(copies, confidence))
 
 
 def verdict(low: float, high: float) -> str:

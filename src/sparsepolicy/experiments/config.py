@@ -637,13 +637,18 @@ def _env_entry(env: str) -> PDEEntry:
     return entry
 
 
-def preset_agent(name: str, env: str) -> str | None:
-    """The agent that the preset ``name`` of the PDE ``env`` trains (``fast``: its measured
-    quickest law), or None for a preset that leaves the agent to the user."""
+def _preset_fields(name: str, env: str) -> dict[str, Any]:
+    """The config fields of the preset ``name`` of the PDE ``env``, or an error naming them."""
     presets = pde_presets(_env_entry(env))
     if name not in presets:
         raise ValueError(f"preset must be one of {sorted(presets)} for {env}; got {name!r}")
-    return presets[name].get("agent")
+    return presets[name]
+
+
+def preset_agent(name: str, env: str) -> str | None:
+    """The agent that the preset ``name`` of the PDE ``env`` trains (``fast``: its measured
+    quickest law), or None for a preset that leaves the agent to the user."""
+    return _preset_fields(name, env).get("agent")
 
 
 def preset(name: str, env: str, **overrides: Any) -> TrainConfig:
@@ -654,7 +659,8 @@ def preset(name: str, env: str, **overrides: Any) -> TrainConfig:
     An ``agent`` of None in ``overrides`` means "not given". A preset that names its agent
     (``fast``) is measured for that agent only, so another agent is refused.
     """
-    own_agent = preset_agent(name, env)
+    fields_ = _preset_fields(name, env)
+    own_agent = fields_.get("agent")
     if overrides.get("agent") is None:
         overrides.pop("agent", None)
     agent = overrides.get("agent", own_agent or TrainConfig.agent)
@@ -666,7 +672,7 @@ def preset(name: str, env: str, **overrides: Any) -> TrainConfig:
         )
     # one config from the three, checked once (the agent's defaults may be what makes the
     # preset valid for it: ARS's num_envs)
-    merged = {"env": env, **pde_presets(_env_entry(env))[name], "agent": agent}
+    merged = {"env": env, **fields_, "agent": agent}
     defaults = AGENTS[agent].defaults if agent in AGENTS else {}  # else refused just below
     for values in (defaults, overrides):
         for key, value in values.items():

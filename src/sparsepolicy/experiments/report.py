@@ -145,7 +145,8 @@ def write_report(
     write_table(out / "results.csv", rows, COLUMNS)
     write_table(out / "results.json", rows, COLUMNS)
     write_table(out / "summary.csv", summary, SUMMARY_COLUMNS)
-    write_table(out / "verdicts.csv", confidence.verdicts(rows), confidence.VERDICT_COLUMNS)
+    verdicts = confidence.verdicts(rows)
+    write_table(out / "verdicts.csv", verdicts, confidence.VERDICT_COLUMNS)
     pictures = _figures(runs_dir, pde, fig_dir, frontier_summary, rows)
     moved: list[dict] = []
     if transfer:
@@ -155,7 +156,7 @@ def write_report(
         title = "Zero-shot transfer of the shared laws across domain sizes"
         pictures[title] = figures.transfer(moved, fig_dir / "transfer")
     lines = [f"# sparsepolicy: {env.upper()} reproduction ({preset_name} preset)", ""]
-    lines += _headline_section(runs_dir, env, rows, summary)
+    lines += _headline_section(runs_dir, env, rows, summary, verdicts)
     if failed:
         lines += ["", "**Failed jobs** (not in the table):", ""]
         lines += [f"- {r.name}: {r.error.splitlines()[0]}" for r in failed]
@@ -224,8 +225,9 @@ def _figures(runs_dir: Path, pde, fig_dir: Path, frontier_summary, rows) -> dict
     }
 
 
-def _headline_section(runs_dir: Path, env: str, rows, summary) -> list[str]:
-    """What the numbers are, then the headline: one row per agent, selected and final."""
+def _headline_section(runs_dir: Path, env: str, rows, summary, verdicts) -> list[str]:
+    """What the numbers are, then the headline: one row per agent, selected and final, with
+    the ``verdicts`` (``confidence.verdicts``) after the selected policies."""
     time_limits = sorted({read_run_config(d).learner_time_limit for d in run_directories(runs_dir)})
     noises = sorted({r["noise"] for r in rows if r["noise"] > 0})
     seconds = train_seconds(runs_dir, env)
@@ -247,7 +249,7 @@ def _headline_section(runs_dir: Path, env: str, rows, summary) -> list[str]:
         "",
         *_headline_table(headline(summary, seconds, "selected")),
         "",
-        *_verdict_section(rows),
+        *_verdict_section(verdicts),
         "### Final policies",
         "",
         "Each run's actor at the end of training.",
@@ -264,11 +266,10 @@ def _headline_section(runs_dir: Path, env: str, rows, summary) -> list[str]:
     return lines
 
 
-def _verdict_section(rows) -> list[str]:
-    """The paper's claims as probabilities of improvement with their verdicts (selected
-    policies; ``confidence.verdicts``), one row per claim, a cell per test set and noise; also
-    written as ``verdicts.csv`` by :func:`write_report`."""
-    table = confidence.verdicts(rows)
+def _verdict_section(table) -> list[str]:
+    """The paper's claims as probabilities of improvement with their verdicts (the rows of
+    ``confidence.verdicts``, selected policies), one row per claim, a cell per test set and
+    noise."""
     if not table:
         return []
     names = {"interpolation": "interp.", "extrapolation": "extrap."}
