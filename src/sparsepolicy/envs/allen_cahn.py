@@ -36,12 +36,7 @@ class AllenCahn(ParametricPDE):
 
     name = "allen-cahn"
     polynomial_flux = (0.0, 0.0, 0.0, -1.0)  # the reaction -y^3 (y is in the linear part)
-    # fast: random search extrapolates as TD3 does (0.054 against the gradient's 0.20, seed 1;
-    # docs/algorithms.md "The fast preset")
-    presets: ClassVar[dict[str, dict[str, Any]]] = {
-        "smoke": {"max_episode_steps": 25},
-        "fast": {"agent": "l1-local-ars"},
-    }
+    presets: ClassVar[dict[str, dict[str, Any]]] = {"smoke": {"max_episode_steps": 25}}
 
     def __init__(self) -> None:
         self.grid = PeriodicGrid(n_points=64, length=2.0 * np.pi)
