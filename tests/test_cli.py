@@ -28,6 +28,25 @@ def test_simulate_rejects_bad_arguments(argv, message, capsys):
     assert message in capsys.readouterr().err
 
 
+def test_modes_says_whether_a_layout_can_hold_the_pde_at_zero(tmp_path, capsys, monkeypatch):
+    assert main(["modes", "--env", "ks", "--mu", "0.1"]) == 0
+    out = capsys.readouterr().out
+    assert "every unstable mode is seen by a sensor and reached by an actuator" in out
+    # a 4-jet KS of one's own: its second mode is hidden at every parameter
+    (tmp_path / "ks4.py").write_text(
+        "from sparsepolicy.envs import KuramotoSivashinsky\n"
+        "def make():\n    return KuramotoSivashinsky(n_actuators=4)\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    assert main(["modes", "--env", "ks4:make"]) == 0
+    out = capsys.readouterr().out
+    rows = [line.split() for line in out.splitlines() if line.startswith("interpolation")]
+    assert rows[0][-5:] == ["6", "1", "1", "0.220", "0.220"]
+    assert "at training low, training high, interpolation, extrapolation: unstable" in out
+    assert main(["modes", "--env", "ks", "--mu", "3"]) == 2
+    assert "admissible range" in capsys.readouterr().err
+
+
 def test_train_evaluate_equations_and_resume_through_the_cli(tmp_path, capsys):
     out = tmp_path / "run"
     argv = [

@@ -129,6 +129,60 @@ def simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def modes_command(args: argparse.Namespace) -> int:
+    """The unstable modes of the PDE at its target state, and whether its layout sees and
+    reaches them (:mod:`sparsepolicy.envs.controllability`)."""
+    import torch
+
+    from sparsepolicy.envs import linear_modes, pde_entry
+
+    torch.set_num_threads(1)
+    pde = pde_entry(args.env).make()
+    space = pde.parameters
+    if args.mu is not None:
+        points = {"--mu": space.validate(args.mu, "--mu")}
+    else:
+        points = {"training low": space.train_low, "training high": space.train_high}
+        points |= {name: np.asarray(mu, dtype=float) for name, mu in space.test_points.items()}
+    print(
+        f"{args.env}: {pde.n_sensors} sensors, {pde.n_actuators} actuators; the linearisation "
+        "at 0, one control step of its solver"
+    )
+    print(
+        f"{'parameter':<15}{'mu':>20}{'unstable':>10}{'unseen':>8}{'unreached':>11}"
+        f"{'fastest':>9}{'fastest hidden':>16}"
+    )
+    blocked = []
+    for name, mu in points.items():
+        modes = linear_modes(pde, mu)
+        rates = modes.growth_rates
+        mu_text = ", ".join(f"{v:g}" for v in mu)
+        fastest = f"{rates.max():.3f}" if len(rates) else "-"
+        hidden = f"{modes.fastest_hidden:.3f}" if modes.hidden.any() else "-"
+        print(
+            f"{name:<15}{mu_text:>20}{len(rates):>10}{int(modes.unseen.sum()):>8}"
+            f"{int(modes.unreached.sum()):>11}{fastest:>9}{hidden:>16}"
+        )
+        # bilinear actuation has no linear reach at 0: only what the sensors miss decides
+        if (modes.unseen if modes.bilinear else modes.hidden).any():
+            blocked.append(name)
+    print("(directions of the state; growth rates per time unit)")
+    if pde.actuation == "bilinear":
+        print(
+            "bilinear actuation (u y) has no linear effect at y = 0: the actuators reach the "
+            "unstable modes only through the state, so 'unreached' does not decide"
+        )
+    if blocked:
+        print(
+            f"at {', '.join(blocked)}: unstable modes that the sensors cannot see or the "
+            "actuators cannot reach; no feedback of these sensors to these actuators, learned "
+            "or not, can hold the state at 0 there (docs/environments.md)"
+        )
+    elif pde.actuation != "bilinear":
+        print("every unstable mode is seen by a sensor and reached by an actuator")
+    return 0
+
+
 def _output_directory(path: str, create: bool = False) -> Path:
     """``path`` as a directory that can be written: a clear error before any work if it cannot
     be. Created only with ``create`` (a run creates its own directory once its config is
@@ -604,6 +658,7 @@ def build_parser() -> argparse.ArgumentParser:
     _equations_parser(commands, debug)
     _prune_parser(commands, debug)
     _simulate_parser(commands, debug)
+    _modes_parser(commands, debug)
     return parser
 
 
@@ -792,6 +847,23 @@ def _simulate_parser(commands, debug: argparse.ArgumentParser) -> None:
     sim.add_argument("--threads", type=int, default=1, help="torch threads")
     sim.add_argument("--out", default=None, help="directory for episodes.csv and space_time.png")
     sim.set_defaults(run=simulate)
+
+
+def _modes_parser(commands, debug: argparse.ArgumentParser) -> None:
+    modes = commands.add_parser(
+        "modes",
+        help="can the sensors and actuators hold the PDE at 0? its unstable modes, seen or not",
+        parents=[debug],
+    )
+    _env_flag(modes)
+    modes.add_argument(
+        "--mu",
+        type=_parse_mu,
+        default=None,
+        help="one parameter (KS: mu; CDR: nu,c,r); default: the training box's ends and the "
+        "test points",
+    )
+    modes.set_defaults(run=modes_command)
 
 
 def _debug() -> bool:

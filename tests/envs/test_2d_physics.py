@@ -14,6 +14,7 @@ from sparsepolicy.envs import (
     KuramotoSivashinsky2D,
     PeriodicGrid2D,
     build_control,
+    linear_modes,
 )
 
 KS2D, KOLMOGOROV = KuramotoSivashinsky2D(), KolmogorovFlow()
@@ -148,21 +149,22 @@ def test_the_laminar_kolmogorov_flow_is_an_exact_steady_state():
     assert np.abs(info["state"]).max() == 0.0
 
 
-def laminar_growth_rate(re: float, n: int = 4, n_ky: int = 30) -> float:
+def laminar_growth_rate(re: float, n: int = 4, n_ky: int = 30, modes=None) -> float:
     """Largest growth rate of a perturbation of the laminar flow ``sin(n y)`` on the 2 pi torus,
     from the linearised vorticity operator in Fourier space: ``exp(i (a x + m y))`` couples to
-    ``m +- n`` through the laminar flow (``-U_L d/dx w'`` and ``-v' d/dy w_L``)."""
+    ``m +- n`` through the laminar flow (``-U_L d/dx w'`` and ``-v' d/dy w_L``). ``modes``: the
+    ``(a, m mod n)`` classes searched (default: ``a`` in 1, 2, 3, every class)."""
     best = -np.inf
-    for a in (1, 2, 3):
-        for residue in range(n):
-            m = residue + n * np.arange(-n_ky, n_ky + 1)
-            k2 = a**2 + m**2.0
-            A = np.diag(-k2 / re).astype(complex)
-            for j in range(len(m)):
-                for jj, sign in ((j - 1, 1.0), (j + 1, -1.0)):
-                    if 0 <= jj < len(m):
-                        A[j, jj] += sign * (-a / 2.0 + a * n**2 / (2.0 * k2[jj]))
-            best = max(best, float(np.linalg.eigvals(A).real.max()))
+    modes = [(a, r) for a in (1, 2, 3) for r in range(n)] if modes is None else modes
+    for a, residue in modes:
+        m = residue + n * np.arange(-n_ky, n_ky + 1)
+        k2 = a**2 + m**2.0
+        A = np.diag(-k2 / re).astype(complex)
+        for j in range(len(m)):
+            for jj, sign in ((j - 1, 1.0), (j + 1, -1.0)):
+                if 0 <= jj < len(m):
+                    A[j, jj] += sign * (-a / 2.0 + a * n**2 / (2.0 * k2[jj]))
+        best = max(best, float(np.linalg.eigvals(A).real.max()))
     return best
 
 
@@ -286,3 +288,19 @@ def test_a_2d_initial_condition_given_as_an_image_is_named_with_the_fix():
         "initial_condition(rng) must have shape (1024,); got (32, 32) (fields are flat on a "
         "2-D grid: return field.ravel())"
     )
+
+
+def test_the_4x4_torques_cannot_see_or_reach_the_fastest_laminar_instability():
+    # The laminar flow's fastest unstable modes have x-wavenumber 2 and y-wavenumbers 4 j.
+    # The half turn about every torque centre is a symmetry of the laminar flow (they sit at
+    # y = pi / 4 + k pi / 2), and one such mode is odd under all of them: 0 at every sensor,
+    # orthogonal to every (turn-symmetric) torque. The 8 x 8 lattice (spacing pi / 4) sees it.
+    fastest = laminar_growth_rate(45.0, modes=[(2, 0)])
+    assert fastest == pytest.approx(laminar_growth_rate(45.0), abs=1e-12)
+    modes = linear_modes(KOLMOGOROV, [45.0])
+    assert modes.growth_rates.max() == pytest.approx(fastest, rel=0.01)
+    assert modes.fastest_hidden == pytest.approx(fastest, rel=0.01)
+    assert modes.unseen.sum() == modes.unreached.sum() > 0
+    finer = linear_modes(KolmogorovFlow(per_side=8), [45.0])
+    assert finer.growth_rates.max() == pytest.approx(fastest, rel=0.01)
+    assert not finer.hidden.any()

@@ -30,6 +30,7 @@ from sparsepolicy.envs.burgers import BURGERS_PARAMETERS, Burgers
 from sparsepolicy.envs.cache import TRANSIENT_CACHE, TransientCache
 from sparsepolicy.envs.cdr import CDR_PARAMETERS, ConvectionDiffusionReaction
 from sparsepolicy.envs.checks import check_pde, definition_failures, require_valid_definition
+from sparsepolicy.envs.controllability import LinearModes, linear_modes, step_jacobian
 from sparsepolicy.envs.core import BatchedControl
 from sparsepolicy.envs.differentiable import (
     ControlState,
@@ -100,6 +101,7 @@ __all__ = [
     "KuramotoSivashinsky",
     "KuramotoSivashinsky2D",
     "LayoutSymmetry",
+    "LinearModes",
     "LocalLayout",
     "LocalParameters",
     "PDEBlowUp",
@@ -127,6 +129,7 @@ __all__ = [
     "gaussian_actuators",
     "lattice_layout",
     "layout_symmetries",
+    "linear_modes",
     "local_actor_layout",
     "local_layout",
     "make_vec",
@@ -137,6 +140,7 @@ __all__ = [
     "register_pde",
     "registered_pdes",
     "require_valid_definition",
+    "step_jacobian",
 ]
 
 
