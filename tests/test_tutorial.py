@@ -41,6 +41,7 @@ def run_tutorial(tmp_path: Path, module: str, commands_block: str) -> list[list[
 def test_the_tutorial_pde_fits_in_40_lines_and_runs_the_whole_pipeline(tmp_path):
     assert run_tutorial(tmp_path, "mypde", "commands") == [
         ["python", "-c"],
+        ["sparsepolicy", "modes"],
         ["sparsepolicy", "train"],
         ["sparsepolicy", "reproduce"],
     ]
