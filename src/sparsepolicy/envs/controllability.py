@@ -94,7 +94,9 @@ def step_jacobian(pde: ParametricPDE, mu: Sequence[float], chunk: int = 512) -> 
     eps = 1e-6
     columns = []
     for start in range(0, n, chunk):
-        units = np.eye(n)[start : start + chunk]
+        count = min(chunk, n - start)
+        units = np.zeros((count, n))
+        units[np.arange(count), start + np.arange(count)] = 1.0
         fields = torch.as_tensor(np.concatenate([eps * units, -eps * units]))
         forcing = torch.zeros(len(fields), grid.n_modes, dtype=torch.complex128)
         _, y = solver.advance(
