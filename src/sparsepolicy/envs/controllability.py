@@ -6,8 +6,9 @@ shapes). An unstable mode of ``A`` that every sensor reads as 0 (``C v = 0`` for
 eigenvector ``v``) or that no actuator reaches (``w^H B = 0`` for its left eigenvector ``w``)
 keeps growing under *any* feedback of these sensors to these actuators, learned or not, static
 or dynamic, shared or per actuator (the Popov-Belevitch-Hautus test: a linear system is
-stabilisable by output feedback only if its unstable modes are observable and controllable).
-Such a mode is a property of the layout, found here before any training.
+stabilisable by output feedback only if its unstable modes are observable and controllable;
+for the PDE, no smooth law makes 0 a stable state, as the closed loop's linearisation keeps the
+mode's eigenvalue). Such a mode is a property of the layout, found here before any training.
 
 ``A`` is not written down: :func:`linear_modes` differentiates one control step of the PDE's
 own solver at the zero state (central differences of every unit field, zero forcing and zero
