@@ -163,22 +163,21 @@ def modes_command(args: argparse.Namespace) -> int:
             f"{name:<15}{mu_text:>20}{len(rates):>10}{int(modes.unseen.sum()):>8}"
             f"{int(modes.unreached.sum()):>11}{fastest:>9}{hidden:>16}"
         )
-        # bilinear actuation has no linear reach at 0: only what the sensors miss decides
-        if (modes.unseen if modes.bilinear else modes.hidden).any():
+        if modes.hidden.any():
             blocked.append(name)
     print("(directions of the state; growth rates per time unit)")
-    if pde.actuation == "bilinear":
+    if modes.bilinear:
         print(
-            "bilinear actuation (u y) has no linear effect at y = 0: the actuators reach the "
-            "unstable modes only through the state, so 'unreached' does not decide"
+            "bilinear actuation (u y): a law's value at y = 0 changes the linearisation itself, "
+            "so this test does not decide (the counts are those at zero action)"
         )
-    if blocked:
+    elif blocked:
         print(
             f"at {', '.join(blocked)}: unstable modes that the sensors cannot see or the "
             "actuators cannot reach; no feedback of these sensors to these actuators, learned "
             "or not, can hold the state at 0 there (docs/environments.md)"
         )
-    elif pde.actuation != "bilinear":
+    else:
         print("every unstable mode is seen by a sensor and reached by an actuator")
     return 0
 

@@ -69,3 +69,5 @@ def test_bilinear_actuation_reaches_no_mode_at_the_zero_state():
     modes = linear_modes(FisherKPP(), [0.25, 0.6])
     assert modes.bilinear and len(modes.growth_rates) > 0
     assert modes.unreached.all()
+    # a law's value at 0 changes the linearisation (u(0) y): the test does not decide
+    assert not modes.hidden.any() and modes.fastest_hidden == 0.0

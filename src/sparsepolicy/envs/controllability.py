@@ -14,8 +14,9 @@ mode's eigenvalue). Such a mode is a property of the layout, found here before a
 own solver at the zero state (central differences of every unit field, zero forcing and zero
 action), so that a user's PDE is checked through the same protocol as the built-in ones. The
 growth rate of an eigenvalue ``lambda`` of that map is ``log |lambda| / T``, ``T`` the control
-interval. A PDE with bilinear actuation (``u y``) has no linear input at ``y = 0``: every
-unstable mode is then unreachable to first order, and the report says so rather than test it.
+interval. A PDE with bilinear actuation (``u y``) has no linear input at ``y = 0``, and a law's
+value there changes the linearisation itself (``u(0) y``): the counts are those at zero action,
+and nothing is reported hidden.
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ _CLUSTER_TOLERANCE = 1e-6
 # a direction of an orthonormal eigenspace basis is hidden below this singular value of its
 # sensor readings (or of its reach by unit-norm actuator shapes); observable ones are >= 1e-3
 _HIDDEN_TOLERANCE = 1e-6
-# a mode is unstable above this growth rate per time unit (the mean of a mean-free state is 0)
+# a mode is unstable above this growth rate per time unit (a neutral mean mode has rate 0)
 _GROWTH_TOLERANCE = 1e-6
 
 
@@ -51,8 +52,9 @@ class LinearModes:
         unseen: Per unstable direction, whether it lies in its eigenspace's part that every
             sensor reads as 0, ``(n_unstable,)`` bool.
         unreached: Per unstable direction, whether no actuator reaches it, ``(n_unstable,)``
-            bool (all ``True`` for bilinear actuation).
-        bilinear: The actuation is bilinear, so the test of ``unreached`` does not apply.
+            bool (all ``True`` for bilinear actuation, at zero action).
+        bilinear: The actuation is bilinear (``u y``): a law's value at 0 then changes the
+            linearisation itself, so neither test decides and nothing counts as hidden.
     """
 
     mu: np.ndarray
@@ -63,8 +65,9 @@ class LinearModes:
 
     @property
     def hidden(self) -> np.ndarray:
-        """Per unstable direction: unseen or unreached, so that no feedback moves it."""
-        return self.unseen | self.unreached
+        """Per unstable direction: unseen or unreached, so that no feedback moves it (none
+        for bilinear actuation, see ``bilinear``)."""
+        return (self.unseen | self.unreached) & (not self.bilinear)
 
     @property
     def fastest_hidden(self) -> float:
@@ -108,11 +111,11 @@ def step_jacobian(pde: ParametricPDE, mu: Sequence[float], chunk: int = 512) -> 
     return np.concatenate(columns).T
 
 
-def _clusters(values: np.ndarray) -> list[np.ndarray]:
-    """Indices of ``values`` grouped by relative distance ``_CLUSTER_TOLERANCE``."""
-    order = np.argsort(-np.abs(values))
+def _clusters(values: np.ndarray, indices: np.ndarray) -> list[np.ndarray]:
+    """``indices`` of ``values``, largest modulus first, grouped by relative distance
+    ``_CLUSTER_TOLERANCE``."""
     groups: list[list[int]] = []
-    for i in order:
+    for i in indices[np.argsort(-np.abs(values[indices]))]:
         for group in groups:
             ref = values[group[0]]
             if abs(values[i] - ref) <= _CLUSTER_TOLERANCE * max(1.0, abs(ref)):
@@ -131,11 +134,11 @@ def _real_span(vectors: np.ndarray) -> np.ndarray:
     return u[:, singular > 1e-8 * singular.max()]
 
 
-def _hidden_directions(span: np.ndarray, reach: np.ndarray) -> int:
-    """How many directions of the orthonormal ``span`` ``(n, d)`` ``reach`` ``(k, n)`` maps
-    to 0: ``d`` minus the rank of ``reach @ span``."""
-    singular = np.linalg.svd(reach @ span, compute_uv=False)
-    return span.shape[1] - int(np.sum(singular > _HIDDEN_TOLERANCE))
+def _hidden_directions(image: np.ndarray) -> int:
+    """How many directions of an orthonormal basis ``(n, d)`` a map sends to 0, from their
+    image ``(k, d)``: ``d`` minus its rank."""
+    singular = np.linalg.svd(image, compute_uv=False)
+    return image.shape[1] - int(np.sum(singular > _HIDDEN_TOLERANCE))
 
 
 def linear_modes(pde: ParametricPDE, mu: Sequence[float]) -> LinearModes:
@@ -154,22 +157,20 @@ def linear_modes(pde: ParametricPDE, mu: Sequence[float]) -> LinearModes:
     values, right = np.linalg.eig(jacobian)
     # the rows of right^-1 are the left eigenvectors, paired with the same eigenvalues
     left = np.linalg.inv(right).conj().T
-    sensors = np.eye(pde.grid.n_points)[np.asarray(pde.sensor_indices)]
+    sensors = np.asarray(pde.sensor_indices)
     shapes = np.asarray(pde.actuators, dtype=np.float64)
     shapes = shapes / np.linalg.norm(shapes, axis=1, keepdims=True)
     bilinear = pde.actuation == "bilinear"
+    growth = np.log(np.abs(values)) / interval
+    # a complex pair counts once, at its eigenvalue of positive imaginary part
+    upper = values.imag >= -_CLUSTER_TOLERANCE * np.maximum(1.0, np.abs(values))
     rates, unseen, unreached = [], [], []
-    for group in _clusters(values):
-        value = values[group[0]]
-        scale = _CLUSTER_TOLERANCE * max(1.0, abs(value))
-        rate = float(np.log(np.abs(value)) / interval)
-        if rate <= _GROWTH_TOLERANCE or value.imag < -scale:  # a pair counts at +imag
-            continue
+    for group in _clusters(values, np.flatnonzero((growth > _GROWTH_TOLERANCE) & upper)):
         span, left_span = _real_span(right[:, group]), _real_span(left[:, group])
         d = span.shape[1]
-        n_unseen = _hidden_directions(span, sensors)
-        n_unreached = d if bilinear else _hidden_directions(left_span, shapes)
-        rates += [rate] * d
+        n_unseen = _hidden_directions(span[sensors])
+        n_unreached = d if bilinear else _hidden_directions(shapes @ left_span)
+        rates += [float(growth[group[0]])] * d
         unseen += [k < n_unseen for k in range(d)]
         unreached += [k < n_unreached for k in range(d)]
     return LinearModes(
