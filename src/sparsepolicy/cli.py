@@ -452,6 +452,40 @@ def prune_command(args: argparse.Namespace) -> int:
     return 0
 
 
+def compare_command(args: argparse.Namespace) -> int:
+    """Do the runs of one directory beat those of another? Intervals and the verdict per set."""
+    from sparsepolicy.experiments.results import COMPARISON_COLUMNS, compare, write_table
+
+    result = compare(args.a, args.b, args.policy)
+    for name, path, (env, agent, seeds) in zip("AB", (args.a, args.b), result.sides, strict=True):
+        print(f"{name}: {path}: {agent} on {env}, {len(seeds)} runs (seeds {_ints(seeds)})")
+    for field, a, b in result.differences:
+        print(f"   {field}: {a} (A), {b} (B)")
+    if not result.differences:
+        print("   the runs' configs differ in nothing but their seeds")
+    print(f"\n{args.policy} policies, c1: mean [95% interval], IQM; P(A beats B) [95% interval]")
+    print(f"{'set':<14}{'noise':>6}  {'A':<32}{'B':<32}{'P(A beats B)':<20}verdict")
+    for r in result.rows:
+        a, b = (
+            f"{r[f'mean_{k}']:.3g} [{r[f'mean_{k}_low']:.3g}, {r[f'mean_{k}_high']:.3g}], "
+            f"{r[f'iqm_{k}']:.3g}"
+            for k in "ab"
+        )
+        p = f"{r['p']:.2f} [{r['low']:.2f}, {r['high']:.2f}]"
+        print(f"{r['set']:<14}{r['noise']:>6g}  {a:<32}{b:<32}{p:<20}{r['verdict']}")
+    print(
+        "A beats B: a run of A ends an entry with a lower c1 than a run of B; yes when the "
+        "interval lies above 0.5, no when below, else undecided"
+    )
+    if args.csv:
+        write_table(args.csv, result.rows, COMPARISON_COLUMNS)
+    return 0
+
+
+def _ints(values: list[int]) -> str:
+    return ", ".join(map(str, values))
+
+
 def evaluate_command(args: argparse.Namespace) -> int:
     """Evaluate a run's final and selected actors on the validation and test sets."""
     from sparsepolicy.experiments.config import read_run_config
@@ -656,6 +690,7 @@ def build_parser() -> argparse.ArgumentParser:
     _evaluate_parser(commands, debug)
     _equations_parser(commands, debug)
     _prune_parser(commands, debug)
+    _compare_parser(commands, debug)
     _simulate_parser(commands, debug)
     _modes_parser(commands, debug)
     return parser
@@ -826,6 +861,24 @@ def _prune_parser(commands, debug: argparse.ArgumentParser) -> None:
     pr.add_argument("--overwrite", action="store_true", help="replace another run in --out")
     pr.add_argument("--quiet", action="store_true", help="no progress display")
     pr.set_defaults(run=prune_command)
+
+
+def _compare_parser(commands, debug: argparse.ArgumentParser) -> None:
+    cmp = commands.add_parser(
+        "compare",
+        help="do the runs below A beat those below B? c1 with intervals and a verdict per set",
+        parents=[debug],
+    )
+    cmp.add_argument("a", help="a directory of runs of one agent on one PDE (any seeds)")
+    cmp.add_argument("b", help="another, of the same PDE (e.g. the default's runs)")
+    cmp.add_argument(
+        "--policy",
+        choices=("final", "selected"),
+        default="selected",
+        help="the actors selected on the validation set, or the final ones",
+    )
+    cmp.add_argument("--csv", default=None, help="also write the table to this CSV file")
+    cmp.set_defaults(run=compare_command)
 
 
 def _simulate_parser(commands, debug: argparse.ArgumentParser) -> None:

@@ -8,7 +8,8 @@ active terms are those of ``metrics.csv`` at the same episode. :func:`collect` r
 :func:`reference_rows` adds the zero action (the uncontrolled PDE) as agent ``zero-action``,
 :func:`summarize` gives mean and std over seeds per (env, agent, policy, set, noise), and
 :func:`headline` folds a policy's summary into one row per agent (with each run's training time,
-:func:`train_seconds`).
+:func:`train_seconds`), and :func:`compare` asks whether the runs of one directory beat those of
+another, with intervals (how a default is re-checked against its alternative).
 """
 
 from __future__ import annotations
@@ -16,7 +17,8 @@ from __future__ import annotations
 import csv
 import io
 import json
-from collections.abc import Sequence
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -30,11 +32,14 @@ from sparsepolicy.experiments.runs import CsvLog, read_train_seconds
 
 __all__ = [
     "COLUMNS",
+    "COMPARISON_COLUMNS",
     "FRONTIER_COLUMNS",
     "HEADLINE_CELLS",
     "REFERENCE_AGENT",
     "SUMMARY_COLUMNS",
+    "Comparison",
     "collect",
+    "compare",
     "headline",
     "reference_rows",
     "summarize",
@@ -299,3 +304,129 @@ def write_table(path: str | Path, rows: Sequence[dict[str, Any]], columns: Seque
     writer.writeheader()
     writer.writerows({k: r[k] for k in columns} for r in rows)
     atomic_write_text(path, text.getvalue())
+
+
+#: Columns of a :func:`compare` row: per test set and noise, each side's runs, mean and IQM of
+#: c1 with their 95% bootstrap intervals, and ``P(A beats B)`` with its interval and verdict.
+COMPARISON_COLUMNS = [
+    "set",
+    "noise",
+    *(f"{column}_{side}" for side in "ab" for column in ("runs", "mean")),
+    *(f"mean_{side}_{end}" for side in "ab" for end in ("low", "high")),
+    *(f"iqm_{side}" for side in "ab"),
+    "p",
+    "low",
+    "high",
+    "verdict",
+]
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """What :func:`compare` found.
+
+    Attributes:
+        sides: Per side (A, B), ``(env, agent label, seeds)`` of its runs.
+        differences: ``(config field, value in A, value in B)`` of every field (the seed aside)
+            that differs between the sides; a side whose runs disagree on a field gives its
+            values joined by ``" | "``.
+        rows: One row per test set and noise (:data:`COMPARISON_COLUMNS`).
+    """
+
+    sides: tuple[tuple[str, str, list[int]], tuple[str, str, list[int]]]
+    differences: list[tuple[str, str, str]]
+    rows: list[dict[str, Any]]
+
+
+def _side(sweep_dir: Path, policy: str) -> tuple[list[dict[str, Any]], list[TrainConfig]]:
+    """The ``policy`` result rows and the configs of the runs below ``sweep_dir``, refused
+    unless they are the runs of one agent label on one PDE (each seed once)."""
+    runs = run_directories(sweep_dir)
+    rows = [r for r in collect(sweep_dir) if r["policy"] == policy]
+    if not rows:
+        raise ValueError(f"{sweep_dir} holds no evaluated run")
+    kinds = sorted({(r["env"], r["agent"]) for r in rows})
+    if len(kinds) > 1:
+        named = ", ".join(f"{agent} on {env}" for env, agent in kinds)
+        raise ValueError(
+            f"{sweep_dir} holds runs of {len(kinds)} kinds ({named}); point at the runs of one "
+            "agent on one PDE"
+        )
+    return rows, [read_run_config(run) for run in runs]
+
+
+def _flat(data: Mapping[str, Any], prefix: str = "") -> Iterator[tuple[str, Any]]:
+    for key, value in data.items():
+        if isinstance(value, Mapping):
+            yield from _flat(value, f"{prefix}{key}.")
+        else:
+            yield f"{prefix}{key}", value
+
+
+def _differences(a: Sequence[TrainConfig], b: Sequence[TrainConfig]) -> list[tuple[str, str, str]]:
+    def values(configs: Sequence[TrainConfig]) -> dict[str, str]:
+        seen: dict[str, dict[str, None]] = {}
+        for config in configs:
+            for key, value in _flat(config.to_dict()):
+                seen.setdefault(key, {})[json.dumps(value)] = None
+        return {key: " | ".join(v) for key, v in seen.items()}
+
+    left, right = values(a), values(b)
+    keys = [k for k in dict.fromkeys([*left, *right]) if k != "seed"]
+    return [(k, left.get(k, "-"), right.get(k, "-")) for k in keys if left.get(k) != right.get(k)]
+
+
+def compare(sweep_a: str | Path, sweep_b: str | Path, policy: str = "selected") -> Comparison:
+    """Whether the runs below ``sweep_a`` beat those below ``sweep_b``: per test set and noise,
+    each side's mean and IQM of c1 with their 95% bootstrap intervals over its seeds, and
+    ``P(A beats B)`` (a run of A ends an entry with a lower c1 than a run of B) with its
+    interval and verdict (:func:`confidence.verdict`), as the report judges the paper's claims.
+
+    Args:
+        sweep_a: A directory of runs (searched recursively) of one agent on one PDE.
+        sweep_b: Another, of the same PDE and evaluated on the same entries.
+        policy: ``"selected"`` or ``"final"``.
+
+    Raises:
+        ValueError: A side holds no evaluated run or runs of several agents or PDEs, the sides
+            are of different PDEs, or they were not evaluated on the same entries.
+    """
+    (rows_a, configs_a), (rows_b, configs_b) = (_side(Path(d), policy) for d in (sweep_a, sweep_b))
+    env_a, env_b = rows_a[0]["env"], rows_b[0]["env"]
+    if env_a != env_b:
+        raise ValueError(f"{sweep_a} holds runs on {env_a}, {sweep_b} on {env_b}: compare one PDE")
+    matrices = {
+        side: confidence.score_matrices([{**r, "agent": side} for r in rows])
+        for side, rows in (("a", rows_a), ("b", rows_b))
+    }
+    out = []
+    order = {name: i for i, (name, _) in enumerate(HEADLINE_CELLS)}  # interpolation first
+    for key, (seeds_a, a) in sorted(
+        matrices["a"].items(), key=lambda kv: (order[kv[0][3]], kv[0][4])
+    ):
+        _, _, _, set_name, noise = key
+        other = matrices["b"].get((env_b, "b", policy, set_name, noise))
+        if other is None or other[1].shape[1] != a.shape[1]:
+            raise ValueError(
+                f"{sweep_a} and {sweep_b} were not evaluated on the same entries ({set_name}, "
+                f"noise {noise:g}): compare runs of the same evaluation protocol"
+            )
+        seeds_b, b = other
+        p, low, high = confidence.improvement_interval(a, b)
+        row: dict[str, Any] = {"set": set_name, "noise": noise}
+        for side, seeds, scores in (("a", seeds_a, a), ("b", seeds_b, b)):
+            mean_low, mean_high = confidence.interval(scores)
+            row |= {
+                f"runs_{side}": len(seeds),
+                f"mean_{side}": float(confidence.aggregate_mean(scores)),
+                f"mean_{side}_low": mean_low,
+                f"mean_{side}_high": mean_high,
+                f"iqm_{side}": float(confidence.aggregate_iqm(scores)),
+            }
+        row |= {"p": p, "low": low, "high": high, "verdict": confidence.verdict(low, high)}
+        out.append(row)
+    sides = tuple(
+        (rows[0]["env"], rows[0]["agent"], sorted({int(r["seed"]) for r in rows}))
+        for rows in (rows_a, rows_b)
+    )
+    return Comparison(sides, _differences(configs_a, configs_b), out)

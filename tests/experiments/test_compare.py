@@ -1,0 +1,102 @@
+"""compare: whether the runs below one directory beat those below another, every number from the
+runs' own evaluations, and refusals that say what differs."""
+
+import csv
+
+import numpy as np
+import pytest
+
+from sparsepolicy.cli import main
+from sparsepolicy.experiments import preset
+from sparsepolicy.experiments.confidence import (
+    aggregate_iqm,
+    improvement_interval,
+    interval,
+    verdict,
+)
+from sparsepolicy.experiments.results import COMPARISON_COLUMNS, collect, compare
+from sparsepolicy.experiments.train import train
+
+
+def _runs(out, env="cdr", agent="td3", seeds=(1, 7), **overrides):
+    for seed in seeds:
+        config = preset("smoke", env, agent=agent, seed=seed, episodes=8, **overrides)
+        train(config, out / f"seed-{seed}")
+    return out
+
+
+@pytest.fixture(scope="module")
+def sides(tmp_path_factory):
+    """Two seeds of the DNN TD3 with its actor step, two with a 3x smaller one (seconds each)."""
+    root = tmp_path_factory.mktemp("compare")
+    a = _runs(root / "a")
+    b = _runs(root / "b", seeds=(1, 7, 92), td3={"actor_lr": 1e-4})
+    return a, b
+
+
+def _scores(rows, set_name, noise):
+    by_seed = {}
+    for r in rows:
+        if r["policy"] == "selected" and r["set"] == set_name and r["noise"] == noise:
+            by_seed.setdefault(r["seed"], {})[r["index"]] = r["c1"]
+    return np.array([[v[i] for i in sorted(v)] for _, v in sorted(by_seed.items())])
+
+
+def test_every_cell_is_recomputed_from_the_runs_evaluations(sides):
+    a, b = sides
+    result = compare(a, b)
+    assert result.sides == (("cdr", "td3", [1, 7]), ("cdr", "td3", [1, 7, 92]))
+    # the one field the sides differ in, each side's value as its config.json holds it
+    assert result.differences == [("td3.actor_lr", "0.0003", "0.0001")]
+    cells = {(r["set"], r["noise"]) for r in result.rows}
+    assert cells == {(s, n) for s in ("interpolation", "extrapolation") for n in (0.0, 0.25)}
+    rows_a, rows_b = collect(a), collect(b)
+    for r in result.rows:
+        x, y = _scores(rows_a, r["set"], r["noise"]), _scores(rows_b, r["set"], r["noise"])
+        assert x.shape[0] == r["runs_a"] == 2 and y.shape[0] == r["runs_b"] == 3
+        assert r["mean_a"] == pytest.approx(x.mean()) and r["mean_b"] == pytest.approx(y.mean())
+        assert (r["mean_a_low"], r["mean_a_high"]) == pytest.approx(interval(x))
+        assert (r["mean_b_low"], r["mean_b_high"]) == pytest.approx(interval(y))
+        assert r["iqm_a"] == pytest.approx(aggregate_iqm(x))
+        assert (r["p"], r["low"], r["high"]) == pytest.approx(improvement_interval(x, y))
+        assert r["verdict"] == verdict(r["low"], r["high"])
+    # and the other way round: P(B beats A) = 1 - P(A beats B)
+    for r, back in zip(result.rows, compare(b, a).rows, strict=True):
+        assert back["p"] == pytest.approx(1 - r["p"])
+
+
+def test_the_command_prints_what_differs_and_writes_the_table(sides, tmp_path, capsys):
+    a, b = sides
+    table = tmp_path / "cmp.csv"
+    assert main(["compare", str(a), str(b), "--csv", str(table)]) == 0
+    out = capsys.readouterr().out
+    assert f"A: {a}: td3 on cdr, 2 runs (seeds 1, 7)" in out
+    assert f"B: {b}: td3 on cdr, 3 runs (seeds 1, 7, 92)" in out
+    assert "td3.actor_lr: 0.0003 (A), 0.0001 (B)" in out
+    written = list(csv.DictReader(open(table)))
+    assert list(written[0]) == COMPARISON_COLUMNS
+    for row, r in zip(written, compare(a, b).rows, strict=True):
+        assert float(row["p"]) == pytest.approx(r["p"])
+        line = next(x for x in out.splitlines() if x.startswith(f"{r['set']:<14}{r['noise']:>6g}"))
+        assert line.endswith(r["verdict"]) and f"{r['p']:.2f} [" in line
+    assert main(["compare", str(a), str(a)]) == 0
+    assert "the runs' configs differ in nothing but their seeds" in capsys.readouterr().out
+
+
+def test_comparisons_that_mean_nothing_are_refused_saying_why(sides, tmp_path, capsys):
+    a, b = sides
+    with pytest.raises(ValueError, match="holds no evaluated run"):
+        compare(a, tmp_path)
+    other_pde = _runs(tmp_path / "burgers", env="burgers", seeds=(1,))
+    with pytest.raises(ValueError, match=r"runs on cdr, .* on burgers: compare one PDE"):
+        compare(a, other_pde)
+    mixed = tmp_path / "mixed"
+    _runs(mixed / "td3", seeds=(1,))
+    _runs(mixed / "blind", agent="td3-no-param", seeds=(1,))
+    with pytest.raises(ValueError, match=r"2 kinds \(td3 on cdr, td3-no-param on cdr\)"):
+        compare(mixed, a)
+    fewer = _runs(tmp_path / "fewer", seeds=(1,), eval_episodes=1)
+    with pytest.raises(ValueError, match="not evaluated on the same entries"):
+        compare(a, fewer)
+    assert main(["compare", str(a), str(other_pde)]) == 2
+    assert "compare one PDE" in capsys.readouterr().err
