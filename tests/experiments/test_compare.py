@@ -96,6 +96,11 @@ def test_comparisons_that_mean_nothing_are_refused_saying_why(sides, tmp_path, c
     with pytest.raises(ValueError, match=r"2 kinds \(td3 on cdr, td3-no-param on cdr\)"):
         compare(mixed, a)
     fewer = _runs(tmp_path / "fewer", seeds=(1,), eval_episodes=1)
+    # a run still training (here: stopped after its first round) would score a half-trained law
+    config = preset("smoke", "cdr", agent="td3", seed=5, episodes=16, eval_every=8)
+    train(config, tmp_path / "running" / "seed-5", stop_after_rounds=1)
+    with pytest.raises(ValueError, match=r"seed-5 is not finished \(episode 8 of 16\)"):
+        compare(tmp_path / "running", a)
     with pytest.raises(ValueError, match="not evaluated on the same entries"):
         compare(a, fewer)
     assert main(["compare", str(a), str(other_pde)]) == 2

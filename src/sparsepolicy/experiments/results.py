@@ -340,8 +340,16 @@ class Comparison:
 
 def _side(sweep_dir: Path, policy: str) -> tuple[list[dict[str, Any]], list[TrainConfig]]:
     """The ``policy`` result rows and the configs of the runs below ``sweep_dir``, refused
-    unless they are the runs of one agent label on one PDE (each seed once)."""
+    unless they are finished runs of one agent label on one PDE (each seed once)."""
     runs = run_directories(sweep_dir)
+    configs = [read_run_config(run) for run in runs]
+    for run, config in zip(runs, configs, strict=True):
+        done = max((int(r["episode"]) for r in CsvLog(run / "metrics.csv", []).read()), default=0)
+        if done < config.episodes:
+            raise ValueError(
+                f"{run} is not finished (episode {done} of {config.episodes}): resume it, or "
+                "compare finished runs only"
+            )
     rows = [r for r in collect(sweep_dir) if r["policy"] == policy]
     if not rows:
         raise ValueError(f"{sweep_dir} holds no evaluated run")
@@ -352,7 +360,7 @@ def _side(sweep_dir: Path, policy: str) -> tuple[list[dict[str, Any]], list[Trai
             f"{sweep_dir} holds runs of {len(kinds)} kinds ({named}); point at the runs of one "
             "agent on one PDE"
         )
-    return rows, [read_run_config(run) for run in runs]
+    return rows, configs
 
 
 def _flat(data: Mapping[str, Any], prefix: str = "") -> Iterator[tuple[str, Any]]:
@@ -388,8 +396,9 @@ def compare(sweep_a: str | Path, sweep_b: str | Path, policy: str = "selected") 
         policy: ``"selected"`` or ``"final"``.
 
     Raises:
-        ValueError: A side holds no evaluated run or runs of several agents or PDEs, the sides
-            are of different PDEs, or they were not evaluated on the same entries.
+        ValueError: A side holds no evaluated run, an unfinished run, or runs of several
+            agents or PDEs; the sides are of different PDEs, or they were not evaluated on the
+            same entries.
     """
     (rows_a, configs_a), (rows_b, configs_b) = (_side(Path(d), policy) for d in (sweep_a, sweep_b))
     env_a, env_b = rows_a[0]["env"], rows_b[0]["env"]
