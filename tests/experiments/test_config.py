@@ -199,3 +199,19 @@ def test_a_stored_config_takes_the_default_of_each_field_added_after_the_first_f
     stored = {k: v for k, v in asdict(config).items() if k not in added}
     (tmp_path / "config.json").write_text(json.dumps(stored))
     assert read_run_config(tmp_path) == config
+
+
+@pytest.mark.parametrize("env", ["ks", "cdr"])
+def test_smoke_is_a_few_rounds_for_every_agent_its_own_round_size_kept(env):
+    from sparsepolicy.experiments.config import AGENTS
+
+    for agent, spec in AGENTS.items():
+        config = preset("smoke", env, agent=agent)
+        # the critic-free trainers set their own rounds (a population, a batch of rollouts):
+        # smoke keeps their size and runs two of them, evaluated once at the end
+        own = spec.defaults.get("num_envs")
+        assert config.num_envs == (own or 8), agent
+        assert config.rounds <= 2, (agent, config.episodes, config.num_envs)
+        assert config.eval_every in (0, config.episodes) or own is None, agent
+    # a budget the user sets still wins
+    assert preset("smoke", env, agent="l1-local-ars", episodes=144 * 3).rounds == 3

@@ -655,6 +655,9 @@ def preset(name: str, env: str, **overrides: Any) -> TrainConfig:
     """The preset ``name`` ("smoke", "default", "fast", "paper", or one of the PDE's own) of
     the PDE ``env`` (``presets.pde_presets``), then the agent's measured ``defaults``
     (``AGENTS``), then ``overrides`` (which win: a flag the user sets is never replaced).
+    Under "smoke" an agent whose defaults set its own round size (``num_envs``: the
+    critic-free trainers' population or batch of rollouts) runs two of its rounds, not its
+    measured budget.
 
     An ``agent`` of None in ``overrides`` means "not given". A preset that names its agent
     (``fast``) is measured for that agent only, so another agent is refused.
@@ -673,7 +676,10 @@ def preset(name: str, env: str, **overrides: Any) -> TrainConfig:
     # one config from the three, checked once (the agent's defaults may be what makes the
     # preset valid for it: ARS's num_envs)
     merged = {"env": env, **fields_, "agent": agent}
-    defaults = AGENTS[agent].defaults if agent in AGENTS else {}  # else refused just below
+    defaults = dict(AGENTS[agent].defaults) if agent in AGENTS else {}  # else refused below
+    if name == "smoke" and "num_envs" in defaults:  # an agent's own rounds: two of them
+        rounds = 2 * defaults["num_envs"]
+        defaults |= {"episodes": rounds, "eval_every": rounds, "checkpoint_every": rounds}
     for values in (defaults, overrides):
         for key, value in values.items():
             nested = isinstance(value, Mapping) and isinstance(merged.get(key), Mapping)
