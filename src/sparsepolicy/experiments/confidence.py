@@ -56,7 +56,8 @@ CONFIDENCE = 0.95
 _BOOTSTRAP_SEED = 0
 
 #: The paper's comparisons, ``(X, Y, claim)``: "X beats Y" (lower c1), each judged on both test
-#: sets, clean and noisy, where both agents ran; the tuned DNN is this project's own baseline.
+#: sets, clean and noisy, where both agents ran; the tuned DNN and proportional feedback (one
+#: law, no seeds: ``results.baseline_rows``) are this project's own baselines.
 PAPER_CLAIMS = (
     ("l0-poly-td3", "td3", "the L0 law beats the DNN"),
     ("l0-poly-td3", "l1-poly-td3", "L0 beats L1"),
@@ -64,6 +65,7 @@ PAPER_CLAIMS = (
     ("l0-poly-td3", "td3-no-param", "the L0 law beats the DNN blind to the parameter"),
     ("td3", "td3-no-param", "observing the parameter helps the DNN"),
     ("l0-poly-td3", "td3-tuned", "the L0 law beats the tuned DNN"),
+    ("l0-poly-td3", "feedback", "the L0 law beats proportional feedback"),
 )
 
 

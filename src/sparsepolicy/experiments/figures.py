@@ -27,7 +27,12 @@ from sparsepolicy.envs import PDEEntry, make_vec
 from sparsepolicy.experiments import confidence
 from sparsepolicy.experiments.config import AGENTS, read_run_config, run_label
 from sparsepolicy.experiments.evaluate import EVAL_SEED, load_run_policy, run_policy
-from sparsepolicy.experiments.results import REFERENCE_AGENT, run_directories, write_table
+from sparsepolicy.experiments.results import (
+    BASELINE_AGENT,
+    REFERENCE_AGENT,
+    run_directories,
+    write_table,
+)
 from sparsepolicy.experiments.rollout import run_episodes
 from sparsepolicy.experiments.runs import CsvLog
 
@@ -51,6 +56,7 @@ AGENT_COLORS = {
     "td3": "#1f77b4",
     "td3-tuned": "#2ca02c",
     "td3-no-param": "#7f7f7f",
+    BASELINE_AGENT: "#9467bd",
 }
 _OTHERS = [a for a in AGENTS if a not in AGENT_COLORS]
 AGENT_COLORS |= {a: plt.get_cmap("tab20")(i % 20) for i, a in enumerate(_OTHERS)}

@@ -35,11 +35,14 @@ from sparsepolicy.experiments.config import (
 from sparsepolicy.experiments.evaluate import evaluate_run, load_run_policy
 from sparsepolicy.experiments.laws import frontier_rows, run_law_cards
 from sparsepolicy.experiments.results import (
+    BASELINE_AGENT,
     COLUMNS,
+    FIXED_AGENTS,
     FRONTIER_COLUMNS,
     HEADLINE_CELLS,
     REFERENCE_AGENT,
     SUMMARY_COLUMNS,
+    baseline_rows,
     collect,
     headline,
     reference_rows,
@@ -132,6 +135,7 @@ def write_report(
     first = _first_config(runs_dir, env)
     if first:
         rows += reference_rows(TrainConfig.from_dict(first))
+        rows += baseline_rows(TrainConfig.from_dict(first))
     summary = summarize(rows)
     n_actuators = pde.pde.n_actuators
     frontier = frontier_rows(runs_dir, env) + [
@@ -236,7 +240,10 @@ def _headline_section(runs_dir: Path, env: str, rows, summary, verdicts) -> list
         "(docs/contract.md), then [its 95% bootstrap interval over seeds]; deterministic "
         "policies; noisy: sensor noise of std "
         f"{', '.join(f'{n:g}' for n in noises) or 'n/a'}; `{REFERENCE_AGENT}` is the "
-        "uncontrolled PDE, the scale of every c1. Active terms: the law's nonzero coefficients "
+        f"uncontrolled PDE, the scale of every c1; `{BASELINE_AGENT}` is proportional feedback, "
+        "each actuator against its own sensor, a = -tanh(K s), at the gain K the validation "
+        "set selects (docs/results.md, \"The one-term baseline\"). Active terms: the law's "
+        "nonzero coefficients "
         "(a DNN's trainable parameters). Training time: the mean over seeds of each run's wall "
         "time, resumes included (a pruned run's is its fine-tuning alone). Time limit as the "
         f'learner treats it: {", ".join(time_limits) or "n/a"} (docs/results.md, "Time limits").',
@@ -391,7 +398,7 @@ def _headline_table(rows: Sequence[dict]) -> list[str]:
         "|---|---:|" + "---:|" * len(cells) + "---:|---:|",
     ]
     for r in rows:
-        reference = r["agent"] == REFERENCE_AGENT
+        reference = r["agent"] in FIXED_AGENTS
         c1 = [_interval(*r["c1"][cell], 3) if cell in r["c1"] else "-" for cell in HEADLINE_CELLS]
         seeds = "-" if reference else str(r["n_seeds"])
         wall = "-" if reference else _duration(r["train_seconds"])
@@ -430,8 +437,8 @@ def _summary_table(summary: Sequence[dict], policy: str) -> list[str]:
         "| active terms |",
         "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
-    rows = [s for s in summary if s["agent"] == REFERENCE_AGENT]
-    rows += [s for s in summary if s["policy"] == policy]
+    rows = [s for agent in FIXED_AGENTS for s in summary if s["agent"] == agent]
+    rows += [s for s in summary if s["policy"] == policy and s["agent"] not in FIXED_AGENTS]
     for s in rows:
         lines.append(
             f"| {s['agent']} | {s['set']} | {s['noise']:g} | {s['n_seeds']} | "

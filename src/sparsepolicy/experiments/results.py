@@ -26,18 +26,22 @@ import numpy as np
 
 from sparsepolicy._atomic import atomic_write_text
 from sparsepolicy.experiments import confidence
+from sparsepolicy.experiments.baselines import selected_feedback
 from sparsepolicy.experiments.config import TrainConfig, read_run_config, run_label
 from sparsepolicy.experiments.evaluate import selected_episode, zero_action_rows
 from sparsepolicy.experiments.runs import CsvLog, read_train_seconds
 
 __all__ = [
+    "BASELINE_AGENT",
     "COLUMNS",
     "COMPARISON_COLUMNS",
+    "FIXED_AGENTS",
     "FRONTIER_COLUMNS",
     "HEADLINE_CELLS",
     "REFERENCE_AGENT",
     "SUMMARY_COLUMNS",
     "Comparison",
+    "baseline_rows",
     "collect",
     "compare",
     "headline",
@@ -50,6 +54,10 @@ __all__ = [
 
 #: The agent name of the zero-action reference rows.
 REFERENCE_AGENT = "zero-action"
+#: The agent name of the proportional-feedback rows (:func:`baseline_rows`).
+BASELINE_AGENT = "feedback"
+#: The agents of every table that no run trains: no seeds, no training time.
+FIXED_AGENTS = (REFERENCE_AGENT, BASELINE_AGENT)
 
 COLUMNS = [
     "env",
@@ -143,17 +151,33 @@ def collect(sweep_dir: str | Path) -> list[dict[str, Any]]:
 def reference_rows(config: TrainConfig) -> list[dict[str, Any]]:
     """The zero action on the test sets of ``config`` as result rows (agent ``zero-action``,
     policy ``none``, no seed, no active terms), so that every table gives c1 its scale."""
+    return _fixed_rows(config, REFERENCE_AGENT, "none", zero_action_rows(config), 0)
+
+
+def baseline_rows(config: TrainConfig) -> list[dict[str, Any]]:
+    """Proportional feedback at the gain the validation set selects
+    (:func:`baselines.selected_feedback`) on the test sets of ``config``, as the rows of a
+    ``selected`` policy of agent ``feedback`` with no seed (one law: nothing to draw), one term
+    per actuator; none where the PDE's layout gives an actuator no sensor."""
+    found = selected_feedback(config)
+    if found is None:
+        return []
+    n_actuators = config.pde_entry.pde.n_actuators
+    return _fixed_rows(config, BASELINE_AGENT, "selected", found[1], n_actuators)
+
+
+def _fixed_rows(config, agent: str, policy: str, rows, terms: int) -> list[dict[str, Any]]:
     return [
         {
             "env": config.env,
-            "agent": REFERENCE_AGENT,
+            "agent": agent,
             "seed": "",
-            "policy": "none",
+            "policy": policy,
             "episode": "",
             **{k: r[k] for k in ("set", "noise", "index", "mu", "return", "c1", "alpha_c2")},
-            "active_terms": 0,
+            "active_terms": terms,
         }
-        for r in zero_action_rows(config)
+        for r in rows
         if r["set"] != "validation"
     ]
 
@@ -226,7 +250,8 @@ def headline(
     seconds: dict[str, list[float | None]],
     policy: str = "selected",
 ) -> list[dict[str, Any]]:
-    """One row per agent: the zero-action reference first, then ``policy``'s agents in
+    """One row per agent: the zero-action reference and the feedback baseline first (in every
+    policy's table: neither has a final and a selected law), then ``policy``'s agents in
     ``summary`` order.
 
     Args:
@@ -239,11 +264,11 @@ def headline(
         the mean over seeds and its 95% bootstrap interval, ``(mean, low, high)`` (a cell of
         :data:`HEADLINE_CELLS`, absent if not evaluated),
         ``active_terms`` the mean over seeds, ``train_seconds`` the mean over the agent's runs
-        (``None`` for the reference, or if a run's time is unknown).
+        (``None`` for the fixed agents, or if a run's time is unknown).
     """
     rows: dict[str, dict[str, Any]] = {}
     for s in summary:
-        if s["agent"] != REFERENCE_AGENT and s["policy"] != policy:
+        if s["agent"] not in FIXED_AGENTS and s["policy"] != policy:
             continue
         times = seconds.get(s["agent"], [])
         row = rows.setdefault(
@@ -257,8 +282,8 @@ def headline(
             },
         )
         row["c1"][(s["set"], s["noise"] > 0)] = (s["c1_mean"], s["c1_mean_low"], s["c1_mean_high"])
-    reference = [rows.pop(REFERENCE_AGENT)] if REFERENCE_AGENT in rows else []
-    return reference + list(rows.values())
+    fixed = [rows.pop(agent) for agent in FIXED_AGENTS if agent in rows]
+    return fixed + list(rows.values())
 
 
 #: Columns of ``frontier.csv`` (one row per run, budget and evaluation episode).
