@@ -454,17 +454,24 @@ def prune_command(args: argparse.Namespace) -> int:
 
 def compare_command(args: argparse.Namespace) -> int:
     """Do the runs of one directory beat those of another? Intervals and the verdict per set."""
-    from sparsepolicy.experiments.results import COMPARISON_COLUMNS, compare, write_table
+    from sparsepolicy.experiments.results import (
+        COMPARISON_COLUMNS,
+        FIXED_AGENTS,
+        compare,
+        write_table,
+    )
 
     result = compare(args.a, args.b, args.policy)
     for name, path, (env, agent, seeds) in zip("AB", (args.a, args.b), result.sides, strict=True):
-        print(f"{name}: {path}: {agent} on {env}, {len(seeds)} runs (seeds {_ints(seeds)})")
-    for field, a, b in result.differences:
+        runs = f"{len(seeds)} runs (seeds {_ints(seeds)})" if seeds else "one law, no seeds"
+        print(f"{name}: {path}: {agent} on {env}, {runs}")
+    fixed = args.b in FIXED_AGENTS
+    for field, a, b in () if fixed else result.differences:
         print(f"   {field}: {a} (A), {b} (B)")
-    if not result.differences:
+    if not result.differences and not fixed:
         print("   the runs' configs differ in nothing but their seeds")
     print(f"\n{args.policy} policies, c1: mean [95% interval], IQM; P(A beats B) [95% interval]")
-    print(f"{'set':<14}{'noise':>6}  {'A':<32}{'B':<32}{'P(A beats B)':<20}verdict")
+    print(f"{'set':<14}{'noise':>6}  {'A':<36}{'B':<36}{'P(A beats B)':<20}verdict")
     for r in result.rows:
         a, b = (
             f"{r[f'mean_{k}']:.3g} [{r[f'mean_{k}_low']:.3g}, {r[f'mean_{k}_high']:.3g}], "
@@ -472,7 +479,7 @@ def compare_command(args: argparse.Namespace) -> int:
             for k in "ab"
         )
         p = f"{r['p']:.2f} [{r['low']:.2f}, {r['high']:.2f}]"
-        print(f"{r['set']:<14}{r['noise']:>6g}  {a:<32}{b:<32}{p:<20}{r['verdict']}")
+        print(f"{r['set']:<14}{r['noise']:>6g}  {a:<36}{b:<36}{p:<20}{r['verdict']}")
     print(
         "A beats B: a run of A ends an entry with a lower c1 than a run of B; yes when the "
         "interval lies above 0.5, no when below, else undecided"
@@ -870,7 +877,11 @@ def _compare_parser(commands, debug: argparse.ArgumentParser) -> None:
         parents=[debug],
     )
     cmp.add_argument("a", help="a directory of runs of one agent on one PDE (any seeds)")
-    cmp.add_argument("b", help="another, of the same PDE (e.g. the default's runs)")
+    cmp.add_argument(
+        "b",
+        help="another, of the same PDE (e.g. the default's runs), or 'feedback' or "
+        "'zero-action': that law on A's PDE and evaluation plan",
+    )
     cmp.add_argument(
         "--policy",
         choices=("final", "selected"),

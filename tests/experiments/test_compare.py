@@ -105,3 +105,25 @@ def test_comparisons_that_mean_nothing_are_refused_saying_why(sides, tmp_path, c
         compare(a, fewer)
     assert main(["compare", str(a), str(other_pde)]) == 2
     assert "compare one PDE" in capsys.readouterr().err
+
+
+def test_a_side_can_be_proportional_feedback_on_the_other_sides_protocol(sides, capsys):
+    from sparsepolicy.experiments.baselines import selected_feedback
+    from sparsepolicy.experiments.config import read_run_config
+
+    a, _ = sides
+    config = read_run_config(a / "seed-1")
+    gain, rows = selected_feedback(config)
+    result = compare(a, "feedback")
+    assert result.sides[1] == ("cdr", f"feedback (K = {gain:g}, chosen on the validation set)", [])
+    for r in result.rows:
+        law = [x["c1"] for x in rows if (x["set"], x["noise"]) == (r["set"], r["noise"])]
+        assert r["runs_b"] == 1 and r["mean_b"] == pytest.approx(np.mean(law))
+        x = _scores(collect(a), r["set"], r["noise"])
+        assert (r["p"], r["low"], r["high"]) == pytest.approx(
+            improvement_interval(x, np.array([law]))
+        )
+    assert main(["compare", str(a), "zero-action"]) == 0
+    out = capsys.readouterr().out
+    assert "B: zero-action: zero-action on cdr, one law, no seeds" in out
+    assert "differ in nothing" not in out

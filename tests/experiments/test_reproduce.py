@@ -53,10 +53,11 @@ def test_the_headline_is_one_row_per_agent_the_zero_action_first(dnn_report):
     selected = report.split("### Selected policies (the headline)")[1].split("###")[0]
     final = report.split("### Final policies")[1].split("##")[0]
     assert _table(final)[0] == HEADLINE
-    assert [r[0] for r in _table(final)[1]] == ["zero-action", "td3", "td3-no-param"]
+    fixed = ["zero-action", "feedback"]  # the references no run trains, in every table
+    assert [r[0] for r in _table(final)[1]] == [*fixed, "td3", "td3-no-param"]
     head, rows = _table(selected)
     assert head == HEADLINE
-    assert [r[0] for r in rows] == ["zero-action", "td3", "td3-no-param"]
+    assert [r[0] for r in rows] == [*fixed, "td3", "td3-no-param"]
     # each cell from the runs' files: results.csv (the selected policies and the reference)
     # and each run's timing.json
     results = list(csv.DictReader(open(dnn_report / "results.csv")))
@@ -74,7 +75,7 @@ def test_the_headline_is_one_row_per_agent_the_zero_action_first(dnn_report):
             assert (low, high) == pytest.approx(interval(scores), abs=5e-4)
             assert low <= mean <= high
         assert float(cells["active terms"]) == np.mean([int(r["active_terms"]) for r in mine])
-        if cells["agent"] == "zero-action":
+        if cells["agent"] in fixed:
             assert cells["seeds"] == cells["training time per run"] == "-"
             continue
         runs = sorted((dnn_report / "runs" / "cdr" / cells["agent"]).iterdir())
@@ -180,11 +181,12 @@ def test_reproduce_smoke_writes_every_artefact_from_the_runs(tmp_path, env):
         part = report.split(f"<summary>{policy.capitalize()} policies</summary>")[1]
         part = part.split("</details>")[0]
         lines = [line for line in part.splitlines() if line.startswith("| ")][1:]
-        assert [c.split("|")[1].strip() for c in lines[:4]] == ["zero-action"] * 4
+        fixed = ["zero-action"] * 4 + ["feedback"] * 4  # sets x noise each, in every table
+        assert [c.split("|")[1].strip() for c in lines[:8]] == fixed
         agents = [s for s in summary if s["policy"] == policy]
-        # reference + (2 agents and the pruned one) x sets x noise
-        assert len(lines) == 4 + len(agents) == 4 + 3 * 2 * 2
-        for line, s in zip(lines[4:], agents, strict=True):
+        # the references + (2 agents and the pruned one) x sets x noise
+        assert len(lines) == 8 + len(agents) == 8 + 3 * 2 * 2
+        for line, s in zip(lines[8:], agents, strict=True):
             cells = [c.strip() for c in line.strip("|").split("|")]
             assert cells[:2] == [s["agent"], s["set"]]
             mean, std = (float(v) for v in re.findall(r"-?\d+\.\d+", cells[4]))
@@ -202,11 +204,15 @@ def test_reproduce_smoke_writes_every_artefact_from_the_runs(tmp_path, env):
         printed = (out / "runs" / env / agent / "seed-1" / "equations_selected.txt").read_text()
         assert _unwrap(block) == printed
         assert all(len(line) <= 96 or not re.search(r" [+-] ", line.strip()) for line in block)
-    # results.csv holds exactly the collected evaluation rows and the zero-action reference
+    # results.csv holds exactly the collected evaluation rows, the zero-action reference and
+    # the feedback baseline (one term per actuator)
     rows = list(csv.DictReader(open(out / "results.csv")))
     reference = [r for r in rows if r["agent"] == "zero-action"]
     assert len(reference) == 2 * 2 * 2  # sets x noise x parameters (smoke: 2 per set)
-    assert len(rows) == len(collect(out / "runs")) + len(reference)
+    baseline = [r for r in rows if r["agent"] == "feedback"]
+    assert len(baseline) == len(reference)
+    assert {int(r["active_terms"]) for r in baseline} == {pde_entry(env).pde.n_actuators}
+    assert len(rows) == len(collect(out / "runs")) + len(reference) + len(baseline)
     zero = [float(r["c1"]) for r in reference]
     assert min(zero) > 0 and all(float(r["active_terms"]) == 0 for r in reference)
     # the pruned runs are their own agent, with at most 2 terms per actuator

@@ -242,7 +242,7 @@ def _headline_section(runs_dir: Path, env: str, rows, summary, verdicts) -> list
         f"{', '.join(f'{n:g}' for n in noises) or 'n/a'}; `{REFERENCE_AGENT}` is the "
         f"uncontrolled PDE, the scale of every c1; `{BASELINE_AGENT}` is proportional feedback, "
         "each actuator against its own sensor, a = -tanh(K s), at the gain K the validation "
-        "set selects (docs/results.md, \"The one-term baseline\"). Active terms: the law's "
+        'set selects (docs/results.md, "The one-term baseline"). Active terms: the law\'s '
         "nonzero coefficients "
         "(a DNN's trainable parameters). Training time: the mean over seeds of each run's wall "
         "time, resumes included (a pruned run's is its fine-tuning alone). Time limit as the "

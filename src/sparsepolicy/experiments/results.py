@@ -388,6 +388,18 @@ def _side(sweep_dir: Path, policy: str) -> tuple[list[dict[str, Any]], list[Trai
     return rows, configs
 
 
+def _fixed_side(agent: str, config: TrainConfig, policy: str) -> list[dict[str, Any]]:
+    """The rows of a fixed agent (``zero-action``, ``feedback``) on ``config``'s PDE and
+    evaluation plan, as ``policy``'s rows, its agent label naming the feedback's gain."""
+    if agent == REFERENCE_AGENT:
+        return [{**r, "policy": policy} for r in reference_rows(config)]
+    found = selected_feedback(config)
+    if found is None:
+        raise ValueError(f"{config.env}: an actuator has no sensor to feed back")
+    label = f"{BASELINE_AGENT} (K = {found[0]:g}, chosen on the validation set)"
+    return _fixed_rows(config, label, policy, found[1], config.pde_entry.pde.n_actuators)
+
+
 def _flat(data: Mapping[str, Any], prefix: str = "") -> Iterator[tuple[str, Any]]:
     for key, value in data.items():
         if isinstance(value, Mapping):
@@ -417,7 +429,8 @@ def compare(sweep_a: str | Path, sweep_b: str | Path, policy: str = "selected") 
 
     Args:
         sweep_a: A directory of runs (searched recursively) of one agent on one PDE.
-        sweep_b: Another, of the same PDE and evaluated on the same entries.
+        sweep_b: Another, of the same PDE and evaluated on the same entries; or
+            ``"feedback"`` / ``"zero-action"``: that law on A's PDE and evaluation plan.
         policy: ``"selected"`` or ``"final"``.
 
     Raises:
@@ -425,7 +438,11 @@ def compare(sweep_a: str | Path, sweep_b: str | Path, policy: str = "selected") 
             agents or PDEs; the sides are of different PDEs, or they were not evaluated on the
             same entries.
     """
-    (rows_a, configs_a), (rows_b, configs_b) = (_side(Path(d), policy) for d in (sweep_a, sweep_b))
+    rows_a, configs_a = _side(Path(sweep_a), policy)
+    if str(sweep_b) in FIXED_AGENTS:  # the law no run trains, on A's PDE and protocol
+        rows_b, configs_b = _fixed_side(str(sweep_b), configs_a[0], policy), configs_a
+    else:
+        rows_b, configs_b = _side(Path(sweep_b), policy)
     env_a, env_b = rows_a[0]["env"], rows_b[0]["env"]
     if env_a != env_b:
         raise ValueError(f"{sweep_a} holds runs on {env_a}, {sweep_b} on {env_b}: compare one PDE")
@@ -460,7 +477,11 @@ def compare(sweep_a: str | Path, sweep_b: str | Path, policy: str = "selected") 
         row |= {"p": p, "low": low, "high": high, "verdict": confidence.verdict(low, high)}
         out.append(row)
     sides = tuple(
-        (rows[0]["env"], rows[0]["agent"], sorted({int(r["seed"]) for r in rows}))
+        (
+            rows[0]["env"],
+            rows[0]["agent"],
+            sorted({int(r["seed"]) for r in rows if r["seed"] != ""}),
+        )
         for rows in (rows_a, rows_b)
     )
     return Comparison(sides, _differences(configs_a, configs_b), out)
