@@ -21,8 +21,9 @@ from sparsepolicy.experiments.evaluate import evaluate_policy, evaluation_plan
 
 __all__ = ["FEEDBACK_GAINS", "actuator_sensors", "feedback_policy", "selected_feedback"]
 
-#: The gains the validation set chooses from: from a gentle law to one at its bound at once.
-FEEDBACK_GAINS = (1.0, 3.0, 10.0, 30.0, 100.0)
+#: The gains the validation set chooses from: from a gentle law to one at its bound at once
+#: (Kolmogorov flow on 8 x 8 jets takes 1, the 1-D PDEs 3 to 30: docs/results.md).
+FEEDBACK_GAINS = (0.1, 0.3, 1.0, 3.0, 10.0, 30.0, 100.0)
 
 
 def actuator_sensors(pde) -> np.ndarray | None:
