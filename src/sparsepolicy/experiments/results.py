@@ -5,7 +5,8 @@ Every number comes from the runs' own files. Each run contributes two policies: 
 evaluation rows of ``eval.csv`` at the last episode) and ``selected`` (the rows at the episode
 whose clean validation return was best, the actor kept as ``actor_selected.safetensors``); the
 active terms are those of ``metrics.csv`` at the same episode. :func:`collect` reads them,
-:func:`reference_rows` adds the zero action (the uncontrolled PDE) as agent ``zero-action``,
+:func:`reference_rows` adds the zero action (the uncontrolled PDE) as agent ``zero-action`` and
+:func:`baseline_rows` proportional feedback as agent ``feedback`` (:mod:`baselines`),
 :func:`summarize` gives mean and std over seeds per (env, agent, policy, set, noise), and
 :func:`headline` folds a policy's summary into one row per agent (with each run's training time,
 :func:`train_seconds`), and :func:`compare` asks whether the runs of one directory beat those of
