@@ -218,6 +218,13 @@ def test_reproduce_smoke_writes_every_artefact_from_the_runs(tmp_path, env):
     # the pruned runs are their own agent, with at most 2 terms per actuator
     pruned = [r for r in rows if r["agent"] == "l0-poly-td3+prune2"]
     assert pruned and all(int(r["active_terms"]) <= 2 * 8 for r in pruned)
+    # the L0 law is judged against the one-term baseline too: one law, no seeds to draw
+    verdicts = list(csv.DictReader(open(out / "verdicts.csv")))
+    against = [v for v in verdicts if v["y"] == "feedback"]
+    assert len(against) == 4 and {(v["x"], v["runs_x"], v["runs_y"]) for v in against} == {
+        ("l0-poly-td3", "2", "1")
+    }
+    assert "the L0 law beats proportional feedback" in report
     assert "### Law card: l0-poly-td3+prune2 (seed-1)" in report
     # the frontier: every budget of both seeds' unpruned law, and the fine-tuned pruned runs
     frontier = list(csv.DictReader(open(out / "frontier.csv")))
