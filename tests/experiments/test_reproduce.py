@@ -13,7 +13,9 @@ import pytest
 from sparsepolicy.cli import main
 from sparsepolicy.envs import pde_entry
 from sparsepolicy.experiments import figures
+from sparsepolicy.experiments.baselines import selected_feedback
 from sparsepolicy.experiments.confidence import improvement_interval, interval
+from sparsepolicy.experiments.config import read_run_config
 from sparsepolicy.experiments.evaluate import run_policy
 from sparsepolicy.experiments.results import collect, summarize
 
@@ -225,6 +227,8 @@ def test_reproduce_smoke_writes_every_artefact_from_the_runs(tmp_path, env):
         ("l0-poly-td3", "2", "1")
     }
     assert "the L0 law beats proportional feedback" in report
+    gain = selected_feedback(read_run_config(out / "runs" / env / "td3" / "seed-1"))[0]
+    assert f"a = -tanh(K s), at the gain K = {gain:g} that the validation set selects" in report
     assert "### Law card: l0-poly-td3+prune2 (seed-1)" in report
     # the frontier: every budget of both seeds' unpruned law, and the fine-tuned pruned runs
     frontier = list(csv.DictReader(open(out / "frontier.csv")))

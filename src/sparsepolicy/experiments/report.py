@@ -234,6 +234,8 @@ def _headline_section(runs_dir: Path, env: str, rows, summary, verdicts) -> list
     the ``verdicts`` (``confidence.verdicts``) after the selected policies."""
     time_limits = sorted({read_run_config(d).learner_time_limit for d in run_directories(runs_dir)})
     noises = sorted({r["noise"] for r in rows if r["noise"] > 0})
+    gains = {r["gain"] for r in rows if r["agent"] == BASELINE_AGENT}
+    gain = f"K = {gains.pop():g}" if gains else "K (none here: an actuator has no sensor)"
     seconds = train_seconds(runs_dir, env)
     lines = [
         "c1 is the mean over seeds of each seed's mean over the test set's parameters "
@@ -241,9 +243,9 @@ def _headline_section(runs_dir: Path, env: str, rows, summary, verdicts) -> list
         "policies; noisy: sensor noise of std "
         f"{', '.join(f'{n:g}' for n in noises) or 'n/a'}; `{REFERENCE_AGENT}` is the "
         f"uncontrolled PDE, the scale of every c1; `{BASELINE_AGENT}` is proportional feedback, "
-        "each actuator against its own sensor, a = -tanh(K s), at the gain K the validation "
-        'set selects (docs/results.md, "The one-term baseline"). Active terms: the law\'s '
-        "nonzero coefficients "
+        f"each actuator against its own sensor, a = -tanh(K s), at the gain {gain} that the "
+        'validation set selects (docs/results.md, "The one-term baseline"). Active terms: the '
+        "law's nonzero coefficients "
         "(a DNN's trainable parameters). Training time: the mean over seeds of each run's wall "
         "time, resumes included (a pruned run's is its fine-tuning alone). Time limit as the "
         f'learner treats it: {", ".join(time_limits) or "n/a"} (docs/results.md, "Time limits").',

@@ -159,12 +159,14 @@ def baseline_rows(config: TrainConfig) -> list[dict[str, Any]]:
     """Proportional feedback at the gain the validation set selects
     (:func:`baselines.selected_feedback`) on the test sets of ``config``, as the rows of a
     ``selected`` policy of agent ``feedback`` with no seed (one law: nothing to draw), one term
-    per actuator; none where the PDE's layout gives an actuator no sensor."""
+    per actuator, each row also holding the ``gain``; none where the PDE's layout gives an
+    actuator no sensor."""
     found = selected_feedback(config)
     if found is None:
         return []
     n_actuators = config.pde_entry.pde.n_actuators
-    return _fixed_rows(config, BASELINE_AGENT, "selected", found[1], n_actuators)
+    rows = _fixed_rows(config, BASELINE_AGENT, "selected", found[1], n_actuators)
+    return [{**r, "gain": found[0]} for r in rows]
 
 
 def _fixed_rows(config, agent: str, policy: str, rows, terms: int) -> list[dict[str, Any]]:
