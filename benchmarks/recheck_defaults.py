@@ -24,25 +24,35 @@ import argparse
 from pathlib import Path
 
 from sparsepolicy.experiments.config import seed_sequence
-from sparsepolicy.experiments.results import COMPARISON_COLUMNS, compare, write_table
+from sparsepolicy.experiments.results import (
+    COMPARISON_COLUMNS,
+    compare,
+    comparison_table,
+    write_table,
+)
 from sparsepolicy.experiments.sweep import Job, plan_jobs, run_sweep
 from sparsepolicy.experiments.train import default_fine_tuning_episodes, pruned_config
 
-#: check -> (env, agent, the alternative's overrides, the default's): trained arms.
+#: runs -> (env, agent, the alternative's config overrides): the default's runs and the
+#: alternative's (None: the default's only, the sources of a pruned check).
 TRAINED = {
-    "actor-step": ("ks", "l0-local-td3", {"td3": {"actor_lr": 3e-4}}, {}),
-    "time-limit": ("ks", "l0-poly-td3", {"time_limit": "time-to-go"}, {}),
+    "actor-step": ("ks", "l0-local-td3", {"td3": {"actor_lr": 3e-4}}),
+    "time-limit": ("ks", "l0-poly-td3", {"time_limit": "time-to-go"}),
+    "cdr-runs": ("cdr", "l0-poly-td3", None),
 }
-#: check -> (the trained check whose default arm is pruned, env, agent, terms, alternative
-#: selection, default selection): pruned arms.
+#: check -> (the runs whose default arm is pruned, terms, alternative selection, default
+#: selection): pruned arms.
 PRUNED = {
-    "ks-prune": ("time-limit", "ks", "l0-poly-td3", 5, "greedy", "contribution"),
-    "cdr-prune": ("cdr-runs", "cdr", "l0-poly-td3", 10, "contribution", "greedy"),
+    "ks-prune": ("time-limit", 5, "greedy", "contribution"),
+    "cdr-prune": ("cdr-runs", 10, "contribution", "greedy"),
 }
+#: The checks, each a table.
+CHECKS = ("actor-step", "time-limit", "ks-prune", "cdr-prune")
 
 
-def _train(check, env, agent, overrides, seeds, preset, out, arm) -> list[Job]:
-    return plan_jobs(env, [agent], seeds, preset, Path(out) / check / arm, overrides)
+def _train(check, env, agent, overrides, seeds, args, out: Path) -> list[Job]:
+    arm = "alternative" if overrides else "default"
+    return plan_jobs(env, [agent], seeds, args.preset, out / check / arm, overrides)
 
 
 def _prune(sources: list[Job], terms: int, selection: str, out: Path) -> list[Job]:
@@ -57,34 +67,30 @@ def _prune(sources: list[Job], terms: int, selection: str, out: Path) -> list[Jo
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--checks", default="actor-step,time-limit,ks-prune,cdr-prune")
+    parser.add_argument("--checks", default=",".join(CHECKS))
     parser.add_argument("--seeds", type=int, default=8, help="a count (the paper's 4, then 2, 3..)")
     parser.add_argument("--preset", default="default")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--out", required=True)
     args = parser.parse_args()
     checks = [c for c in args.checks.split(",") if c]
-    unknown = sorted(set(checks) - set(TRAINED) - set(PRUNED))
+    unknown = sorted(set(checks) - set(CHECKS))
     if unknown:
-        raise SystemExit(f"unknown checks {unknown}; known: {sorted({*TRAINED, *PRUNED})}")
+        raise SystemExit(f"unknown checks {unknown}; known: {list(CHECKS)}")
     seeds, out = seed_sequence(args.seeds), Path(args.out)
     arms: dict[str, tuple[list[Job], list[Job]]] = {}  # check -> (alternative, default)
-    trained = dict(TRAINED)
-    trained["cdr-runs"] = ("cdr", "l0-poly-td3", {}, {})
     needed = {c for c in checks if c in TRAINED} | {PRUNED[c][0] for c in checks if c in PRUNED}
     for check in sorted(needed):
-        env, agent, alternative, default = trained[check]
+        env, agent, alternative = TRAINED[check]
         arms[check] = (
-            _train(check, env, agent, alternative, seeds, args.preset, out, "alternative")
-            if alternative
-            else [],
-            _train(check, env, agent, default, seeds, args.preset, out, "default"),
+            [] if alternative is None else _train(check, env, agent, alternative, seeds, args, out),
+            _train(check, env, agent, {}, seeds, args, out),
         )
     run_sweep(
         [job for pair in arms.values() for side in pair for job in side], "local", args.workers
     )
     for check in (c for c in checks if c in PRUNED):
-        source, _, _, terms, alternative, default = PRUNED[check]
+        source, terms, alternative, default = PRUNED[check]
         sources = arms[source][1]
         arms[check] = (
             _prune(sources, terms, alternative, out / check / "alternative"),
@@ -97,13 +103,7 @@ def main() -> None:
         print(f"\n{check}: A = the alternative, B = the default; they differ in:")
         for field, value_a, value_b in result.differences:
             print(f"   {field}: {value_a} (A), {value_b} (B)")
-        for r in result.rows:
-            print(
-                f"   {r['set']:<14}{r['noise']:>5g}  A {r['mean_a']:.4g} [{r['mean_a_low']:.4g}, "
-                f"{r['mean_a_high']:.4g}]  B {r['mean_b']:.4g} [{r['mean_b_low']:.4g}, "
-                f"{r['mean_b_high']:.4g}]  P(A beats B) {r['p']:.2f} [{r['low']:.2f}, "
-                f"{r['high']:.2f}] {r['verdict']}"
-            )
+        print("\n".join(comparison_table(result.rows)))
         write_table(out / f"{check}.csv", result.rows, COMPARISON_COLUMNS)
 
 

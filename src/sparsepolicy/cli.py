@@ -458,6 +458,7 @@ def compare_command(args: argparse.Namespace) -> int:
         COMPARISON_COLUMNS,
         FIXED_AGENTS,
         compare,
+        comparison_table,
         write_table,
     )
 
@@ -465,21 +466,12 @@ def compare_command(args: argparse.Namespace) -> int:
     for name, path, (env, agent, seeds) in zip("AB", (args.a, args.b), result.sides, strict=True):
         runs = f"{len(seeds)} runs (seeds {_ints(seeds)})" if seeds else "one law, no seeds"
         print(f"{name}: {path}: {agent} on {env}, {runs}")
-    fixed = args.b in FIXED_AGENTS
-    for field, a, b in () if fixed else result.differences:
+    for field, a, b in result.differences:  # none against a fixed law: it has no config
         print(f"   {field}: {a} (A), {b} (B)")
-    if not result.differences and not fixed:
+    if not result.differences and args.b not in FIXED_AGENTS:
         print("   the runs' configs differ in nothing but their seeds")
     print(f"\n{args.policy} policies, c1: mean [95% interval], IQM; P(A beats B) [95% interval]")
-    print(f"{'set':<14}{'noise':>6}  {'A':<36}{'B':<36}{'P(A beats B)':<20}verdict")
-    for r in result.rows:
-        a, b = (
-            f"{r[f'mean_{k}']:.3g} [{r[f'mean_{k}_low']:.3g}, {r[f'mean_{k}_high']:.3g}], "
-            f"{r[f'iqm_{k}']:.3g}"
-            for k in "ab"
-        )
-        p = f"{r['p']:.2f} [{r['low']:.2f}, {r['high']:.2f}]"
-        print(f"{r['set']:<14}{r['noise']:>6g}  {a:<36}{b:<36}{p:<20}{r['verdict']}")
+    print("\n".join(comparison_table(result.rows)))
     print(
         "A beats B: a run of A ends an entry with a lower c1 than a run of B; yes when the "
         "interval lies above 0.5, no when below, else undecided"

@@ -45,6 +45,7 @@ __all__ = [
     "baseline_rows",
     "collect",
     "compare",
+    "comparison_table",
     "headline",
     "reference_rows",
     "summarize",
@@ -396,11 +397,11 @@ def _fixed_side(agent: str, config: TrainConfig, policy: str) -> list[dict[str, 
     evaluation plan, as ``policy``'s rows, its agent label naming the feedback's gain."""
     if agent == REFERENCE_AGENT:
         return [{**r, "policy": policy} for r in reference_rows(config)]
-    found = selected_feedback(config)
-    if found is None:
+    rows = baseline_rows(config)
+    if not rows:
         raise ValueError(f"{config.env}: an actuator has no sensor to feed back")
-    label = f"{BASELINE_AGENT} (K = {found[0]:g}, chosen on the validation set)"
-    return _fixed_rows(config, label, policy, found[1], config.pde_entry.pde.n_actuators)
+    label = f"{BASELINE_AGENT} (K = {rows[0]['gain']:g}, chosen on the validation set)"
+    return [{**r, "agent": label, "policy": policy} for r in rows]
 
 
 def _flat(data: Mapping[str, Any], prefix: str = "") -> Iterator[tuple[str, Any]]:
@@ -422,6 +423,21 @@ def _differences(a: Sequence[TrainConfig], b: Sequence[TrainConfig]) -> list[tup
     left, right = values(a), values(b)
     keys = [k for k in dict.fromkeys([*left, *right]) if k != "seed"]
     return [(k, left.get(k, "-"), right.get(k, "-")) for k in keys if left.get(k) != right.get(k)]
+
+
+def comparison_table(rows: Sequence[dict[str, Any]]) -> list[str]:
+    """The lines of a :func:`compare` table: per set and noise, each side's mean c1 [95%
+    interval] and IQM, ``P(A beats B)`` [95% interval] and the verdict, under a header."""
+    lines = [f"{'set':<14}{'noise':>6}  {'A':<36}{'B':<36}{'P(A beats B)':<20}verdict"]
+    for r in rows:
+        a, b = (
+            f"{r[f'mean_{k}']:.3g} [{r[f'mean_{k}_low']:.3g}, {r[f'mean_{k}_high']:.3g}], "
+            f"{r[f'iqm_{k}']:.3g}"
+            for k in "ab"
+        )
+        p = f"{r['p']:.2f} [{r['low']:.2f}, {r['high']:.2f}]"
+        lines.append(f"{r['set']:<14}{r['noise']:>6g}  {a:<36}{b:<36}{p:<20}{r['verdict']}")
+    return lines
 
 
 def compare(sweep_a: str | Path, sweep_b: str | Path, policy: str = "selected") -> Comparison:
