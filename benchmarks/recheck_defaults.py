@@ -100,7 +100,10 @@ def main() -> None:
     for check in checks:
         a, b = out / check / "alternative", out / check / "default"
         result = compare(a, b)
-        print(f"\n{check}: A = the alternative, B = the default; they differ in:")
+        print(
+            f"\n{check}: A = the alternative, B = the default (trained on {result.cpus[0]}"
+            f" and {result.cpus[1]}); they differ in:"
+        )
         for field, value_a, value_b in result.differences:
             print(f"   {field}: {value_a} (A), {value_b} (B)")
         print("\n".join(comparison_table(result.rows)))

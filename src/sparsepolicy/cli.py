@@ -463,9 +463,12 @@ def compare_command(args: argparse.Namespace) -> int:
     )
 
     result = compare(args.a, args.b, args.policy)
-    for name, path, (env, agent, seeds) in zip("AB", (args.a, args.b), result.sides, strict=True):
+    for name, path, (env, agent, seeds), cpus in zip(
+        "AB", (args.a, args.b), result.sides, result.cpus, strict=True
+    ):
         runs = f"{len(seeds)} runs (seeds {_ints(seeds)})" if seeds else "one law, no seeds"
-        print(f"{name}: {path}: {agent} on {env}, {runs}")
+        trained = f", trained on {cpus}" if cpus else ""
+        print(f"{name}: {path}: {agent} on {env}, {runs}{trained}")
     for field, a, b in result.differences:  # none against a fixed law: it has no config
         print(f"   {field}: {a} (A), {b} (B)")
     if not result.differences and args.b not in FIXED_AGENTS:

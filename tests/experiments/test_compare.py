@@ -2,6 +2,8 @@
 runs' own evaluations, and refusals that say what differs."""
 
 import csv
+import json
+import shutil
 
 import numpy as np
 import pytest
@@ -127,3 +129,27 @@ def test_a_side_can_be_proportional_feedback_on_the_other_sides_protocol(sides, 
     out = capsys.readouterr().out
     assert "B: zero-action: zero-action on cdr, one law, no seeds" in out
     assert "differ in nothing" not in out
+
+
+def test_each_side_names_the_cpus_that_trained_it(sides, tmp_path, capsys):
+    """The same seed trained with other CPU kernels gives other numbers, so a comparison says
+    which trained each side: a side copied from another machine (its provenance says so) is
+    named with its count of runs there."""
+    from sparsepolicy._hardware import cpu_description
+
+    a, b = sides
+    here = cpu_description()
+    assert compare(a, b).cpus == (f"{here} (2 runs)", f"{here} (3 runs)")
+    mixed = tmp_path / "mixed"
+    shutil.copytree(b, mixed)
+    record = mixed / "seed-92" / "provenance.json"
+    data = json.loads(record.read_text())
+    data["created"]["cpu"] = "ZZ-elsewhere"
+    record.write_text(json.dumps(data))
+    (mixed / "seed-7" / "provenance.json").unlink()  # a run from before provenance existed
+    result = compare(mixed, "feedback")
+    assert result.cpus == (f"{here} (1 run), ZZ-elsewhere (1 run), unknown (1 run)", "")
+    assert main(["compare", str(mixed), "feedback"]) == 0
+    out = capsys.readouterr().out
+    assert f"3 runs (seeds 1, 7, 92), trained on {result.cpus[0]}" in out
+    assert "no seeds, trained" not in out  # a fixed law was trained nowhere

@@ -9,6 +9,7 @@ import subprocess
 import matplotlib.image
 import numpy as np
 import pytest
+import torch
 
 from sparsepolicy.cli import main
 from sparsepolicy.envs import pde_entry
@@ -85,6 +86,15 @@ def test_the_headline_is_one_row_per_agent_the_zero_action_first(dnn_report):
         assert cells["seeds"] == "2"
         number, unit = cells["training time per run"].split()
         assert unit == "s" and float(number) == pytest.approx(np.mean(seconds), abs=0.5)
+
+
+def test_the_report_says_which_cpus_trained_its_runs(dnn_report):
+    from sparsepolicy._hardware import cpu_description
+
+    report = (dnn_report / "report.md").read_text()
+    assert f"Trained on: {cpu_description()} (4 runs)" in report
+    provenance = report.split("## Provenance")[1]
+    assert provenance.count(f"torch {torch.__version__}, {cpu_description()}") == 4
 
 
 def test_the_verdicts_are_the_claims_probabilities_from_the_runs(dnn_report):

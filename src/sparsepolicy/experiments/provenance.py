@@ -14,6 +14,8 @@ import json
 import platform
 import subprocess
 import warnings
+from collections import Counter
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +25,7 @@ __all__ = [
     "CODE_KEYS",
     "ProvenanceMismatch",
     "code_changes",
+    "cpus",
     "current",
     "precision_change",
     "read",
@@ -106,6 +109,18 @@ def code_changes(run_dir: str | Path) -> str:
         return ""
     began, now = data["created"], current()
     return ", ".join(f"{k} {began.get(k)} -> {now[k]}" for k in CODE_KEYS if began.get(k) != now[k])
+
+
+def cpus(run_dirs: Iterable[str | Path]) -> str:
+    """The CPUs that began the runs, as counts, e.g. ``"AVX2 (4 runs), AVX512 (4 runs)"``:
+    torch's vector instruction set (:func:`sparsepolicy._hardware.cpu_description`), which
+    picks the kernels, so the same seed trained on another gives other numbers; ``unknown``
+    for a run without ``provenance.json``."""
+    counts = Counter(
+        data["created"].get("cpu", "unknown") if (data := read(run)) else "unknown"
+        for run in run_dirs
+    )
+    return ", ".join(f"{cpu} ({n} run{'s' * (n > 1)})" for cpu, n in sorted(counts.items()))
 
 
 def precision_change(run_dir: str | Path) -> str:

@@ -237,6 +237,7 @@ def _headline_section(runs_dir: Path, env: str, rows, summary, verdicts) -> list
     gains = {r["gain"] for r in rows if r["agent"] == BASELINE_AGENT}
     gain = f"K = {gains.pop():g}" if gains else "K (none here: an actuator has no sensor)"
     seconds = train_seconds(runs_dir, env)
+    cpus = provenance.cpus(run_directories(runs_dir))
     lines = [
         "c1 is the mean over seeds of each seed's mean over the test set's parameters "
         "(docs/contract.md), then [its 95% bootstrap interval over seeds]; deterministic "
@@ -248,7 +249,9 @@ def _headline_section(runs_dir: Path, env: str, rows, summary, verdicts) -> list
         "law's nonzero coefficients "
         "(a DNN's trainable parameters). Training time: the mean over seeds of each run's wall "
         "time, resumes included (a pruned run's is its fine-tuning alone). Time limit as the "
-        f'learner treats it: {", ".join(time_limits) or "n/a"} (docs/results.md, "Time limits").',
+        f'learner treats it: {", ".join(time_limits) or "n/a"} (docs/results.md, "Time limits"). '
+        f"Trained on: {cpus or 'no runs'} (torch's CPU kernels: the same seed trained on "
+        "another kind gives other numbers).",
         "",
         "### Selected policies (the headline)",
         "",
@@ -580,8 +583,10 @@ def _trained_by(run: Path) -> str:
     commit = f"commit {p['git_commit'][:10]}" if p.get("git_commit") else "no git commit"
     dirty = ", dirty" if p.get("git_dirty") else ""
     resumed = f", resumed {len(data['resumed'])}x" if data["resumed"] else ""
+    cpu = f", {p['cpu']}" if p.get("cpu") else ""
     return (
-        f"{name}: sparsepolicy {p['sparsepolicy']} ({commit}{dirty}), torch {p['torch']}{resumed}"
+        f"{name}: sparsepolicy {p['sparsepolicy']} ({commit}{dirty}), torch {p['torch']}{cpu}"
+        f"{resumed}"
     )
 
 

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from sparsepolicy._atomic import atomic_write_text
-from sparsepolicy.experiments import confidence
+from sparsepolicy.experiments import confidence, provenance
 from sparsepolicy.experiments.baselines import selected_feedback
 from sparsepolicy.experiments.config import TrainConfig, read_run_config, run_label
 from sparsepolicy.experiments.evaluate import selected_episode, zero_action_rows
@@ -360,16 +360,20 @@ class Comparison:
             that differs between the sides; a side whose runs disagree on a field gives its
             values joined by ``" | "``.
         rows: One row per test set and noise (:data:`COMPARISON_COLUMNS`).
+        cpus: Per side, the CPUs that trained its runs (:func:`provenance.cpus`; ``""`` for a
+            fixed law, which no run trains).
     """
 
     sides: tuple[tuple[str, str, list[int]], tuple[str, str, list[int]]]
     differences: list[tuple[str, str, str]]
     rows: list[dict[str, Any]]
+    cpus: tuple[str, str]
 
 
-def _side(sweep_dir: Path, policy: str) -> tuple[list[dict[str, Any]], list[TrainConfig]]:
-    """The ``policy`` result rows and the configs of the runs below ``sweep_dir``, refused
-    unless they are finished runs of one agent label on one PDE (each seed once)."""
+def _side(sweep_dir: Path, policy: str) -> tuple[list[dict[str, Any]], list[TrainConfig], str]:
+    """The ``policy`` result rows, the configs and the CPUs (:func:`provenance.cpus`) of the
+    runs below ``sweep_dir``, refused unless they are finished runs of one agent label on one
+    PDE (each seed once)."""
     runs = run_directories(sweep_dir)
     configs = [read_run_config(run) for run in runs]
     for run, config in zip(runs, configs, strict=True):
@@ -389,7 +393,7 @@ def _side(sweep_dir: Path, policy: str) -> tuple[list[dict[str, Any]], list[Trai
             f"{sweep_dir} holds runs of {len(kinds)} kinds ({named}); point at the runs of one "
             "agent on one PDE"
         )
-    return rows, configs
+    return rows, configs, provenance.cpus(runs)
 
 
 def _fixed_side(agent: str, config: TrainConfig, policy: str) -> list[dict[str, Any]]:
@@ -457,11 +461,11 @@ def compare(sweep_a: str | Path, sweep_b: str | Path, policy: str = "selected") 
             agents or PDEs; the sides are of different PDEs, or they were not evaluated on the
             same entries.
     """
-    rows_a, configs_a = _side(Path(sweep_a), policy)
+    rows_a, configs_a, cpus_a = _side(Path(sweep_a), policy)
     if str(sweep_b) in FIXED_AGENTS:  # the law no run trains, on A's PDE and protocol
-        rows_b, configs_b = _fixed_side(str(sweep_b), configs_a[0], policy), configs_a
+        rows_b, configs_b, cpus_b = _fixed_side(str(sweep_b), configs_a[0], policy), configs_a, ""
     else:
-        rows_b, configs_b = _side(Path(sweep_b), policy)
+        rows_b, configs_b, cpus_b = _side(Path(sweep_b), policy)
     env_a, env_b = rows_a[0]["env"], rows_b[0]["env"]
     if env_a != env_b:
         raise ValueError(f"{sweep_a} holds runs on {env_a}, {sweep_b} on {env_b}: compare one PDE")
@@ -503,4 +507,4 @@ def compare(sweep_a: str | Path, sweep_b: str | Path, policy: str = "selected") 
         )
         for rows in (rows_a, rows_b)
     )
-    return Comparison(sides, _differences(configs_a, configs_b), out)
+    return Comparison(sides, _differences(configs_a, configs_b), out, (cpus_a, cpus_b))
