@@ -113,9 +113,10 @@ def code_changes(run_dir: str | Path) -> str:
 
 def cpus(run_dirs: Iterable[str | Path]) -> str:
     """The CPUs that began the runs, as counts, e.g. ``"AVX2 (4 runs), AVX512 (4 runs)"``:
-    torch's vector instruction set (:func:`sparsepolicy._hardware.cpu_description`), which
-    picks the kernels, so the same seed trained on another gives other numbers; ``unknown``
-    for a run without ``provenance.json``."""
+    torch's vector instruction set (:func:`sparsepolicy._hardware.cpu_description`).
+    numpy and torch pick their kernels by it, so the same seed trained on another gives other
+    numbers (numpy's AVX-512 paths against its AVX2 ones change a KS run's last bits, and KS
+    is chaotic); ``unknown`` for a run without ``provenance.json``."""
     counts = Counter(
         data["created"].get("cpu", "unknown") if (data := read(run)) else "unknown"
         for run in run_dirs

@@ -250,8 +250,9 @@ def _headline_section(runs_dir: Path, env: str, rows, summary, verdicts) -> list
         "(a DNN's trainable parameters). Training time: the mean over seeds of each run's wall "
         "time, resumes included (a pruned run's is its fine-tuning alone). Time limit as the "
         f'learner treats it: {", ".join(time_limits) or "n/a"} (docs/results.md, "Time limits"). '
-        f"Trained on: {cpus or 'no runs'} (torch's CPU kernels: the same seed trained on "
-        "another kind gives other numbers).",
+        f"Trained on: {cpus or 'no runs'} (the vector instructions, as torch names them; "
+        "numpy and torch pick their kernels by them, and the same seed trained on another "
+        "kind gives other numbers).",
         "",
         "### Selected policies (the headline)",
         "",
