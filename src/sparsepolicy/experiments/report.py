@@ -232,12 +232,13 @@ def _figures(runs_dir: Path, pde, fig_dir: Path, frontier_summary, rows) -> dict
 def _headline_section(runs_dir: Path, env: str, rows, summary, verdicts) -> list[str]:
     """What the numbers are, then the headline: one row per agent, selected and final, with
     the ``verdicts`` (``confidence.verdicts``) after the selected policies."""
-    time_limits = sorted({read_run_config(d).learner_time_limit for d in run_directories(runs_dir)})
+    runs = run_directories(runs_dir)
+    time_limits = sorted({read_run_config(d).learner_time_limit for d in runs})
     noises = sorted({r["noise"] for r in rows if r["noise"] > 0})
     gains = {r["gain"] for r in rows if r["agent"] == BASELINE_AGENT}
     gain = f"K = {gains.pop():g}" if gains else "K (none here: an actuator has no sensor)"
     seconds = train_seconds(runs_dir, env)
-    cpus = provenance.cpus(run_directories(runs_dir))
+    cpus = provenance.cpus(runs)
     lines = [
         "c1 is the mean over seeds of each seed's mean over the test set's parameters "
         "(docs/contract.md), then [its 95% bootstrap interval over seeds]; deterministic "
