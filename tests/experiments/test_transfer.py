@@ -220,6 +220,23 @@ def test_a_warm_start_on_the_same_pde_copies_the_critics_and_says_so(runs, tmp_p
         torch.testing.assert_close(fresh[key], value, rtol=0, atol=0)
 
 
+def test_a_local_critic_moves_to_another_size_with_the_law_and_a_global_one_does_not(tmp_path):
+    local = {"td3": {"critic": "local", "critic_hidden": [16, 16]}}
+    source = train(preset("smoke", "ks", agent="l0-local-td3", episodes=8, **local), tmp_path / "s")
+    run = _Run(preset("smoke", "ks-44", agent="l0-local-td3", init_from=str(source), **local))
+    assert run.warm_start.critics_note.startswith("copied from the source run's final checkpoint")
+    saved = load_checkpoint(source / "checkpoint.pt")["agent"]
+    for name in ("critic", "critic_target"):
+        copied = getattr(run.agent, name).state_dict()
+        for key, value in saved[name].items():
+            torch.testing.assert_close(copied[key], value, rtol=0, atol=0)
+    global_run = _Run(preset("smoke", "ks-44", agent="l0-local-td3", init_from=str(source)))
+    assert (
+        global_run.warm_start.critics_note
+        == "fresh: the source's critic is local, this run's global"
+    )
+
+
 def test_a_warm_start_is_refused_where_the_law_does_not_fit(runs):
     local, per_actuator = str(runs["l0-local-td3"]), str(runs["l0-poly-td3"])
     with pytest.raises(ValueError, match="init_from: agent 'td3' has no shared law"):

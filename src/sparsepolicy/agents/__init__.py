@@ -6,7 +6,7 @@ from sparsepolicy.agents.apg import APG, APGConfig
 from sparsepolicy.agents.ars import ARS, ARSConfig
 from sparsepolicy.agents.base import Agent
 from sparsepolicy.agents.buffer import ReplayBuffer, Transitions
-from sparsepolicy.agents.critics import StackedQ
+from sparsepolicy.agents.critics import LocalQ, StackedQ
 from sparsepolicy.agents.ppo import PPO, PPOConfig, Rollout, generalized_advantages
 from sparsepolicy.agents.sac import SAC, SACConfig
 from sparsepolicy.agents.td3 import DDPG, TD3, DDPGConfig, TD3Config
@@ -33,6 +33,7 @@ __all__ = [
     "ARSConfig",
     "Agent",
     "DDPGConfig",
+    "LocalQ",
     "PPOConfig",
     "ReplayBuffer",
     "Rollout",

@@ -6,12 +6,16 @@ import itertools
 import math
 from collections.abc import Sequence
 
+import numpy as np
 import torch
 from torch import nn
 
 from sparsepolicy.policies import InputNormalizer
 
-__all__ = ["StackedQ", "critic_step", "fit_normalizers", "polyak"]
+__all__ = ["CRITICS", "LocalQ", "StackedQ", "critic_step", "fit_normalizers", "polyak"]
+
+#: What a TD3 / DDPG critic reads (``TD3Config.critic``).
+CRITICS = ("global", "local")
 
 
 class StackedQ(nn.Module):
@@ -86,6 +90,85 @@ class StackedQ(nn.Module):
         return self._mlp(x.unsqueeze(0), 1)[0]
 
 
+class LocalQ(nn.Module):
+    """``Q_j(s, a) = mean_i q_j(z_i, mean_k z_k, a_i, mean_k a_k)``: one stack of Q networks
+    shared by every actuator.
+
+    ``z_i`` is actuator ``i``'s window of sensors and its local parameters (the map of
+    :func:`~sparsepolicy.policies.local_inputs_matrix`); the observation's trailing global
+    columns (the time to go) follow. This is a value decomposition (Sunehag et al. 2018) with
+    the mean rather than the sum, since the PDEs' rewards are means over the domain, so ``Q``
+    keeps its scale whatever the number of actuators; and each ``q`` also reads the means
+    over the actuators of their inputs and actions (mean-field Q, Yang et al. 2018). Without
+    those a shared ``q`` cannot see the cost of every actuator pushing the same way: KS
+    integrates the mean actuation undamped, and on KS the critic without them taught the law
+    to saturate (c1 ~ 800 after 80 episodes; docs/shared-laws.md). The weights do not depend
+    on the number of actuators, so a critic learned on KS at L = 22 (8 actuators) reads
+    L = 176 (64), and each transition trains ``q`` on every actuator's view of it.
+
+    Args:
+        inputs: ``(obs_dim, Na * n_local)``: ``obs[..., :obs_dim] @ inputs`` is each
+            actuator's local inputs in a row.
+        n_actuators: ``Na``.
+        n_global: Trailing observation columns every actuator's ``q`` also reads.
+        hidden, precision, normalize_inputs, n_critics: Of the shared :class:`StackedQ`
+            (``normalize_inputs`` standardises the local inputs).
+    """
+
+    def __init__(
+        self,
+        inputs: np.ndarray,
+        n_actuators: int,
+        n_global: int = 0,
+        hidden: Sequence[int] = (256, 256),
+        precision: str = "float32",
+        normalize_inputs: bool = False,
+        n_critics: int = 2,
+    ):
+        super().__init__()
+        inputs = np.asarray(inputs, dtype=np.float32)
+        if inputs.ndim != 2 or n_actuators < 1 or inputs.shape[1] % n_actuators:
+            raise ValueError(
+                f"inputs must have shape (obs_dim, n_actuators={n_actuators} * n_local); "
+                f"got {inputs.shape}"
+            )
+        self.obs_dim, self.n_actuators = inputs.shape[0], n_actuators
+        self.n_local = inputs.shape[1] // n_actuators
+        self.n_critics = n_critics
+        self.register_buffer("_inputs", torch.from_numpy(inputs), persistent=False)
+        self.q = StackedQ(
+            2 * self.n_local + n_global, 2, hidden, precision, normalize_inputs, n_critics
+        )
+
+    def local_observations(self, obs: torch.Tensor) -> torch.Tensor:
+        """``(B, obs_dim + n_global) -> (B Na, 2 n_local + n_global)``: the observation part
+        of what each ``q`` reads (``z_i``, ``mean_k z_k``, the global columns)."""
+        batch = obs.shape[0]
+        local = (obs[:, : self.obs_dim] @ self._inputs).reshape(batch, self.n_actuators, -1)
+        shared = torch.cat([local.mean(1), obs[:, self.obs_dim :]], dim=-1)
+        shared = shared[:, None].expand(-1, self.n_actuators, -1)
+        return torch.cat([local, shared], dim=-1).reshape(batch * self.n_actuators, -1)
+
+    #: What the shared networks' ``InputNormalizer`` is fitted to (``fit_normalizers``).
+    normalizer_inputs = local_observations
+
+    @staticmethod
+    def local_actions(action: torch.Tensor) -> torch.Tensor:
+        """``(B, Na) -> (B Na, 2)``: each actuator's action and the mean action."""
+        mean = action.mean(1, keepdim=True).expand_as(action)
+        return torch.stack([action, mean], dim=-1).reshape(-1, 2)
+
+    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """Every Q value, ``(n_critics, B)``."""
+        q = self.q(self.local_observations(obs), self.local_actions(action))
+        return q.reshape(self.n_critics, obs.shape[0], self.n_actuators).mean(-1)
+
+    def q1(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """The first Q value only (the actor's objective), ``(B,)``."""
+        q = self.q.q1(self.local_observations(obs), self.local_actions(action))
+        return q.reshape(obs.shape[0], self.n_actuators).mean(-1)
+
+
 def critic_step(
     critic: StackedQ,
     optimizer: torch.optim.Optimizer,
@@ -117,8 +200,11 @@ def polyak(online: nn.Module, target: nn.Module, tau: float) -> None:
 
 
 def fit_normalizers(networks: Sequence[nn.Module], observations: torch.Tensor) -> None:
-    """Fit every ``InputNormalizer`` inside ``networks`` to ``observations (N, obs_dim)``."""
+    """Fit every ``InputNormalizer`` inside ``networks`` to ``observations (N, obs_dim)``, or
+    to what a network makes of them first (its ``normalizer_inputs``: a ``LocalQ``'s local
+    rows)."""
     for net in networks:
+        inputs = getattr(net, "normalizer_inputs", lambda x: x)(observations)
         for module in net.modules():
             if isinstance(module, InputNormalizer):
-                module.fit(observations)
+                module.fit(inputs)

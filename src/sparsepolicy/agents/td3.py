@@ -24,7 +24,14 @@ from sparsepolicy._fields import check_fields
 from sparsepolicy._hardware import PRECISIONS, resolve_precision
 from sparsepolicy.agents.base import WIDTHS, Agent, valid_widths
 from sparsepolicy.agents.buffer import Transitions
-from sparsepolicy.agents.critics import StackedQ, critic_step, fit_normalizers, polyak
+from sparsepolicy.agents.critics import (
+    CRITICS,
+    LocalQ,
+    StackedQ,
+    critic_step,
+    fit_normalizers,
+    polyak,
+)
 
 __all__ = ["DDPG", "TD3", "DDPGConfig", "TD3Config"]
 
@@ -59,6 +66,14 @@ class TD3Config:
     """Hidden layer sizes of the DNN actor (polynomial actors ignore it)."""
     n_critics: int = 2
     """Q networks; the target takes their minimum (clipped double Q with 2)."""
+    critic: str = "global"
+    """What each Q network reads: "global", the whole observation and action (the paper); or
+    "local", one network shared by the actuators that reads actuator i's ``critic_window``
+    nearest sensors, its local parameters and its action, Q being the mean over the actuators
+    (``LocalQ``; docs/shared-laws.md, "A critic that transfers"). A local critic's weights do
+    not depend on the domain's size, so a warm start copies it from another size."""
+    critic_window: int = 5
+    """Sensors each actuator's local critic reads, the nearest ones (``critic = "local"``)."""
     critic_weight_decay: float = 0.0
     """L2 weight decay of the critics' Adam."""
     critic_precision: str = "float32"
@@ -94,6 +109,8 @@ class TD3Config:
                 "critic_hidden": (valid_widths, WIDTHS),
                 "actor_hidden": (valid_widths, WIDTHS),
                 "n_critics": (lambda v: 1 <= v <= 16, "in [1, 16]"),
+                "critic": (lambda v: v in CRITICS, f"one of {list(CRITICS)}"),
+                "critic_window": (lambda v: v >= 1, ">= 1"),
                 "critic_weight_decay": (lambda v: v >= 0, ">= 0"),
                 "critic_precision": (lambda v: v in PRECISIONS, f"one of {list(PRECISIONS)}"),
                 "actor_precision": (lambda v: v in PRECISIONS, f"one of {list(PRECISIONS)}"),
@@ -135,6 +152,9 @@ class TD3(Agent):
         observation_indices: If given, actor and critic see only these observation entries
             (``td3-no-param``: the sensors, not ``mu``).
         time_feature: The critics also see the time-to-go column (``Agent``).
+        critic_inputs: With ``config.critic = "local"``: ``(obs_dim, act_dim * n_local)``,
+            each actuator's local critic inputs from the agent's view of the observation
+            (``LocalQ``); ignored otherwise.
     """
 
     checkpointed_modules = ("actor", "actor_target", "critic", "critic_target")
@@ -150,18 +170,19 @@ class TD3(Agent):
         seed: int = 0,
         observation_indices: Sequence[int] | None = None,
         time_feature: bool = False,
+        critic_inputs: np.ndarray | None = None,
     ):
         super().__init__(actor, obs_dim, act_dim, config, seed, observation_indices, time_feature)
-        self.critic = self.seeded(
-            lambda: StackedQ(
-                self.critic_obs_dim,
-                act_dim,
-                config.critic_hidden,
-                resolve_precision(config.critic_precision),
-                config.normalize,
-                config.n_critics,
+        shape = (config.critic_hidden, resolve_precision(config.critic_precision))
+        shape += (config.normalize, config.n_critics)
+        if config.critic == "local":
+            if critic_inputs is None:
+                raise ValueError('critic "local" needs critic_inputs (the local layout)')
+            self.critic = self.seeded(
+                lambda: LocalQ(critic_inputs, act_dim, int(self.time_feature), *shape)
             )
-        )
+        else:
+            self.critic = self.seeded(lambda: StackedQ(self.critic_obs_dim, act_dim, *shape))
         self.actor_target = copy.deepcopy(actor).eval()
         self.critic_target = copy.deepcopy(self.critic)
         for p in (*self.actor_target.parameters(), *self.critic_target.parameters()):

@@ -12,6 +12,7 @@ import copy
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from sparsepolicy._hardware import resolve_precision
@@ -21,6 +22,7 @@ from sparsepolicy.experiments.config import AGENTS, TrainConfig
 from sparsepolicy.policies import (
     LocalPolynomialActor,
     PolynomialLibrary,
+    local_inputs_matrix,
     make_actor,
     observation_library,
     observation_library_size,
@@ -32,6 +34,7 @@ __all__ = [
     "build_actor",
     "build_agent",
     "dictionary_library",
+    "local_critic_inputs",
     "on_cpu",
     "require_buildable",
     "warm_start",
@@ -145,6 +148,7 @@ def build_agent(config: TrainConfig, pde, start: WarmStart | None = None) -> Age
     if source is not None:
         actor.load_state_dict(source.law.state_dict())  # before the agent copies it (targets)
     agent_cls, _ = ALGORITHMS[config.algorithm]
+    local = getattr(config.algorithm_config, "critic", "global") == "local"
     agent = agent_cls(
         actor,
         len(columns),
@@ -153,10 +157,33 @@ def build_agent(config: TrainConfig, pde, start: WarmStart | None = None) -> Age
         seed=config.seed,
         observation_indices=None if AGENTS[config.agent].observe_mu else columns,
         time_feature=config.learner_time_limit == "time-to-go",
+        **({"critic_inputs": local_critic_inputs(config, pde)} if local else {}),
     )
     if source is not None:
         source.copy_critics(agent)
     return agent
+
+
+def local_critic_inputs(config: TrainConfig, pde) -> np.ndarray:
+    """Each actuator's local critic inputs (``critic = "local"``): its ``critic_window``
+    nearest sensors, then its local parameters where the agent observes the parameters, as
+    the ``(observed columns, Na * n_local)`` map of ``policies.local_inputs_matrix``.
+
+    Raises:
+        ValueError: A window the PDE's layout does not have, named.
+    """
+    window = config.algorithm_config.critic_window
+    section = config.algorithm_config.section
+    try:
+        layout = local_actor_layout(pde, window)
+    except ValueError as err:
+        raise ValueError(f"{section}.critic_window: {err}") from err
+    windows = np.asarray(layout["sensor_windows"], dtype=np.int64)
+    weights = np.asarray(layout["parameter_weights"], dtype=np.float64)
+    columns = np.asarray(layout["parameter_columns"], dtype=np.int64)
+    if not AGENTS[config.agent].observe_mu:  # the blind agent's critic is blind too
+        weights, columns = weights[:, :0, :0], columns[:0]
+    return local_inputs_matrix(len(_observed_columns(config, pde)), windows, columns, weights)
 
 
 @dataclass(frozen=True)
@@ -264,8 +291,11 @@ def _source_critics(
         return {}, "fresh: the source run kept no checkpoint"
     mine = build_agent(replace(config, init_from=None), pde)
     theirs = build_agent(replace(source_config, init_from=None), source_config.pde_entry.pde)
+    kinds = [getattr(a.config, "critic", "global") for a in (theirs, mine)]
+    if kinds[0] != kinds[1]:
+        return {}, f"fresh: the source's critic is {kinds[0]}, this run's {kinds[1]}"
     sizes = [(a.critic_obs_dim, a.act_dim) for a in (theirs, mine)]
-    if sizes[0] != sizes[1]:
+    if kinds[1] == "global" and sizes[0] != sizes[1]:
         (obs_there, act_there), (obs_here, act_here) = sizes
         return {}, (
             f"fresh: they read the observation and the action, {obs_there} + {act_there} "
@@ -279,7 +309,7 @@ def _source_critics(
         return {n: {k: tuple(v.shape) for k, v in module_states[n].items()} for n in names}
 
     if shapes(state) != shapes({n: getattr(mine, n).state_dict() for n in names}):
-        return {}, "fresh: the source's critics have other widths"
+        return {}, "fresh: the source's critics have other widths or windows"
     return {n: state[n] for n in names}, (
         f"copied from the source run's final checkpoint ({', '.join(names)})"
     )

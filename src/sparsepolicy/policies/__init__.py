@@ -38,7 +38,7 @@ from sparsepolicy.policies.libraries import (
     observation_library,
     observation_library_size,
 )
-from sparsepolicy.policies.local import LocalEquations, LocalPolynomialActor
+from sparsepolicy.policies.local import LocalEquations, LocalPolynomialActor, local_inputs_matrix
 from sparsepolicy.policies.normalization import InputNormalizer
 from sparsepolicy.policies.pruning import (
     BUDGET_SCOPES,
@@ -80,6 +80,7 @@ __all__ = [
     "library_from_config",
     "load_actor",
     "load_regressor",
+    "local_inputs_matrix",
     "make_actor",
     "observation_library",
     "observation_library_size",

@@ -26,10 +26,40 @@ from sparsepolicy.policies.dictionary import DictionaryActor, SparseDictionary
 from sparsepolicy.policies.equations import Equations, physical_note
 from sparsepolicy.policies.libraries import observation_library
 
-__all__ = ["LocalEquations", "LocalPolynomialActor"]
+__all__ = ["LocalEquations", "LocalPolynomialActor", "local_inputs_matrix"]
 
 #: The law's output name: the action of actuator ``i``.
 LOCAL_OUTPUT = "a_i"
+
+
+def local_inputs_matrix(
+    obs_dim: int,
+    sensor_windows: np.ndarray,
+    parameter_columns: np.ndarray,
+    parameter_weights: np.ndarray,
+) -> np.ndarray:
+    """Each actuator's local inputs as one matrix: ``obs @ M`` is ``(..., Na * (W + K))``,
+    actuator ``i``'s window sensors, then its ``K`` local parameters, in a row.
+
+    One matmul (a one-hot column reads a finite sensor exactly; observations are finite) is
+    faster than a gather and an einsum, forward and backward.
+
+    Args:
+        obs_dim: Observation size.
+        sensor_windows: ``(Na, W)`` observation columns of each actuator's sensors.
+        parameter_columns: ``(P,)`` observation columns of the observed parameters.
+        parameter_weights: ``(Na, K, P)`` local parameter maps (``K`` may be 0).
+
+    Returns:
+        ``(obs_dim, Na * (W + K))`` float64.
+    """
+    n_actuators, width = sensor_windows.shape
+    n_local = width + parameter_weights.shape[1]
+    matrix = np.zeros((obs_dim, n_actuators, n_local))
+    for i in range(n_actuators):
+        matrix[sensor_windows[i], i, np.arange(width)] = 1.0
+        matrix[parameter_columns, i, width:] = parameter_weights[i].T
+    return matrix.reshape(obs_dim, -1)
 
 
 class LocalPolynomialActor(DictionaryActor):
@@ -117,17 +147,8 @@ class LocalPolynomialActor(DictionaryActor):
         self.register_buffer("_windows", torch.from_numpy(windows.astype(np.int64)), False)
         self.register_buffer("_columns", torch.from_numpy(columns), persistent=False)
         self.register_buffer("_weights", torch.from_numpy(weights), persistent=False)
-        # Both maps as one matrix, (obs_dim, Na * (W + K)): the local inputs are one matmul (a
-        # one-hot column reads a finite sensor exactly; observations are finite), faster than
-        # a gather and an einsum, forward and backward.
-        n_local = windows.shape[1] + weights.shape[1]
-        gather = np.zeros((obs_dim, act_dim, n_local))
-        for i in range(act_dim):
-            gather[windows[i], i, np.arange(windows.shape[1])] = 1.0
-            gather[columns, i, windows.shape[1] :] = weights[i].T
-        self.register_buffer(
-            "_gather", torch.from_numpy(gather.reshape(obs_dim, -1)), persistent=False
-        )
+        gather = local_inputs_matrix(obs_dim, windows, columns, weights)
+        self.register_buffer("_gather", torch.from_numpy(gather), persistent=False)
 
     @property
     def law_names(self) -> list[str]:
