@@ -6,12 +6,16 @@ sits there, as on CDR, the mean of the two nearest ones), for each gain ``K`` of
 validation set selects (the best mean clean return, as the protocol selects a run's policy);
 here every gain is scored on the protocol's test sets, clean and with the sensor noise. With
 ``--runs``, the selected policies of those runs are scored in the same call, on the same
-entries, beside it: what a learned law adds to proportional feedback.
+entries, beside it: what a learned law adds to proportional feedback. A shared-law run trained
+on another PDE of the family (``ks`` runs with ``--env ks-176``) is scored zero-shot, its law
+rebuilt on this PDE's layout (``evaluate.transferred_policy``).
 
     python benchmarks/feedback_baseline.py --env ks [--gains 1,3,10,30,100] [--runs DIR ...]
 
-prints one row per policy: the clean validation return, c1 on interpolation and extrapolation
-(clean / noisy), and alpha c2 (the action's share of the cost) on clean interpolation.
+prints one row per policy: the clean return on the training grid (the mean over its points:
+what a learner on this PDE maximises), the clean validation return, c1 on interpolation and
+extrapolation (clean / noisy), and alpha c2 (the action's share of the cost) on clean
+interpolation.
 """
 
 from __future__ import annotations
@@ -24,20 +28,27 @@ import torch
 from sparsepolicy.envs import pde_entry
 from sparsepolicy.experiments import preset
 from sparsepolicy.experiments.baselines import FEEDBACK_GAINS, actuator_sensors, feedback_policy
-from sparsepolicy.experiments.evaluate import evaluate_policy, evaluation_plan, load_run_policy
+from sparsepolicy.experiments.evaluate import (
+    evaluate_policy,
+    evaluation_plan,
+    load_run_policy,
+    transferred_policy,
+)
 
 CELLS = [("interpolation", False), ("interpolation", True)]
 CELLS += [("extrapolation", False), ("extrapolation", True)]
 
 
 def score(env_id, policy, plan) -> dict:
-    """Validation return, c1 per cell of :data:`CELLS`, alpha c2 on clean interpolation."""
+    """Training-grid and validation returns, c1 per cell of :data:`CELLS`, alpha c2 on clean
+    interpolation (``plan``: :func:`evaluation_plan` after a ``"training grid"`` entry)."""
     rows = evaluate_policy(env_id, policy, plan)
 
     def mean(key, set_name, noisy):
         return np.mean([r[key] for r in rows if r["set"] == set_name and (r["noise"] > 0) == noisy])
 
     return {
+        "training": mean("return", "training grid", False),
         "validation": mean("return", "validation", False),
         "c1": [mean("c1", s, n) for s, n in CELLS],
         "alpha_c2": mean("alpha_c2", "interpolation", False),
@@ -53,7 +64,8 @@ def main() -> None:
     torch.set_num_threads(1)
     entry = pde_entry(args.env)
     config = preset("default", entry.name)
-    plan = evaluation_plan(entry.pde.parameters, config)
+    plan = [("training grid", entry.pde.parameters.grid_points(), 0.0)]
+    plan += evaluation_plan(entry.pde.parameters, config)
     weights = actuator_sensors(entry.pde)
     if weights is None:
         raise SystemExit(f"{args.env}: an actuator has no sensor at its peak")
@@ -65,29 +77,32 @@ def main() -> None:
     best = max(range(len(scored)), key=lambda i: scored[i][1]["validation"])
     scored[best] = (scored[best][0] + " (selected)", scored[best][1])
     for run in args.runs:
-        policy, _, run_config = load_run_policy(run, "selected")
+        policy, law, run_config = load_run_policy(run, "selected")
+        name = f"{run_config.agent} seed {run_config.seed}"
         if run_config.env != entry.name:
-            raise SystemExit(f"{run} was trained on {run_config.env}, not {entry.name}")
-        scored.append(
-            (f"{run_config.agent} seed {run_config.seed}", score(entry.env_id, policy, plan))
-        )
+            try:
+                policy, _ = transferred_policy(law, run_config, entry.name)
+            except ValueError as err:
+                raise SystemExit(f"{run}: {err}") from err
+            name += f" ({run_config.env})"
+        scored.append((name, score(entry.env_id, policy, plan)))
     noise = config.eval_noise
     print(f"{args.env}: c1 on the protocol's test sets, clean / sensor noise {noise:g}")
     print(
-        f"{'policy':<34}{'validation return':>18}{'interpolation':>18}{'extrapolation':>18}"
-        f"{'alpha c2':>10}"
+        f"{'policy':<34}{'training return':>16}{'validation return':>18}{'interpolation':>18}"
+        f"{'extrapolation':>18}{'alpha c2':>10}"
     )
     for name, s in scored:
         c1 = s["c1"]
         print(
-            f"{name:<34}{s['validation']:>18.2f}{c1[0]:>10.4f} / {c1[1]:<6.4f}"
-            f"{c1[2]:>10.4f} / {c1[3]:<6.4f}{s['alpha_c2']:>10.4f}"
+            f"{name:<34}{s['training']:>16.2f}{s['validation']:>18.2f}{c1[0]:>10.4f} / "
+            f"{c1[1]:<6.4f}{c1[2]:>10.4f} / {c1[3]:<6.4f}{s['alpha_c2']:>10.4f}"
         )
     runs = [s for name, s in scored if not name.startswith("feedback")]
     if runs:
         c1 = np.mean([s["c1"] for s in runs], axis=0)
         print(
-            f"{'the runs, mean':<34}{'':>18}{c1[0]:>10.4f} / {c1[1]:<6.4f}{c1[2]:>10.4f} / "
+            f"{'the runs, mean':<34}{'':>34}{c1[0]:>10.4f} / {c1[1]:<6.4f}{c1[2]:>10.4f} / "
             f"{c1[3]:<6.4f}"
         )
 

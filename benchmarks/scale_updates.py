@@ -6,7 +6,11 @@ The per-actuator law's features grow like the cube of its inputs (``C(n + 3, 3)`
 = 56`` on ``mL1, m0, mR1, fc, fs``). Same batch (256), same critics, one torch thread, the
 agents timed interleaved in one process; medians of ``--repeats``.
 
-    python benchmarks/scale_updates.py [--repeats 3] [--steps 20]
+The shared law also runs with the local critic (``td3.critic = "local"``, 64-64: one Q network
+for every actuator, which reads ``batch x actuators`` rows), the row ``+ local critic``. A
+per-actuator law too large to build on a PDE (``ks-176``) is left out of its rows, said so.
+
+    python benchmarks/scale_updates.py [--repeats 3] [--steps 20] [--pdes ks,ks-44,ks-88]
 """
 
 from __future__ import annotations
@@ -23,7 +27,13 @@ from sparsepolicy.experiments.build import build_agent
 from update_throughput import filled_buffer, rate  # this script's neighbour
 
 BATCH = 256
-AGENTS = ("l0-local-td3", "l0-poly-td3", "td3")
+#: Row label -> (agent, td3 overrides).
+AGENTS = {
+    "l0-local-td3": ("l0-local-td3", {}),
+    "+ local critic": ("l0-local-td3", {"critic": "local", "critic_hidden": (64, 64)}),
+    "l0-poly-td3": ("l0-poly-td3", {}),
+    "td3": ("td3", {}),
+}
 
 
 def main() -> None:
@@ -37,11 +47,15 @@ def main() -> None:
     for name in args.pdes.split(","):
         pde = pde_entry(name).pde
         buf = filled_buffer(pde.n_sensors + pde.parameters.dim, pde.n_actuators, 4096)
-        for agent_name in AGENTS:
-            agent = build_agent(preset("default", name, agent=agent_name), pde)
+        for label, (agent_name, td3) in AGENTS.items():
+            try:
+                agent = build_agent(preset("default", name, agent=agent_name, td3=td3), pde)
+            except ValueError as err:
+                print(f"{name}, {label}: left out ({err})\n")
+                continue
             actor_size = sum(p.numel() for p in agent.actor.parameters())
             rng = np.random.default_rng(0)
-            cases[(name, agent_name)] = (
+            cases[(name, label)] = (
                 lambda a=agent, b=buf, r=rng: a.update(b.sample(BATCH, r)),
                 pde.n_actuators,
                 actor_size,
@@ -52,14 +66,14 @@ def main() -> None:
             results[key].append(rate(fn, args.steps))
     print(f"TD3 gradient steps at batch {BATCH}, 1 torch thread; median of {args.repeats}\n")
     print(
-        f"{'pde':<7}{'actuators':>10}  {'agent':<14}{'actor params':>13}{'ms/update':>11}"
+        f"{'pde':<7}{'actuators':>10}  {'agent':<15}{'actor params':>13}{'ms/update':>11}"
         f"{'x local':>9}"
     )
     for (name, agent_name), values in results.items():
         ms = 1000 / statistics.median(values)
         local = 1000 / statistics.median(results[(name, "l0-local-td3")])
         _, n_act, size = cases[(name, agent_name)]
-        print(f"{name:<7}{n_act:>10}  {agent_name:<14}{size:>13,}{ms:>11.2f}{ms / local:>8.1f}x")
+        print(f"{name:<7}{n_act:>10}  {agent_name:<15}{size:>13,}{ms:>11.2f}{ms / local:>8.1f}x")
 
 
 if __name__ == "__main__":

@@ -21,6 +21,7 @@ from sparsepolicy.experiments.evaluate import (
     evaluate_run,
     evaluation_plan,
     load_run_policy,
+    transferred_policy,
 )
 from sparsepolicy.experiments.runs import load_checkpoint
 from sparsepolicy.experiments.train import _Run
@@ -144,6 +145,24 @@ def test_the_transfer_matrix_prints_the_laws_and_the_zero_action_per_size(runs):
         ]
     )
     assert f"{c1:.3f} ± 0.000" in rows["ks-88"]
+
+
+def test_the_feedback_baseline_scores_a_shared_law_from_another_size_on_the_training_grid(runs):
+    script = Path(__file__).parents[2] / "benchmarks" / "feedback_baseline.py"
+    run = str(runs["l0-local-td3"])
+    out = subprocess.run(
+        [sys.executable, str(script), "--env", "ks-44", "--gains", "10", "--runs", run],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
+    row = next(line for line in out.splitlines() if line.startswith("l0-local-td3 seed"))
+    assert "(ks)" in row
+    _, law, config = load_run_policy(run, "selected")
+    policy, _ = transferred_policy(law, config, "ks-44")
+    grid = pde_entry("ks-44").pde.parameters.grid_points()
+    rows = evaluate_policy(pde_entry("ks-44").env_id, policy, [("grid", grid, 0.0)])
+    assert f"{np.mean([r['return'] for r in rows]):.2f}" == row.split(")")[1].split()[0]
 
 
 def test_reproduce_transfer_evaluates_every_shared_law_on_the_named_sizes(tmp_path, capsys):
