@@ -1,4 +1,5 @@
-"""End-to-end: a short KS training run of l0-poly-td3 learns, and its policy gets sparser."""
+"""End-to-end: short KS training runs learn (l0-poly-td3, whose policy gets sparser, and the
+shared law with the local critic)."""
 
 import numpy as np
 
@@ -35,3 +36,26 @@ def test_l0_poly_td3_beats_zero_action_and_prunes(tmp_path):
     # (seed 1), so at least half of the gates must be closed
     actor = load_actor(run / "actor.safetensors")
     assert actor.active_terms().count < 0.5 * 220 * 8
+
+
+def test_a_shared_law_learns_with_the_local_critic(tmp_path):
+    # Without the means over the actuators the local critic taught this law (seed 92) to
+    # saturate, c1 837 after 80 episodes; with them 0.042 (docs/shared-laws.md).
+    config = preset(
+        "default",
+        "ks",
+        agent="l0-local-td3",
+        seed=92,
+        episodes=80,
+        eval_every=0,
+        eval_episodes=4,
+        td3={"critic": "local", "critic_hidden": (64, 64)},
+    )
+    rows = evaluate_run(train(config, tmp_path / "run"))
+    zero = run_policy(
+        "sparsepolicy/KuramotoSivashinsky-v0",
+        lambda obs: np.zeros((obs.shape[0], 8), np.float32),
+        evaluation_sets(KS_PARAMETERS, 4)["interpolation"],
+    )
+    learned = np.mean([r["c1"] for r in rows if r["set"] == "interpolation" and r["noise"] == 0])
+    assert learned < 0.1 * zero["c1"].mean(), (learned, zero["c1"].mean())

@@ -101,8 +101,9 @@ class LocalQ(nn.Module):
     keeps its scale whatever the number of actuators; and each ``q`` also reads the means
     over the actuators of their inputs and actions (mean-field Q, Yang et al. 2018). Without
     those a shared ``q`` cannot see the cost of every actuator pushing the same way: KS
-    integrates the mean actuation undamped, and on KS the critic without them taught the law
-    to saturate (c1 ~ 800 after 80 episodes; docs/shared-laws.md). The weights do not depend
+    integrates the mean actuation undamped, and on KS the critic without them taught the
+    shared law to saturate on 3 of 5 runs (c1 ~ 800), with them on none of 4
+    (docs/shared-laws.md, "A critic that transfers"). The weights do not depend
     on the number of actuators, so a critic learned on KS at L = 22 (8 actuators) reads
     L = 176 (64), and each transition trains ``q`` on every actuator's view of it.
 
