@@ -71,7 +71,9 @@ class TD3Config:
     "local", one network shared by the actuators that reads actuator i's ``critic_window``
     nearest sensors, its local parameters and its action, Q being the mean over the actuators
     (``LocalQ``; docs/shared-laws.md, "A critic that transfers"). A local critic's weights do
-    not depend on the domain's size, so a warm start copies it from another size."""
+    not depend on the domain's size, so a warm start copies it from another size. It was
+    measured with ``critic_hidden = (64, 64)``: it reads batch x actuators rows, and at 256-256
+    a step on KS at 64 actuators costs 12x as much."""
     critic_window: int = 5
     """Sensors each actuator's local critic reads, the nearest ones (``critic = "local"``)."""
     critic_weight_decay: float = 0.0
