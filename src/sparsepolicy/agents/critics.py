@@ -135,11 +135,15 @@ class LocalQ(nn.Module):
             )
         self.obs_dim, self.n_actuators = inputs.shape[0], n_actuators
         self.n_local = inputs.shape[1] // n_actuators
-        self.n_critics = n_critics
         self.register_buffer("_inputs", torch.from_numpy(inputs), persistent=False)
         self.q = StackedQ(
             2 * self.n_local + n_global, 2, hidden, precision, normalize_inputs, n_critics
         )
+
+    @property
+    def n_critics(self) -> int:
+        """Number of Q networks (those of the shared stack)."""
+        return self.q.n_critics
 
     def local_observations(self, obs: torch.Tensor) -> torch.Tensor:
         """``(B, obs_dim + n_global) -> (B Na, 2 n_local + n_global)``: the observation part

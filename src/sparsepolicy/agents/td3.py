@@ -175,17 +175,20 @@ class TD3(Agent):
         critic_inputs: np.ndarray | None = None,
     ):
         super().__init__(actor, obs_dim, act_dim, config, seed, observation_indices, time_feature)
-        # hidden widths, precision, input normalisation, number of Q networks
-        networks = (config.critic_hidden, resolve_precision(config.critic_precision))
-        networks += (config.normalize, config.n_critics)
+        networks = {
+            "hidden": config.critic_hidden,
+            "precision": resolve_precision(config.critic_precision),
+            "normalize_inputs": config.normalize,
+            "n_critics": config.n_critics,
+        }
         if config.critic == "local":
             if critic_inputs is None:
                 raise ValueError('critic "local" needs critic_inputs (the local layout)')
             self.critic = self.seeded(
-                lambda: LocalQ(critic_inputs, act_dim, int(self.time_feature), *networks)
+                lambda: LocalQ(critic_inputs, act_dim, int(self.time_feature), **networks)
             )
         else:
-            self.critic = self.seeded(lambda: StackedQ(self.critic_obs_dim, act_dim, *networks))
+            self.critic = self.seeded(lambda: StackedQ(self.critic_obs_dim, act_dim, **networks))
         self.actor_target = copy.deepcopy(actor).eval()
         self.critic_target = copy.deepcopy(self.critic)
         for p in (*self.actor_target.parameters(), *self.critic_target.parameters()):
