@@ -137,3 +137,14 @@ def test_verdicts_judge_each_claim_where_both_agents_ran():
     assert by_claim[("l0-poly-td3", "td3")]["verdict"] == "yes"
     assert by_claim[("l0-poly-td3", "l1-poly-td3")]["verdict"] == "undecided"
     assert by_claim[("l0-poly-td3", "td3")]["runs_x"] == 8
+
+
+def test_verdicts_refuse_agents_evaluated_on_sets_of_other_sizes_with_a_message():
+    # a smoke study (2 entries per set) and a fast one (4) in one directory: a numpy
+    # broadcasting error before this message existed
+    rows = []
+    for seed in (1, 7):
+        rows += _rows("l0-poly-td3", seed, [0.1, 0.2])
+        rows += _rows("td3", seed, [0.3, 0.4, 0.5, 0.6])
+    with pytest.raises(ValueError, match=r"other sizes \(2 and 4 entries\).*own directory"):
+        verdicts(rows)

@@ -240,7 +240,11 @@ def verdicts(
 ) -> list[dict[str, Any]]:
     """Each claim "X beats Y" on each test set and noise of result rows where both agents ran
     (``policy``'s rows; c1): ``{claim, x, y, env, set, noise, runs_x, runs_y, p, low, high,
-    verdict}``, in ``claims`` order."""
+    verdict}``, in ``claims`` order.
+
+    Raises:
+        ValueError: The two agents of a claim were evaluated on sets of other sizes.
+    """
     matrices = score_matrices([r for r in rows if r["policy"] == policy])
     cells = sorted({(g[0], g[3], g[4]) for g in matrices})
     out = []
@@ -252,6 +256,13 @@ def verdicts(
             )
             if a is None or b is None:
                 continue
+            if a[1].shape[1] != b[1].shape[1]:  # the probability pairs the entries
+                raise ValueError(
+                    f"{x} and {y} on {env} ({set_name}, noise {noise:g}) were evaluated on sets "
+                    f"of other sizes ({a[1].shape[1]} and {b[1].shape[1]} entries): runs of "
+                    "different studies (presets with other eval_episodes) cannot be compared; "
+                    "keep each study in its own directory"
+                )
             p, low, high = improvement_interval(a[1], b[1])
             out.append(
                 {

@@ -154,7 +154,9 @@ def record(
     Raises:
         ProvenanceMismatch: ``strict`` and the run was begun by other code.
     """
-    now = current()
+    from sparsepolicy._threads import thread_settings
+
+    now = {**current(), "threads": thread_settings()}  # settable per process, so not cached
     data = read(run_dir) if resumed else None
     if data is None:
         data = {"created": now, "resumed": []}

@@ -46,6 +46,7 @@ __all__ = [
     "collect",
     "compare",
     "comparison_table",
+    "config_differences",
     "headline",
     "reference_rows",
     "summarize",
@@ -416,7 +417,13 @@ def _flat(data: Mapping[str, Any], prefix: str = "") -> Iterator[tuple[str, Any]
             yield f"{prefix}{key}", value
 
 
-def _differences(a: Sequence[TrainConfig], b: Sequence[TrainConfig]) -> list[tuple[str, str, str]]:
+def config_differences(
+    a: Sequence[TrainConfig], b: Sequence[TrainConfig]
+) -> list[tuple[str, str, str]]:
+    """``(field, values in a, values in b)`` of every config field (the seed aside) whose
+    values differ between the configs ``a`` and ``b`` (dotted paths for sections: ``td3.tau``;
+    several values of one side joined by `` | ``)."""
+
     def values(configs: Sequence[TrainConfig]) -> dict[str, str]:
         seen: dict[str, dict[str, None]] = {}
         for config in configs:
@@ -507,4 +514,4 @@ def compare(sweep_a: str | Path, sweep_b: str | Path, policy: str = "selected") 
         )
         for rows in (rows_a, rows_b)
     )
-    return Comparison(sides, _differences(configs_a, configs_b), out, (cpus_a, cpus_b))
+    return Comparison(sides, config_differences(configs_a, configs_b), out, (cpus_a, cpus_b))

@@ -265,7 +265,6 @@ def train(
     """
     start = time.perf_counter()
     run_dir = Path(run_dir)
-    torch.set_num_threads(1)
     origin = None if source is None else _source_run(config, Path(source))
     run = _Run(config)  # checks everything the run needs; nothing is written before
     created = not run_dir.exists()
