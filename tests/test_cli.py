@@ -1,5 +1,6 @@
 import csv
 import json
+import shutil
 
 import pytest
 
@@ -73,8 +74,15 @@ def test_train_evaluate_equations_and_resume_through_the_cli(tmp_path, capsys):
     metrics = (out / "metrics.csv").read_text()
     assert main(["train", "--resume", str(out), "--quiet"]) == 0  # finished: nothing to redo
     assert (out / "metrics.csv").read_text() == metrics
-    assert main(["evaluate", str(out), "--n", "2"]) == 0
+    provenance = json.loads((out / "provenance.json").read_text())
+    assert provenance["created"]["threads"]["torch_threads"] == 1  # one unless asked
+    assert main(["evaluate", str(out), "--n", "2", "--quiet"]) == 0
     assert "extrapolation" in capsys.readouterr().out
+    # final and selected are one actor: evaluated once, said so
+    shutil.copyfile(out / "actor.safetensors", out / "actor_selected.safetensors")
+    assert main(["evaluate", str(out), "--n", "2", "--quiet"]) == 0
+    text = capsys.readouterr().out
+    assert text.count("(means over parameters)") == 1 and "is the final one" in text
     # at parameters of one's choice: the protocol's own extrapolation set, given by hand,
     # scores exactly what the protocol scores (the same resets and noise), clean and noisy
     from sparsepolicy.experiments.config import read_run_config
@@ -206,3 +214,20 @@ def test_sweep_command_runs_and_reports(tmp_path, capsys):
     assert main(argv) == 0
     assert capsys.readouterr().out.count("skipped") == 2
     assert main([*argv[:-2], "--seeds", "x"]) == 2
+
+
+def test_check_runs_check_pde_and_prints_what_it_checked(tmp_path, capsys, monkeypatch):
+    assert main(["check", "--env", "cdr", "--steps", "5"]) == 0
+    out = capsys.readouterr().out
+    assert "zero action: two seeded episodes of 5 control steps" in out
+    assert "check_env" in out and out.rstrip().endswith("cdr is ready for training")
+    # a PDE of one's own that blows up: each failure named, exit 2
+    (tmp_path / "hot.py").write_text(
+        "from sparsepolicy.envs import KuramotoSivashinsky\n"
+        "class Hot(KuramotoSivashinsky):\n"
+        "    def linear_symbol(self, mu):\n"
+        "        return 50.0 + 0.0 * super().linear_symbol(mu)\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    assert main(["check", "--env", "hot:Hot", "--steps", "50"]) == 2
+    assert "Hot failed check_pde:\n- Hot blows up before control starts" in capsys.readouterr().err

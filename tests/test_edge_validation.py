@@ -79,7 +79,8 @@ def test_the_command_line_refuses_bad_paths_and_numbers_before_any_work(tmp_path
         "buffer_size",
         capsys,
     )
-    _bad_cli(["simulate", "--threads", "0"], "--threads must be >= 1", capsys)
+    _bad_cli(["simulate", "--threads", "0"], "--threads must be an integer >= 1", capsys)
+    _bad_cli(["evaluate", "run", "--threads", "0"], "--threads must be an integer >= 1", capsys)
     # a long simulation is never run just to fail at writing its result
     _bad_cli(
         ["simulate", "--env", "ks", "--num-envs", "64", "--out", str(afile)],

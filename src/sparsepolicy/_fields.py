@@ -1,5 +1,6 @@
-"""One way to validate the frozen config dataclasses (TrainConfig and every algorithm's section):
-each field's type from its annotation, then its allowed range, with errors that name the field.
+"""One way to declare and validate the frozen config dataclasses (TrainConfig and every
+algorithm's section): each field with its help as metadata (:func:`option`), then each field's
+type from its annotation and its allowed range, with errors that name the field.
 """
 
 from __future__ import annotations
@@ -13,10 +14,22 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Rule", "check_fields"]
+__all__ = ["Rule", "check_fields", "option"]
 
 #: A field's rule: a predicate on its (type-checked) value and the allowed range in words.
 Rule = tuple[Callable[[Any], bool], str]
+
+
+def option(default: Any, help: str, **metadata: Any) -> Any:
+    """A config field: its default, and its help as ``metadata["help"]``, one sentence of what
+    it changes (``train --help`` shows it), with any other ``metadata`` (``group``).
+
+    Args:
+        default: The field's default.
+        help: One sentence; details go in the field's docstring.
+        **metadata: More of the field's metadata.
+    """
+    return dataclasses.field(default=default, metadata={"help": help, **metadata})
 
 
 def check_fields(obj: Any, prefix: str = "", rules: Mapping[str, Rule] | None = None) -> None:

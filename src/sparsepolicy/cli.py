@@ -11,7 +11,7 @@ import io
 import os
 import sys
 import traceback
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -41,8 +41,8 @@ def _env_flag(parser: argparse.ArgumentParser) -> None:
         "--env",
         type=_pde_name,
         default="ks",
-        help=f"the PDE: one of {', '.join(registered_pdes())}, or module:Factory for a "
-        "PDE in your own module (docs/custom-pde.md)",
+        help=f"the PDE: one of {', '.join(registered_pdes())}, or module:Factory for your own "
+        "(docs/custom-pde.md) (default: ks)",
     )
 
 
@@ -50,8 +50,8 @@ def _preset_flag(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--preset",
         default="default",
-        help="smoke (seconds), default (a laptop run), fast (the quickest good law measured: "
-        "its own trainer and budget), paper (the authors' budget), or one of the PDE's own",
+        help="smoke (seconds), default (a laptop run), fast (the quickest good law measured), "
+        "paper (the authors' budget), or one of the PDE's own (default: default)",
     )
 
 
@@ -68,18 +68,13 @@ def _parse_mu(text: str | None) -> list[float] | None:
 
 def simulate(args: argparse.Namespace) -> int:
     """Run episodes of a fixed policy on the batched env and report the costs."""
-    import torch
-
     if args.num_envs < 1:
         raise ValueError(f"--num-envs must be >= 1; got {args.num_envs}")
-    if args.threads < 1:
-        raise ValueError(f"--threads must be >= 1; got {args.threads}")
     out = None if args.out is None else _output_directory(args.out)
 
     from sparsepolicy.envs import make_vec, pde_entry
     from sparsepolicy.experiments.rollout import run_episodes
 
-    torch.set_num_threads(args.threads)
     env = make_vec(
         pde_entry(args.env).env_id,
         args.num_envs,
@@ -132,11 +127,8 @@ def simulate(args: argparse.Namespace) -> int:
 def modes_command(args: argparse.Namespace) -> int:
     """The unstable modes of the PDE at its target state, and whether its layout sees and
     reaches them (:mod:`sparsepolicy.envs.controllability`)."""
-    import torch
-
     from sparsepolicy.envs import linear_modes, pde_entry
 
-    torch.set_num_threads(1)
     pde = pde_entry(args.env).make()
     space = pde.parameters
     if args.mu is not None:
@@ -179,6 +171,18 @@ def modes_command(args: argparse.Namespace) -> int:
         )
     else:
         print("every unstable mode is seen by a sensor and reached by an actuator")
+    return 0
+
+
+def check_command(args: argparse.Namespace) -> int:
+    """``check_pde`` on a PDE (a user's ``module:Factory`` above all), printing each check."""
+    from sparsepolicy.envs import check_pde, pde_entry
+
+    entry = pde_entry(args.env)
+    print(f"checking {args.env} ({type(entry.pde).__name__})")
+    for line in check_pde(entry.make(), max_episode_steps=args.steps):
+        print(f"  ok  {line}")
+    print(f"{args.env} is ready for training")
     return 0
 
 
@@ -268,6 +272,17 @@ def _int_list(text: str) -> list[int]:
 _IDENTITY_FLAGS = ("env", "agent", "seed")
 
 
+#: The ``train --help`` metavar of each flag type.
+_METAVARS = {
+    int: "INT",
+    float: "FLOAT",
+    str: "TEXT",
+    _boolean: "BOOL",
+    _int_list: "INT,...",
+    _int_or_word: "INT|WORD",
+}
+
+
 @dataclasses.dataclass(frozen=True)
 class _ConfigFlag:
     """A ``train`` flag that sets one config field.
@@ -276,12 +291,14 @@ class _ConfigFlag:
         path: ``(field,)`` for a field of ``TrainConfig``, ``(section, field)`` for one of an
             algorithm's (or pruning's) hyperparameters.
         type: The argparse ``type``.
-        help: The help text.
+        help: The help text: the field's sentence and its default.
+        group: The ``--help`` group (``FIELD_GROUPS``): the field's, or its section's.
     """
 
     path: tuple[str, ...]
     type: Callable[[str], Any]
     help: str
+    group: str
 
     @property
     def dest(self) -> str:
@@ -291,15 +308,18 @@ class _ConfigFlag:
     def flag(self) -> str:
         return "--" + self.dest.replace("_", "-")
 
+    @property
+    def metavar(self) -> str:
+        return _METAVARS[self.type]
+
     @classmethod
-    def of(cls, f: dataclasses.Field, section: str | None = None) -> _ConfigFlag:
-        """The flag of the field ``f`` of ``TrainConfig`` (help: its ``metadata["help"]``), or
-        of the field ``f`` of the section ``section`` (help: its name)."""
-        kind = _flag_type(f.type)
-        if section is None:
-            return cls((f.name,), kind, f.metadata["help"])
-        text = f"{section.upper()} {f.name}" + (" (comma-separated)" if kind is _int_list else "")
-        return cls((section, f.name), kind, text)
+    def of(cls, f: dataclasses.Field, group: str, section: str | None = None) -> _ConfigFlag:
+        """The flag of the field ``f`` of ``TrainConfig``, or of the field ``f`` of the section
+        ``section``, in the help group ``group``: its help is ``f``'s ``metadata["help"]`` and
+        the default a run gets (:func:`_shown_default`)."""
+        path = (f.name,) if section is None else (section, f.name)
+        text = f.metadata["help"].removesuffix(".")
+        return cls(path, _flag_type(f.type), f"{text} (default: {_shown_default(path)})", group)
 
 
 @functools.cache
@@ -312,11 +332,99 @@ def _config_flags() -> tuple[_ConfigFlag, ...]:
 
     flags = []
     for f in dataclasses.fields(TrainConfig):
+        group = f.metadata["group"]
         if f.name in SECTIONS:
-            flags += [_ConfigFlag.of(g, f.name) for g in dataclasses.fields(SECTIONS[f.name])]
+            section = dataclasses.fields(SECTIONS[f.name])
+            flags += [_ConfigFlag.of(g, group, f.name) for g in section]
         elif f.name not in _IDENTITY_FLAGS:
-            flags.append(_ConfigFlag.of(f))
+            flags.append(_ConfigFlag.of(f, group))
     return tuple(flags)
+
+
+def _flat(values: Any, prefix: tuple[str, ...] = ()) -> dict[tuple[str, ...], Any]:
+    """Config fields by path: ``{"td3": {"actor_lr": 1e-3}}`` -> ``{("td3", "actor_lr"):
+    1e-3}``."""
+    if not isinstance(values, Mapping):
+        return {prefix: values}
+    flat: dict[tuple[str, ...], Any] = {}
+    for key, value in values.items():
+        flat |= _flat(value, (*prefix, key))
+    return flat
+
+
+@functools.cache
+def _set_by_presets_and_agents() -> tuple[
+    frozenset[tuple[str, ...]], dict[tuple[str, ...], dict[str, Any]]
+]:
+    """The config fields (paths) that some preset of a registered PDE sets, and those that
+    agents set (their ``defaults`` and ``overrides``: ``AGENTS``), agent -> value."""
+    from sparsepolicy.envs import pde_entry, registered_pdes
+    from sparsepolicy.experiments.config import AGENTS
+    from sparsepolicy.experiments.presets import pde_presets
+
+    presets = [p for name in registered_pdes() for p in pde_presets(pde_entry(name)).values()]
+    by_agent: dict[tuple[str, ...], dict[str, Any]] = {}
+    for spec in AGENTS.values():
+        for path, value in (_flat(spec.defaults) | _flat({spec.algorithm: spec.overrides})).items():
+            by_agent.setdefault(path, {})[spec.name] = value
+    return frozenset(path for preset in presets for path in _flat(preset)), by_agent
+
+
+def _shown_default(path: tuple[str, ...]) -> str:
+    """The default of the config field at ``path`` that a run gets, in words: "from --preset"
+    where a preset sets it (", --agent" added where agents do too), else its dataclass default
+    and the values of the agents that set their own ("0.0005; l0-poly-apg, l0-local-apg:
+    0.002"), or that value alone where every agent of the field's algorithm sets it."""
+    from sparsepolicy.agents import ALGORITHMS
+    from sparsepolicy.experiments.config import AGENTS, SECTIONS, TrainConfig
+
+    preset_paths, by_agent = _set_by_presets_and_agents()
+    agents = by_agent.get(path, {})
+    if path in preset_paths:
+        return "from --preset" + (", --agent" if agents else "")
+    owner = SECTIONS[path[0]] if len(path) == 2 else TrainConfig
+    shown = {name: _shown(value) for name, value in agents.items()}
+    if len(path) == 2 and path[0] in ALGORITHMS and len(set(shown.values())) == 1:
+        if set(shown) == {spec.name for spec in AGENTS.values() if spec.algorithm == path[0]}:
+            return next(iter(shown.values()))
+    text = _shown(owner.__dataclass_fields__[path[-1]].default)
+    by_value: dict[str, list[str]] = {}
+    for name, value in shown.items():
+        by_value.setdefault(value, []).append(name)
+    return text + "".join(f"; {', '.join(names)}: {value}" for value, names in by_value.items())
+
+
+def _shown(value: Any) -> str:
+    """A config value as its flag takes it (``true``, ``256,256``, ``0.0003``)."""
+    if isinstance(value, bool):
+        return str(value).lower()
+    if isinstance(value, float):
+        return f"{value:g}"
+    if isinstance(value, tuple):
+        return ",".join(map(str, value))
+    return str(value)
+
+
+class _HelpAllAction(argparse.Action):
+    """``--help-all``: the help with the texts that ``--help`` leaves out (:meth:`hide`)."""
+
+    def __init__(self, option_strings: list[str], dest: str, help: str | None = None) -> None:
+        super().__init__(
+            option_strings, argparse.SUPPRESS, nargs=0, default=argparse.SUPPRESS, help=help
+        )
+        self.hidden: list[tuple[Any, str, Any]] = []
+
+    def hide(self, owner: Any, attribute: str) -> None:
+        """Leave ``owner.attribute`` (a flag's ``help``, a group's ``description``) out of
+        ``--help``: only ``--help-all`` shows it."""
+        self.hidden.append((owner, attribute, getattr(owner, attribute)))
+        setattr(owner, attribute, argparse.SUPPRESS)
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        for owner, attribute, value in self.hidden:
+            setattr(owner, attribute, value)
+        parser.print_help()
+        parser.exit()
 
 
 def _config_flags_given(args: argparse.Namespace) -> list[str]:
@@ -350,7 +458,10 @@ def _train_config(args: argparse.Namespace):
 
 @contextlib.contextmanager
 def _training_progress(config, quiet: bool) -> Iterator[Callable[[dict], None]]:
-    """A progress bar over the run's episodes; yields the ``on_round`` callback of ``train``."""
+    """A progress bar over the run's episodes; yields the ``on_round`` callback of ``train``.
+
+    The bar appears with the first round, so a run refused before it starts prints its error
+    alone."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     columns = (
@@ -362,7 +473,8 @@ def _training_progress(config, quiet: bool) -> Iterator[Callable[[dict], None]]:
         ),
         TimeElapsedColumn(),
     )
-    with Progress(*columns, disable=quiet) as progress:
+    progress = Progress(*columns, disable=quiet)
+    try:
         task = progress.add_task(
             f"{config.agent} on {config.env}",
             total=config.episodes,
@@ -375,6 +487,8 @@ def _training_progress(config, quiet: bool) -> Iterator[Callable[[dict], None]]:
         steps = [0]
 
         def on_round(row: dict) -> None:
+            if not progress.live.is_started:
+                progress.start()
             steps[0] += row["env_steps"]
             progress.update(
                 task,
@@ -387,6 +501,9 @@ def _training_progress(config, quiet: bool) -> Iterator[Callable[[dict], None]]:
             )
 
         yield on_round
+    finally:
+        if progress.live.is_started:
+            progress.stop()
 
 
 def train_command(args: argparse.Namespace) -> int:
@@ -488,16 +605,37 @@ def _ints(values: list[int]) -> str:
     return ", ".join(map(str, values))
 
 
+@contextlib.contextmanager
+def _evaluation_progress(config, env: str, which: str, quiet: bool) -> Iterator[Callable]:
+    """A progress display over the control steps of an evaluation of a run of ``config`` on
+    ``env`` (every entry of its sets steps in one batch); yields the ``on_step`` callback of
+    ``evaluate_run``."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from sparsepolicy.envs import pde_entry
+
+    steps = config.max_episode_steps or pde_entry(env).pde.timeline.n_control_steps
+    columns = (TextColumn("[bold]{task.description}"), BarColumn(), TimeElapsedColumn())
+    with Progress(*columns, disable=quiet, transient=True) as progress:
+        task = progress.add_task(f"evaluating the {which} policy on {env}", total=steps)
+        yield lambda step: progress.advance(task)
+
+
 def evaluate_command(args: argparse.Namespace) -> int:
     """Evaluate a run's final and selected actors on the validation and test sets."""
     from sparsepolicy.experiments.config import read_run_config
-    from sparsepolicy.experiments.evaluate import evaluate_run
+    from sparsepolicy.experiments.evaluate import evaluate_run, same_actors
 
-    trained_on = read_run_config(args.run_dir).env
-    if args.env is not None and args.env != trained_on:
-        print(f"trained on {trained_on}, evaluated zero-shot on {args.env}")
-    for which in ("final", "selected") if args.policy == "both" else (args.policy,):
-        rows = evaluate_run(args.run_dir, args.n, which, args.mu, args.env)
+    config = read_run_config(args.run_dir)
+    if args.env is not None and args.env != config.env:
+        print(f"trained on {config.env}, evaluated zero-shot on {args.env}")
+    policies = ("final", "selected") if args.policy == "both" else (args.policy,)
+    if len(policies) == 2 and same_actors(args.run_dir):
+        print("the selected actor is the final one (its last evaluation was its best)")
+        policies = ("final and selected",)
+    for which in policies:
+        with _evaluation_progress(config, args.env or config.env, which, args.quiet) as on_step:
+            rows = evaluate_run(args.run_dir, args.n, which.split()[0], args.mu, args.env, on_step)
         if args.mu is not None:  # each parameter on its own row, then the mean
             print(f"{which} policy")
             print(f"{'mu':<24}{'noise':>6}{'return':>12}{'c1':>10}{'alpha*c2':>10}")
@@ -629,6 +767,7 @@ def reproduce_command(args: argparse.Namespace) -> int:
             on_result,
             prune_terms=prune,
             transfer=transfer,
+            overwrite=args.overwrite,
         )
     print(f"report: {report} (and {report.with_suffix('.html')})")
     return 0
@@ -686,6 +825,13 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="show a traceback instead of a message for an error (or SPARSEPOLICY_DEBUG=1)",
     )
+    debug.add_argument(
+        "--threads",
+        type=int,
+        default=None,
+        help="torch threads of this process (default: OMP_NUM_THREADS if set, else 1: extra "
+        "threads spin while they wait and slow every command on a busy machine)",
+    )
     commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     _train_parser(commands, debug)
     _sweep_parsers(commands, debug)
@@ -695,42 +841,93 @@ def build_parser() -> argparse.ArgumentParser:
     _compare_parser(commands, debug)
     _simulate_parser(commands, debug)
     _modes_parser(commands, debug)
+    _check_parser(commands, debug)
     return parser
 
 
-def _train_parser(commands, debug: argparse.ArgumentParser) -> None:
-    from sparsepolicy.experiments.config import AGENTS, TrainConfig
+def _agent_help() -> str:
+    """``train --agent``'s help: every agent of ``AGENTS``, the sparse laws by name pattern."""
+    from sparsepolicy.agents import ALGORITHMS
+    from sparsepolicy.experiments.config import AGENTS, DICTIONARY_ACTORS, TrainConfig
 
+    laws: dict[str, list[str]] = {}  # sparsities -> the algorithms with sparse laws of them
+    for algorithm in ALGORITHMS:
+        sparsities = [s.sparsity for s in AGENTS.values() if s.algorithm == algorithm and s.has_law]
+        laws.setdefault("/".join(dict.fromkeys(sparsities)), []).append(algorithm)
+    actors = "/".join(DICTIONARY_ACTORS)
+    patterns = "; ".join(f"{sparsity}-{actors}-{'/'.join(algs)}" for sparsity, algs in laws.items())
+    return (
+        f"{', '.join(name for name, spec in AGENTS.items() if not spec.has_law)}, or a sparse "
+        f"law: {patterns} (poly: one per actuator, local: one shared by them) "
+        f"(default: from --preset, else {TrainConfig.agent})"
+    )
+
+
+def _train_parser(commands, debug: argparse.ArgumentParser) -> None:
+    """``train``: the run's flags, then one per config field (:func:`_config_flags`), in the
+    groups of ``FIELD_GROUPS``; the algorithms' groups only under ``--help-all``."""
+    from sparsepolicy.agents import ALGORITHMS
+    from sparsepolicy.experiments.config import AGENTS, FIELD_GROUPS, SECTIONS, TrainConfig
+
+    fields = {f.name: f for f in dataclasses.fields(TrainConfig)}
+    hidden = [fields[name].metadata["group"] for name in ALGORITHMS]
     tr = commands.add_parser(
-        "train", help="train one agent (any algorithm) on a PDE", parents=[debug]
+        "train",
+        help="train one agent (any algorithm) on a PDE",
+        parents=[debug],
+        usage="%(prog)s (--out DIR | --resume DIR) [options]",
+        description="Train one agent on a PDE (or continue a run: --resume). --help-all "
+        f"shows the flags of each algorithm ({', '.join(hidden)}) too.",
+        formatter_class=functools.partial(argparse.HelpFormatter, max_help_position=30),
     )
-    _env_flag(tr)
-    tr.add_argument(
-        "--agent",
-        choices=sorted(AGENTS),
-        default=None,
-        metavar="AGENT",
-        help=f"one of: {', '.join(sorted(AGENTS))} (default: the preset's, else "
-        f"{TrainConfig.agent})",
+    help_all = tr.add_argument(
+        "--help-all",
+        action=_HelpAllAction,
+        help="show this help with every algorithm's flags too",
     )
-    tr.add_argument("--seed", type=int, default=TrainConfig.seed)
     _preset_flag(tr)
-    tr.add_argument("--out", default=None, help="run directory")
     tr.add_argument("--config", default=None, help="YAML/TOML/JSON file of config fields")
-    tr.add_argument("--resume", default=None, metavar="DIR", help="continue the run in DIR")
-    tr.add_argument(
-        "--overwrite",
-        action="store_true",
-        help="replace another (or a finished) run found in --out",
+    tr.add_argument("--quiet", action="store_true", help="no progress display")
+    groups = {title: tr.add_argument_group(title) for title in FIELD_GROUPS}
+    for name in SECTIONS:
+        groups[fields[name].metadata["group"]].description = fields[name].metadata["help"]
+    _env_flag(groups[fields["env"].metadata["group"]])
+    agent = groups[fields["agent"].metadata["group"]]
+    agent.add_argument(
+        "--agent", choices=sorted(AGENTS), default=None, metavar="AGENT", help=_agent_help()
     )
-    tr.add_argument(
+    seed = fields["seed"]
+    groups[seed.metadata["group"]].add_argument(
+        "--seed",
+        type=int,
+        default=seed.default,
+        metavar="INT",
+        help=f"{seed.metadata['help'].removesuffix('.')} (default: {seed.default})",
+    )
+    output = groups[fields["checkpoint_every"].metadata["group"]]
+    output.add_argument("--out", default=None, metavar="DIR", help="directory to write the run to")
+    output.add_argument("--resume", default=None, metavar="DIR", help="continue the run in DIR")
+    output.add_argument(
+        "--overwrite", action="store_true", help="replace another (or a finished) run in --out"
+    )
+    output.add_argument(
         "--strict-provenance",
         action="store_true",
         help="with --resume: refuse a run begun by other code (default: warn)",
     )
-    tr.add_argument("--quiet", action="store_true", help="no progress display")
     for flag in _config_flags():
-        tr.add_argument(flag.flag, dest=flag.dest, type=flag.type, default=None, help=flag.help)
+        action = groups[flag.group].add_argument(
+            flag.flag,
+            dest=flag.dest,
+            type=flag.type,
+            default=None,
+            metavar=flag.metavar,
+            help=flag.help,
+        )
+        if flag.group in hidden:
+            help_all.hide(action, "help")
+    for title in hidden:
+        help_all.hide(groups[title], "description")
     # the parser rides along: --resume tells the flags given from its defaults
     tr.set_defaults(run=train_command, parser=tr)
 
@@ -745,7 +942,12 @@ def _sweep_parsers(commands, debug: argparse.ArgumentParser) -> None:
     rp = commands.add_parser(
         "reproduce", help="sweep + evaluation + figures + report", parents=[debug]
     )
-    _sweep_flags(rp, "output directory (default runs/reproduce-ENV)", out_required=False)
+    _sweep_flags(rp, "output directory (default runs/reproduce-ENV-PRESET)", out_required=False)
+    rp.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace another study that --out holds (its runs, figures and report)",
+    )
     rp.add_argument(
         "--prune",
         type=int,
@@ -791,6 +993,7 @@ def _evaluate_parser(commands, debug: argparse.ArgumentParser) -> None:
         help="apply the run's shared law (l0-local-*, l1-local-*) zero-shot to another PDE of "
         "its family with the same window and local parameters (e.g. ks-88 for a ks run)",
     )
+    ev.add_argument("--quiet", action="store_true", help="no progress display")
     ev.set_defaults(run=evaluate_command)
 
 
@@ -902,9 +1105,24 @@ def _simulate_parser(commands, debug: argparse.ArgumentParser) -> None:
     sim.add_argument("--num-envs", type=int, default=4)
     sim.add_argument("--noise", type=float, default=0.0, help="sensor noise std")
     sim.add_argument("--seed", type=int, default=0)
-    sim.add_argument("--threads", type=int, default=1, help="torch threads")
     sim.add_argument("--out", default=None, help="directory for episodes.csv and space_time.png")
     sim.set_defaults(run=simulate)
+
+
+def _check_parser(commands, debug: argparse.ArgumentParser) -> None:
+    check = commands.add_parser(
+        "check",
+        help="is a PDE ready for training? check_pde, printing what it checked",
+        parents=[debug],
+    )
+    _env_flag(check)
+    check.add_argument(
+        "--steps",
+        type=int,
+        default=None,
+        help="control steps of each checked episode (default: the PDE's whole episode)",
+    )
+    check.set_defaults(run=check_command)
 
 
 def _modes_parser(commands, debug: argparse.ArgumentParser) -> None:
@@ -954,10 +1172,14 @@ def main(argv: list[str] | None = None) -> int:
     _DEBUG = "--debug" in argv
     args = build_parser().parse_args(argv)
     if args.command == "reproduce" and args.out is None:
-        args.out = f"runs/reproduce-{args.env}"
+        from sparsepolicy.experiments.study import default_study_directory
+
+        args.out = default_study_directory(args.env, args.preset)
+    from sparsepolicy._threads import set_threads
     from sparsepolicy.experiments.sweep import SweepStopped
 
     try:
+        set_threads(args.threads)
         return args.run(args)
     except KeyboardInterrupt:
         if _debug():

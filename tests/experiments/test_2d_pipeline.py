@@ -38,6 +38,10 @@ def test_a_law_per_actuator_on_an_8x8_lattice_is_refused_with_its_size(tmp_path,
     assert "50,116 terms x 64 actuators = 3,207,424 coefficients" in err
     assert "'l0-local-td3', one law shared by the actuators (220 terms)" in err
     assert not out.exists()
+    # without --quiet too, and no progress display before the error
+    assert main([*argv, "--out", str(out)]) == 2
+    captured = capsys.readouterr()
+    assert "3,207,424 coefficients" in captured.err and captured.out == ""
     # the same refusal where the Python API builds an actor; 4 x 4 is built
     with pytest.raises(ValueError, match="3,207,424 coefficients"):
         config = preset("smoke", "ks2d-8x8", agent="l0-poly-td3")
@@ -45,6 +49,20 @@ def test_a_law_per_actuator_on_an_8x8_lattice_is_refused_with_its_size(tmp_path,
     config = preset("smoke", "ks2d", agent="l0-poly-td3")
     actor = build_actor(config, config.pde_entry.pde)
     assert actor.library.n_features * 16 <= MAX_DICTIONARY_COEFFICIENTS
+
+
+def test_a_2d_pde_of_ones_own_without_a_window_gets_a_whole_shell():
+    # the generic "auto" window (3, 1-D's) would split the shell of 4 nearest lattice sensors
+    from sparsepolicy.envs import KuramotoSivashinsky2D, register_pde
+
+    class Mine(KuramotoSivashinsky2D):
+        auto = {}  # noqa: RUF012 - a PDE of one's own that says nothing
+
+    register_pde("mine2d", Mine, replace=True)
+    config = preset("smoke", "mine2d", agent="l0-local-td3")
+    assert config.window == 5
+    actor = build_actor(config, config.pde_entry.pde)
+    assert len(actor.window_names) == 5
 
 
 def test_the_2d_figures_show_the_uncontrolled_and_the_end_of_the_episode(tmp_path):

@@ -10,6 +10,7 @@ import matplotlib.image
 import numpy as np
 import pytest
 import torch
+from tests.experiments.test_report_html import assert_rendered, law_report
 
 from sparsepolicy.cli import main
 from sparsepolicy.envs import pde_entry
@@ -18,6 +19,7 @@ from sparsepolicy.experiments.baselines import selected_feedback
 from sparsepolicy.experiments.confidence import improvement_interval, interval
 from sparsepolicy.experiments.config import read_run_config
 from sparsepolicy.experiments.evaluate import run_policy
+from sparsepolicy.experiments.report import _html
 from sparsepolicy.experiments.results import collect, summarize
 
 #: The headline's columns: one row per agent.
@@ -138,7 +140,9 @@ def test_the_html_report_shows_its_figures_in_a_real_browser(dnn_report, tmp_pat
     page = (dnn_report / "report.html").read_text()
     # self-contained: every image inlined, nothing to fetch (no scripts, styles or frames)
     sources = re.findall(r"\b(?:src|href)\s*=\s*[\"']?([^\"'\s>]+)", page)
-    assert len(sources) == 6 and all(v.startswith("data:image/png;base64,") for v in sources)
+    figures_shown = (dnn_report / "report.md").read_text().count("\n![")  # one per figure
+    assert len(sources) == figures_shown == 7
+    assert all(v.startswith("data:image/png;base64,") for v in sources)
     assert not re.search(r"<(?:script|link|iframe|object|embed)\b|@import|url\(", page)
     shot = tmp_path / "report.png"
     command = [browser, "--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars"]
@@ -152,6 +156,23 @@ def test_the_html_report_shows_its_figures_in_a_real_browser(dnn_report, tmp_pat
     coloured = pixels.max(axis=-1) - pixels.min(axis=-1) > 0.2
     assert coloured.mean() > 0.01 and coloured.any(axis=1).sum() > 300
     assert len(np.unique((pixels[coloured] * 31).round(), axis=0)) > 50
+    # the text the browser shows: Markdown rendered, no LaTeX; a DNN report has no law, so a
+    # page with a law card shows the drawn law
+    assert_rendered(_dom(browser, dnn_report / "report.html"), law=False)
+    laws = tmp_path / "laws.html"
+    laws.write_text(_html(law_report(tmp_path), tmp_path))
+    assert_rendered(_dom(browser, laws))
+
+
+def _dom(browser: str, page) -> str:
+    """The DOM of a page as a headless Chromium builds it, offline."""
+    command = [browser, "--headless", "--no-sandbox", "--disable-gpu", "--no-first-run"]
+    command += ["--disable-background-networking", "--disable-component-update", "--disable-sync"]
+    done = subprocess.run(
+        [*command, "--dump-dom", page.as_uri()], capture_output=True, text=True, timeout=120
+    )
+    assert done.returncode == 0, done.stderr
+    return done.stdout
 
 
 @pytest.mark.parametrize("env", [pytest.param("cdr", marks=pytest.mark.slow), "ks"])

@@ -78,8 +78,10 @@ def test_resume_after_interruption_equals_the_uninterrupted_run(tmp_path, smoke,
 
 
 def test_refuses_to_overwrite_or_resume_with_another_config(tmp_path, smoke, uninterrupted):
-    with pytest.raises(ValueError, match="already holds a run"):
+    # the way out in the command line's words, not the Python API's
+    with pytest.raises(ValueError, match="already holds a run: continue it with --resume") as err:
         train(smoke, uninterrupted)
+    assert "resume=True" not in str(err.value)
     other = preset("smoke", "cdr", agent="l1-poly-td3", episodes=24)
     with pytest.raises(ValueError, match="different config"):
         train(other, uninterrupted, resume=True)

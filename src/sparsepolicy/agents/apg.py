@@ -25,7 +25,7 @@ from typing import ClassVar
 import torch
 from torch import nn
 
-from sparsepolicy._fields import check_fields
+from sparsepolicy._fields import check_fields, option
 from sparsepolicy.agents.base import Agent
 
 __all__ = ["APG", "APGConfig"]
@@ -37,16 +37,18 @@ class APGConfig:
 
     section: ClassVar[str] = "apg"
 
-    lr: float = 0.1
-    """Adam learning rate of the actor."""
-    window: int = 10
-    """Control steps per gradient step: the truncation of backpropagation through time."""
-    horizon: int | None = None
-    """Control steps of the training episodes, at most the run's ``max_episode_steps`` (None:
-    those); the evaluation always runs the protocol's."""
-    max_grad_norm: float = 1.0
-    """Clip the actor's gradient norm to this (0: no clipping). A step whose gradient is not
-    finite (a blown-up row in the window) is skipped."""
+    lr: float = option(0.1, "Adam learning rate of the actor.")
+    window: int = option(
+        10, "Control steps per gradient step: how far back the gradient flows through the solver."
+    )
+    """The truncation of backpropagation through time: the state passes to the next window
+    detached."""
+    horizon: int | None = option(
+        None, "Control steps of each training episode, at most max_episode_steps (None: those)."
+    )
+    """The evaluation always runs the protocol's episodes."""
+    max_grad_norm: float = option(1.0, "Clip the actor's gradient norm to this (0: no clipping).")
+    """A step whose gradient is not finite (a blown-up row in the window) is skipped."""
 
     def __post_init__(self) -> None:
         check_fields(

@@ -28,7 +28,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from sparsepolicy._fields import check_fields
+from sparsepolicy._fields import check_fields, option
 from sparsepolicy.agents.base import Agent
 
 __all__ = ["ARS", "ARSConfig"]
@@ -41,19 +41,25 @@ class ARSConfig:
 
     section: ClassVar[str] = "ars"
 
-    directions: int = 8
-    """Directions per round (``N``); the round's episodes are ``num_envs = 2 N x`` parameters."""
-    top_directions: int = 4
-    """Best directions a step follows (``b <= N``)."""
-    step_size: float = 0.02
-    """``alpha``, in coefficient units per unit of normalised return difference."""
-    noise_std: float = 0.03
-    """``nu``, the perturbation's size in coefficient units."""
-    shrinkage: float = 0.0
-    """The L1 proximal step per round, in coefficient units (0: no sparsity)."""
-    horizon: int | None = None
-    """Control steps of the search's episodes, at most the run's ``max_episode_steps`` (None:
-    those); the evaluation always runs the protocol's."""
+    directions: int = option(
+        8, "Random directions of the coefficients per round (N; num_envs: a multiple of 2 N)."
+    )
+    """The round's episodes are ``num_envs = 2 N x`` parameters: each direction's two laws run
+    on the same parameters."""
+    top_directions: int = option(
+        4, "Best directions, by their better return, that each step follows (b <= N)."
+    )
+    step_size: float = option(
+        0.02, "Step size alpha, in coefficient units per unit of normalised return difference."
+    )
+    noise_std: float = option(0.03, "Perturbation size nu of each direction, in coefficient units.")
+    shrinkage: float = option(
+        0.0, "L1 proximal step per round in coefficient units, the law's sparsity (0: none)."
+    )
+    horizon: int | None = option(
+        None, "Control steps of each search episode, at most max_episode_steps (None: those)."
+    )
+    """The evaluation always runs the protocol's episodes."""
 
     def __post_init__(self) -> None:
         check_fields(

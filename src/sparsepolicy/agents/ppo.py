@@ -18,7 +18,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from sparsepolicy._fields import check_fields
+from sparsepolicy._fields import check_fields, option
 from sparsepolicy.agents.base import WIDTHS, Agent, valid_widths
 from sparsepolicy.policies.stochastic import GaussianPolicy
 
@@ -32,30 +32,30 @@ class PPOConfig:
 
     section: ClassVar[str] = "ppo"
 
-    gamma: float = 0.99
-    """Discount factor."""
-    gae_lambda: float = 0.95
-    """GAE parameter."""
-    clip_range: float = 0.2
-    """Clipping parameter epsilon of the surrogate objective."""
-    lr: float = 3e-4
-    """Adam learning rate (policy and value)."""
-    epochs: int = 10
-    """Passes over each round's data."""
-    minibatch_size: int = 64
-    """Transitions per gradient step."""
-    actor_hidden: tuple[int, ...] = (64, 64)
-    """Hidden layer sizes of the DNN actor (ReLU; polynomial actors ignore it)."""
-    value_hidden: tuple[int, ...] = (64, 64)
-    """Hidden layer sizes of the value network (tanh)."""
-    init_log_std: float = 0.0
-    """Initial log-std of the Gaussian (state-independent, learned)."""
-    value_coef: float = 0.5
-    """Weight of the value loss."""
-    entropy_coef: float = 0.0
-    """Weight of the entropy bonus."""
-    max_grad_norm: float = 0.5
-    """Global gradient-norm clip (0: none)."""
+    gamma: float = option(0.99, "Discount factor of the return the value network estimates.")
+    gae_lambda: float = option(
+        0.95, "Lambda of the generalised advantage estimate (0: one-step TD, 1: Monte Carlo)."
+    )
+    clip_range: float = option(
+        0.2, "Epsilon of the clipped surrogate: the policy ratio earns nothing beyond 1 +- epsilon."
+    )
+    lr: float = option(3e-4, "Adam learning rate of the policy and the value network.")
+    epochs: int = option(10, "Passes over each round's data.")
+    minibatch_size: int = option(64, "Transitions per gradient step.")
+    actor_hidden: tuple[int, ...] = option(
+        (64, 64), "Hidden layer widths of the DNN actor (ReLU; sparse laws ignore it)."
+    )
+    value_hidden: tuple[int, ...] = option(
+        (64, 64), "Hidden layer widths of the value network (tanh)."
+    )
+    init_log_std: float = option(
+        0.0, "Initial log-std of the Gaussian around the actor (state-independent, learned)."
+    )
+    value_coef: float = option(0.5, "Weight of the value loss in the joint loss.")
+    entropy_coef: float = option(0.0, "Weight of the entropy bonus in the policy loss.")
+    max_grad_norm: float = option(
+        0.5, "Clip the global gradient norm of policy and value to this (0: no clipping)."
+    )
 
     def __post_init__(self) -> None:
         check_fields(

@@ -18,7 +18,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from sparsepolicy._fields import check_fields
+from sparsepolicy._fields import check_fields, option
 from sparsepolicy.agents.base import WIDTHS, Agent, valid_widths
 from sparsepolicy.agents.buffer import Transitions
 from sparsepolicy.agents.critics import StackedQ, critic_step, polyak
@@ -33,28 +33,28 @@ class SACConfig:
 
     section: ClassVar[str] = "sac"
 
-    gamma: float = 0.99
-    """Discount factor."""
-    tau: float = 0.005
-    """Polyak factor of the target critics."""
-    actor_lr: float = 3e-4
-    """Adam learning rate of the actor and its log-std."""
-    critic_lr: float = 3e-4
-    """Adam learning rate of the critics."""
-    alpha_lr: float = 3e-4
-    """Adam learning rate of the entropy temperature."""
-    batch_size: int = 256
-    """Mini-batch size."""
-    critic_hidden: tuple[int, ...] = (256, 256)
-    """Hidden layer sizes of each Q network."""
-    actor_hidden: tuple[int, ...] = (256, 256)
-    """Hidden layer sizes of the DNN actor (polynomial actors ignore it)."""
-    initial_alpha: float = 1.0
-    """Initial entropy temperature."""
-    target_entropy: float | None = None
-    """Entropy target of the temperature update; ``None``: ``-act_dim``."""
-    init_log_std: float = 0.0
-    """Initial log-std of the Gaussian (state-independent, learned)."""
+    gamma: float = option(0.99, "Discount factor of the soft return the critics estimate.")
+    tau: float = option(
+        0.005, "Fraction by which the target critics move towards the critics per update."
+    )
+    actor_lr: float = option(3e-4, "Adam learning rate of the actor and its log-std.")
+    critic_lr: float = option(3e-4, "Adam learning rate of the critics.")
+    alpha_lr: float = option(3e-4, "Adam learning rate of the entropy temperature.")
+    batch_size: int = option(256, "Transitions sampled from the replay buffer per gradient step.")
+    critic_hidden: tuple[int, ...] = option(
+        (256, 256), "Hidden layer widths of each of the two Q networks."
+    )
+    actor_hidden: tuple[int, ...] = option(
+        (256, 256),
+        "Hidden layer widths of the DNN actor, the Gaussian's mean (sparse laws ignore it).",
+    )
+    initial_alpha: float = option(1.0, "Entropy temperature at the start (then learned).")
+    target_entropy: float | None = option(
+        None, "Entropy the temperature update keeps the policy near (None: -act_dim)."
+    )
+    init_log_std: float = option(
+        0.0, "Initial log-std of the Gaussian around the actor (state-independent, learned)."
+    )
 
     def __post_init__(self) -> None:
         check_fields(

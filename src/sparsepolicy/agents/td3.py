@@ -14,13 +14,13 @@ from __future__ import annotations
 import copy
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 import torch
 from torch import nn
 
-from sparsepolicy._fields import check_fields
+from sparsepolicy._fields import check_fields, option
 from sparsepolicy._hardware import PRECISIONS, resolve_precision
 from sparsepolicy.agents.base import WIDTHS, Agent, valid_widths
 from sparsepolicy.agents.buffer import Transitions
@@ -42,57 +42,64 @@ class TD3Config:
 
     section: ClassVar[str] = "td3"
 
-    gamma: float = 0.99
-    """Discount factor."""
-    tau: float = 0.005
-    """Polyak factor of the target networks."""
-    actor_lr: float = 3e-4
-    """Adam learning rate of the actor."""
-    critic_lr: float = 3e-4
-    """Adam learning rate of the critics."""
-    batch_size: int = 256
-    """Mini-batch size."""
-    policy_delay: int = 2
-    """Critic updates per actor (and target) update."""
-    target_noise: float = 0.2
-    """Std of the target-policy smoothing noise."""
-    target_noise_clip: float = 0.5
-    """Clip of the target-policy smoothing noise."""
-    exploration_noise: float = 0.1
-    """Std of the Gaussian exploration noise on the normalised action."""
-    critic_hidden: tuple[int, ...] = (256, 256)
-    """Hidden layer sizes of each Q network."""
-    actor_hidden: tuple[int, ...] = (256, 256)
-    """Hidden layer sizes of the DNN actor (polynomial actors ignore it)."""
-    n_critics: int = 2
-    """Q networks; the target takes their minimum (clipped double Q with 2)."""
-    critic: str = "global"
-    """What each Q network reads: "global", the whole observation and action (the paper); or
-    "local", one network shared by the actuators that reads actuator i's ``critic_window``
-    nearest sensors, its local parameters and its action, Q being the mean over the actuators
-    (``LocalQ``; docs/shared-laws.md, "A critic that transfers"). A local critic's weights do
-    not depend on the domain's size, so a warm start copies it from another size. It was
-    measured with ``critic_hidden = (64, 64)``: it reads batch x actuators rows, and at 256-256
-    a step on KS at 64 actuators costs 12x as much."""
-    critic_window: int = 5
-    """Sensors each actuator's local critic reads, the nearest ones (``critic = "local"``)."""
-    critic_weight_decay: float = 0.0
-    """L2 weight decay of the critics' Adam."""
-    critic_precision: str = "float32"
-    """Matmul precision of the critics' hidden layers: "float32", "bfloat16" (bf16 products
-    and activations; fp32 weights, gradients, optimiser state, Q outputs, targets and losses),
-    or "auto": bf16 where the CPU has AMX, fp32 elsewhere (``sparsepolicy._hardware``). The
-    default is fp32 everywhere: on 4 KS seeds bf16 critics learned more slowly
-    (docs/speed.md, "Precision")."""
-    actor_precision: str = "float32"
-    """The same for the DNN actor's hidden layers (its output layer is fp32). Polynomial actors
-    always compute in fp32: their product is small and their coefficients are the law."""
-    normalize: bool = False
-    """Standardise the critics' observations (and the actor's, if it has an
-    ``InputNormalizer``) and scale rewards by 1/std, all fitted once on the warm-up data
+    gamma: float = option(0.99, "Discount factor of the return the critics estimate.")
+    tau: float = option(
+        0.005,
+        "Fraction by which the target networks move towards the trained ones per actor update.",
+    )
+    actor_lr: float = option(3e-4, "Adam learning rate of the actor.")
+    critic_lr: float = option(3e-4, "Adam learning rate of the critics.")
+    batch_size: int = option(256, "Transitions sampled from the replay buffer per gradient step.")
+    policy_delay: int = option(2, "Critic updates per actor (and target) update.")
+    target_noise: float = option(
+        0.2, "Std of the noise on the target policy's action (target-policy smoothing)."
+    )
+    target_noise_clip: float = option(0.5, "Clip of the target-policy smoothing noise.")
+    exploration_noise: float = option(
+        0.1, "Std of the Gaussian noise on the actor's action in [-1, 1] while collecting."
+    )
+    critic_hidden: tuple[int, ...] = option((256, 256), "Hidden layer widths of each Q network.")
+    actor_hidden: tuple[int, ...] = option(
+        (256, 256), "Hidden layer widths of the DNN actor (sparse laws ignore it)."
+    )
+    n_critics: int = option(2, "Q networks; the target takes their minimum (2: clipped double Q).")
+    critic: str = option(
+        "global",
+        'What each Q network reads: "global" (the whole observation and action) or "local" '
+        "(one network shared by the actuators, on each one's nearest sensors).",
+    )
+    """The paper's critic is "global". A "local" one, shared by the actuators, reads actuator
+    i's ``critic_window`` nearest sensors, its local parameters and its action, Q being the mean
+    over the actuators (``LocalQ``; docs/shared-laws.md, "A critic that transfers"). A local
+    critic's weights do not depend on the domain's size, so a warm start copies it from another
+    size. It was measured with ``critic_hidden = (64, 64)``: it reads batch x actuators rows,
+    and at 256-256 a step on KS at 64 actuators costs 12x as much."""
+    critic_window: int = option(
+        5, 'Sensors each actuator\'s local critic reads, the nearest ones (critic "local").'
+    )
+    critic_weight_decay: float = option(0.0, "L2 weight decay of the critics' Adam.")
+    critic_precision: str = option(
+        "float32",
+        'Matmul precision of the critics\' hidden layers: "float32", "bfloat16" or "auto" (bf16 '
+        "where the CPU has AMX).",
+    )
+    """bf16: bf16 products and activations; fp32 weights, gradients, optimiser state, Q outputs,
+    targets and losses. "auto" decides by ``sparsepolicy._hardware``. The default is fp32
+    everywhere: on 4 KS seeds bf16 critics learned more slowly (docs/speed.md, "Precision")."""
+    actor_precision: str = option(
+        "float32", "Matmul precision of the DNN actor's hidden layers (as critic_precision)."
+    )
+    """Its output layer is fp32. Polynomial actors always compute in fp32: their product is
+    small and their coefficients are the law."""
+    normalize: bool = option(
+        False, "Standardise observations and scale rewards by 1/std, fitted on the warm-up data."
+    )
+    """The critics' observations (and the actor's, if it has an ``InputNormalizer``) are
+    standardised and rewards scaled by 1/std, all fitted once on the warm-up data
     (``fit_normalization``) and then frozen."""
-    max_grad_norm: float = 0.0
-    """Clip the global gradient norm of the critics and of the actor to this (0: no clipping)."""
+    max_grad_norm: float = option(
+        0.0, "Clip the global gradient norm of the critics and of the actor to this (0: none)."
+    )
 
     def __post_init__(self) -> None:
         check_fields(
@@ -121,6 +128,11 @@ class TD3Config:
         )
 
 
+def _ddpg(name: str, default: Any) -> Any:
+    """The field ``name`` of ``TD3Config`` (its help) with DDPG's ``default``."""
+    return option(default, TD3Config.__dataclass_fields__[name].metadata["help"])
+
+
 @dataclass(frozen=True)
 class DDPGConfig(TD3Config):
     """DDPG hyperparameters (Lillicrap et al. 2015, section 7): Adam 1e-4 (actor) and 1e-3
@@ -129,16 +141,16 @@ class DDPGConfig(TD3Config):
     Fujimoto et al.'s DDPG baseline rather than the original Ornstein-Uhlenbeck process."""
 
     section: ClassVar[str] = "ddpg"
-    tau: float = 1e-3
-    actor_lr: float = 1e-4
-    critic_lr: float = 1e-3
-    batch_size: int = 64
-    policy_delay: int = 1
-    target_noise: float = 0.0
-    critic_hidden: tuple[int, ...] = (400, 300)
-    actor_hidden: tuple[int, ...] = (400, 300)
-    n_critics: int = 1
-    critic_weight_decay: float = 1e-2
+    tau: float = _ddpg("tau", 1e-3)
+    actor_lr: float = _ddpg("actor_lr", 1e-4)
+    critic_lr: float = _ddpg("critic_lr", 1e-3)
+    batch_size: int = _ddpg("batch_size", 64)
+    policy_delay: int = _ddpg("policy_delay", 1)
+    target_noise: float = _ddpg("target_noise", 0.0)
+    critic_hidden: tuple[int, ...] = _ddpg("critic_hidden", (400, 300))
+    actor_hidden: tuple[int, ...] = _ddpg("actor_hidden", (400, 300))
+    n_critics: int = _ddpg("n_critics", 1)
+    critic_weight_decay: float = _ddpg("critic_weight_decay", 1e-2)
 
 
 class TD3(Agent):

@@ -131,7 +131,7 @@ def check_pde(
     pde: ParametricPDE | str,
     max_episode_steps: int | None = None,
     constant_actions: Sequence[float] = (0.0, 1.0, -1.0),
-) -> None:
+) -> list[str]:
     """Check that ``pde`` is ready for training; raise with every failure listed.
 
     Args:
@@ -142,6 +142,9 @@ def check_pde(
             blow up over an episode: the uncontrolled system and the largest actions of both
             signs by default. Drop one only for a PDE where that blow-up is the physics
             (Fisher-KPP: a sustained negative source drives the logistic term to -inf).
+
+    Returns:
+        What was checked, a line per check (``sparsepolicy check`` prints them).
 
     Raises:
         PDECheckError: Naming each failed check (and the parameter and action it failed at).
@@ -154,6 +157,12 @@ def check_pde(
     space = pde.parameters
     mus, labels = _checked_points(pde)
     failures: list[str] = []
+    steps = max_episode_steps or pde.timeline.n_control_steps
+    checked = [
+        "definition: initial condition, linear symbol, forcing, flux, actuators, sensors and "
+        f"parameter space have their shapes and finite values at {len(mus)} parameters "
+        f"({'; '.join(labels)})"
+    ]
 
     control = build_control(pde, len(mus), max_episode_steps=max_episode_steps)
     try:
@@ -183,6 +192,11 @@ def check_pde(
         fine = ~blowup
         if (rewards[:, fine] < -bound * (1 + 1e-9)).any():
             failures.append(f"{name}: a step's reward is below -reward_bound() = {-bound:.4g}")
+        checked.append(
+            f"{name}: two seeded episodes of {steps} control steps at each parameter: the "
+            f"same, no blow-up, every reward >= -reward_bound() = {-bound:.4g}"
+        )
+    checked.append(f"observations: float32 {expected} (the sensors, then the parameters)")
     try:
         env = ParametricPDEEnv(pde, max_episode_steps=max_episode_steps)
         check_env(env, skip_render_check=True)
@@ -190,6 +204,7 @@ def check_pde(
         failures.append(f"gymnasium check_env: {type(err).__name__}: {err}")
     if failures:
         raise PDECheckError(_report(pde, failures))
+    return [*checked, "gymnasium's check_env on its environment"]
 
 
 def _generators(n: int) -> list[np.random.Generator]:

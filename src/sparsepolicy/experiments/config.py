@@ -13,7 +13,7 @@ from typing import Any, ClassVar
 import torch
 import yaml
 
-from sparsepolicy._fields import Rule, check_fields
+from sparsepolicy._fields import Rule, check_fields, option
 from sparsepolicy.agents import (
     ALGORITHMS,
     APGConfig,
@@ -30,6 +30,7 @@ from sparsepolicy.policies.pruning import BUDGET_SCOPES, SELECTIONS
 __all__ = [
     "AGENTS",
     "DICTIONARY_ACTORS",
+    "FIELD_GROUPS",
     "FIRST_FORMAT_FIELDS",
     "REPRODUCE_AGENTS",
     "SECTIONS",
@@ -225,20 +226,22 @@ class PruneConfig:
 
     section: ClassVar[str] = "prune"
 
-    terms: int = 0
-    """Term budget (0: no pruning)."""
-    per: str = "actuator"
-    """Where the budget applies: "actuator" (each actuator's law) or "total"."""
-    at_episode: int = 0
-    """Prune once this many training episodes are done (>= 1 and below episodes when terms
-    > 0)."""
-    selection: str = "auto"
-    """How the kept terms are chosen: "contribution" (the largest |xi| rms(Theta) on the
-    ranking states, keeping their values), "greedy" (forward selection on the unpruned
-    actor's pre-activation on those states, then a least-squares refit; per actuator), or
-    "auto" (the PDE's measured default, ``presets.pde_auto``: ks contribution, cdr greedy)."""
-    steps: int = 1
-    """Pruning steps, each halving the budget down to ``terms`` (1: one cut)."""
+    terms: int = option(0, "Term budget the law is pruned to (0: no pruning).")
+    per: str = option(
+        "actuator", 'Where the budget applies: "actuator" (each actuator\'s law) or "total".'
+    )
+    at_episode: int = option(
+        0, "Prune after this many training episodes (with terms: >= 1, < episodes)."
+    )
+    selection: str = option(
+        "auto",
+        'How the kept terms are chosen: "contribution", "greedy" or "auto" (the PDE\'s).',
+    )
+    """"contribution": the largest ``|xi| rms(Theta)`` on the ranking states, keeping their
+    values; "greedy": forward selection on the unpruned actor's pre-activation on those states,
+    then a least-squares refit (per actuator); "auto": the PDE's measured default
+    (``presets.pde_auto``: ks contribution, cdr greedy)."""
+    steps: int = option(1, "Pruning steps, each halving the budget down to terms (1: one cut).")
 
     def __post_init__(self) -> None:
         check_fields(
@@ -270,125 +273,176 @@ SECTIONS = {
 }
 
 
-def _option(default: Any, help: str) -> Any:
-    """A config field with its help text as metadata (the CLI's ``--help`` reads it)."""
-    return field(default=default, metadata={"help": help})
+#: The groups of ``TrainConfig``'s fields (each field's ``metadata["group"]``; a section's
+#: fields are in its field's group), in the order ``train --help`` shows them.
+FIELD_GROUPS = (
+    "PDE and layout",
+    "agent",
+    "policy",
+    "training budget",
+    "evaluation",
+    "output",
+    "pruning",
+    "TD3",
+    "DDPG",
+    "SAC",
+    "PPO",
+    "ARS",
+    "APG",
+)
 
 
 @dataclass(frozen=True)
 class TrainConfig:
     """Everything that defines one training run (the run directory stores it resolved)."""
 
-    env: str = _option("ks", 'PDE: a registered name ("ks", "cdr", ...) or "module:Factory".')
-    agent: str = _option(
+    env: str = option(
+        "ks",
+        'PDE: a registered name ("ks", "cdr", ...) or "module:Factory".',
+        group="PDE and layout",
+    )
+    agent: str = option(
         "l0-poly-td3",
-        "A key of ``AGENTS`` (e.g. td3, td3-no-param, l0-poly-td3, l1-poly-td3, td3-tuned).",
+        "A key of AGENTS (e.g. td3, td3-no-param, l0-poly-td3, l1-poly-td3, td3-tuned).",
+        group="agent",
     )
-    seed: int = _option(1, "Seed of everything random in the run.")
-    episodes: int = _option(200, "Training episodes (each sub-env episode counts one).")
-    warmup_episodes: int = _option(
-        24, "Episodes with uniformly random actions before learning starts."
+    seed: int = option(1, "Seed of everything random in the run.", group="agent")
+    episodes: int = option(
+        200, "Training episodes (each sub-env episode counts one).", group="training budget"
     )
-    num_envs: int = _option(8, "Parallel sub-envs collecting in lockstep.")
-    schedule: str = _option(
-        "episode",
-        '"episode": after each collected episode, updates_per_episode gradient steps '
-        '(authors\'); "step": updates_per_step gradient steps after every vector step.',
+    warmup_episodes: int = option(
+        24,
+        "Episodes with uniformly random actions before learning starts.",
+        group="training budget",
     )
-    updates_per_episode: int = _option(
-        100, 'Gradient steps per collected episode (schedule "episode").'
-    )
-    updates_per_step: int = _option(1, 'Gradient steps per vector step (schedule "step").')
-    max_episode_steps: int | None = _option(
-        None, "Episode length in control steps (None: the PDE's, 1000 KS / 50 CDR)."
-    )
-    buffer_size: int = _option(1_000_000, "Replay capacity in transitions.")
-    init_from: str | None = _option(
-        None,
-        "A finished run directory whose selected shared law (an l0-local-* or l1-local-* "
-        "run, on this PDE or another of its family: ks -> ks-176) starts this run's actor, "
-        "rebuilt on this PDE's layout; the warm-up episodes act with that law and the "
-        "agent's exploration noise instead of random actions. The critics start fresh, or "
-        "are copied where the source run has this run's algorithm and sizes.",
-    )
-    symmetry_replay: bool = _option(
-        False,
-        "Store every transition also under each shift symmetry of the PDE's layout (the "
-        "shifts that map its sensors, actuators and dynamics onto themselves, with their "
-        "parameter maps: ks L/4 with mu -> -mu), so the critic learns the symmetry too "
-        "(off-policy agents; docs/shared-laws.md).",
-    )
-    degree: int = _option(3, "Polynomial degree of the dictionary (polynomial agents).")
-    parameter_degree: int | None = _option(
-        None,
-        "Highest total degree of the PDE's parameters in a dictionary term (polynomial "
-        "and local agents that observe them); None: ``degree`` (the paper). 1 keeps the "
-        "law affine in the parameters (docs/shared-laws.md).",
-    )
-    local_window: int | str = _option(
-        "auto",
-        "Sensors each actuator's shared law sees, the nearest ones (local agents), or "
-        '"auto" (the PDE\'s: 3 for collocated sensors, its own and one neighbour each '
-        "side; cdr 4, two on each side, as its sensors sit between the actuators).",
-    )
-    l0_penalty: float = _option(5e-4, "Weight of the expected L0 norm (l0-poly-td3).")
-    l0_penalty_growth: float = _option(
-        1.0,
-        "L0 penalty continuation (l0-poly agents): the weight grows geometrically by this "
-        "factor from the end of the warm-up to the first pruning step (the last episode "
-        "without pruning), then stays; 1 keeps it constant (the paper). 3 is the measured "
-        "choice for few-term laws (docs/few-term-laws.md).",
-    )
-    l1_penalty: float = _option(5e-3, "Weight of the L1 norm (l1-poly-td3).")
-    eval_every: int = _option(
-        40, "Evaluate every this many training episodes (0: only at the end)."
-    )
-    eval_episodes: int = _option(4, "Parameters per evaluation set (interpolation, extrapolation).")
-    eval_noise: float = _option(0.25, "Sensor-noise std of the noisy evaluation.")
-    validation_episodes: int = _option(
+    num_envs: int = option(
         8,
-        "Parameters of the validation set (inside the training box, off the grid, "
-        "disjoint from the test sets); the run keeps the actor with the best clean "
-        "validation return.",
+        "Parallel sub-envs, each running one episode per round.",
+        group="training budget",
     )
-    checkpoint_every: int = _option(40, "Checkpoint every this many training episodes.")
-    time_limit: str = _option(
+    schedule: str = option(
+        "episode",
+        'Gradient steps after each "episode" (the authors\') or after each vector "step".',
+        group="training budget",
+    )
+    updates_per_episode: int = option(
+        100, 'Gradient steps per collected episode (schedule "episode").', group="training budget"
+    )
+    updates_per_step: int = option(
+        1, 'Gradient steps per vector step (schedule "step").', group="training budget"
+    )
+    max_episode_steps: int | None = option(
+        None,
+        "Episode length in control steps (None: the PDE's, 1000 on KS, 50 on CDR).",
+        group="PDE and layout",
+    )
+    buffer_size: int = option(1_000_000, "Replay capacity in transitions.", group="agent")
+    init_from: str | None = option(
+        None,
+        "A finished l0-local-* or l1-local-* run whose selected law starts the actor.",
+        group="agent",
+    )
+    """The source run is on this PDE or another of its family (ks -> ks-176); its law is
+    rebuilt on this PDE's layout, and the warm-up episodes act with it and the agent's
+    exploration noise instead of random actions. The critics start fresh, or are copied where
+    the source run has this run's algorithm and sizes."""
+    symmetry_replay: bool = option(
+        False,
+        "Replay transitions also under the layout's shift symmetries (off-policy agents).",
+        group="agent",
+    )
+    """The symmetries are the shifts that map the layout's sensors, actuators and dynamics onto
+    themselves, with their parameter maps (ks: L/4 with mu -> -mu), so the critic learns the
+    symmetry too (docs/shared-laws.md)."""
+    degree: int = option(
+        3, "Polynomial degree of the dictionary (sparse-law and distilled agents).", group="policy"
+    )
+    parameter_degree: int | None = option(
+        None,
+        "Highest total degree of the PDE's parameters in a dictionary term (None: degree).",
+        group="policy",
+    )
+    """None is the paper's; 1 keeps the law affine in the parameters (docs/shared-laws.md)."""
+    local_window: int | str = option(
         "auto",
-        'How the learner treats the time limit: "bootstrap" (infinite-horizon discounted '
-        'value), "terminal" (finite horizon: no bootstrap at the time limit), '
-        '"time-to-go" (finite horizon, and the critic sees the fraction of the episode '
-        'left), or "auto" (the PDE\'s measured default: ks bootstrap, cdr time-to-go). The '
-        "env always reports a truncation.",
+        "Nearest sensors each actuator's shared law sees (local agents), or \"auto\" (the PDE's).",
+        group="PDE and layout",
     )
-    device: str = _option(
+    """"auto": 3 for collocated sensors, its own and one neighbour each side; cdr 4, two on
+    each side, as its sensors sit between the actuators."""
+    l0_penalty: float = option(
+        5e-4, "Weight of the expected L0 norm (l0-* agents).", group="policy"
+    )
+    l0_penalty_growth: float = option(
+        1.0,
+        "Geometric growth factor of the L0 weight from the end of the warm-up to the first "
+        "pruning step or the last episode (1: constant).",
+        group="policy",
+    )
+    """Then the weight stays. 1 is the paper's, 3 the measured choice for few-term laws
+    (docs/few-term-laws.md)."""
+    l1_penalty: float = option(
+        5e-3,
+        "Weight of the L1 norm (l1-* agents but ARS: ars.shrinkage).",
+        group="policy",
+    )
+    eval_every: int = option(
+        40, "Training episodes between evaluations (0: only at the end).", group="evaluation"
+    )
+    eval_episodes: int = option(
+        4, "Parameters per evaluation set (interpolation, extrapolation).", group="evaluation"
+    )
+    eval_noise: float = option(
+        0.25, "Sensor-noise std of the noisy evaluation.", group="evaluation"
+    )
+    validation_episodes: int = option(
+        8,
+        "Parameters of the validation set, whose best clean return picks the run's actor.",
+        group="evaluation",
+    )
+    """The validation parameters are inside the training box, off the grid, and disjoint from
+    the test sets."""
+    checkpoint_every: int = option(40, "Training episodes between checkpoints.", group="output")
+    time_limit: str = option(
+        "auto",
+        'How the learner treats the time limit: "bootstrap", "terminal", "time-to-go" or "auto" '
+        "(the PDE's).",
+        group="agent",
+    )
+    """What each one means: :data:`TIME_LIMITS`; "auto" is the PDE's measured choice (ks
+    bootstrap, cdr time-to-go). The env always reports a truncation."""
+    device: str = option(
         "cpu",
-        'Where the agent learns: "cpu", or a torch device such as "cuda", "cuda:1" or '
-        '"mps" (networks, optimisers and batches there; the replay buffer stays in host '
-        "memory). Checked when the run starts, so a config names a device the machine "
-        "reading it may lack.",
+        'Torch device where the agent learns ("cpu", "cuda", "cuda:1", "mps").',
+        group="agent",
     )
-    env_device: str = _option(
+    """Networks, optimisers and batches go there; the replay buffer stays in host memory.
+    Checked when the run starts, so a config names a device the machine reading it may lack."""
+    env_device: str = option(
         "cpu",
-        'Where the vector env steps the PDE: "cpu" (the compiled kernels), or a torch '
-        "device (the solvers' torch path, in float64): for thousands of envs on a GPU.",
+        'Torch device where the vector env steps the PDE ("cpu": the compiled kernels).',
+        group="PDE and layout",
     )
+    """A torch device runs the solvers' torch path, in float64: for thousands of envs on a
+    GPU."""
     td3: TD3Config = field(
         default_factory=TD3Config,
-        metadata={"help": "TD3 hyperparameters (the td3 agents)."},
+        metadata={"help": "TD3 hyperparameters (the td3 agents).", "group": "TD3"},
     )
     ddpg: DDPGConfig = field(
         default_factory=DDPGConfig,
-        metadata={"help": "DDPG hyperparameters (the ddpg agents)."},
+        metadata={"help": "DDPG hyperparameters (the ddpg agents).", "group": "DDPG"},
     )
     sac: SACConfig = field(
         default_factory=SACConfig,
-        metadata={"help": "SAC hyperparameters (the sac agents)."},
+        metadata={"help": "SAC hyperparameters (the sac agents).", "group": "SAC"},
     )
     ppo: PPOConfig = field(
         default_factory=PPOConfig,
         metadata={
             "help": "PPO hyperparameters (the ppo agents; PPO has no warm-up, replay or update "
-            "schedule: it learns from each round's episodes)."
+            "schedule: it learns from each round's episodes).",
+            "group": "PPO",
         },
     )
     ars: ARSConfig = field(
@@ -396,7 +450,8 @@ class TrainConfig:
         metadata={
             "help": "Random-search hyperparameters (the ars agents, l1-poly-ars and "
             "l1-local-ars: no critic, no warm-up or replay; each round is num_envs = 2 x "
-            "directions x parameters episodes)."
+            "directions x parameters episodes).",
+            "group": "ARS",
         },
     )
     apg: APGConfig = field(
@@ -404,13 +459,15 @@ class TrainConfig:
         metadata={
             "help": "Analytic-policy-gradient hyperparameters (the apg agents, l0-poly-apg, "
             "l0-local-apg, ...: no critic, no warm-up or replay; each round's num_envs "
-            "episodes run through the differentiable solver, a gradient step per window)."
+            "episodes run through the differentiable solver, a gradient step per window).",
+            "group": "APG",
         },
     )
     prune: PruneConfig = field(
         default_factory=PruneConfig,
         metadata={
-            "help": "Pruning to a term budget and fine-tuning (polynomial agents; off by default)."
+            "help": "Pruning to a term budget, then fine-tuning (sparse-law agents).",
+            "group": "pruning",
         },
     )
 

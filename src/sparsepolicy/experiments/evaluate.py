@@ -19,7 +19,7 @@ import torch
 
 from sparsepolicy.envs import local_actor_layout, make_vec, pde_entry, require_valid_definition
 from sparsepolicy.experiments.config import AGENTS, TrainConfig, read_run_config
-from sparsepolicy.experiments.rollout import run_episodes
+from sparsepolicy.experiments.rollout import Step, run_episodes
 from sparsepolicy.policies import LocalPolynomialActor, load_actor
 
 __all__ = [
@@ -33,6 +33,7 @@ __all__ = [
     "load_run_policy",
     "on_policy_observations",
     "run_policy",
+    "same_actors",
     "selected_episode",
     "zero_action_rows",
 ]
@@ -134,12 +135,13 @@ def evaluate_policy(
     policy: Callable[[np.ndarray], np.ndarray],
     plan: Sequence[tuple[str, np.ndarray, float]],
     max_episode_steps: int | None = None,
+    on_step: Callable[[Step], None] | None = None,
 ) -> list[dict[str, Any]]:
     """Run ``policy`` on every entry of an :func:`evaluation_plan`, all entries in one batched
     vector env: entry ``(set, mu, noise)``'s episode ``i`` is seeded ``EVAL_SEED + i`` and read
     with that entry's sensor noise, so each row is the episode :func:`run_policy` gives the
     entry alone (the env's rows never interact), at the cost of one batch instead of one per
-    entry.
+    entry. ``on_step`` is called after every control step of the batch (a progress display).
 
     Returns:
         One row per episode: ``{set, noise, index, mu, return, c1, alpha_c2, blowup}``.
@@ -154,7 +156,7 @@ def evaluate_policy(
         max_episode_steps=max_episode_steps,
     )
     seeds = [EVAL_SEED + i for _, _, i in labels]
-    episodes = run_episodes(env, policy, seed=seeds, mu=mu)
+    episodes = run_episodes(env, policy, seed=seeds, mu=mu, on_step=on_step)
     rows = []
     for row, (set_name, noise, i) in enumerate(labels):
         rows.append(
@@ -246,6 +248,7 @@ def evaluate_run(
     which: str = "final",
     mu: np.ndarray | None = None,
     env: str | None = None,
+    on_step: Callable[[Step], None] | None = None,
 ) -> list[dict]:
     """Evaluate a run's final or selected actor on the protocol's sets, or at parameters of
     your choice, on its own PDE or, for a shared law, zero-shot on another of its family.
@@ -269,6 +272,7 @@ def evaluate_run(
     Raises:
         ValueError: ``env`` is given for a run without a shared law, or one whose window or
             local parameters ``env`` does not have (before any rollout).
+        on_step: Called after every control step (:func:`evaluate_policy`).
     """
     policy, actor, config = load_run_policy(run_dir, which)
     trained_on = config.env
@@ -285,8 +289,21 @@ def evaluate_run(
             raise ValueError("mu must hold at least one parameter vector")
         mu = np.stack([parameters.validate(row) for row in mu])
         plan = [("custom", mu, 0.0), ("custom", mu, config.eval_noise)]
-    rows = evaluate_policy(config.pde_entry.env_id, policy, plan, config.max_episode_steps)
+    steps = config.max_episode_steps
+    rows = evaluate_policy(config.pde_entry.env_id, policy, plan, steps, on_step)
     return [{"trained_on": trained_on, "env": config.env, **r} for r in rows]
+
+
+def same_actors(run_dir) -> bool:
+    """Whether a run's final and selected actors are one actor (the last evaluation was the
+    best): the same tensors in both files, so evaluating both would repeat every episode."""
+    paths = [Path(run_dir) / POLICY_FILES[which] for which in ("final", "selected")]
+    if not all(p.is_file() for p in paths):
+        return False
+    final, selected = (load_actor(p).state_dict() for p in paths)
+    return final.keys() == selected.keys() and all(
+        torch.equal(final[k], selected[k]) for k in final
+    )
 
 
 def transferred_policy(

@@ -21,6 +21,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
+import matplotlib.ticker
 import numpy as np
 
 from sparsepolicy.envs import PDEEntry, make_vec
@@ -110,6 +111,7 @@ def training_curves(sweep_dir: str | Path, pde: PDEEntry, out: str | Path) -> li
     ]
     fig, axes = plt.subplots(3, 4, figsize=(17, 8.5), sharex=True, constrained_layout=True)
     data: list[dict[str, Any]] = []
+    returns: list[np.ndarray] = []  # the mean return curves, which set the return row's scale
     for agent, dirs in runs.items():
         color = _color(agent)
         for col, (title, noise) in enumerate(panels):
@@ -118,6 +120,8 @@ def training_curves(sweep_dir: str | Path, pde: PDEEntry, out: str | Path) -> li
             for row, metric in enumerate(METRIC_LABELS):
                 values = np.array([[s[e][metric] for e in episodes] for s in series])
                 mean, std = values.mean(axis=0), values.std(axis=0)
+                if metric == "return":
+                    returns.append(mean)
                 ax = axes[row, col]
                 ax.plot(
                     episodes,
@@ -147,14 +151,10 @@ def training_curves(sweep_dir: str | Path, pde: PDEEntry, out: str | Path) -> li
     for row, label in enumerate(METRIC_LABELS.values()):
         axes[row, 0].set_ylabel(label)
         for ax in axes[row]:
-            # returns are negative and span decades once a baseline diverges: symlog keeps the
-            # good agents readable next to it; costs are positive: log
-            if row > 0:
+            if row > 0:  # costs are positive: log
                 ax.set_yscale("log")
-            else:
-                ax.set_yscale("symlog", linthresh=10.0)
-                ax.set_ylim(top=0.0)  # every reward is a cost: returns are <= 0
             ax.grid(alpha=0.3)
+    _return_scale(axes[0], returns)
     fig.legend(*axes[0, 0].get_legend_handles_labels(), loc="outside right upper", frameon=False)
     fig.suptitle(f"{pde.name.upper()}: training and evaluation (mean +- std over seeds)")
     write_table(
@@ -163,6 +163,39 @@ def training_curves(sweep_dir: str | Path, pde: PDEEntry, out: str | Path) -> li
         ["agent", "panel", "metric", "episode", "mean", "std", "n_seeds"],
     )
     return _save(fig, out)
+
+
+def _return_scale(axes: Sequence[plt.Axes], means: Sequence[np.ndarray]) -> None:
+    """One symlog scale for the return row, fitted to the mean return curves.
+
+    Returns are negative and span decades once an agent diverges: symlog keeps the good
+    agents readable next to it. Its linear part ends below the smallest ``|mean|``, so every
+    curve is on the log part (none flattened near 0), and the limits are the curves' range
+    with a margin: a wide std band is cut at the axis, it no longer sets the scale.
+    """
+    values = np.concatenate([np.ravel(m) for m in means]) if means else np.zeros(0)
+    values = values[np.isfinite(values)]
+    sizes = np.abs(values[values != 0])
+    linthresh = 10.0 ** np.floor(np.log10(sizes.min())) if sizes.size else 10.0
+    for ax in axes:
+        ax.set_yscale("symlog", linthresh=linthresh)
+        if values.size:
+            scale = ax.yaxis.get_transform()  # on the log part, linthresh per decade
+            low, high = scale.transform(np.array([values.min(), values.max()]))
+            pad = max(0.08 * (high - low), 0.1 * linthresh)
+            ax.set_ylim(*scale.inverted().transform(np.array([low - pad, high + pad])))
+            _return_ticks(ax, linthresh, (high - low) / linthresh)
+
+
+def _return_ticks(ax: plt.Axes, linthresh: float, decades: float) -> None:
+    """Ticks a reader can read on a return axis spanning ``decades``: within a decade or two a
+    decade's one tick is no scale, so also 2 and 5 (every digit within one), in plain numbers."""
+    if decades >= 2.5:
+        return  # the default decades, as -10^3
+    subs = np.arange(1.0, 10.0) if decades < 1 else (1.0, 2.0, 5.0)
+    locator = matplotlib.ticker.SymmetricalLogLocator(linthresh=linthresh, base=10, subs=subs)
+    ax.yaxis.set_major_locator(locator)
+    ax.yaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda v, _: f"{v:g}"))
 
 
 def _curve(run: Path, panel: str | None) -> dict[int, dict[str, float]]:

@@ -47,8 +47,8 @@ GENERIC_PRESETS: Mapping[str, Mapping[str, Any]] = MappingProxyType(
 
 #: What the config's ``"auto"`` values mean for a PDE that does not say: the learner bootstraps
 #: through the time limit, pruning keeps the largest contributions, ``reproduce`` prunes to 5
-#: terms per actuator, a shared law sees 3 sensors (KS's measured choices: docs/results.md "Time
-#: limits", docs/few-term-laws.md).
+#: terms per actuator, a shared law sees 3 sensors (5 on a 2-D grid: ``GENERIC_2D_WINDOW``)
+#: (KS's measured choices: docs/results.md "Time limits", docs/few-term-laws.md).
 GENERIC_AUTO: Mapping[str, Any] = MappingProxyType(
     {
         "time_limit": "bootstrap",
@@ -57,6 +57,11 @@ GENERIC_AUTO: Mapping[str, Any] = MappingProxyType(
         "local_window": 3,
     }
 )
+
+
+#: ``local_window`` of ``"auto"`` on a 2-D PDE that sets none: the own sensor and the four
+#: nearest of a square lattice (3, 1-D's, would split that shell of four).
+GENERIC_2D_WINDOW = 5
 
 
 def pde_presets(entry: PDEEntry) -> dict[str, dict[str, Any]]:
@@ -82,4 +87,7 @@ def pde_auto(entry: PDEEntry) -> dict[str, Any]:
             f"PDE {entry.name!r}: unknown auto keys {sorted(unknown)}; "
             f"allowed: {sorted(GENERIC_AUTO)}"
         )
-    return {**GENERIC_AUTO, **entry.auto}
+    generic = dict(GENERIC_AUTO)
+    if entry.pde.grid.ndim == 2:  # the own sensor and its 4 nearest: a whole shell of a lattice
+        generic["local_window"] = GENERIC_2D_WINDOW
+    return {**generic, **entry.auto}

@@ -11,6 +11,7 @@ from __future__ import annotations
 import base64
 import html
 import json
+import mimetypes
 import platform
 import re
 import time
@@ -19,6 +20,11 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from markdown_it import MarkdownIt
+from markdown_it.rules_inline import StateInline
+from matplotlib.path import Path as MplPath
+from matplotlib.textpath import TextPath
+from matplotlib.transforms import Affine2D
 
 from sparsepolicy import __version__
 from sparsepolicy._atomic import atomic_write_text
@@ -52,6 +58,7 @@ from sparsepolicy.experiments.results import (
     train_seconds,
     write_table,
 )
+from sparsepolicy.experiments.study import check_study
 from sparsepolicy.experiments.sweep import JobResult, plan_jobs, plan_prune_jobs, run_sweep
 
 __all__ = [
@@ -82,6 +89,7 @@ def reproduce(
     on_result: Callable[[JobResult], None] | None = None,
     prune_terms: int | None = None,
     transfer: Sequence[str] = (),
+    overwrite: bool = False,
 ) -> Path:
     """Sweep every agent x seed, then write the tables, figures and report under ``out``.
 
@@ -91,13 +99,19 @@ def reproduce(
         transfer: PDEs of ``env``'s family on which every shared-law run (pruned ones
             included) is also evaluated zero-shot (:func:`transfer_rows`): ``transfer.csv``,
             a figure and a report section.
+        overwrite: Replace another study in ``out`` (``study.check_study``).
 
     Returns:
         The path of ``report.md``.
+
+    Raises:
+        study.StudyMismatch: ``out`` holds another study (and not ``overwrite``), before any
+            run starts.
     """
     out = Path(out)
     start = time.perf_counter()
     jobs = plan_jobs(env, agents, seeds, preset_name, out / "runs", overrides)
+    check_study(out, env, preset_name, jobs, overwrite)
     results = run_sweep(jobs, backend, workers, address, on_result)
     if prune_terms:
         done = {r.run_dir for r in results if r.status in ("trained", "resumed", "skipped")}
@@ -601,58 +615,160 @@ def _first_config(runs_dir: Path, env: str) -> dict:
     return {}
 
 
-def _inline(text: str) -> str:
-    """One line of the report's Markdown as HTML: escaped, with ``**bold**`` and `` `code` ``."""
-    text = html.escape(text)
-    text = re.sub(r"\*\*(.+?)\*\*", r"<b>\1</b>", text)
-    return re.sub(r"`(.+?)`", r"<code>\1</code>", text)
+#: The size, in CSS pixels, at which report.html draws a law (the page's text size).
+MATH_SIZE = 16.0
+
+#: The widest line of a law drawn in report.html, in CSS pixels: wider laws break between terms.
+MATH_WIDTH = 960.0
+
+#: ``\left(`` / ``\right)``: the law is drawn a line of terms at a time, and a line break would
+#: split the pair (mathtext needs both in one expression); plain delimiters are as tall as one
+#: line of terms needs.
+_SIZED_DELIMITER = re.compile(r"\\(?:left|right)(?=[()\[\]|])")
+
+#: An SVG path command per matplotlib path code.
+_SVG_COMMANDS = {
+    MplPath.MOVETO: "M",
+    MplPath.LINETO: "L",
+    MplPath.CURVE3: "Q",
+    MplPath.CURVE4: "C",
+    MplPath.CLOSEPOLY: "Z",
+}
+
+_STYLE = (
+    "body{font-family:sans-serif;max-width:1100px;margin:auto}"
+    "table{border-collapse:collapse}td,th{border:1px solid #ccc;padding:2px 6px}"
+    "pre{background:#f6f6f6;white-space:pre-wrap}summary{cursor:pointer;color:#1a5fb4}"
+    "img,svg{max-width:100%;height:auto}.math{display:block;margin:.5em 0}"
+)
 
 
-def _html(lines: Sequence[str], out: Path) -> str:
-    """A self-contained HTML page: the Markdown's text, tables, folds and images (inlined)."""
-    body, in_code, table = [], False, []
+def _html(lines: Sequence[str], root: Path) -> str:
+    """The report's Markdown ``lines`` as one self-contained HTML page.
 
-    def flush_table():
-        if table:
-            head, *rest = table
-            body.append(
-                "<table><tr>"
-                + "".join(f"<th>{_inline(c)}</th>" for c in head)
-                + "</tr>"
-                + "".join(
-                    "<tr>" + "".join(f"<td>{_inline(c)}</td>" for c in r) + "</tr>" for r in rest
-                )
-                + "</table>"
-            )
-            table.clear()
+    CommonMark with tables (``markdown-it-py``), the report's own raw HTML (its folds) kept;
+    every image under ``root`` inlined as a data URI and every link replaced by its target's
+    name, so the page needs no other file; each ``$$...$$`` law drawn as SVG
+    (:func:`_math_html`).
+    """
+    md = MarkdownIt("commonmark", {"html": True}).enable("table")
+    md.inline.ruler.before("escape", "math", _math_rule)
+    md.add_render_rule("math", lambda self, tokens, idx, *_: _math_html(tokens[idx].content))
+    md.add_render_rule("image", _render_image)
+    md.add_render_rule("link_open", lambda *_: "")
+    md.add_render_rule("link_close", _render_link_close)
+    body = md.render("\n".join(lines), {"root": root})
+    head = f"<title>{html.escape(lines[0].lstrip('# ') if lines else '')}</title>"
+    return f"<!doctype html><meta charset=utf-8>{head}<style>{_STYLE}</style>\n{body}"
 
-    for line in lines:
-        if line.startswith("```"):
-            body.append("</pre>" if in_code else "<pre>")
-            in_code = not in_code
-        elif in_code:
-            body.append(html.escape(line))
-        elif line.startswith("|"):
-            cells = [c.strip() for c in line.strip("|").split("|")]
-            if not all(set(c) <= set("-:") for c in cells):
-                table.append(cells)
-        else:
-            flush_table()
-            if line.startswith("<"):  # the report's own folds (<details>, <summary>)
-                body.append(line)
-            elif line.startswith("!["):
-                path = out / line[line.index("(") + 1 : line.index(")")]
-                data = base64.b64encode(path.read_bytes()).decode()
-                body.append(f'<img src="data:image/png;base64,{data}" style="max-width:100%">')
-            elif line.startswith("#"):
-                level = len(line) - len(line.lstrip("#"))
-                body.append(f"<h{level}>{_inline(line.lstrip('# '))}</h{level}>")
-            elif line:
-                body.append(f"<p>{_inline(line)}</p>")
-    flush_table()
-    style = (
-        "body{font-family:sans-serif;max-width:1100px;margin:auto}"
-        "table{border-collapse:collapse}td,th{border:1px solid #ccc;padding:2px 6px}"
-        "pre{background:#f6f6f6;white-space:pre-wrap}summary{cursor:pointer;color:#1a5fb4}"
+
+def _math_rule(state: StateInline, silent: bool) -> bool:
+    """markdown-it's inline rule for display math: ``$$...$$`` becomes one ``math`` token
+    (before the other rules see it: ``_`` and ``\\`` in LaTeX are not Markdown)."""
+    start = state.pos
+    if not state.src.startswith("$$", start):
+        return False
+    end = state.src.find("$$", start + 2)
+    if end < 0 or not state.src[start + 2 : end].strip():
+        return False
+    if not silent:
+        state.push("math", "", 0).content = state.src[start + 2 : end]
+    state.pos = end + 2
+    return True
+
+
+def _render_image(self, tokens, idx, options, env) -> str:
+    """An image of the report's folder as a data URI: the page carries its figures."""
+    token = tokens[idx]
+    path = env["root"] / str(token.attrs["src"])
+    mime = mimetypes.guess_type(path.name)[0] or "application/octet-stream"
+    data = base64.b64encode(path.read_bytes()).decode()
+    alt = html.escape(self.renderInlineAsText(token.children or [], options, env))
+    return f'<img src="data:{mime};base64,{data}" alt="{alt}">'
+
+
+def _render_link_close(self, tokens, idx, options, env) -> str:
+    """A link's text followed by its target's name (``PDF: figures/x.pdf``) instead of a link:
+    the page travels alone, its neighbour files may not."""
+    opening = next(t for t in reversed(tokens[:idx]) if t.type == "link_open")
+    return f": <code>{html.escape(str(opening.attrs['href']))}</code>"
+
+
+def _math_html(latex: str) -> str:
+    """A law as an inline SVG of its glyphs' outlines (:func:`_math_svg`), its plain text
+    (:func:`_latex_text`) the drawing's title; the plain text in ``<code>`` where mathtext
+    cannot draw it."""
+    text = _latex_text(latex)
+    try:
+        drawing = _math_svg(latex, text)
+    except Exception:  # the drawing is cosmetic: the text says the same, never fail the report
+        drawing = f"<code>{html.escape(text)}</code>"
+    return f'<span class="math">{drawing}</span>'
+
+
+def _math_svg(latex: str, label: str) -> str:
+    """``latex`` drawn by matplotlib's mathtext as one SVG path, broken into lines of at most
+    :data:`MATH_WIDTH` pixels before the ``+`` / ``-`` between two terms.
+
+    Glyphs are outlines, so the page needs no font, and one ``<path>`` per law needs no ids
+    (several SVGs inline in one page would share matplotlib's glyph ids).
+
+    Raises:
+        ValueError: mathtext cannot parse a line, or the law draws nothing.
+    """
+    pad, x, y = 2.0, 0.0, 0.0
+    placed = []
+    first, *rest = _TERM_BREAK.split(_SIZED_DELIMITER.sub("", latex))
+    # "{}" before a term's sign makes it binary (spaced as in the whole law), not unary
+    for term in [first, *("{}" + term for term in rest)]:
+        path = TextPath((0, 0), f"${term}$", size=MATH_SIZE)
+        width = path.get_extents().x1
+        if x > 0 and x + width > MATH_WIDTH - 2 * pad:  # the next line, indented
+            x, y = 2 * MATH_SIZE, y + 1.7 * MATH_SIZE
+        placed.append(path.transformed(Affine2D().scale(1, -1).translate(x, y)))
+        x += width + 0.1 * MATH_SIZE
+    law = MplPath.make_compound_path(*placed)
+    if not len(law.vertices):
+        raise ValueError(f"nothing to draw in {latex!r}")
+    box = law.get_extents().padded(pad)
+    label = html.escape(label)
+    return (
+        f'<svg width="{box.width:.1f}" height="{box.height:.1f}" '
+        f'viewBox="{box.x0:.1f} {box.y0:.1f} {box.width:.1f} {box.height:.1f}" role="img" '
+        f'aria-label="{label}"><title>{label}</title><path d="{_svg_path_data(law)}"/></svg>'
     )
-    return f"<!doctype html><meta charset=utf-8><style>{style}</style>" + "\n".join(body)
+
+
+def _svg_path_data(path: MplPath) -> str:
+    """The ``d`` attribute of an SVG ``<path>`` drawing ``path``, to a tenth of a pixel."""
+    return "".join(
+        _SVG_COMMANDS[code]
+        + ("" if code == MplPath.CLOSEPOLY else " ".join(f"{v:.1f}" for v in points))
+        for points, code in path.iter_segments(simplify=False)
+    )
+
+
+def _latex_text(latex: str) -> str:
+    r"""The plain text of a law's LaTeX, as ``Equations.__str__`` prints it:
+    ``a_{1} = \tanh\left(-1.451 m_{6}^{2} \mu\right)`` reads ``a1 = tanh(-1.451 m6^2 mu)``
+    (``\cdot 10^{-6}`` reads ``· 10^-6``)."""
+    text = _SIZED_DELIMITER.sub("", latex).replace(r"\cdot", "·")
+    text = re.sub(r"\\(?:text|mathrm|operatorname)\{([^{}]*)\}", r"\1", text)
+    text = re.sub(r"\\[,;:! ]", " ", text)
+    # a command's name, a space before its argument: \frac{m_{1}} reads "frac m1"
+    text = re.sub(r"\\([A-Za-z]+)(?=([{A-Za-z0-9])?)", lambda m: m[1] + " " * bool(m[2]), text)
+    braces = re.compile(r"([_^]?)\{([^{}]*)\}")
+    while braces.search(text):  # innermost first: m_{6}^{2} reads m6^2
+        text = braces.sub(_unbrace, text)
+    text = re.sub(r"\s+", " ", re.sub(r"[{}\\]", "", text))
+    return re.sub(r"\( | (?=\))", "", text).strip()
+
+
+def _unbrace(group: re.Match) -> str:
+    """One ``_{..}``, ``^{..}`` or ``{..}`` of LaTeX as text: a number or a sensor's index joins
+    its name as the names are written (``m_{6}``: ``m6``, ``m_{L1}``: ``mL1``), a word keeps its
+    ``_`` (``a_{i}``: ``a_i``), a power its ``^``."""
+    mark, inner = group[1], group[2]
+    if mark == "_" and re.fullmatch(r"[A-Z]*[0-9]*", inner):
+        mark = ""
+    return mark + inner

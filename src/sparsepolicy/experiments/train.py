@@ -419,7 +419,8 @@ def _prepare(config: TrainConfig, run_dir: Path, resume: bool, overwrite: bool) 
             )
         if checkpoint.exists():
             raise ValueError(
-                f"{run_dir} already holds a run; pass resume=True (--resume) or pick a new --out"
+                f"{run_dir} already holds a run: continue it with --resume, replace it with "
+                "--overwrite, or pick a new --out"
             )
     resuming = resume and checkpoint.exists()
     if not resuming:
