@@ -701,21 +701,40 @@ def _sweep_plan(args: argparse.Namespace) -> tuple[list[str], list[int], dict]:
 
 
 @contextlib.contextmanager
-def _job_progress(label: str, total: int, quiet: bool):
-    """A progress bar across jobs; yields the ``on_result`` callback that advances it."""
+def _job_progress(label: str, total: int, quiet: bool, report: bool = False):
+    """A progress bar across jobs; yields the ``on_result`` callback that advances it, and
+    with ``report`` also the ``on_report_step`` callback of ``reproduce``: a second bar, over
+    the report's steps (``report.REPORT_STEPS``), from its first step."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
+    from sparsepolicy.experiments.report import REPORT_STEPS
+
     columns = (
-        TextColumn(f"[bold]{label}"),
+        TextColumn("[bold]{task.description}"),
         BarColumn(),
-        TextColumn("{task.completed}/{task.total} runs  {task.fields[last]}"),
+        TextColumn("{task.fields[detail]}"),
         TimeElapsedColumn(),
     )
     with Progress(*columns, disable=quiet) as progress:
-        task = progress.add_task(label, total=total, last="")
-        yield lambda result: progress.update(
-            task, advance=1, last=f"{result.name}: {result.status}"
-        )
+        task = progress.add_task(label, total=total, detail=f"0/{total} runs")
+        steps: list = []
+
+        def on_result(result) -> None:
+            progress.advance(task)
+            done = int(progress.tasks[task].completed)
+            detail = f"{done}/{total} runs  {result.name}: {result.status}"
+            progress.update(task, detail=detail)
+
+        def on_report_step(name: str) -> None:
+            if steps:
+                progress.advance(steps[0])
+            else:
+                steps.append(progress.add_task("report", total=len(REPORT_STEPS), detail=""))
+            progress.update(steps[0], detail=name)
+
+        yield (on_result, on_report_step) if report else on_result
+        if steps:
+            progress.update(steps[0], completed=len(REPORT_STEPS), detail="written")
 
 
 def sweep_command(args: argparse.Namespace) -> int:
@@ -753,7 +772,8 @@ def reproduce_command(args: argparse.Namespace) -> int:
             "(l0-local-td3, l1-local-td3, ...)"
         )
     jobs = (len(agents) + (len(polynomial) if prune else 0)) * len(seeds)
-    with _job_progress("reproduce", jobs, args.quiet) as on_result:
+    with _job_progress("reproduce", jobs, args.quiet, report=True) as callbacks:
+        on_result, on_report_step = callbacks
         report = reproduce(
             args.env,
             args.preset,
@@ -768,6 +788,7 @@ def reproduce_command(args: argparse.Namespace) -> int:
             prune_terms=prune,
             transfer=transfer,
             overwrite=args.overwrite,
+            on_report_step=on_report_step,
         )
     print(f"report: {report} (and {report.with_suffix('.html')})")
     return 0

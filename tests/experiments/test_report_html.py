@@ -93,7 +93,7 @@ def law_report(root: Path) -> list[str]:
         "### Law card: l0-poly-td3 (seed-1)",
         "",
         card.markdown() + "\n",
-        *report._provenance(root / "runs", [], 1.0, {"env": "cdr"}),
+        *report._provenance(root / "runs", [], (1.0, 0.5), {"env": "cdr"}),
     ]
 
 

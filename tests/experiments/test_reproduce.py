@@ -5,6 +5,7 @@ import json
 import re
 import shutil
 import subprocess
+import time
 
 import matplotlib.image
 import numpy as np
@@ -196,7 +197,12 @@ def test_reproduce_smoke_writes_every_artefact_from_the_runs(tmp_path, env):
         str(out),
         "--quiet",
     ]
+    start = time.perf_counter()
     assert main(argv) == 0
+    seconds = time.perf_counter() - start
+    # the time it states is the whole call's, its report included (seconds, rounded)
+    stated = re.search(r"wall time of this reproduce call: (\d+) s", (out / "report.md").read_text())
+    assert int(stated.group(1)) >= seconds - 1.5
     artefacts = ("report.md", "report.html", "results.csv", "results.json", "summary.csv")
     for name in (*artefacts, "verdicts.csv"):
         assert (out / name).stat().st_size > 0, name

@@ -62,6 +62,7 @@ from sparsepolicy.experiments.study import check_study
 from sparsepolicy.experiments.sweep import JobResult, plan_jobs, plan_prune_jobs, run_sweep
 
 __all__ = [
+    "REPORT_STEPS",
     "TRANSFER_COLUMNS",
     "reproduce",
     "transfer_rows",
@@ -71,6 +72,9 @@ __all__ = [
 
 #: Laws with more terms than this are folded (``<details>``) in the report.
 FOLD_TERMS = 10
+
+#: The steps of writing a report, in order (``write_report``'s ``on_step``).
+REPORT_STEPS = ("results", "baselines", "figures", "transfer", "laws", "pages")
 
 #: Where a printed law may break: before the sign that joins two terms.
 _TERM_BREAK = re.compile(r" (?=[+-] )")
@@ -90,6 +94,7 @@ def reproduce(
     prune_terms: int | None = None,
     transfer: Sequence[str] = (),
     overwrite: bool = False,
+    on_report_step: Callable[[str], None] | None = None,
 ) -> Path:
     """Sweep every agent x seed, then write the tables, figures and report under ``out``.
 
@@ -100,6 +105,8 @@ def reproduce(
             included) is also evaluated zero-shot (:func:`transfer_rows`): ``transfer.csv``,
             a figure and a report section.
         overwrite: Replace another study in ``out`` (``study.check_study``).
+        on_report_step: Called with each of :data:`REPORT_STEPS` as the report begins it
+            (a progress display).
 
     Returns:
         The path of ``report.md``.
@@ -119,8 +126,10 @@ def reproduce(
         pruned = plan_prune_jobs(sources, prune_terms, out / "runs")
         results += run_sweep(pruned, backend, workers, address, on_result)
     failed = [r for r in results if r.status == "failed"]
-    wall_time = time.perf_counter() - start
-    return write_report(out, env, preset_name, results, wall_time, failed, transfer)
+    sweep_time = time.perf_counter() - start
+    return write_report(
+        out, env, preset_name, results, sweep_time, failed, transfer, on_report_step
+    )
 
 
 def _fmt(mean: float, std: float, digits: int) -> str:
@@ -137,16 +146,27 @@ def write_report(
     env: str,
     preset_name: str,
     results: Sequence[JobResult],
-    wall_time: float,
+    sweep_time: float,
     failed: Sequence[JobResult] = (),
     transfer: Sequence[str] = (),
+    on_step: Callable[[str], None] | None = None,
 ) -> Path:
     """Tables, figures and ``report.md`` / ``report.html`` for the runs under ``out/runs``
-    (with ``transfer``, the zero-shot table of :func:`transfer_rows` too)."""
+    (with ``transfer``, the zero-shot table of :func:`transfer_rows` too).
+
+    Args:
+        sweep_time: Seconds the call spent before the report (its runs); the report states
+            the whole call's time, its own included.
+        on_step: Called with each of :data:`REPORT_STEPS` as it begins.
+    """
+    start = time.perf_counter()
+    step = on_step or (lambda name: None)
     runs_dir, fig_dir = out / "runs", out / "figures"
     pde = pde_entry(env)
+    step("results")
     rows = [r for r in collect(runs_dir) if r["env"] == env]
     first = _first_config(runs_dir, env)
+    step("baselines")
     if first:
         rows += reference_rows(TrainConfig.from_dict(first))
         rows += baseline_rows(TrainConfig.from_dict(first))
@@ -165,8 +185,10 @@ def write_report(
     write_table(out / "summary.csv", summary, SUMMARY_COLUMNS)
     verdicts = confidence.verdicts(rows)
     write_table(out / "verdicts.csv", verdicts, confidence.VERDICT_COLUMNS)
+    step("figures")
     pictures = _figures(runs_dir, pde, fig_dir, frontier_summary, rows)
     moved: list[dict] = []
+    step("transfer")
     if transfer:
         zero_shot = transfer_rows(runs_dir, env, transfer)
         write_table(out / "transfer.csv", zero_shot, TRANSFER_COLUMNS)
@@ -200,10 +222,12 @@ def write_report(
     ]
     for policy in ("selected", "final"):
         lines += _folded(f"{policy.capitalize()} policies", _summary_table(summary, policy))
+    step("laws")
     lines += ["## Learned control laws (first seed, selected policy, physical parameters)", ""]
     lines += _equations(runs_dir, pde)
     lines += _law_cards(runs_dir, env)
-    lines += _provenance(runs_dir, results, wall_time, first)
+    step("pages")
+    lines += _provenance(runs_dir, results, (sweep_time, time.perf_counter() - start), first)
     report = out / "report.md"
     atomic_write_text(report, "\n".join(lines))
     atomic_write_text(out / "report.html", _html(lines, out))
@@ -326,15 +350,21 @@ def _verdict_section(table) -> list[str]:
     return [*lines, ""]
 
 
-def _provenance(runs_dir: Path, results, wall_time: float, first) -> list[str]:
-    """What produced the report: versions, machine, jobs and the code behind each run."""
+def _provenance(runs_dir: Path, results, times: tuple[float, float], first) -> list[str]:
+    """What produced the report: versions, machine, threads, the call's time (``times``: its
+    runs', then its report's up to its pages), jobs and the code behind each run."""
+    from sparsepolicy._threads import thread_settings
+
+    runs, report = times
+    threads = ", ".join(f"{k} {v}" for k, v in thread_settings().items())
     return [
         "## Provenance",
         "",
         f"- sparsepolicy {__version__}, torch {torch.__version__}, numpy {np.__version__}, "
         f"Python {platform.python_version()}",
         f"- machine: {platform.platform()}, {platform.processor() or platform.machine()}",
-        f"- wall time of this reproduce call: {wall_time:.0f} s",
+        f"- wall time of this reproduce call: {runs + report:.0f} s (its runs {runs:.0f} s, "
+        f"its report {report:.0f} s); threads of this process: {threads}",
         "- jobs: " + ", ".join(f"{r.name} {r.status} ({r.wall_time:.0f} s)" for r in results),
         "- code that trained each run (its `provenance.json`): "
         + "; ".join(_trained_by(d) for d in run_directories(runs_dir)),

@@ -8,7 +8,9 @@ and writes them again, identically); TensorBoard is a view of them, written only
 
 from __future__ import annotations
 
+import functools
 import threading
+import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -126,12 +128,23 @@ class _QuietWriterThreads:
 
 
 def _tensorboard(path: Path, purge_step: int):
-    """A TensorBoard writer if ``tensorboard`` is installed.
+    """A TensorBoard writer if ``tensorboard`` is installed (else ``None``, said once).
 
     ``purge_step`` drops events a crashed run wrote after its last checkpoint.
     """
     try:
         from torch.utils.tensorboard import SummaryWriter
     except ImportError:
+        _say_no_tensorboard()
         return None
     return SummaryWriter(str(path), purge_step=purge_step or None)
+
+
+@functools.cache
+def _say_no_tensorboard() -> None:
+    """Once per process: the run logs no TensorBoard events, and how to get them."""
+    warnings.warn(
+        "tensorboard is not installed: runs write metrics.csv and eval.csv but no tb/ events "
+        "(pip install 'sparsepolicy[tb]')",
+        stacklevel=3,
+    )
