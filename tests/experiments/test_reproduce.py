@@ -201,7 +201,8 @@ def test_reproduce_smoke_writes_every_artefact_from_the_runs(tmp_path, env):
     assert main(argv) == 0
     seconds = time.perf_counter() - start
     # the time it states is the whole call's, its report included (seconds, rounded)
-    stated = re.search(r"wall time of this reproduce call: (\d+) s", (out / "report.md").read_text())
+    report = (out / "report.md").read_text()
+    stated = re.search(r"wall time of this reproduce call: (\d+) s", report)
     assert int(stated.group(1)) >= seconds - 1.5
     artefacts = ("report.md", "report.html", "results.csv", "results.json", "summary.csv")
     for name in (*artefacts, "verdicts.csv"):
