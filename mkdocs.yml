@@ -12,6 +12,9 @@ theme:
     - navigation.sections
     - content.code.copy
 
+extra_css:
+  - assets/extra.css
+
 nav:
   - Overview: index.md
   - The contract: contract.md

@@ -57,3 +57,15 @@ def test_readme_is_a_front_door_of_at_most_150_lines():
 def test_page_links_no_file_outside_the_repository(page):
     # the contract lives in docs/contract.md; the project's own SPEC.md is not shipped
     assert "SPEC.md" not in page.read_text()
+
+
+def test_the_site_wraps_code_lines_rather_than_cut_them():
+    # the custom-PDE tutorial's lines ran past the column's edge in a browser at a laptop's
+    # width; the site's own stylesheet wraps them
+    import yaml
+
+    config = yaml.safe_load((ROOT / "mkdocs.yml").read_text())
+    sheets = [ROOT / "docs" / path for path in config.get("extra_css", [])]
+    rules = " ".join(re.sub(r"/\*.*?\*/", "", s.read_text(), flags=re.S) for s in sheets)
+    block = re.search(r"\.md-typeset pre > code\s*\{([^}]*)\}", rules)
+    assert block and re.search(r"white-space:\s*pre-wrap", block.group(1))

@@ -40,19 +40,20 @@ def run_tutorial(tmp_path: Path, module: str, commands_block: str) -> list[list[
 
 def test_the_tutorial_pde_fits_in_40_lines_and_runs_the_whole_pipeline(tmp_path):
     assert run_tutorial(tmp_path, "mypde", "commands") == [
-        ["python", "-c"],
+        ["sparsepolicy", "check"],
         ["sparsepolicy", "modes"],
         ["sparsepolicy", "train"],
         ["sparsepolicy", "reproduce"],
     ]
     assert (tmp_path / "runs" / "mypde" / "equations.txt").exists()
-    report = (tmp_path / "runs" / "reproduce-mypde:MyPDE" / "report.md").read_text()
+    # the default study directory names the preset, and holds no colon
+    report = (tmp_path / "runs" / "reproduce-mypde-MyPDE-smoke" / "report.md").read_text()
     assert "| l0-poly-td3 |" in report and "| td3 |" in report
 
 
 def test_the_2d_tutorial_pde_runs_check_pde_and_trains_a_shared_law(tmp_path):
     commands = run_tutorial(tmp_path, "mypde2d", "commands-2d")
-    assert commands == [["python", "-c"], ["sparsepolicy", "train"]]
+    assert commands == [["sparsepolicy", "check"], ["sparsepolicy", "train"]]
     law = (tmp_path / "runs" / "ac2d" / "equations.txt").read_text()
     assert "(one law for every actuator i = 1..16)" in law
     assert "a1: mS = m13, mW = m4, m0 = m1, mE = m2, mN = m5" in law

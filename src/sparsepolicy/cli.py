@@ -670,10 +670,14 @@ def equations_command(args: argparse.Namespace) -> int:
         cards = run_law_cards(args.run_dir, args.policy, args.precision)
         print("\n\n".join(card.markdown(args.precision) for card in cards))
         return 0
+    from sparsepolicy.experiments.laws import with_identities
+
     params = config.pde_entry.pde.parameters
     physical = None if args.observed else params.physical_scales
+    actor = with_identities(actor, config.pde_entry.pde)
     equations = actor.equations(precision=args.precision, physical=physical)
-    print(equations.latex() if args.latex else equations)
+    collapsed = not args.as_learned
+    print(equations.latex(collapsed) if args.latex else equations.text(collapsed))
     return 0
 
 
@@ -1034,7 +1038,13 @@ def _equations_parser(commands, debug: argparse.ArgumentParser) -> None:
         action="store_true",
         help="in the observed (scaled) parameter instead of the physical one",
     )
-    eq.add_argument("--latex", action="store_true")
+    eq.add_argument("--latex", action="store_true", help="print the laws in LaTeX")
+    eq.add_argument(
+        "--as-learned",
+        action="store_true",
+        help="the law as learned, not collapsed through the PDE's identities among the local "
+        "parameters (KS: fc^2 + fs^2 = mu^2)",
+    )
     eq.add_argument(
         "--card",
         action="store_true",

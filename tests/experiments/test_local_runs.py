@@ -31,11 +31,17 @@ def test_a_local_run_prints_one_law_and_scores_it(local_run):
     assert type(actor).__name__ == "LocalPolynomialActor" and config.window == 3
     metrics = CsvLog(local_run / "metrics.csv", []).read()
     assert int(metrics[-1]["active_terms"]) == actor.active_terms().count <= 56
-    # the law the file prints (its callable) is the policy that is evaluated
+    # the law the file prints (collapsed through fc^2 + fs^2 = mu^2) and the law itself are
+    # the policy that is evaluated
     obs = np.random.default_rng(0).normal(0, 1, (32, 9)).astype(np.float32)
     with torch.no_grad():
         expected = actor(torch.from_numpy(obs)).numpy()
-    np.testing.assert_allclose(actor.equations().to_callable()(obs), expected, atol=1e-5)
+    eqs = actor.equations(physical=config.pde_entry.pde.parameters.physical_scales)
+    assert text.splitlines()[0] == str(eqs).splitlines()[0]
+    physical = obs.astype(np.float64) * np.array([1.0] * 8 + [0.1])
+    for simplified in (False, True):
+        actions = eqs.to_callable(simplified=simplified)(physical)
+        np.testing.assert_allclose(actions, expected, atol=1e-5)
     final = [r for r in CsvLog(local_run / "eval.csv", []).read() if int(r["episode"]) == 16]
     np.testing.assert_allclose(
         [float(r["return"]) for r in final],
@@ -59,6 +65,13 @@ def test_law_cards_of_a_local_run(local_run):
     assert card.name == "a_i" and card.own == "m0"
     assert {t.kind for t in card.terms} <= set(KINDS)
     assert sum(t.share for t in card.terms) == pytest.approx(1.0)
+    # the card shows the law as `equations` prints it, collapsed through fc^2 + fs^2 = mu^2
+    # (this dense smoke law has terms that collapse), its table the learned terms
+    _, actor, config = load_run_policy(local_run, "final")
+    eqs = actor.equations(physical=config.pde_entry.pde.parameters.physical_scales)
+    collapsed, learned = (eqs.latex(s).split(" \\\\\n")[0] for s in (True, False))
+    assert card.latex == collapsed != learned
+    assert len(card.terms) == actor.active_terms().count
 
 
 def test_a_local_run_resumes_bit_identically(tmp_path):

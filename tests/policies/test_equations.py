@@ -11,7 +11,7 @@ from sparsepolicy.policies import (
     SparsePolynomialActor,
     SparsePolynomialRegressor,
 )
-from sparsepolicy.policies.equations import term_text
+from sparsepolicy.policies.equations import Equations, Law, Term, term_text
 
 KS_NAMES = [f"m{i}" for i in range(1, 9)] + ["mu"]
 SMALL_NAMES = ["m1", "m2", "m3", "mu"]  # 35 features at degree 3: quick to lambdify
@@ -183,3 +183,37 @@ def test_argument_validation(kwargs, match):
 def test_callable_validates_shape():
     with pytest.raises(ValueError, match="4"):
         random_actor("none", names=SMALL_NAMES).equations().to_callable()(np.zeros((3, 8)))
+
+
+def circle_law(fc_coefficient: float, fs_coefficient: float) -> Equations:
+    """The issue's ``a_i = tanh(c m0 fc^2 + s m0 fs^2)``, on KS's ``fc^2 + fs^2 = mu^2``."""
+    m0, fc, fs, mu = sympy.symbols("m0 fc fs mu")
+    terms = (Term(fc_coefficient, m0 * fc**2), Term(fs_coefficient, m0 * fs**2))
+    return Equations(
+        [Law("a_i", terms)], (m0, fc, fs), squash=True, identities=[fc**2 + fs**2 - mu**2]
+    )
+
+
+def test_an_identity_collapses_two_terms_into_one():
+    eqs = circle_law(-192.690, -192.690)
+    assert str(eqs) == "a_i = tanh(-192.690 m0 mu^2)"
+    assert eqs.latex() == r"a_{i} = \tanh\left(-192.690 m_{0} \mu^{2}\right)"
+    assert eqs.text(simplified=False) == "a_i = tanh(-192.690 m0 fc^2 - 192.690 m0 fs^2)"
+    assert eqs.latex(simplified=False).count("m_{0}") == 2
+    # unequal coefficients: their common part on mu^2, and the difference kept (exactly)
+    assert str(circle_law(-192.690, -192.664)) == "a_i = tanh(-192.664 m0 mu^2 - 0.026 m0 fc^2)"
+    # nothing to collapse: the law as it is
+    m0, fc = sympy.symbols("m0 fc")
+    plain = Equations([Law("a_i", (Term(2.0, m0 * fc),))], (m0, fc), squash=False)
+    assert plain.simplified is plain and str(plain) == "a_i = 2.000 m0 fc"
+
+
+def test_the_collapsed_law_is_the_same_function_where_the_identities_hold():
+    eqs = circle_law(-1.92690, -1.92664)
+    rng = np.random.default_rng(6)
+    m0, mu, phase = rng.normal(size=(3, 100))
+    local = np.stack([m0, mu * np.cos(phase), mu * np.sin(phase)], axis=-1)
+    assert eqs.simplified.symbols == sympy.symbols("m0 fc fs mu")
+    assert len(eqs.simplified.laws[0].terms) == 2 and len(eqs.laws[0].terms) == 2
+    collapsed = eqs.simplified.to_callable()(np.concatenate([local, mu[:, None]], axis=-1))
+    np.testing.assert_allclose(collapsed, eqs.to_callable()(local), rtol=0, atol=1e-12)

@@ -2,6 +2,8 @@
 vector and one set of gates for every actuator, its printed law is the policy (callable, sympy
 per actuator, after save/load and pruning), and the layouts the PDEs declare."""
 
+import re
+
 import numpy as np
 import pytest
 import torch
@@ -11,6 +13,7 @@ from sparsepolicy.envs import (
     KuramotoSivashinsky,
     PeriodicGrid,
     local_actor_layout,
+    pde_entry,
 )
 from sparsepolicy.policies import load_actor, make_actor, prune, save_actor, term_contributions
 
@@ -139,6 +142,7 @@ def test_a_parameter_degree_of_one_keeps_the_law_affine_in_mu(tmp_path):
     save_actor(actor.float(), tmp_path / "actor.safetensors")
     loaded = load_actor(tmp_path / "actor.safetensors").eval()
     assert loaded.parameter_degree == 1 and loaded.library.n_features == 40
+    assert loaded.parameter_identities == actor.parameter_identities != ()
     x = obs.float()
     torch.testing.assert_close(loaded(x), actor(x), rtol=0, atol=0)
 
@@ -154,9 +158,102 @@ def test_the_law_prints_once_with_its_rule():
     latex = local_actor(KS).equations(physical=KS.parameters.physical_scales).latex()
     law, rule = latex.split(" \\\\\n")
     assert law.startswith(r"a_{i} = \tanh\left(")
-    assert rule.startswith(r"i = 1, \dots, 8, mL_{1} = m_{i-1}, m_{0} = m_{i}, mR_{1} = m_{i+1}")
+    assert rule.startswith(r"i = 1, \dots, 8, m_{L1} = m_{i-1}, m_{0} = m_{i}, m_{R1} = m_{i+1}")
     cdr = local_actor(CDR, window=4).equations().latex().split(" \\\\\n")[1]
-    assert "mL_{2} = m_{i-1}, mL_{1} = m_{i}, mR_{1} = m_{i+1}, mR_{2} = m_{i+2}" in cdr
+    assert "m_{L2} = m_{i-1}, m_{L1} = m_{i}, m_{R1} = m_{i+1}, m_{R2} = m_{i+2}" in cdr
+
+
+def test_latex_subscripts_every_sensor_name():
+    # m0 was m_{0} but mL1 mL_{1} and mN mN: every window name is m with its index below
+    for pde, window in ((KS, 5), (pde_entry("ks2d").pde, 5)):
+        latex = local_actor(pde, window=window).equations().latex()
+        names = local_actor_layout(pde, window)["window_names"]
+        assert all(f"m_{{{name[1:]}}}" in latex for name in names)
+        assert re.search(r"m[A-Z]", latex) is None
+
+
+#: One window variable in the 2-D rule: ``m_{E} = m_{p+1, q}``.
+LATTICE_PIECE = re.compile(r"m_\{(\w+)\} = m_\{p([+-]\d+)?, q([+-]\d+)?\}")
+
+
+@pytest.mark.parametrize("name", ["ks2d", "ks2d-8x8"])
+def test_the_2d_latex_rule_gives_every_actuators_window(name):
+    pde = pde_entry(name).pde
+    rule = local_actor(pde, window=5).equations().latex().split(" \\\\\n")[1]
+    n = round(np.sqrt(pde.n_actuators))
+    assert rule.startswith(rf"i = p + {n} (q - 1), p, q = 1, \dots, {n}")
+    offsets = {
+        f"m{variable}": (int(dp or 0), int(dq or 0))
+        for variable, dp, dq in LATTICE_PIECE.findall(rule)
+    }
+    layout = local_actor_layout(pde, 5)
+    assert sorted(offsets) == sorted(layout["window_names"])
+    for i, window in enumerate(layout["sensor_windows"]):
+        p, q = i % n, i // n
+        for variable, sensor in zip(layout["window_names"], window, strict=True):
+            dp, dq = offsets[variable]
+            assert (p + dp) % n + n * ((q + dq) % n) == sensor
+
+
+def test_a_window_that_is_no_lattice_shift_is_written_per_actuator():
+    layout = local_actor_layout(KS, 3)
+    layout["sensor_windows"][0] = [1, 0, 7]  # actuator 1 reads its neighbours swapped
+    actor = make_actor("local_polynomial", obs_dim=9, act_dim=8, **layout, sparsity="none")
+    rule = actor.equations().latex().split(" \\\\\n")[1]
+    assert r"a_{1}: m_{L1} = m_{2}, m_{0} = m_{1}, m_{R1} = m_{8}" in rule
+    assert r"a_{8}: m_{L1} = m_{7}, m_{0} = m_{8}, m_{R1} = m_{1}" in rule
+
+
+def ks_law(coefficients: dict[str, float]):
+    """The shared KS law (window 3) with these coefficients by feature name, in the observed
+    variables, every other term off."""
+    actor = local_actor(KS, sparsity="none").double()
+    names = actor.library.feature_names()
+    with torch.no_grad():
+        actor.dictionary.xi.zero_()
+        for name, value in coefficients.items():
+            actor.dictionary.xi[names.index(name), 0] = value
+    return actor
+
+
+def test_the_ks_law_prints_collapsed_through_fc2_plus_fs2_equal_mu2():
+    # the observation carries 10 mu, and fc = 10 mu cos(...): -1.9269 observed is -192.690
+    issue = ks_law({"m0 fc^2": -1.92690, "m0 fs^2": -1.92664})
+    eqs = issue.equations(physical=KS.parameters.physical_scales)
+    assert str(eqs).startswith("a_i = tanh(-192.664 m0 mu^2 - 0.026 m0 fc^2)   (one law")
+    assert eqs.text(simplified=False).startswith("a_i = tanh(-192.690 m0 fc^2 - 192.664 m0 fs^2)")
+    assert eqs.latex().startswith(r"a_{i} = \tanh\left(-192.664 m_{0} \mu^{2} - 0.026 m_{0} f")
+    assert len(eqs.laws[0].terms) == 2  # the law itself is the actor's
+    equal = ks_law({"m0 fc^2": -1.9269, "m0 fs^2": -1.9269, "mL1": 0.5})
+    physical = equal.equations(physical=KS.parameters.physical_scales)
+    assert str(physical).startswith("a_i = tanh(-192.690 m0 mu^2 + 0.500 mL1)   (one law")
+    assert str(equal.equations()).startswith("a_i = tanh(-1.927 m0 mu^2 + 0.500 mL1)   (one law")
+
+
+@pytest.mark.parametrize("name", ["ks", "ks2d"])
+def test_the_collapsed_law_is_the_policy(name):
+    # a random law with every term on, each X fs^2 given its X fc^2's coefficient: the pairs
+    # collapse to X mu^2, and the printed law is still the actor on any observation (where
+    # fc = mu cos, fs = mu sin hold, as the observation's mu makes them)
+    pde = pde_entry(name).pde
+    actor = local_actor(pde, window=5 if pde.grid.ndim == 2 else 3).double()
+    names = actor.library.feature_names()
+    with torch.no_grad():
+        xi = actor.dictionary.xi
+        for f, feature in enumerate(names):
+            partner = feature.replace("fs^2", "fc^2").replace("fsy^2", "fsx^2")
+            if partner != feature and partner in names:
+                xi[f] = xi[names.index(partner)]
+    eqs = actor.equations(physical=pde.parameters.physical_scales)
+    assert len(eqs.simplified.laws[0].terms) < len(eqs.laws[0].terms)
+    obs = observations(pde, n=64)
+    with torch.no_grad():
+        expected = actor(torch.as_tensor(obs)).numpy()
+    physical = obs.copy()
+    physical[:, pde.n_sensors :] *= np.asarray(pde.parameters.obs_scale)
+    for simplified in (False, True):
+        actions = eqs.to_callable(simplified=simplified)(physical)
+        np.testing.assert_allclose(actions, expected, rtol=0, atol=1e-6)
 
 
 @pytest.mark.parametrize("selection", ["contribution", "greedy"])

@@ -66,6 +66,7 @@ from sparsepolicy.envs.registry import (
 )
 from sparsepolicy.envs.solvers import CNAB2, ETDRK4, SOLVERS, ExactLinear, Solver
 from sparsepolicy.envs.symmetry import (
+    Identity,
     LocalLayout,
     LocalParameters,
     local_actor_layout,
@@ -96,6 +97,7 @@ __all__ = [
     "DifferentiableControl",
     "ExactLinear",
     "FisherKPP",
+    "Identity",
     "KolmogorovFlow",
     "KortewegDeVries",
     "KuramotoSivashinsky",

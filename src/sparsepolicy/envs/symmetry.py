@@ -14,13 +14,14 @@ never import each other.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 __all__ = [
+    "Identity",
     "LocalLayout",
     "LocalParameters",
     "local_actor_layout",
@@ -28,6 +29,12 @@ __all__ = [
     "observation_names",
     "phase_parameters",
 ]
+
+
+#: A polynomial identity as plain data: ``((coefficient, {variable: power}), ...)``, the
+#: monomials whose sum is zero (KS: ``((1.0, {"fc": 2}), (1.0, {"fs": 2}), (-1.0, {"mu": 2}))``
+#: for ``fc^2 + fs^2 = mu^2``); JSON-ready, so it travels in an actor's config.
+Identity = tuple[tuple[float, Mapping[str, int]], ...]
 
 
 @dataclass(frozen=True)
@@ -39,11 +46,15 @@ class LocalParameters:
         weights: ``(Na, K, P)`` floats.
         names: ``K`` identifiers (the law's variables, e.g. ``fc``, ``fs``).
         descriptions: ``K`` texts saying what each is (``mu cos(4 pi x_i / 22)``).
+        identities: Polynomial identities among the features and the parameters (by their
+            names, physical units) that hold at every actuator for every ``mu``: a law in the
+            features is printed collapsed through them (KS: ``fc^2 + fs^2 = mu^2``).
     """
 
     weights: np.ndarray
     names: tuple[str, ...]
     descriptions: tuple[str, ...]
+    identities: tuple[Identity, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -152,7 +163,8 @@ def local_layout(pde, window: int) -> LocalLayout:
             shells = np.cumsum(np.unique(nearest[0], return_counts=True)[1]).tolist()
             raise ValueError(
                 f"{cls}: window={window} splits a shell of equally near sensors; in 2-D the "
-                f"window must be one of {shells}"
+                f"window must be one of {shells}: set local_window (--local-window) to one of "
+                "them, or give the PDE its own: auto = {'local_window': N}"
             )
     order = order[:, :window]
     chosen = np.take_along_axis(offsets, order[..., None], axis=1)  # (Na, W, ndim)
@@ -176,10 +188,37 @@ def local_layout(pde, window: int) -> LocalLayout:
         )
     if len(parameters.descriptions) != len(parameters.names):
         raise ValueError(f"{cls}.local_parameters(): one description per name")
+    _check_identities(parameters, pde.parameters, cls)
     offsets0 = window_offsets[0].astype(np.float64)
     return LocalLayout(
         windows, tuple(names), offsets0[:, 0] if grid.ndim == 1 else offsets0, parameters
     )
+
+
+def _check_identities(local: LocalParameters, space, cls: str) -> None:
+    """Each identity names features and parameters only, and holds at every actuator on a
+    few parameter points spanning the space (a false one would print a wrong law)."""
+    known = set(local.names) | set(space.names)
+    mu = np.random.default_rng(0).uniform(space.low, space.high, (8, space.dim))
+    features = np.einsum("ikp,np->nik", np.asarray(local.weights, dtype=np.float64), mu)
+    values = {n: features[..., k] for k, n in enumerate(local.names)}
+    rows = features.shape[:2]  # (points, Na)
+    values |= {n: np.broadcast_to(mu[:, p, None], rows) for p, n in enumerate(space.names)}
+    for j, identity in enumerate(local.identities, 1):
+        unknown = sorted({v for _, powers in identity for v in powers} - known)
+        if unknown:
+            raise ValueError(
+                f"{cls}.local_parameters(): identity {j} names {unknown}, neither a local "
+                f"parameter {list(local.names)} nor a parameter {list(space.names)}"
+            )
+        monomials = np.stack(
+            [c * np.prod([values[v] ** e for v, e in m.items()], axis=0) for c, m in identity]
+        )
+        # zero to the round-off of its largest monomial
+        if np.any(np.abs(monomials.sum(0)) > 1e-12 * np.abs(monomials).max(0)):
+            raise ValueError(
+                f"{cls}.local_parameters(): identity {j} {identity} does not hold at every actuator"
+            )
 
 
 def phase_parameters(
@@ -191,7 +230,8 @@ def phase_parameters(
 ) -> LocalParameters:
     """Local features of a parameter that acts as ``mu cos(phase)`` in space: at actuator ``i``
     ``mu cos(phase_i)`` and ``mu sin(phase_i)`` (a shift turns one into the other), the ones
-    that vanish at every actuator of the layout dropped.
+    that vanish at every actuator of the layout dropped; with one parameter, each profile's
+    ``fc^2 + fs^2 = mu^2`` as an identity (the dropped feature's term left out).
 
     Args:
         weights: ``(P,)`` the combination of parameters that multiplies the spatial profile.
@@ -199,13 +239,15 @@ def phase_parameters(
             (``A = 1`` in 1-D; 2-D KS's ``cos(4 pi x / L) + cos(4 pi y / L)``: ``A = 2``).
         name: Stem of the features' names (``f``: ``fc``, ``fs``; with ``A = 2``: ``fcx``...).
         where: How each phase reads in a description, one per profile (``4 pi x_i / 22``).
-        parameter: How the descriptions name the parameter combination.
+        parameter: How the descriptions name the parameter combination; with one parameter,
+            its name (the identities' variable).
     """
     phases = np.asarray(phases, dtype=np.float64)
     weights = np.asarray(weights, dtype=np.float64)
     axes = [""] if phases.shape[1] == 1 else ["x", "y", "z"][: phases.shape[1]]
-    features, names, descriptions = [], [], []
+    features, names, descriptions, identities = [], [], [], []
     for a, axis in enumerate(axes):
+        circle = []
         for kind, value in (("c", np.cos(phases[:, a])), ("s", np.sin(phases[:, a]))):
             value = np.where(np.abs(value) < 1e-12, 0.0, value)
             if not value.any():
@@ -214,7 +256,14 @@ def phase_parameters(
             names.append(f"{name}{kind}{axis}")
             function = "cos" if kind == "c" else "sin"
             descriptions.append(f"{parameter} {function}({where[a]})")
-    return LocalParameters(np.stack(features, axis=1), tuple(names), tuple(descriptions))
+            circle.append((1.0, {names[-1]: 2}))
+        # cos^2 + sin^2 = 1 at every actuator; a combination of several parameters has no one
+        # name to write it in
+        if weights.size == 1:
+            identities.append((*circle, (-(float(weights[0]) ** 2), {parameter: 2})))
+    return LocalParameters(
+        np.stack(features, axis=1), tuple(names), tuple(descriptions), tuple(identities)
+    )
 
 
 def observation_names(pde) -> list[str]:
@@ -231,16 +280,19 @@ def local_actor_layout(pde, window: int) -> dict[str, Any]:
     The local parameter maps act on the *observed* parameters, and feature ``k`` keeps the
     observation's scale of the parameters it is made of (KS: ``fc`` is ``10 mu cos(4 pi x_i /
     L)`` as ``10 mu`` is observed), so the law's inputs are O(1) like the polynomial agents';
-    a feature of parameters observed at different scales is left in physical units.
+    a feature of parameters observed at different scales is left in physical units. The
+    identities are rewritten in these variables (``parameter_identities``).
     """
     layout = pde.local_layout(window)
     weights = np.asarray(layout.parameters.weights, dtype=np.float64)
     obs_scale = np.asarray(pde.parameters.obs_scale, dtype=np.float64)  # physical per observed
     observed = weights * obs_scale[None, None, :]  # on observed parameters, physical units
-    for k in range(weights.shape[1]):
+    # physical value per observed one of each variable the identities may name
+    per_observed = dict(zip(pde.parameters.names, obs_scale.tolist(), strict=True))
+    for k, name in enumerate(layout.parameters.names):
         scales = set(obs_scale[np.any(weights[:, k, :] != 0, axis=0)].tolist())
-        if len(scales) == 1:
-            observed[:, k, :] /= scales.pop()
+        per_observed[name] = scales.pop() if len(scales) == 1 else 1.0
+        observed[:, k, :] /= per_observed[name]
     return {
         "sensor_windows": layout.sensor_windows.tolist(),
         "window_names": list(layout.window_names),
@@ -248,5 +300,19 @@ def local_actor_layout(pde, window: int) -> dict[str, Any]:
         "parameter_weights": observed.tolist(),
         "parameter_names": list(layout.parameters.names),
         "parameter_descriptions": list(layout.parameters.descriptions),
+        "parameter_identities": [
+            _rescaled(identity, per_observed) for identity in layout.parameters.identities
+        ],
         "observation_names": observation_names(pde),
     }
+
+
+def _rescaled(identity: Identity, per_observed: Mapping[str, float]) -> list[list]:
+    """An identity in physical variables ``v = s_v * v_observed``, written in the observed
+    ones as JSON data, scaled so that its largest coefficient is +-1."""
+    monomials = [
+        (c * float(np.prod([per_observed[v] ** e for v, e in powers.items()])), dict(powers))
+        for c, powers in identity
+    ]
+    largest = max(abs(c) for c, _ in monomials)
+    return [[c / largest, powers] for c, powers in monomials]

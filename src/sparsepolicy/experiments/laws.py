@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from sparsepolicy.envs import local_actor_layout
 from sparsepolicy.experiments.config import read_run_config, run_label
 from sparsepolicy.experiments.evaluate import (
     evaluate_policy,
@@ -22,10 +23,17 @@ from sparsepolicy.experiments.evaluate import (
     on_policy_observations,
 )
 from sparsepolicy.experiments.results import run_directories
-from sparsepolicy.policies import prune, term_contributions
+from sparsepolicy.policies import LocalPolynomialActor, prune, term_contributions
 from sparsepolicy.policies.cards import LawCard, law_cards
 
-__all__ = ["FRONTIER_BUDGETS", "frontier", "frontier_rows", "own_sensors", "run_law_cards"]
+__all__ = [
+    "FRONTIER_BUDGETS",
+    "frontier",
+    "frontier_rows",
+    "own_sensors",
+    "run_law_cards",
+    "with_identities",
+]
 
 #: Terms per actuator of the frontier (and every active term, ``None``).
 FRONTIER_BUDGETS: tuple[int | None, ...] = (1, 2, 3, 5, 8, 10, 20, None)
@@ -39,6 +47,15 @@ def own_sensors(pde) -> list[int]:
     distance = np.abs(centres[:, None] - np.asarray(pde.sensor_indices)[None, :])
     distance = np.minimum(distance, n_points - distance)
     return [int(i) for i in np.argmin(distance, axis=1)]
+
+
+def with_identities(actor: torch.nn.Module, pde) -> torch.nn.Module:
+    """``actor``, where it is a shared law saved before layouts carried the identities among
+    its local parameters, rebuilt on ``pde``'s layout, which supplies them (the same
+    coefficients, so the same law): its equations then print collapsed through them."""
+    if isinstance(actor, LocalPolynomialActor) and not actor.parameter_identities:
+        return actor.on_layout(local_actor_layout(pde, len(actor.window_names)))
+    return actor
 
 
 def _sparse_run(run_dir: Path, which: str):
@@ -66,9 +83,15 @@ def run_law_cards(
         ValueError: The run's policy is a neural network.
     """
     actor, _, pde, states = _sparse_run(Path(run_dir), which)
+    latex = None
     if hasattr(actor, "local_scales"):  # one shared law on local variables
         own, parameters = ["m0"], list(actor.parameter_names)
         physical = actor.local_scales(pde.parameters.physical_scales)
+        # the law as `equations` prints it, collapsed through the PDE's identities; the
+        # card's table keeps the learned terms, each with its contribution
+        shared = with_identities(actor, pde)
+        laws = shared.equations(precision=precision, physical=pde.parameters.physical_scales)
+        latex = [laws.latex().split(" \\\\\n")[0]]
     else:
         names = [f"m{i + 1}" for i in range(pde.n_sensors)]
         own = [names[i] for i in own_sensors(pde)]
@@ -83,6 +106,7 @@ def run_law_cards(
         scale=actor.action_scale,
         physical=physical,
         precision=precision,
+        latex=latex,
     )
 
 

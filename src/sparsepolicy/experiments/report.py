@@ -595,7 +595,7 @@ def _equations(runs_dir: Path, pde: PDEEntry) -> list[str]:
             ]
         law = actor.equations(physical=physical)
         code = ["```", *(w for line in str(law).splitlines() for w in _wrap(line)), "```"]
-        terms = max(len(one.terms) for one in law.laws)
+        terms = max(len(one.terms) for one in law.simplified.laws)
         if terms <= FOLD_TERMS:
             lines += [*code, ""]
         else:

@@ -9,8 +9,8 @@ and writes them again, identically); TensorBoard is a view of them, written only
 from __future__ import annotations
 
 import functools
+import sys
 import threading
-import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -143,8 +143,8 @@ def _tensorboard(path: Path, purge_step: int):
 @functools.cache
 def _say_no_tensorboard() -> None:
     """Once per process: the run logs no TensorBoard events, and how to get them."""
-    warnings.warn(
-        "tensorboard is not installed: runs write metrics.csv and eval.csv but no tb/ events "
-        "(pip install 'sparsepolicy[tb]')",
-        stacklevel=3,
+    print(
+        "note: tensorboard is not installed: runs write metrics.csv and eval.csv but no tb/ "
+        "events (pip install 'sparsepolicy[tb]')",
+        file=sys.stderr,
     )

@@ -116,6 +116,7 @@ def law_cards(
     scale: float = 1.0,
     physical: Mapping[str, float] | None = None,
     precision: int = 3,
+    latex: Sequence[str] | None = None,
 ) -> list[LawCard]:
     """One ``LawCard`` per output of a ``tanh`` law ``scale tanh(Theta(s) coefficients)``.
 
@@ -129,6 +130,8 @@ def law_cards(
         scale: The factor in front of ``tanh``.
         physical: ``{input: s}`` to write the law in the physical parameter.
         precision: Decimals of the LaTeX law.
+        latex: Per output, the law's LaTeX to show (a law collapsed through identities among
+            its variables); default: the law of ``coefficients`` as it is.
     """
     coefficients = np.asarray(coefficients, dtype=np.float64)
     contributions = np.asarray(contributions, dtype=np.float64)
@@ -153,7 +156,7 @@ def law_cards(
     variables = [sympy.Float(physical[s.name]) * s if s.name in physical else s for s in symbols]
     features = library.symbolic(variables)
     parameters = set(parameter_names)
-    latex_rows = equations.latex().split(" \\\\\n")
+    latex_rows = list(latex) if latex is not None else equations.latex().split(" \\\\\n")
     cards = []
     for j, name in enumerate(output_names):
         active = np.flatnonzero(coefficients[:, j])

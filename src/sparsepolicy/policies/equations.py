@@ -2,13 +2,18 @@
 
 Nothing here parses strings. The text and LaTeX renderings, the sympy expressions and the numpy
 callable all come from the same list of ``(coefficient, feature)`` terms, so they cannot drift
-apart (the failure pysindy users report in #315 and #538).
+apart (the failure pysindy users report in #315 and #538). Laws whose variables obey identities
+(KS's local forcing features: ``fc^2 + fs^2 = mu^2``) are printed collapsed through them: the
+collapsed law is another such list of terms (:attr:`Equations.simplified`), with its own
+callable, equal to the law wherever the identities hold.
 """
 
 from __future__ import annotations
 
 import functools
+import itertools
 import math
+import re
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -24,7 +29,26 @@ from sparsepolicy.policies._validation import check_int
 if TYPE_CHECKING:
     from sparsepolicy.policies.libraries import Library
 
-__all__ = ["Equations", "Law", "Term", "build_equations", "physical_note", "term_text"]
+__all__ = [
+    "Equations",
+    "Law",
+    "Term",
+    "build_equations",
+    "latex_name",
+    "physical_note",
+    "term_text",
+]
+
+#: A sensor's name: ``m`` and its index (``m0``, ``m12``, ``mL1``, ``mN``, ``mSE``).
+_SENSOR_NAME = re.compile(r"m([0-9]+|[A-Z]+[0-9]*)")
+
+
+def latex_name(name: str) -> str:
+    r"""LaTeX of a variable's name: a sensor's ``m`` and index as ``m_{index}`` (``m_{0}``,
+    ``m_{L1}``, ``m_{N}``, where sympy writes ``mL_{1}`` and ``mN``), any other as sympy writes
+    it (``\mu``, ``a_{4}``, ``Re_{c}``)."""
+    sensor = _SENSOR_NAME.fullmatch(name)
+    return f"m_{{{sensor[1]}}}" if sensor else sympy.latex(sympy.Symbol(name))
 
 
 def _ordered_factors(expr: sympy.Expr, rank: Mapping[sympy.Symbol, int]) -> list[sympy.Expr]:
@@ -122,6 +146,9 @@ class Equations:
     ``str(eqs)`` gives text like ``a4 = tanh(-7.524 m4 + 0.226 m3^2 - 2.128 m3 m7)``;
     ``eqs.latex()`` the same in LaTeX; ``eqs.sympy`` one sympy expression per output (with full
     precision coefficients, rounding is only for display); ``eqs.to_callable()`` a numpy function.
+    With ``identities``, the text and LaTeX are those of :attr:`simplified` (the laws collapsed
+    through them; ``text(simplified=False)`` and ``latex(simplified=False)`` give the laws as
+    they are), while ``laws``, ``sympy`` and the callable stay the exact laws.
 
     Attributes:
         laws: One ``Law`` per output, in output order.
@@ -131,6 +158,8 @@ class Equations:
         physical: ``{name: scale}`` of inputs expressed in the physical parameter, where the
             observed column is ``scale * physical``; empty if all are the observed values.
         precision: Decimals shown in text and LaTeX.
+        identities: Polynomials in ``symbols`` and further variables that vanish wherever the
+            laws are used (KS's ``fc**2 + fs**2 - mu**2``).
     """
 
     def __init__(
@@ -142,6 +171,7 @@ class Equations:
         scale: float = 1.0,
         physical: Mapping[str, float] | None = None,
         precision: int = 3,
+        identities: Sequence[sympy.Expr] = (),
     ) -> None:
         self.laws = tuple(laws)
         self.symbols = tuple(symbols)
@@ -149,6 +179,7 @@ class Equations:
         self.scale = float(scale)
         self.physical = dict(physical or {})
         self.precision = precision
+        self.identities = tuple(identities)
 
     @functools.cached_property
     def sympy(self) -> list[sympy.Expr]:
@@ -163,15 +194,39 @@ class Equations:
             out.append(expr)
         return out
 
+    @functools.cached_property
+    def simplified(self) -> Equations:
+        """The laws collapsed through ``identities`` (this object if there are none): each the
+        same function wherever the identities hold, written with the fewest terms (see
+        :func:`_collapse`). Its ``symbols`` are ``symbols``, then the identities' other
+        variables in name order (KS: ``mu``): the columns of its callable."""
+        if not self.identities:
+            return self
+        variables = set().union(*(identity.free_symbols for identity in self.identities))
+        extra = sorted(variables - set(self.symbols), key=lambda s: s.name)
+        symbols = (*self.symbols, *extra)
+        laws = [Law(law.name, _collapse(law.terms, self.identities, symbols)) for law in self.laws]
+        return Equations(
+            laws,
+            symbols,
+            squash=self.squash,
+            scale=self.scale,
+            physical=self.physical,
+            precision=self.precision,
+        )
+
     def _render(self, law: Law, latex: bool) -> str:
         rank = {s: i for i, s in enumerate(self.symbols)}
-        printer = _TextPrinter(self.symbols)
+        if latex:
+            names = {s: latex_name(s.name) for s in self.symbols}
+            render = functools.partial(sympy.latex, symbol_names=names)
+        else:
+            render = _TextPrinter(self.symbols).doprint
         pieces = []
         for i, term in enumerate(law.terms):
             body = _format_coefficient(abs(term.coefficient), self.precision, latex)
             if term.feature != 1:
                 factors = _ordered_factors(term.feature, rank)
-                render = sympy.latex if latex else printer.doprint
                 body += " " + " ".join(render(f) for f in factors)
             negative = term.coefficient < 0
             if i == 0:
@@ -186,16 +241,24 @@ class Equations:
         prefix = "" if self.scale == 1.0 else f"{self.scale:g} "
         return f"{name} = {prefix}{tanh}"
 
-    def __str__(self) -> str:
-        lines = [self._render(law, latex=False) for law in self.laws]
+    def text(self, simplified: bool = True) -> str:
+        """The laws as text, one per line, collapsed through the identities unless
+        ``simplified`` is false (``str(eqs)`` is ``eqs.text()``)."""
+        shown = self.simplified if simplified else self
+        lines = [shown._render(law, latex=False) for law in shown.laws]
         return "\n".join(lines + physical_note(self.physical))
+
+    def __str__(self) -> str:
+        return self.text()
 
     def __repr__(self) -> str:
         return str(self)
 
-    def latex(self) -> str:
-        r"""The laws in LaTeX, one per line, joined by ``\\`` (wrap in ``cases`` or ``aligned``)."""
-        return " \\\\\n".join(self._render(law, latex=True) for law in self.laws)
+    def latex(self, simplified: bool = True) -> str:
+        r"""The laws in LaTeX, one per line, joined by ``\\`` (wrap in ``cases`` or ``aligned``),
+        collapsed through the identities unless ``simplified`` is false."""
+        shown = self.simplified if simplified else self
+        return " \\\\\n".join(shown._render(law, latex=True) for law in shown.laws)
 
     def to_callable(self) -> Callable[[np.ndarray], np.ndarray]:
         """A numpy function of the laws (sympy ``lambdify``; no torch needed).
@@ -218,6 +281,43 @@ class Equations:
             return np.stack([np.broadcast_to(o, s.shape[:-1]) for o in outputs], axis=-1)
 
         return law
+
+
+def _terms(polynomial: sympy.Expr, symbols: Sequence[sympy.Symbol]) -> tuple[Term, ...]:
+    """A polynomial in ``symbols`` as its terms, largest ``|coefficient|`` first."""
+    terms = [
+        Term(float(c), sympy.Mul(*(s**e for s, e in zip(symbols, powers, strict=True))))
+        for powers, c in sympy.Poly(polynomial, *symbols).terms()
+        if c != 0
+    ]
+    return tuple(sorted(terms, key=lambda t: -abs(t.coefficient)))
+
+
+def _collapse(
+    terms: Sequence[Term], identities: Sequence[sympy.Expr], symbols: Sequence[sympy.Symbol]
+) -> tuple[Term, ...]:
+    """The sum of ``terms`` written with the fewest terms modulo the ``identities``.
+
+    The candidates are the sum as it is and its normal forms modulo the identities' Groebner
+    basis in the lex orders that put one variable of each identity first (KS: ``fs^2`` as
+    ``mu^2 - fc^2``, or ``fc^2`` as ``mu^2 - fs^2``): each the same polynomial wherever the
+    identities hold, with like terms merged. Of those with the fewest terms, the one with the
+    smallest sum of ``|coefficient|`` (the least cancellation), the sum as it is on a tie.
+
+    Args:
+        terms: A polynomial law's terms.
+        identities: Polynomials in ``symbols`` that vanish where the law is used.
+        symbols: Every variable of the terms and identities.
+    """
+    total = sympy.Add(*(sympy.Float(t.coefficient) * t.feature for t in terms))
+    candidates = [tuple(terms)]
+    firsts = [sorted(identity.free_symbols, key=default_sort_key) for identity in identities]
+    for first in itertools.product(*firsts):
+        order = [*dict.fromkeys(first), *(s for s in symbols if s not in first)]
+        basis = sympy.groebner(identities, *order, order="lex", domain="RR")
+        _, remainder = basis.reduce(total)
+        candidates.append(_terms(remainder, symbols))
+    return min(candidates, key=lambda c: (len(c), sum(abs(t.coefficient) for t in c)))
 
 
 def build_equations(

@@ -8,12 +8,14 @@ Actuator ``i`` applies the same law to what it sees around itself: the sensors i
 
 with one coefficient vector ``xi`` and one set of gates ``Z`` for all actuators, so the policy
 is equivariant under the PDE's shifts by construction, and each term is learned from every
-actuator's data. The windows and the local parameter maps ``W_i`` are plain arrays (from
-``ParametricPDE.local_layout``), so the actor rebuilds from its config.
+actuator's data. The windows, the local parameter maps ``W_i`` and the identities among the
+local parameters (KS: ``fc^2 + fs^2 = mu^2``, through which the law is printed) are plain data
+(from ``ParametricPDE.local_layout``), so the actor rebuilds from its config.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any, ClassVar
 
@@ -23,7 +25,7 @@ import torch
 
 from sparsepolicy.policies._validation import check_int
 from sparsepolicy.policies.dictionary import DictionaryActor, SparseDictionary
-from sparsepolicy.policies.equations import Equations, physical_note
+from sparsepolicy.policies.equations import Equations, latex_name, physical_note
 from sparsepolicy.policies.libraries import observation_library
 
 __all__ = ["LocalEquations", "LocalPolynomialActor", "local_inputs_matrix"]
@@ -76,6 +78,10 @@ class LocalPolynomialActor(DictionaryActor):
             ``sum_p w[i, k, p] * obs[parameter_columns[p]]``.
         parameter_names: ``K`` names of the local parameters (``fc, fs``; CDR ``nu, c, r``).
         parameter_descriptions: ``K`` texts for the printed rule (``mu cos(4 pi x_i / 22)``).
+        parameter_identities: Polynomial identities among the local parameters and the
+            observation's columns, in the observed variables, each as monomials
+            ``[[coefficient, {name: power}], ...]`` that sum to zero (KS:
+            ``fc^2 + fs^2 - mu^2``): the printed law is collapsed through them.
         observation_names: ``obs_dim`` names of the observation's columns (``m1.., mu``),
             for the rule and for ``physical`` in :meth:`equations`.
         degree: Polynomial degree of the library in the ``W + K`` local inputs.
@@ -97,6 +103,7 @@ class LocalPolynomialActor(DictionaryActor):
         parameter_weights: Sequence[Sequence[Sequence[float]]],
         parameter_names: Sequence[str],
         parameter_descriptions: Sequence[str] | None = None,
+        parameter_identities: Sequence[Sequence[Sequence[Any]]] = (),
         observation_names: Sequence[str] | None = None,
         degree: int = 3,
         parameter_degree: int | None = None,
@@ -135,6 +142,7 @@ class LocalPolynomialActor(DictionaryActor):
         self.parameter_names = tuple(parameter_names)
         self.parameter_descriptions = descriptions
         self.observation_names = names
+        self.parameter_identities = _identities(parameter_identities, parameter_names, names)
         self.degree = check_int("degree", degree, 0)
         library = observation_library(
             self.window_names + self.parameter_names,
@@ -228,7 +236,9 @@ class LocalPolynomialActor(DictionaryActor):
             precision=precision,
             physical=local,
         )
-        return LocalEquations(self, law, names, physical, local)
+        scales = physical | local
+        identities = [_in_law_variables(i, scales) for i in self.parameter_identities]
+        return LocalEquations(self, law, names, physical, local, identities)
 
     #: The constructor arguments that say where the law acts (``envs.local_actor_layout``);
     #: the rest of :meth:`config` and the state dict are the law itself.
@@ -239,6 +249,7 @@ class LocalPolynomialActor(DictionaryActor):
         "parameter_weights",
         "parameter_names",
         "parameter_descriptions",
+        "parameter_identities",
         "observation_names",
     )
 
@@ -291,6 +302,10 @@ class LocalPolynomialActor(DictionaryActor):
             "parameter_weights": self._weights.tolist(),
             "parameter_names": list(self.parameter_names),
             "parameter_descriptions": list(self.parameter_descriptions),
+            "parameter_identities": [
+                [[c, dict(powers)] for c, powers in identity]
+                for identity in self.parameter_identities
+            ],
             "observation_names": list(self.observation_names),
             "degree": self.degree,
             "parameter_degree": self.parameter_degree,
@@ -302,14 +317,80 @@ class LocalPolynomialActor(DictionaryActor):
         }
 
 
+def _lattice(windows: np.ndarray) -> tuple[int, int, np.ndarray] | None:
+    """The windows as one set of offsets on a periodic ``nx x ny`` lattice, with actuator
+    ``i`` and sensor ``i`` (from 0) at lattice point ``(i mod nx, i // nx)``: ``(nx, ny,
+    (W, 2) offsets)``, a ring (``ny = 1``) tried first, ``None`` if no lattice fits.
+
+    The lattice is read off the windows (those of a 2-D PDE are no one shift of the flat
+    index) and holds exactly for every actuator, so the rule it prints is the layout.
+    """
+    n = len(windows)
+    if windows.size == 0 or windows.max() >= n:
+        return None
+    actuator = np.arange(n)[:, None]
+    for nx in (n, *(d for d in range(2, n) if n % d == 0)):
+        ny = n // nx
+        dp = (windows % nx - actuator % nx) % nx
+        dq = (windows // nx - actuator // nx) % ny
+        if np.all(dp == dp[0]) and np.all(dq == dq[0]):
+            return nx, ny, np.stack([dp[0], dq[0]], axis=1)
+    return None
+
+
+def _shifted_index(index: str, offset: int, n: int) -> str:
+    """``i``, ``i+1`` or ``i-1`` for a periodic offset in ``[0, n)`` (up to ``n / 2`` ahead)."""
+    d = int(offset) if offset <= n // 2 else int(offset) - n
+    return index if d == 0 else f"{index}{d:+d}"
+
+
+def _identities(
+    identities: Sequence[Sequence[Sequence[Any]]],
+    parameter_names: Sequence[str],
+    observation_names: Sequence[str],
+) -> tuple[tuple[tuple[float, dict[str, int]], ...], ...]:
+    """``parameter_identities`` checked (each names local parameters and observation
+    columns) and normalised to tuples of ``(coefficient, {name: power})``."""
+    known = set(parameter_names) | set(observation_names)
+    out = []
+    for identity in identities:
+        monomials = tuple((float(c), {str(v): int(e) for v, e in p.items()}) for c, p in identity)
+        unknown = sorted({v for _, p in monomials for v in p} - known)
+        if unknown:
+            raise ValueError(
+                f"parameter_identities name {unknown}: neither local parameters nor "
+                "observation columns"
+            )
+        out.append(monomials)
+    return tuple(out)
+
+
+def _in_law_variables(
+    identity: Sequence[tuple[float, Mapping[str, int]]], scales: Mapping[str, float]
+) -> sympy.Expr:
+    """An identity in the observed variables as a sympy polynomial in the law's, where each
+    observed variable is ``scales[name]`` (default 1) times the law's (``10 fc`` observed is
+    physical ``fc``)."""
+    return sympy.Add(
+        *(
+            sympy.Float(c * math.prod(scales.get(v, 1.0) ** e for v, e in powers.items()))
+            * sympy.Mul(*(sympy.Symbol(v) ** e for v, e in powers.items()))
+            for c, powers in identity
+        )
+    )
+
+
 class LocalEquations(Equations):
     """The one law of a :class:`LocalPolynomialActor` and the rule that maps it onto each
     actuator.
 
-    ``laws``, ``symbols``, ``sympy`` and ``latex()`` are the one law ``a_i`` in the local
-    variables (as :class:`~sparsepolicy.policies.Equations` of a one-output model);
-    ``str()`` adds the rule; :meth:`per_actuator` writes the law out for each actuator in the
-    observation's variables; :meth:`to_callable` is the policy on whole observations.
+    ``laws``, ``symbols`` and ``sympy`` are the one law ``a_i`` in the local variables (as
+    :class:`~sparsepolicy.policies.Equations` of a one-output model), ``simplified`` the same
+    collapsed through the identities among the local parameters (KS: ``fc^2 + fs^2 = mu^2``,
+    so ``simplified`` also reads ``mu``); ``str()`` and ``latex()`` print the collapsed law
+    (``simplified=False``: the law as it is) and the rule; :meth:`per_actuator` writes the law
+    out for each actuator in the observation's variables; :meth:`to_callable` is the policy on
+    whole observations.
     """
 
     def __init__(
@@ -319,6 +400,7 @@ class LocalEquations(Equations):
         action_names: Sequence[str],
         physical: Mapping[str, float],
         local_physical: Mapping[str, float],
+        identities: Sequence[sympy.Expr] = (),
     ) -> None:
         super().__init__(
             law.laws,
@@ -327,6 +409,7 @@ class LocalEquations(Equations):
             scale=law.scale,
             physical=law.physical,
             precision=law.precision,
+            identities=identities,
         )
         self.action_names = tuple(action_names)
         self.observation_names = actor.observation_names
@@ -364,30 +447,58 @@ class LocalEquations(Equations):
             lines.append(f"  with {described} at actuator i")
         return lines
 
-    def __str__(self) -> str:
-        law = self._render(self.laws[0], latex=False)
+    def text(self, simplified: bool = True) -> str:
+        """The law (collapsed through the identities unless ``simplified`` is false), then the
+        rule (``str(eqs)`` is ``eqs.text()``)."""
+        shown = self.simplified if simplified else self
+        law = shown._render(shown.laws[0], latex=False)
         head = f"{law}   (one law for every actuator i = 1..{len(self.action_names)})"
         return "\n".join([head, *self.rule(), *physical_note(self.observation_physical)])
 
-    def latex(self) -> str:
-        r"""The law in LaTeX, then the rule: each window variable as the sensor ``m_{i+d}`` it
-        reads at actuator ``i`` (indices periodic), and the local parameters."""
-        n_sensors = int(self.windows.max()) + 1 if self.windows.size else 0
-        shifts = (self.windows - np.arange(len(self.windows))[:, None]) % max(n_sensors, 1)
-        pieces = []
-        if np.all(shifts == shifts[0]):
-            for name, d in zip(self.window_names, shifts[0], strict=True):
-                d = int(d) if d <= n_sensors // 2 else int(d) - n_sensors
-                index = "i" if d == 0 else f"i{d:+d}"
-                pieces.append(f"{sympy.latex(sympy.Symbol(name))} = m_{{{index}}}")
-        pieces += [
-            rf"{sympy.latex(sympy.Symbol(n))} = \text{{{d}}}"
+    def latex(self, simplified: bool = True) -> str:
+        r"""The law in LaTeX (collapsed through the identities unless ``simplified`` is false),
+        then the rule: each window variable as the sensor it reads, ``m_{i+d}`` at actuator
+        ``i`` on a ring, ``m_{p+dp, q+dq}`` at lattice point ``(p, q)`` in 2-D (indices
+        periodic), each actuator's own where the windows are no lattice shift; and the local
+        parameters."""
+        shown = self.simplified if simplified else self
+        pieces = self._window_rule() + [
+            rf"{latex_name(n)} = \text{{{d}}}"
             for n, d in zip(self.parameter_names, self.parameter_descriptions, strict=True)
             if n != d
         ]
-        count = len(self.action_names)
-        rule = rf"i = 1, \dots, {count}" + (", " + ", ".join(pieces) if pieces else "")
-        return f"{self._render(self.laws[0], latex=True)} \\\\\n{rule}"
+        return f"{shown._render(shown.laws[0], latex=True)} \\\\\n{', '.join(pieces)}"
+
+    def _window_rule(self) -> list[str]:
+        """The LaTeX pieces of the rule that say which sensor each window variable reads."""
+        names = [latex_name(n) for n in self.window_names]
+        lattice = _lattice(self.windows)
+        if lattice is None:
+            count = rf"i = 1, \dots, {len(self.action_names)}"
+            return [count] + [
+                f"{latex_name(actuator)}: "
+                + ", ".join(
+                    f"{v} = {latex_name(self.observation_names[int(c)])}"
+                    for v, c in zip(names, window, strict=True)
+                )
+                for actuator, window in zip(self.action_names, self.windows, strict=True)
+            ]
+        nx, ny, offsets = lattice
+        if ny == 1:
+            return [rf"i = 1, \dots, {nx}"] + [
+                f"{v} = m_{{{_shifted_index('i', dp, nx)}}}"
+                for v, (dp, _) in zip(names, offsets, strict=True)
+            ]
+        square = rf"p, q = 1, \dots, {nx}"
+        ranges = square if nx == ny else rf"p = 1, \dots, {nx}, q = 1, \dots, {ny}"
+        return [
+            rf"i = p + {nx} (q - 1), {ranges}",
+            *(
+                f"{v} = m_{{{_shifted_index('p', dp, nx)}, {_shifted_index('q', dq, ny)}}}"
+                for v, (dp, dq) in zip(names, offsets, strict=True)
+            ),
+            rf"m_{{p, q}} = m_{{p + {nx} (q - 1)}} \text{{ (indices periodic)}}",
+        ]
 
     def local_inputs(self, s: np.ndarray) -> np.ndarray:
         """``(..., obs_dim)`` observations (physical parameters in their columns where
@@ -397,17 +508,27 @@ class LocalEquations(Equations):
         local = np.einsum("ikp,...p->...ik", self.weights, observed[..., self.columns])
         return np.concatenate([sensors, local], axis=-1) / self._local_scale
 
-    def to_callable(self) -> Callable[[np.ndarray], np.ndarray]:
+    def to_callable(self, simplified: bool = False) -> Callable[[np.ndarray], np.ndarray]:
         """The policy as a numpy function of whole observations: ``(..., obs_dim)`` (physical
-        parameters in their columns where ``physical``) -> ``(..., Na)`` float64."""
-        law = super().to_callable()
+        parameters in their columns where ``physical``) -> ``(..., Na)`` float64.
+
+        Args:
+            simplified: Evaluate the collapsed law (:attr:`simplified`, its extra variables read
+                from their observation columns) instead of the law itself: the same policy,
+                since the observation's parameters make the identities hold.
+        """
+        shown = self.simplified if simplified else self
+        law = Equations.to_callable(shown)
+        extra = [self.observation_names.index(v.name) for v in shown.symbols[len(self.symbols) :]]
         n_inputs = len(self.observation_names)
 
         def policy(s: np.ndarray) -> np.ndarray:
             s = np.asarray(s, dtype=np.float64)
             if s.ndim < 1 or s.shape[-1] != n_inputs:
                 raise ValueError(f"input must have shape (..., {n_inputs}), got {s.shape}")
-            return law(self.local_inputs(s))[..., 0]
+            local = self.local_inputs(s)  # (..., Na, W + K)
+            shared = np.broadcast_to(s[..., None, extra], (*local.shape[:-1], len(extra)))
+            return law(np.concatenate([local, shared], axis=-1))[..., 0]
 
         return policy
 
