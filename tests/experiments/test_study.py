@@ -42,7 +42,8 @@ def test_another_preset_is_refused_by_the_study_file_naming_the_way_out(tmp_path
 def test_runs_without_a_study_file_are_judged_by_their_evaluation_sizes(tmp_path):
     # a directory written before study.json existed: the smoke runs evaluate 2 entries a set
     _write_runs(_jobs(tmp_path, "smoke", seeds=(1, 7)))
-    with pytest.raises(StudyMismatch, match="eval_episodes 2, this study 4"):
+    runs = r"2 runs \(runs/ks/l0-poly-td3/seed-1, ...\) have"
+    with pytest.raises(StudyMismatch, match=runs + " eval_episodes 2, this study 4"):
         check_study(tmp_path, "ks", "fast", _jobs(tmp_path, "fast", agents=("l0-local-apg",)))
 
 

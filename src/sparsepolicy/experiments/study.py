@@ -96,13 +96,18 @@ def _key_differences(out: Path, key: dict[str, Any]) -> list[str]:
     for field in ("env", "preset"):
         if field in held and held[field] != key[field]:
             problems.append(f"{field} {held[field]!r} there, {key[field]!r} asked")
+    runs: dict[tuple[str, Any], list[str]] = {}  # (field, value there) -> the runs
     for config_path in sorted((out / "runs").glob("*/*/seed-*/config.json")):
         data = json.loads(config_path.read_text())
         for field, value in key["evaluation"].items():
             if field in data and data[field] != value:
-                run = config_path.parent.relative_to(out)
-                problems.append(f"{run} has {field} {data[field]}, this study {value}")
-    return list(dict.fromkeys(problems))
+                run = str(config_path.parent.relative_to(out))
+                runs.setdefault((field, data[field]), []).append(run)
+    for (field, held), names in runs.items():
+        many = f"{len(names)} runs ({names[0]}, ...) have"
+        which = f"{names[0]} has" if len(names) == 1 else many
+        problems.append(f"{which} {field} {held}, this study {key['evaluation'][field]}")
+    return problems
 
 
 def _run_differences(out: Path, jobs: Sequence[Job]) -> list[str]:
