@@ -20,6 +20,7 @@ import argparse
 import dataclasses
 
 import numpy as np
+import torch
 
 from sparsepolicy.envs import KS_PARAMETERS, KuramotoSivashinsky, register_pde
 from sparsepolicy.experiments import preset, train
@@ -53,6 +54,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
     parser.add_argument("--episodes", type=int, default=None)
     parser.add_argument("--step", type=float, default=0.025, help="training grid spacing")
     args = parser.parse_args(argv)
+    torch.set_num_threads(1)  # as every command: extra threads spin (docs/speed.md)
     parameters = covering_parameters(args.step)
 
     def covering_ks() -> KuramotoSivashinsky:
