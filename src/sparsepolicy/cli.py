@@ -629,13 +629,17 @@ def evaluate_command(args: argparse.Namespace) -> int:
     config = read_run_config(args.run_dir)
     if args.env is not None and args.env != config.env:
         print(f"trained on {config.env}, evaluated zero-shot on {args.env}")
-    policies = ("final", "selected") if args.policy == "both" else (args.policy,)
-    if len(policies) == 2 and same_actors(args.run_dir):
+    # the actors to evaluate -> how the tables name them
+    if args.policy != "both":
+        labels = {args.policy: args.policy}
+    elif same_actors(args.run_dir):
         print("the selected actor is the final one (its last evaluation was its best)")
-        policies = ("final and selected",)
-    for which in policies:
+        labels = {"final": "final and selected"}
+    else:
+        labels = {"final": "final", "selected": "selected"}
+    for policy, which in labels.items():
         with _evaluation_progress(config, args.env or config.env, which, args.quiet) as on_step:
-            rows = evaluate_run(args.run_dir, args.n, which.split()[0], args.mu, args.env, on_step)
+            rows = evaluate_run(args.run_dir, args.n, policy, args.mu, args.env, on_step)
         if args.mu is not None:  # each parameter on its own row, then the mean
             print(f"{which} policy")
             print(f"{'mu':<24}{'noise':>6}{'return':>12}{'c1':>10}{'alpha*c2':>10}")
@@ -705,10 +709,10 @@ def _sweep_plan(args: argparse.Namespace) -> tuple[list[str], list[int], dict]:
 
 
 @contextlib.contextmanager
-def _job_progress(label: str, total: int, quiet: bool, report: bool = False):
-    """A progress bar across jobs; yields the ``on_result`` callback that advances it, and
-    with ``report`` also the ``on_report_step`` callback of ``reproduce``: a second bar, over
-    the report's steps (``report.REPORT_STEPS``), from its first step."""
+def _job_progress(label: str, total: int, quiet: bool):
+    """A progress bar across jobs; yields ``(on_result, on_report_step)``: the callback that
+    advances it, and ``reproduce``'s callback for a second bar over the report's steps
+    (``report.REPORT_STEPS``), shown from its first step."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from sparsepolicy.experiments.report import REPORT_STEPS
@@ -736,7 +740,7 @@ def _job_progress(label: str, total: int, quiet: bool, report: bool = False):
                 steps.append(progress.add_task("report", total=len(REPORT_STEPS), detail=""))
             progress.update(steps[0], detail=name)
 
-        yield (on_result, on_report_step) if report else on_result
+        yield on_result, on_report_step
         if steps:
             progress.update(steps[0], completed=len(REPORT_STEPS), detail="written")
 
@@ -747,7 +751,7 @@ def sweep_command(args: argparse.Namespace) -> int:
 
     agents, seeds, overrides = _sweep_plan(args)
     jobs = plan_jobs(args.env, agents, seeds, args.preset, args.out, overrides)
-    with _job_progress("sweep", len(jobs), args.quiet) as on_result:
+    with _job_progress("sweep", len(jobs), args.quiet) as (on_result, _):
         results = run_sweep(jobs, args.backend, args.workers, args.address, on_result)
     for r in results:
         print(f"{r.status:>8}  {r.name:<36} {r.wall_time:8.1f} s  {r.run_dir}")
@@ -776,8 +780,7 @@ def reproduce_command(args: argparse.Namespace) -> int:
             "(l0-local-td3, l1-local-td3, ...)"
         )
     jobs = (len(agents) + (len(polynomial) if prune else 0)) * len(seeds)
-    with _job_progress("reproduce", jobs, args.quiet, report=True) as callbacks:
-        on_result, on_report_step = callbacks
+    with _job_progress("reproduce", jobs, args.quiet) as (on_result, on_report_step):
         report = reproduce(
             args.env,
             args.preset,
@@ -844,13 +847,13 @@ def build_parser() -> argparse.ArgumentParser:
         prog="sparsepolicy",
         description="Sparse, interpretable control laws for parametric PDEs.",
     )
-    debug = _Parser(add_help=False)
-    debug.add_argument(
+    common = _Parser(add_help=False)  # every command's flags: --debug, --threads
+    common.add_argument(
         "--debug",
         action="store_true",
         help="show a traceback instead of a message for an error (or SPARSEPOLICY_DEBUG=1)",
     )
-    debug.add_argument(
+    common.add_argument(
         "--threads",
         type=int,
         default=None,
@@ -858,15 +861,15 @@ def build_parser() -> argparse.ArgumentParser:
         "threads spin while they wait and slow every command on a busy machine)",
     )
     commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    _train_parser(commands, debug)
-    _sweep_parsers(commands, debug)
-    _evaluate_parser(commands, debug)
-    _equations_parser(commands, debug)
-    _prune_parser(commands, debug)
-    _compare_parser(commands, debug)
-    _simulate_parser(commands, debug)
-    _modes_parser(commands, debug)
-    _check_parser(commands, debug)
+    _train_parser(commands, common)
+    _sweep_parsers(commands, common)
+    _evaluate_parser(commands, common)
+    _equations_parser(commands, common)
+    _prune_parser(commands, common)
+    _compare_parser(commands, common)
+    _simulate_parser(commands, common)
+    _modes_parser(commands, common)
+    _check_parser(commands, common)
     return parser
 
 
@@ -888,7 +891,7 @@ def _agent_help() -> str:
     )
 
 
-def _train_parser(commands, debug: argparse.ArgumentParser) -> None:
+def _train_parser(commands, common: argparse.ArgumentParser) -> None:
     """``train``: the run's flags, then one per config field (:func:`_config_flags`), in the
     groups of ``FIELD_GROUPS``; the algorithms' groups only under ``--help-all``."""
     from sparsepolicy.agents import ALGORITHMS
@@ -899,7 +902,7 @@ def _train_parser(commands, debug: argparse.ArgumentParser) -> None:
     tr = commands.add_parser(
         "train",
         help="train one agent (any algorithm) on a PDE",
-        parents=[debug],
+        parents=[common],
         usage="%(prog)s (--out DIR | --resume DIR) [options]",
         description="Train one agent on a PDE (or continue a run: --resume). --help-all "
         f"shows the flags of each algorithm ({', '.join(hidden)}) too.",
@@ -957,15 +960,15 @@ def _train_parser(commands, debug: argparse.ArgumentParser) -> None:
     tr.set_defaults(run=train_command, parser=tr)
 
 
-def _sweep_parsers(commands, debug: argparse.ArgumentParser) -> None:
+def _sweep_parsers(commands, common: argparse.ArgumentParser) -> None:
     sw = commands.add_parser(
-        "sweep", help="train every agent x seed (local processes or Ray)", parents=[debug]
+        "sweep", help="train every agent x seed (local processes or Ray)", parents=[common]
     )
     _sweep_flags(sw, "sweep directory (<out>/<env>/<agent>/seed-S)", out_required=True)
     sw.set_defaults(run=sweep_command)
 
     rp = commands.add_parser(
-        "reproduce", help="sweep + evaluation + figures + report", parents=[debug]
+        "reproduce", help="sweep + evaluation + figures + report", parents=[common]
     )
     _sweep_flags(rp, "output directory (default runs/reproduce-ENV-PRESET)", out_required=False)
     rp.add_argument(
@@ -991,9 +994,9 @@ def _sweep_parsers(commands, debug: argparse.ArgumentParser) -> None:
     rp.set_defaults(run=reproduce_command)
 
 
-def _evaluate_parser(commands, debug: argparse.ArgumentParser) -> None:
+def _evaluate_parser(commands, common: argparse.ArgumentParser) -> None:
     ev = commands.add_parser(
-        "evaluate", help="evaluate a run's actors (docs/contract.md)", parents=[debug]
+        "evaluate", help="evaluate a run's actors (docs/contract.md)", parents=[common]
     )
     ev.add_argument("run_dir")
     ev.add_argument("--n", type=int, default=None, help="parameters per test set")
@@ -1022,9 +1025,9 @@ def _evaluate_parser(commands, debug: argparse.ArgumentParser) -> None:
     ev.set_defaults(run=evaluate_command)
 
 
-def _equations_parser(commands, debug: argparse.ArgumentParser) -> None:
+def _equations_parser(commands, common: argparse.ArgumentParser) -> None:
     eq = commands.add_parser(
-        "equations", help="print a run's learned control laws", parents=[debug]
+        "equations", help="print a run's learned control laws", parents=[common]
     )
     eq.add_argument("run_dir")
     eq.add_argument(
@@ -1055,14 +1058,14 @@ def _equations_parser(commands, debug: argparse.ArgumentParser) -> None:
     eq.set_defaults(run=equations_command)
 
 
-def _prune_parser(commands, debug: argparse.ArgumentParser) -> None:
+def _prune_parser(commands, common: argparse.ArgumentParser) -> None:
     from sparsepolicy.experiments.config import PruneConfig
     from sparsepolicy.policies.pruning import BUDGET_SCOPES, SELECTIONS
 
     pr = commands.add_parser(
         "prune",
         help="prune a finished run to a term budget and fine-tune it into a new run",
-        parents=[debug],
+        parents=[common],
     )
     pr.add_argument("run_dir", help="a finished l0-/l1-poly-* or l0-/l1-local-* run")
     pr.add_argument("--terms", type=int, required=True, help="term budget (see --per)")
@@ -1099,11 +1102,11 @@ def _prune_parser(commands, debug: argparse.ArgumentParser) -> None:
     pr.set_defaults(run=prune_command)
 
 
-def _compare_parser(commands, debug: argparse.ArgumentParser) -> None:
+def _compare_parser(commands, common: argparse.ArgumentParser) -> None:
     cmp = commands.add_parser(
         "compare",
         help="do the runs below A beat those below B? c1 with intervals and a verdict per set",
-        parents=[debug],
+        parents=[common],
     )
     cmp.add_argument("a", help="a directory of runs of one agent on one PDE (any seeds)")
     cmp.add_argument(
@@ -1121,9 +1124,9 @@ def _compare_parser(commands, debug: argparse.ArgumentParser) -> None:
     cmp.set_defaults(run=compare_command)
 
 
-def _simulate_parser(commands, debug: argparse.ArgumentParser) -> None:
+def _simulate_parser(commands, common: argparse.ArgumentParser) -> None:
     sim = commands.add_parser(
-        "simulate", help="run a fixed policy on a PDE env, report costs", parents=[debug]
+        "simulate", help="run a fixed policy on a PDE env, report costs", parents=[common]
     )
     _env_flag(sim)
     sim.add_argument("--policy", choices=POLICIES, default="zero")
@@ -1140,11 +1143,11 @@ def _simulate_parser(commands, debug: argparse.ArgumentParser) -> None:
     sim.set_defaults(run=simulate)
 
 
-def _check_parser(commands, debug: argparse.ArgumentParser) -> None:
+def _check_parser(commands, common: argparse.ArgumentParser) -> None:
     check = commands.add_parser(
         "check",
         help="is a PDE ready for training? check_pde, printing what it checked",
-        parents=[debug],
+        parents=[common],
     )
     _env_flag(check)
     check.add_argument(
@@ -1156,11 +1159,11 @@ def _check_parser(commands, debug: argparse.ArgumentParser) -> None:
     check.set_defaults(run=check_command)
 
 
-def _modes_parser(commands, debug: argparse.ArgumentParser) -> None:
+def _modes_parser(commands, common: argparse.ArgumentParser) -> None:
     modes = commands.add_parser(
         "modes",
         help="can the sensors and actuators hold the PDE at 0? its unstable modes, seen or not",
-        parents=[debug],
+        parents=[common],
     )
     _env_flag(modes)
     modes.add_argument(

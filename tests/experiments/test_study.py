@@ -64,9 +64,11 @@ def test_more_seeds_and_agents_join_the_same_study(tmp_path):
 def test_overwrite_removes_the_other_study(tmp_path):
     _write_runs(_jobs(tmp_path, "smoke"))
     (tmp_path / "report.md").write_text("old")
+    (tmp_path / "transfer.csv").write_text("old")  # a study with --transfer; the next one not
     (tmp_path / "notes.txt").write_text("the user's own")
     check_study(tmp_path, "ks", "fast", _jobs(tmp_path, "fast", agents=("l0-local-apg",)), True)
     assert not (tmp_path / "runs").exists() and not (tmp_path / "report.md").exists()
+    assert not (tmp_path / "transfer.csv").exists()
     assert (tmp_path / "notes.txt").exists()
     assert json.loads((tmp_path / STUDY_FILE).read_text())["preset"] == "fast"
 

@@ -369,7 +369,8 @@ class TrainConfig:
         group="PDE and layout",
     )
     """"auto": 3 for collocated sensors, its own and one neighbour each side; cdr 4, two on
-    each side, as its sensors sit between the actuators."""
+    each side, as its sensors sit between the actuators; 5 on a 2-D grid that sets none, its
+    own and the 4 nearest (``presets.GENERIC_2D_WINDOW``)."""
     l0_penalty: float = option(
         5e-4, "Weight of the expected L0 norm (l0-* agents).", group="policy"
     )

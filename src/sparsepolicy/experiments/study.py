@@ -33,7 +33,19 @@ STUDY_FILE = "study.json"
 EVALUATION_FIELDS = ("eval_episodes", "validation_episodes", "eval_noise")
 
 #: What ``reproduce`` writes beside ``runs/`` (removed with the runs by ``--overwrite``).
-STUDY_OUTPUTS = ("runs", "figures", STUDY_FILE, "report.md", "report.html")
+STUDY_OUTPUTS = (
+    "runs",
+    "figures",
+    STUDY_FILE,
+    "report.md",
+    "report.html",
+    "results.csv",
+    "results.json",
+    "summary.csv",
+    "verdicts.csv",
+    "frontier.csv",
+    "transfer.csv",
+)
 
 
 class StudyMismatch(ValueError):
