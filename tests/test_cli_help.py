@@ -9,6 +9,7 @@ import pytest
 from sparsepolicy.agents import ALGORITHMS
 from sparsepolicy.cli import _config_flags, _shown, build_parser
 from sparsepolicy.envs import pde_entry, registered_pdes
+from sparsepolicy.envs import registry as registry_module
 from sparsepolicy.experiments.config import (
     AGENTS,
     FIELD_GROUPS,
@@ -29,11 +30,24 @@ NO_DEFAULT = {"--out", "--resume", "--config"}
 
 
 def _help(capsys, monkeypatch, flag: str) -> str:
+    """The help of ``train`` on an 80-column terminal, listing only the built-in PDEs: other
+    tests register PDEs of their own in this process, and ``--env`` names every registered one."""
     monkeypatch.setenv("COLUMNS", "80")
+    built_in = {
+        name: entry
+        for name, entry in registry_module._REGISTRY.items()
+        if _factory_module(entry).startswith("sparsepolicy.")
+    }
+    monkeypatch.setattr(registry_module, "_REGISTRY", built_in)
     with pytest.raises(SystemExit) as exit_:
         build_parser().parse_args(["train", flag])
     assert exit_.value.code == 0
     return capsys.readouterr().out
+
+
+def _factory_module(entry) -> str:
+    factory = getattr(entry.factory, "func", entry.factory)  # a functools.partial's function
+    return getattr(factory, "__module__", "")
 
 
 def _entries(text: str) -> dict[str, tuple[bool, str]]:
