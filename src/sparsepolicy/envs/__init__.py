@@ -74,6 +74,8 @@ from sparsepolicy.envs.symmetry import (
     observation_names,
     phase_parameters,
 )
+from sparsepolicy.envs.task import ExternalTask, TaskEnv, TaskLayout
+from sparsepolicy.envs.task_vector import TaskError, TaskVectorEnv, TaskWorkerError
 from sparsepolicy.envs.vector import ParametricPDEVectorEnv
 
 __all__ = [
@@ -96,6 +98,7 @@ __all__ = [
     "ConvectionDiffusionReaction",
     "DifferentiableControl",
     "ExactLinear",
+    "ExternalTask",
     "FisherKPP",
     "Identity",
     "KolmogorovFlow",
@@ -119,6 +122,11 @@ __all__ = [
     "PeriodicGrid2D",
     "Solver",
     "StepResult",
+    "TaskEnv",
+    "TaskError",
+    "TaskLayout",
+    "TaskVectorEnv",
+    "TaskWorkerError",
     "Timeline",
     "TransientCache",
     "build_control",
@@ -183,13 +191,18 @@ def register_envs() -> None:
             register_pde(name, factory, env_id=BUILT_IN_IDS.get(name))
 
 
-def make_vec(env_id: str, num_envs: int, **kwargs: Any) -> ParametricPDEVectorEnv:
-    """A batched vector env of a registered id (one array computation for all sub-envs).
+def make_vec(env_id: str, num_envs: int, **kwargs: Any) -> ParametricPDEVectorEnv | TaskVectorEnv:
+    """A batched vector env of a registered id: a PDE's (one array computation for all
+    sub-envs) or an external task's (its envs in this process or in workers).
 
     Args:
-        env_id: A registered PDE's gymnasium id (``PDEEntry.env_id``), e.g.
+        env_id: A registered gymnasium id (``PDEEntry.env_id``), e.g.
             ``"sparsepolicy/KuramotoSivashinsky-v0"``.
         num_envs: Number of sub-environments.
-        **kwargs: ``mu``, ``sensor_noise``, ``solver``, ``autoreset_mode``, PDE options.
+        **kwargs: ``mu``, ``sensor_noise``, ``autoreset_mode``, ``max_episode_steps``,
+            ``device``; for a PDE also ``solver`` and PDE options, for a task ``workers``.
     """
-    return ParametricPDEVectorEnv(num_envs=num_envs, pde=entry_for_id(env_id).name, **kwargs)
+    entry = entry_for_id(env_id)
+    if entry.is_task:
+        return TaskVectorEnv(num_envs, entry.pde, **kwargs)
+    return ParametricPDEVectorEnv(num_envs=num_envs, pde=entry.name, **kwargs)

@@ -43,6 +43,7 @@ import gymnasium as gym
 
 from sparsepolicy.envs.errors import PDEDefinitionError
 from sparsepolicy.envs.pde import ParametricPDE
+from sparsepolicy.envs.task import ExternalTask
 
 __all__ = [
     "ENTRY_POINT_GROUP",
@@ -63,12 +64,13 @@ _NAME = re.compile(r"^[A-Za-z_][\w.-]*(:[A-Za-z_]\w*)?$")
 
 @dataclass(frozen=True)
 class PDEEntry:
-    """A registered PDE: how to build it and how the pipeline runs it.
+    """A registered PDE or external task: how to build it and how the pipeline runs it.
 
     Attributes:
         name: What configs, run directories and ``--env`` call it (``"ks"``, ``"mypde:MyPDE"``).
         factory: Builds the PDE (a :class:`ParametricPDE` subclass or any callable returning one);
-            keyword arguments are PDE options.
+            keyword arguments are PDE options. Or builds an :class:`ExternalTask` (a gymnasium
+            env made parametric: :mod:`sparsepolicy.envs.task`).
         env_id: Its gymnasium id (``sparsepolicy/<Factory>-v0`` unless given).
         presets: The PDE's own training presets, preset name -> ``TrainConfig`` fields (the
             experiments merge them over their generic ones: ``experiments.presets``).
@@ -80,14 +82,15 @@ class PDEEntry:
     """
 
     name: str
-    factory: Callable[..., ParametricPDE]
+    factory: Callable[..., ParametricPDE | ExternalTask]
     env_id: str
     presets: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     auto: Mapping[str, Any] = field(default_factory=dict)
     origin: str | None = None
 
-    def make(self, **options: Any) -> ParametricPDE:
-        """A new PDE instance with ``options`` (e.g. ``initial_condition="random"`` for KS)."""
+    def make(self, **options: Any) -> ParametricPDE | ExternalTask:
+        """A new PDE instance with ``options`` (e.g. ``initial_condition="random"`` for KS), or
+        the task."""
         try:
             pde = self.factory(**options)
         except Exception as err:  # the user's code: its failure is the message, not a traceback
@@ -95,12 +98,17 @@ class PDEEntry:
                 f"PDE {self.name!r} cannot be built: {_factory_name(self.factory)} raised "
                 f"{type(err).__name__}: {err}"
             ) from err
-        if not isinstance(pde, ParametricPDE):
+        if not isinstance(pde, ParametricPDE | ExternalTask):
             raise PDEDefinitionError(
                 f"PDE {self.name!r}: {_factory_name(self.factory)} returned "
-                f"{type(pde).__name__}, not a ParametricPDE"
+                f"{type(pde).__name__}, not a ParametricPDE or an ExternalTask"
             )
         return pde
+
+    @property
+    def is_task(self) -> bool:
+        """Whether this is an external task (a gymnasium env the product can only step)."""
+        return isinstance(self.pde, ExternalTask)
 
     def registration(self) -> dict[str, Any]:
         """What :func:`ensure_registered` needs to rebuild this entry in another process (a
@@ -116,8 +124,9 @@ class PDEEntry:
         }
 
     @cached_property
-    def pde(self) -> ParametricPDE:
-        """The PDE with default options (built once; read its grid, parameters, layout)."""
+    def pde(self) -> ParametricPDE | ExternalTask:
+        """The PDE with default options, or the task (built once; read its parameters,
+        layout, sensors and actuators)."""
         return self.make()
 
 
@@ -132,9 +141,14 @@ _REGISTRY: dict[str, PDEEntry] = {}
 _entry_points_loaded = False
 
 
+def _given(task: ExternalTask) -> ExternalTask:
+    """The factory of a task registered as an instance (picklable with it)."""
+    return task
+
+
 def register_pde(
     name: str,
-    factory: Callable[..., ParametricPDE],
+    factory: Callable[..., ParametricPDE | ExternalTask] | ExternalTask,
     *,
     presets: Mapping[str, Mapping[str, Any]] | None = None,
     auto: Mapping[str, Any] | None = None,
@@ -148,7 +162,8 @@ def register_pde(
             (unless ``replace``).
         factory: A :class:`ParametricPDE` subclass or a callable returning one. Its class
             attributes ``presets`` and ``auto``, if any, are used where the arguments are
-            ``None``.
+            ``None``. Or an :class:`ExternalTask` (or a callable returning one), whose own
+            ``presets`` and ``auto`` are used where the arguments are ``None``.
         presets: Preset name -> ``TrainConfig`` fields, merged over the experiments' generic
             presets (:data:`sparsepolicy.experiments.presets.GENERIC_PRESETS`).
         auto: What this PDE's ``"auto"`` config values mean, over the experiments' generic
@@ -168,6 +183,8 @@ def register_pde(
             f"PDE name must be letters, digits, '_', '.', '-' (optionally 'module:Factory'); "
             f"got {name!r}"
         )
+    if isinstance(factory, ExternalTask):
+        factory = functools.partial(_given, factory)
     if not callable(factory):
         raise ValueError(f"PDE {name!r}: factory must be callable, got {type(factory).__name__}")
     if name in _REGISTRY and not replace:
@@ -200,16 +217,29 @@ def register_pde(
         ),
         auto=MappingProxyType(dict(auto or {})),
     )
-    steps = entry.pde.timeline.n_control_steps  # builds the PDE: a failing one is not registered
+    problem = entry.pde  # builds the PDE (or the task): a failing one is not registered
+    if isinstance(problem, ExternalTask):
+        entry = dataclasses.replace(
+            entry,
+            presets=entry.presets
+            or MappingProxyType({k: MappingProxyType(dict(v)) for k, v in problem.presets.items()}),
+            auto=entry.auto or MappingProxyType(dict(problem.auto)),
+        )
+        entry.__dict__["pde"] = problem  # the cached property, kept: a task is immutable
+        steps = problem.max_episode_steps
+        single, vector, argument = "task:TaskEnv", "task_vector:TaskVectorEnv", "task"
+    else:
+        steps = problem.timeline.n_control_steps
+        single, vector, argument = "env:ParametricPDEEnv", "vector:ParametricPDEVectorEnv", "pde"
     _REGISTRY[name] = entry
     if env_id in gym.registry:
         del gym.registry[env_id]
     gym.register(
         id=env_id,
-        entry_point="sparsepolicy.envs.env:ParametricPDEEnv",
-        vector_entry_point="sparsepolicy.envs.vector:ParametricPDEVectorEnv",
+        entry_point=f"sparsepolicy.envs.{single}",
+        vector_entry_point=f"sparsepolicy.envs.{vector}",
         max_episode_steps=steps,
-        kwargs={"pde": name},
+        kwargs={argument: name},
     )
     return entry
 

@@ -110,7 +110,7 @@ class ParametricPDEVectorEnv(VectorEnv):
         self._obs[rows] = obs
         self._pending_reset[rows] = False
         self._started[rows] = True
-        return self._obs.copy(), _scatter(info, rows, self.num_envs)
+        return self._obs.copy(), scatter_info(info, rows, self.num_envs)
 
     def _per_env_mu(self, mu, rows: np.ndarray):
         if mu is None:
@@ -145,11 +145,11 @@ class ParametricPDEVectorEnv(VectorEnv):
             )
             self._obs[stepping] = obs
             reward[stepping], terminated[stepping], truncated[stepping] = r, term, trunc
-            infos = _scatter(info, stepping, n)
+            infos = scatter_info(info, stepping, n)
         if resetting.size:
             obs, info = self.control.reset(resetting, [self._rngs[i] for i in resetting])
             self._obs[resetting] = obs
-            infos = _merge(infos, _scatter(info, resetting, n))
+            infos = merge_info(infos, scatter_info(info, resetting, n))
             self._pending_reset[resetting] = False
         done = terminated | truncated
         if self.autoreset_mode == AutoresetMode.SAME_STEP and done.any():
@@ -157,7 +157,7 @@ class ParametricPDEVectorEnv(VectorEnv):
             final_obs, final_info = self._obs.copy(), infos
             obs, info = self.control.reset(rows, [self._rngs[i] for i in rows])
             self._obs[rows] = obs
-            infos = _merge(infos, _scatter(info, rows, n))
+            infos = merge_info(infos, scatter_info(info, rows, n))
             infos["final_obs"] = final_obs
             infos["final_info"] = final_info
             infos["_final_obs"] = infos["_final_info"] = done.copy()
@@ -166,7 +166,7 @@ class ParametricPDEVectorEnv(VectorEnv):
         return self._obs.copy(), reward, terminated, truncated, infos
 
 
-def _scatter(info: dict[str, np.ndarray], rows: np.ndarray, n: int) -> dict[str, np.ndarray]:
+def scatter_info(info: dict[str, np.ndarray], rows: np.ndarray, n: int) -> dict[str, np.ndarray]:
     """Per-row arrays -> arrays over all sub-envs, with gymnasium's ``_key`` presence masks."""
     out: dict[str, np.ndarray] = {}
     present = np.zeros(n, dtype=bool)
@@ -179,7 +179,7 @@ def _scatter(info: dict[str, np.ndarray], rows: np.ndarray, n: int) -> dict[str,
     return out
 
 
-def _merge(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+def merge_info(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     """Combine two scattered infos over disjoint rows."""
     if not a:
         return b
