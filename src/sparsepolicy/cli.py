@@ -75,8 +75,9 @@ def simulate(args: argparse.Namespace) -> int:
     from sparsepolicy.envs import make_vec, pde_entry
     from sparsepolicy.experiments.rollout import run_episodes
 
+    entry = pde_entry(args.env)
     env = make_vec(
-        pde_entry(args.env).env_id,
+        entry.env_id,
         args.num_envs,
         mu=args.mu,
         sensor_noise=args.noise,
@@ -92,7 +93,9 @@ def simulate(args: argparse.Namespace) -> int:
             return rng.uniform(-1, 1, shape).astype(np.float32)
         return np.full(shape, 0.0 if args.policy == "zero" else 1.0, np.float32)
 
-    episodes = run_episodes(env, policy, seed=args.seed, record=True)
+    # a task has no state to draw: its episodes only
+    figure = out is not None and not entry.is_task
+    episodes = run_episodes(env, policy, seed=args.seed, record=figure)
     pde, n = env.pde, args.num_envs
     steps = int(episodes.steps.max())
     print(f"{args.env}: {n} episode(s) of up to {steps} control steps, policy {args.policy!r}")
@@ -112,6 +115,9 @@ def simulate(args: argparse.Namespace) -> int:
                 [i, *episodes.mu[i], episodes.returns[i], episodes.c1[i], episodes.alpha_c2[i]]
             )
         atomic_write_text(out / "episodes.csv", text.getvalue())
+        if not figure:
+            print(f"wrote {out / 'episodes.csv'}")
+            return 0
         first = int(episodes.steps[0])
         _space_time_figure(
             out / "space_time.png",
@@ -127,9 +133,11 @@ def simulate(args: argparse.Namespace) -> int:
 def modes_command(args: argparse.Namespace) -> int:
     """The unstable modes of the PDE at its target state, and whether its layout sees and
     reaches them (:mod:`sparsepolicy.envs.controllability`)."""
-    from sparsepolicy.envs import linear_modes, pde_entry
+    from sparsepolicy.envs import ExternalTask, linear_modes, pde_entry
 
     pde = pde_entry(args.env).make()
+    if isinstance(pde, ExternalTask):
+        raise pde.refuse("modes (the linear modes of the solver's step)")
     space = pde.parameters
     if args.mu is not None:
         points = {"--mu": space.validate(args.mu, "--mu")}
@@ -614,7 +622,7 @@ def _evaluation_progress(config, env: str, which: str, quiet: bool) -> Iterator[
 
     from sparsepolicy.envs import pde_entry
 
-    steps = config.max_episode_steps or pde_entry(env).pde.timeline.n_control_steps
+    steps = config.max_episode_steps or pde_entry(env).episode_steps
     columns = (TextColumn("[bold]{task.description}"), BarColumn(), TimeElapsedColumn())
     with Progress(*columns, disable=quiet, transient=True) as progress:
         task = progress.add_task(f"evaluating the {which} policy on {env}", total=steps)
@@ -674,12 +682,15 @@ def equations_command(args: argparse.Namespace) -> int:
         cards = run_law_cards(args.run_dir, args.policy, args.precision)
         print("\n\n".join(card.markdown(args.precision) for card in cards))
         return 0
+    from sparsepolicy.envs import action_names
     from sparsepolicy.experiments.laws import with_identities
 
-    params = config.pde_entry.pde.parameters
-    physical = None if args.observed else params.physical_scales
-    actor = with_identities(actor, config.pde_entry.pde)
-    equations = actor.equations(precision=args.precision, physical=physical)
+    pde = config.pde_entry.pde
+    physical = None if args.observed else pde.parameters.physical_scales
+    actor = with_identities(actor, pde)
+    equations = actor.equations(
+        precision=args.precision, physical=physical, action_names=action_names(pde)
+    )
     collapsed = not args.as_learned
     print(equations.latex(collapsed) if args.latex else equations.text(collapsed))
     return 0

@@ -69,12 +69,14 @@ from sparsepolicy.envs.symmetry import (
     Identity,
     LocalLayout,
     LocalParameters,
+    action_names,
     local_actor_layout,
     local_layout,
     observation_names,
     phase_parameters,
 )
 from sparsepolicy.envs.task import ExternalTask, TaskEnv, TaskLayout
+from sparsepolicy.envs.task_checks import check_task
 from sparsepolicy.envs.task_vector import TaskError, TaskVectorEnv, TaskWorkerError
 from sparsepolicy.envs.vector import ParametricPDEVectorEnv
 
@@ -129,9 +131,11 @@ __all__ = [
     "TaskWorkerError",
     "Timeline",
     "TransientCache",
+    "action_names",
     "build_control",
     "check_device",
     "check_pde",
+    "check_task",
     "collocated_layout",
     "definition_failures",
     "ensure_registered",

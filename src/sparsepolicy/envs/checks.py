@@ -27,6 +27,8 @@ from sparsepolicy.envs.env import ParametricPDEEnv, build_control
 from sparsepolicy.envs.errors import PDEBlowUp, PDECheckError
 from sparsepolicy.envs.pde import ParametricPDE
 from sparsepolicy.envs.registry import pde_entry
+from sparsepolicy.envs.task import ExternalTask
+from sparsepolicy.envs.task_checks import check_task, require_valid_task
 
 __all__ = ["PDECheckError", "check_pde", "definition_failures", "require_valid_definition"]
 
@@ -112,12 +114,16 @@ def _describe(array: np.ndarray) -> str:
     return f"{int(bad.sum())} of {array.size} values NaN or inf"
 
 
-def require_valid_definition(pde: ParametricPDE) -> None:
-    """Refuse a PDE whose definition fails :func:`definition_failures`, before any work.
+def require_valid_definition(pde: ParametricPDE | ExternalTask) -> None:
+    """Refuse a PDE whose definition fails :func:`definition_failures` (a task: its
+    ``task_definition_failures``), before any work.
 
     Raises:
         PDECheckError: Listing every failure.
     """
+    if isinstance(pde, ExternalTask):
+        require_valid_task(pde)
+        return
     failures = definition_failures(pde)
     if failures:
         raise PDECheckError(_report(pde, failures))
@@ -128,14 +134,15 @@ def _report(pde: ParametricPDE, failures: list[str]) -> str:
 
 
 def check_pde(
-    pde: ParametricPDE | str,
+    pde: ParametricPDE | ExternalTask | str,
     max_episode_steps: int | None = None,
     constant_actions: Sequence[float] = (0.0, 1.0, -1.0),
 ) -> list[str]:
     """Check that ``pde`` is ready for training; raise with every failure listed.
 
     Args:
-        pde: The PDE, or a registered name / ``"module:Factory"``.
+        pde: The PDE, or a registered name / ``"module:Factory"``; an external task is
+            checked by :func:`~sparsepolicy.envs.task_checks.check_task`.
         max_episode_steps: Check shorter episodes than the PDE's time line (default: the
             whole episode, as training runs it).
         constant_actions: The constant actions (every actuator at that value) that must not
@@ -152,6 +159,8 @@ def check_pde(
     """
     if isinstance(pde, str):
         pde = pde_entry(pde).make()
+    if isinstance(pde, ExternalTask):
+        return check_task(pde, max_episode_steps, constant_actions)
     pde.validate()
     require_valid_definition(pde)  # nothing below can step a PDE that fails these
     space = pde.parameters

@@ -106,6 +106,14 @@ class PDEEntry:
         return pde
 
     @property
+    def episode_steps(self) -> int:
+        """Control steps of an episode: the PDE's time line's, or the task's."""
+        problem = self.pde
+        if isinstance(problem, ExternalTask):
+            return problem.max_episode_steps
+        return problem.timeline.n_control_steps
+
+    @property
     def is_task(self) -> bool:
         """Whether this is an external task (a gymnasium env the product can only step)."""
         return isinstance(self.pde, ExternalTask)

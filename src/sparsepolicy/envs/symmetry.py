@@ -24,6 +24,7 @@ __all__ = [
     "Identity",
     "LocalLayout",
     "LocalParameters",
+    "action_names",
     "local_actor_layout",
     "local_layout",
     "observation_names",
@@ -267,8 +268,19 @@ def phase_parameters(
 
 
 def observation_names(pde) -> list[str]:
-    """``m1..m_Ns`` then the parameter names (the policy's variables)."""
+    """``m1..m_Ns`` then the parameter names (the policy's variables); an external task's
+    own names of its signals where it gives them (``ExternalTask.signal_names``)."""
+    if hasattr(pde, "signal_names"):
+        return list(pde.signal_names)
     return [f"m{i + 1}" for i in range(pde.n_sensors)] + list(pde.parameters.names)
+
+
+def action_names(pde) -> list[str]:
+    """The names of the laws' outputs: ``a1..a_Na``, or an external task's own
+    (``ExternalTask.law_action_names``)."""
+    if hasattr(pde, "law_action_names"):
+        return list(pde.law_action_names)
+    return [f"a{j + 1}" for j in range(pde.n_actuators)]
 
 
 def local_actor_layout(pde, window: int) -> dict[str, Any]:

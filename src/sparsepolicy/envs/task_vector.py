@@ -176,10 +176,11 @@ class _Workers:
             if status in ("ok", "ready"):
                 replies[w] = value
                 continue
+            hung = not answered and process.poll() is None
             self.close()
             if status == "error":
                 raise TaskError(f"{self._describe(w)} failed {self.where}: {value}\n{trace}")
-            if answered or process.poll() is not None:
+            if not hung:
                 raise TaskWorkerError(
                     f"{self._describe(w)} died {self.where} (exit code {process.wait()}); a "
                     "training run resumes from its last checkpoint: train --resume RUN_DIR"

@@ -76,6 +76,8 @@ class ParametricPDEVectorEnv(VectorEnv):
         )
         self.pde = self.control.pde
         self.num_envs = self.control.num_envs
+        self.max_episode_steps = self.control.max_episode_steps
+        self.obs_dim = self.control.obs_dim
         self.metadata = {"autoreset_mode": self.autoreset_mode}
         self.single_observation_space = observation_space(self.control)
         self.single_action_space = action_space(self.control)

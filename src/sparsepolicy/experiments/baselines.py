@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from sparsepolicy.envs import ExternalTask
 from sparsepolicy.experiments.config import TrainConfig
 from sparsepolicy.experiments.evaluate import evaluate_policy, evaluation_plan
 
@@ -29,7 +30,10 @@ FEEDBACK_GAINS = (0.1, 0.3, 1.0, 3.0, 10.0, 30.0, 100.0)
 def actuator_sensors(pde) -> np.ndarray | None:
     """``(n_actuators, n_sensors)`` weights: row ``i`` reads the sensor at actuator ``i``'s
     peak, or averages the two nearest sensors of a 1-D periodic grid where none sits there;
-    ``None`` for a 2-D layout whose actuators' peaks are not sensors (no pair to take)."""
+    ``None`` for a 2-D layout whose actuators' peaks are not sensors (no pair to take), or
+    for an external task (its sensors have no positions)."""
+    if isinstance(pde, ExternalTask):
+        return None
     shapes = np.asarray(pde.actuators).reshape(pde.n_actuators, -1)
     sensors = np.asarray(pde.sensor_indices).ravel()
     weights = np.zeros((pde.n_actuators, len(sensors)))

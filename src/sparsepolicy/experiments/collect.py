@@ -79,7 +79,7 @@ class Collection(abc.ABC):
 
     def __init__(self, config: TrainConfig, env, agent) -> None:
         self.config, self.env, self.agent = config, env, agent
-        self.horizon = env.control.max_episode_steps
+        self.horizon = env.max_episode_steps
 
     @abc.abstractmethod
     def run_round(self, rng: np.random.Generator, round_index: int) -> RoundResult:
@@ -185,7 +185,7 @@ class ReplayCollection(EpisodeCollection):
     def __init__(self, config: TrainConfig, env, agent) -> None:
         super().__init__(config, env, agent)
         self.buffer = ReplayBuffer(
-            env.control.obs_dim + agent.time_feature, env.pde.n_actuators, config.buffer_size
+            env.obs_dim + agent.time_feature, env.pde.n_actuators, config.buffer_size
         )
         self.warmup = True
         self.step_updates: list[dict[str, float]] = []  # schedule "step": this round's
@@ -275,8 +275,8 @@ class SearchCollection(EpisodeCollection):
     run's episode), and the agent steps from their returns."""
 
     def __init__(self, config: TrainConfig, env, agent) -> None:
-        horizon = min(agent.config.horizon or np.inf, env.control.max_episode_steps)
-        if horizon != env.control.max_episode_steps:
+        horizon = min(agent.config.horizon or np.inf, env.max_episode_steps)
+        if horizon != env.max_episode_steps:
             env = make_vec(
                 config.pde_entry.env_id,
                 config.num_envs,
@@ -319,7 +319,7 @@ class GradientCollection(Collection):
 
     def __init__(self, config: TrainConfig, env, agent) -> None:
         super().__init__(config, env, agent)
-        self.horizon = int(min(agent.config.horizon or np.inf, env.control.max_episode_steps))
+        self.horizon = int(min(agent.config.horizon or np.inf, env.max_episode_steps))
         self.dynamics = DifferentiableControl(env.pde, env.control.solver)
 
     def run_round(self, rng: np.random.Generator, round_index: int) -> RoundResult:

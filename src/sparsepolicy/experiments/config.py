@@ -517,7 +517,9 @@ class TrainConfig:
                 "env_device": (_is_device_name, "a torch device name ('cpu', 'cuda', ...)"),
             },
         )
-        _env_entry(self.env)
+        entry = _env_entry(self.env)
+        if entry.is_task:
+            self._check_task_fields(entry.pde)
         if self.prune.terms:
             if not AGENTS[self.agent].has_law:
                 raise ValueError(
@@ -560,6 +562,20 @@ class TrainConfig:
             raise ValueError(
                 "warmup_episodes must be >= 1 when normalize is on (agent "
                 f"{self.agent!r}): the normalisation is fitted on the warm-up data"
+            )
+
+    def _check_task_fields(self, task) -> None:
+        """Refuse what an external task cannot run: gradients through the solver (APG), the
+        solver's shift symmetries (symmetry replay), a device for the solver."""
+        collection = ALGORITHMS[self.algorithm][0].collection
+        if collection == "gradient":
+            raise ValueError(f"agent {self.agent!r}: " + str(task.refuse("analytic gradients")))
+        if self.symmetry_replay:
+            raise ValueError("symmetry_replay: " + str(task.refuse("the layout's symmetries")))
+        if self.env_device != "cpu":
+            raise ValueError(
+                f"env_device must be 'cpu' on the external task {self.env!r} (its env steps "
+                f"where it steps); got {self.env_device!r}"
             )
 
     @property

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from sparsepolicy.envs import local_actor_layout
+from sparsepolicy.envs import ExternalTask, action_names, local_actor_layout, observation_names
 from sparsepolicy.experiments.config import read_run_config, run_label
 from sparsepolicy.experiments.evaluate import (
     evaluate_policy,
@@ -39,9 +39,16 @@ __all__ = [
 FRONTIER_BUDGETS: tuple[int | None, ...] = (1, 2, 3, 5, 8, 10, 20, None)
 
 
-def own_sensors(pde) -> list[int]:
+def own_sensors(pde) -> list[int | None]:
     """Per actuator, the index of the nearest sensor (periodic grid distance to the peak of the
-    actuator's shape): its collocated sensor on KS, the upstream neighbour on CDR."""
+    actuator's shape): its collocated sensor on KS, the upstream neighbour on CDR. An external
+    task's sensors have no positions: its layout's ``m0`` where it has one, else none."""
+    if isinstance(pde, ExternalTask):
+        layout = pde.layout
+        if layout is None or "m0" not in layout.window_names:
+            return [None] * pde.n_actuators
+        column = list(layout.window_names).index("m0")
+        return [int(window[column]) for window in np.asarray(layout.sensor_windows)]
     n_points = pde.actuators.shape[1]
     centres = np.argmax(pde.actuators, axis=1)
     distance = np.abs(centres[:, None] - np.asarray(pde.sensor_indices)[None, :])
@@ -90,17 +97,23 @@ def run_law_cards(
         # the law as `equations` prints it, collapsed through the PDE's identities; the
         # card's table keeps the learned terms, each with its contribution
         shared = with_identities(actor, pde)
-        laws = shared.equations(precision=precision, physical=pde.parameters.physical_scales)
+        laws = shared.equations(
+            precision=precision,
+            physical=pde.parameters.physical_scales,
+            action_names=action_names(pde),
+        )
         latex = [laws.latex().split(" \\\\\n")[0]]
+        outputs = actor.law_names
     else:
-        names = [f"m{i + 1}" for i in range(pde.n_sensors)]
-        own = [names[i] for i in own_sensors(pde)]
+        names = observation_names(pde)
+        own = ["none" if i is None else names[i] for i in own_sensors(pde)]
         parameters, physical = list(pde.parameters.names), pde.parameters.physical_scales
+        outputs = action_names(pde)
     return law_cards(
         actor.library,
         actor.dictionary.coefficients().double().numpy(),
         term_contributions(actor, states).numpy(),
-        actor.law_names,
+        outputs,
         own,
         parameters,
         scale=actor.action_scale,

@@ -66,8 +66,11 @@ GENERIC_2D_WINDOW = 5
 
 def pde_presets(entry: PDEEntry) -> dict[str, dict[str, Any]]:
     """The training presets of ``entry``'s PDE, preset name -> ``TrainConfig`` fields: the
-    generic ones with the PDE's own merged over them, preset by preset."""
+    generic ones with the PDE's own merged over them, preset by preset (an external task has
+    no generic ``fast``: that is gradients through the product's solver)."""
     merged = {name: dict(fields) for name, fields in GENERIC_PRESETS.items()}
+    if entry.is_task:  # "fast" is gradients through the product's own solver
+        del merged["fast"]
     for name, fields in entry.presets.items():
         merged[name] = {**merged.get(name, {}), **fields}
     return merged
@@ -88,6 +91,10 @@ def pde_auto(entry: PDEEntry) -> dict[str, Any]:
             f"allowed: {sorted(GENERIC_AUTO)}"
         )
     generic = dict(GENERIC_AUTO)
-    if entry.pde.grid.ndim == 2:  # the own sensor and its 4 nearest: a whole shell of a lattice
+    if entry.is_task:  # a task's layout says how wide a window is
+        layout = entry.pde.layout
+        if layout is not None:
+            generic["local_window"] = len(layout.window_names)
+    elif entry.pde.grid.ndim == 2:  # the own sensor and its 4 nearest: a whole shell of a lattice
         generic["local_window"] = GENERIC_2D_WINDOW
     return {**generic, **entry.auto}

@@ -28,7 +28,7 @@ from matplotlib.transforms import Affine2D
 
 from sparsepolicy import __version__
 from sparsepolicy._atomic import atomic_write_text
-from sparsepolicy.envs import PDEEntry, pde_entry
+from sparsepolicy.envs import PDEEntry, action_names, pde_entry
 from sparsepolicy.experiments import confidence, figures, provenance
 from sparsepolicy.experiments.config import (
     AGENTS,
@@ -239,21 +239,24 @@ def _figures(runs_dir: Path, pde, fig_dir: Path, frontier_summary, rows) -> dict
     # the figures' episodes are the runs' own (the smoke preset's short ones, else the PDE's)
     horizons = {read_run_config(d).max_episode_steps for d in run_directories(runs_dir)}
     horizon = horizons.pop() if len(horizons) == 1 else None
-    return {
+    pictures = {
         "Training and evaluation curves": figures.training_curves(
             runs_dir, pde, fig_dir / "training_curves"
-        ),
-        "Control at the named test points, selected policies": figures.space_time(
+        )
+    }
+    if not pde.is_task:  # an external task has no state field to draw
+        pictures["Control at the named test points, selected policies"] = figures.space_time(
             runs_dir, pde, fig_dir / "space_time", max_episode_steps=horizon
-        ),
-        "Uncontrolled solutions": figures.space_time(
+        )
+        pictures["Uncontrolled solutions"] = figures.space_time(
             None,
             pde,
             fig_dir / "uncontrolled",
             agents=(),
             mus=_uncontrolled_mus(pde),
             max_episode_steps=horizon,
-        ),
+        )
+    return pictures | {
         "Sparsity of the learned coefficients": figures.sparsity(
             runs_dir, pde, fig_dir / "sparsity"
         ),
@@ -593,7 +596,7 @@ def _equations(runs_dir: Path, pde: PDEEntry) -> list[str]:
                 f"R^2 per actuator {', '.join(f'{r:.3f}' for r in report['holdout_r2'])}.",
                 "",
             ]
-        law = actor.equations(physical=physical)
+        law = actor.equations(physical=physical, action_names=action_names(pde.pde))
         code = ["```", *(w for line in str(law).splitlines() for w in _wrap(line)), "```"]
         terms = max(len(one.terms) for one in law.simplified.laws)
         if terms <= FOLD_TERMS:

@@ -33,7 +33,7 @@ import torch
 
 from sparsepolicy._atomic import atomic_write_text
 from sparsepolicy.agents import ALGORITHMS
-from sparsepolicy.envs import check_device, make_vec, require_valid_definition
+from sparsepolicy.envs import action_names, check_device, make_vec, require_valid_definition
 from sparsepolicy.experiments import provenance
 from sparsepolicy.experiments.build import build_agent, on_cpu, require_buildable, warm_start
 from sparsepolicy.experiments.collect import COLLECTIONS
@@ -226,7 +226,8 @@ class _Run:
         if hasattr(actor, "equations"):
             scales = self.pde.parameters.physical_scales
             name = "equations.txt" if which == "final" else f"equations_{which}.txt"
-            atomic_write_text(run_dir / name, str(actor.equations(physical=scales)) + "\n")
+            law = actor.equations(physical=scales, action_names=action_names(self.pde))
+            atomic_write_text(run_dir / name, str(law) + "\n")
 
 
 def train(

@@ -1,0 +1,93 @@
+"""External tasks for the tests: module-level factories, so that worker processes rebuild them."""
+
+import os
+import time
+
+import gymnasium as gym
+import numpy as np
+
+from sparsepolicy.envs import KS_PARAMETERS, ExternalTask, ParameterSpace, ParametricPDEEnv
+
+KS_ALPHA = 0.1
+
+
+def make_ks_env() -> gym.Env:
+    """The product's own KS env, to be stepped as a black box (mu at reset)."""
+    return ParametricPDEEnv("ks")
+
+
+#: KS through gymnasium only: its solver is not touched, its observation ends with mu / 10.
+KS_BLACK_BOX = ExternalTask(
+    make_ks_env,
+    KS_PARAMETERS,
+    max_episode_steps=1000,
+    name="ks-black-box",
+    mu_via="reset",
+    observation_has_mu=True,
+    cost="state_cost",
+    action_cost="action_cost",
+    alpha=KS_ALPHA,
+)
+
+#: A parameter in [0, 2], trained on 0.5 and 1, extrapolated beyond 1.
+DRIFT = ParameterSpace(names=("k",), low=(0.0,), high=(2.0,), grid=((0.5, 1.0),), obs_scale=(1.0,))
+
+
+class Drift(gym.Env):
+    """``x' = (1 + 0.1 k) x + 0.1 u`` on two signals, ``u`` in ``[-2, 2]``; ``c1 = x . x``.
+
+    Args:
+        k: The parameter (its constructor keyword).
+        sleep: Seconds each step waits (a slow simulator that keeps no core busy).
+        fail_at: ``(step, how)``: at that step of an episode ``"raise"``, ``"exit"`` (the
+            process dies) or ``"hang"``.
+    """
+
+    def __init__(self, k: float = 1.0, sleep: float = 0.0, fail_at=None):
+        self.k, self.sleep, self.fail_at = k, sleep, fail_at
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (2,), np.float32)
+        self.action_space = gym.spaces.Box(-2.0, 2.0, (1,), np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        if options and "mu" in options:
+            self.k = float(options["mu"][0])
+        self.x = self.np_random.uniform(-1, 1, 2)
+        self.t = 0
+        return self.x.astype(np.float32), {}
+
+    def step(self, action):
+        self.t += 1
+        if self.fail_at is not None and self.t == self.fail_at[0]:
+            how = self.fail_at[1]
+            if how == "raise":
+                raise RuntimeError("the solver diverged")
+            if how == "exit":
+                os._exit(3)
+            time.sleep(3600)
+        if self.sleep:
+            time.sleep(self.sleep)
+        cost = float(self.x @ self.x)
+        self.x = (1 + 0.1 * self.k) * self.x + 0.1 * float(action[0])
+        return self.x.astype(np.float32), -cost, False, False, {"x_cost": cost}
+
+
+def make_drift(mu) -> Drift:
+    return Drift(k=float(mu[0]))
+
+
+def make_slow_drift(mu) -> Drift:
+    return Drift(k=float(mu[0]), sleep=0.02)
+
+
+def make_failing_drift(mu, how="exit") -> Drift:
+    return Drift(k=float(mu[0]), fail_at=(5, how))
+
+
+def drift_task(make=make_drift, **fields) -> ExternalTask:
+    return ExternalTask(make, DRIFT, **{"max_episode_steps": 20, "name": "drift", **fields})
+
+
+def make_deaf_drift(mu) -> Drift:
+    """A factory that forgets its parameter."""
+    return Drift(k=1.0)
