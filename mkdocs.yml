@@ -21,6 +21,7 @@ nav:
   - Results and reproduction: results.md
   - Environments: environments.md
   - Bring your own PDE: custom-pde.md
+  - A simulator of your own: own-simulator.md
   - Algorithms and presets: algorithms.md
   - Laws:
       - Few-term laws: few-term-laws.md

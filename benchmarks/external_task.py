@@ -1,0 +1,124 @@
+"""Is the external-task path the bottleneck? KS as a black box against the native path, and a
+slow simulator stepped in worker processes.
+
+Two tables, each measured in one run, ``--repeats`` times, medians:
+
+1. **KS, native against black box** (``examples/ks_black_box.py``: the product's own KS reached
+   only through gymnasium ``make``): the wall seconds and episodes per second of a TD3 training
+   run (``l0-poly-td3``, the smoke preset's budget at ``--episodes`` episodes of
+   ``--steps`` control steps) on each, alternated, and their ratio (target: the black box at
+   least 0.8x the native rate). The two runs' metrics are compared too: the same seed gives
+   the same training on both (KS's initial condition draws nothing from the generator).
+2. **A simulator that waits** (``examples/slow_task.py``: 20 ms per step, no core busy):
+   control steps per second of 8 sub-envs over one 50-step episode, in this process and in 1,
+   2 and 4 worker processes (target: 4 workers at least 3x 1 worker).
+
+::
+
+    python benchmarks/external_task.py [--repeats 3] [--episodes 16] [--steps 250]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+sys.path.append(str(EXAMPLES))
+
+from ks_black_box import ks_black_box  # noqa: E402
+from slow_task import slow  # noqa: E402
+
+import sparsepolicy  # noqa: E402
+from sparsepolicy.envs import make_vec  # noqa: E402
+from sparsepolicy.experiments.config import preset  # noqa: E402
+from sparsepolicy.experiments.rollout import run_episodes  # noqa: E402
+from sparsepolicy.experiments.train import train  # noqa: E402
+
+
+def training_seconds(env: str, episodes: int, steps: int, out: Path) -> tuple[float, str]:
+    """Wall seconds of one training run on ``env`` and its last metrics row."""
+    config = preset("smoke", env, agent="l0-poly-td3", episodes=episodes, max_episode_steps=steps)
+    start = time.perf_counter()
+    train(config, out / env)
+    seconds = time.perf_counter() - start
+    return seconds, (out / env / "metrics.csv").read_text().splitlines()[-1]
+
+
+def worker_rate(env_id: str, workers: int | None, n: int = 8) -> float:
+    """Control steps per second of ``n`` sub-envs over one episode (workers already started)."""
+    env = make_vec(env_id, n, autoreset_mode="Disabled", workers=workers)
+    zero = np.zeros((n, env.pde.n_actuators), np.float32)
+    start = time.perf_counter()
+    episodes = run_episodes(env, lambda obs: zero, seed=0)
+    seconds = time.perf_counter() - start
+    env.close()
+    return float(episodes.steps.sum()) / seconds
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--episodes", type=int, default=16)
+    parser.add_argument("--steps", type=int, default=250)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    sparsepolicy.register_pde("ks-black-box", ks_black_box)
+    slow_entry = sparsepolicy.register_pde("slow", slow)
+
+    times: dict[str, list[float]] = {"ks": [], "ks-black-box": []}
+    metrics: dict[str, set[str]] = {"ks": set(), "ks-black-box": set()}
+    for _ in range(args.repeats):
+        for env in times:
+            with tempfile.TemporaryDirectory() as tmp:
+                seconds, last = training_seconds(env, args.episodes, args.steps, Path(tmp))
+            times[env].append(seconds)
+            metrics[env].add(last.rsplit(",", 2)[0])  # all but the timing-free counters
+    native, black_box = (statistics.median(times[e]) for e in times)
+    print(
+        f"## KS, native against black box: l0-poly-td3, {args.episodes} episodes of "
+        f"{args.steps} steps, medians of {args.repeats}"
+    )
+    print()
+    print("| path | wall s | episodes / s | ratio to native |")
+    print("|---|---:|---:|---:|")
+    for name, seconds in (("native", native), ("black box", black_box)):
+        print(
+            f"| {name} | {seconds:.2f} | {args.episodes / seconds:.2f} | {native / seconds:.2f}x |"
+        )
+    same = metrics["ks"] == metrics["ks-black-box"] and len(metrics["ks"]) == 1
+    print()
+    print(f"same training (last metrics row) on both paths: {'yes' if same else 'NO'}")
+    print()
+
+    rates: dict[str, list[float]] = {}
+    for _ in range(args.repeats):
+        for label, workers in (
+            ("in process", 0),
+            ("1 worker", 1),
+            ("2 workers", 2),
+            ("4 workers", 4),
+        ):
+            rates.setdefault(label, []).append(worker_rate(slow_entry.env_id, workers))
+    base = statistics.median(rates["1 worker"])
+    print(
+        f"## A simulator that waits 20 ms a step: 8 sub-envs, one 50-step episode, medians "
+        f"of {args.repeats}"
+    )
+    print()
+    print("| backend | control steps / s | ratio to 1 worker |")
+    print("|---|---:|---:|")
+    for label, values in rates.items():
+        rate = statistics.median(values)
+        print(f"| {label} | {rate:.1f} | {rate / base:.2f}x |")
+
+
+if __name__ == "__main__":
+    main()
