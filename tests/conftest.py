@@ -1,5 +1,13 @@
 """Test-wide settings: one torch thread (2-core CI machines; oversubscription is 10x slower)."""
 
+import sys
+from pathlib import Path
+
 import torch
 
 torch.set_num_threads(1)
+
+# The external tasks' modules are imported by name, here and in the worker processes they start
+# (which take this path): the tests' own (task_envs) and the examples' (pendulum_task, ...).
+ROOT = Path(__file__).resolve().parents[1]
+sys.path[:0] = [str(ROOT / "tests"), str(ROOT / "examples")]

@@ -9,15 +9,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
-from task_envs import (
-    DRIFT,
-    KS_BLACK_BOX,
-    Drift,
-    drift_task,
-    make_deaf_drift,
-    make_drift,
-    make_failing_drift,
-)
+from ks_black_box import ks_black_box
 
 import sparsepolicy
 from sparsepolicy.envs import (
@@ -36,6 +28,14 @@ from sparsepolicy.envs import (
 from sparsepolicy.envs import registry as registry_module
 from sparsepolicy.experiments.baselines import actuator_sensors, feedback_policy
 from sparsepolicy.experiments.evaluate import evaluate_policy, evaluation_sets
+from task_envs import (
+    DRIFT,
+    Drift,
+    drift_task,
+    make_deaf_drift,
+    make_drift,
+    make_failing_drift,
+)
 
 
 @pytest.fixture
@@ -149,7 +149,7 @@ def test_the_product_s_ks_as_a_black_box_evaluates_a_law_as_the_native_path_does
     """Clean: the same numbers, to the last digit. Noisy: the black box adds the noise (from
     the same generator stream) to the float32 reading the env returns, the native path to the
     float64 state before it is rounded, so the returns agree to float32 rounding."""
-    entry = sparsepolicy.register_pde("ks-black-box", KS_BLACK_BOX)
+    entry = sparsepolicy.register_pde("ks-black-box", ks_black_box)
     ks = pde_entry("ks")
     policy = feedback_policy(actuator_sensors(ks.pde), 1.0)
     mu = evaluation_sets(ks.pde.parameters, 2)["extrapolation"]

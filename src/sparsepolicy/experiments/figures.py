@@ -441,11 +441,13 @@ def generalisation(
     max_episode_steps: int | None = None,
 ) -> list[Path]:
     """Return of the selected policies against the parameter across its full range (the first
-    parameter varied, the others at the interpolation point), over episodes of at most
-    ``max_episode_steps`` control steps (default: the PDE's episode)."""
+    parameter varied, the others at the interpolation point, or the training box's centre
+    where the space names none), over episodes of at most ``max_episode_steps`` control steps
+    (default: the PDE's episode)."""
     space = pde.pde.parameters
     grid = np.linspace(space.low[0], space.high[0], n)
-    base = np.array(space.test_points["interpolation"], float)
+    centre = (space.train_low + space.train_high) / 2
+    base = np.array(space.test_points.get("interpolation", centre), float)
     mus = np.tile(base, (n, 1))
     mus[:, 0] = grid
     fig, ax = plt.subplots(figsize=(7, 4), constrained_layout=True)

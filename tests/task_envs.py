@@ -6,35 +6,15 @@ import time
 import gymnasium as gym
 import numpy as np
 
-from sparsepolicy.envs import KS_PARAMETERS, ExternalTask, ParameterSpace, ParametricPDEEnv
-
-KS_ALPHA = 0.1
-
-
-def make_ks_env() -> gym.Env:
-    """The product's own KS env, to be stepped as a black box (mu at reset)."""
-    return ParametricPDEEnv("ks")
-
-
-#: KS through gymnasium only: its solver is not touched, its observation ends with mu / 10.
-KS_BLACK_BOX = ExternalTask(
-    make_ks_env,
-    KS_PARAMETERS,
-    max_episode_steps=1000,
-    name="ks-black-box",
-    mu_via="reset",
-    observation_has_mu=True,
-    cost="state_cost",
-    action_cost="action_cost",
-    alpha=KS_ALPHA,
-)
+from sparsepolicy.envs import ExternalTask, ParameterSpace
 
 #: A parameter in [0, 2], trained on 0.5 and 1, extrapolated beyond 1.
 DRIFT = ParameterSpace(names=("k",), low=(0.0,), high=(2.0,), grid=((0.5, 1.0),), obs_scale=(1.0,))
 
 
 class Drift(gym.Env):
-    """``x' = (1 + 0.1 k) x + 0.1 u`` on two signals, ``u`` in ``[-2, 2]``; ``c1 = x . x``.
+    """``x1' = (1 + 0.1 k) x1 + 0.5 u``, ``x2' = 0.5 x2``, ``u`` in ``[-2, 2]``; ``c1 = x . x``
+    (unstable without control for ``k > 0``).
 
     Args:
         k: The parameter (its constructor keyword).
@@ -68,7 +48,7 @@ class Drift(gym.Env):
         if self.sleep:
             time.sleep(self.sleep)
         cost = float(self.x @ self.x)
-        self.x = (1 + 0.1 * self.k) * self.x + 0.1 * float(action[0])
+        self.x = self.x * np.array([1 + 0.1 * self.k, 0.5]) + np.array([0.5, 0.0]) * action[0]
         return self.x.astype(np.float32), -cost, False, False, {"x_cost": cost}
 
 

@@ -1,0 +1,167 @@
+"""The pipeline on an external task: every algorithm and actor trains, evaluates and prints its
+law in the task's names; what needs the product's solver is refused with the reason; a law
+learns; ``reproduce`` writes its report; a run steps its envs in worker processes."""
+
+import json
+
+import numpy as np
+import pytest
+
+from sparsepolicy.cli import main
+from sparsepolicy.envs import TaskLayout, is_registered, register_pde
+from sparsepolicy.experiments.config import preset
+from sparsepolicy.experiments.evaluate import evaluate_run, zero_action_rows
+from sparsepolicy.experiments.train import train
+from task_envs import drift_task
+
+#: The drift task under a name, its signals named, a layout for the shared law.
+TASK = "drift-pipeline"
+
+
+@pytest.fixture(scope="module", autouse=True)
+def task():
+    if not is_registered(TASK):
+        register_pde(
+            TASK,
+            drift_task(
+                observation_names=("x1", "x2"),
+                action_names=("u",),
+                layout=TaskLayout(sensor_windows=[[0, 1]], window_names=("m0", "mR1")),
+            ),
+        )
+
+
+@pytest.mark.parametrize(
+    "agent",
+    [
+        "td3",
+        "td3-no-param",
+        "l0-poly-td3",
+        "l1-poly-ddpg",
+        "l0-local-sac",
+        "l0-poly-ppo",
+        "l1-poly-ars",
+    ],
+)
+def test_every_algorithm_trains_and_evaluates_on_a_task(tmp_path, agent):
+    # ARS runs two rounds of its own population (the smoke preset's rule)
+    sizes = {} if agent.endswith("ars") else {"episodes": 8, "warmup_episodes": 4, "num_envs": 4}
+    config = preset("smoke", TASK, agent=agent, eval_episodes=2, validation_episodes=2, **sizes)
+    run = train(config, tmp_path / "run")
+    rows = evaluate_run(run, which="selected")
+    assert {r["set"] for r in rows} == {"validation", "interpolation", "extrapolation"}
+    assert {r["noise"] for r in rows} == {0.0, config.eval_noise}
+    assert all(np.isfinite(r["c1"]) for r in rows)
+    law = run / "equations.txt"
+    if agent.startswith(("l0", "l1")):
+        text = law.read_text()
+        # a law per actuator is named by the action; the shared law reads its window
+        first = "a_i = tanh(" if "local" in agent else "u = tanh("
+        assert text.startswith(first) and "m1" not in text and "a1" not in text
+        assert ("u: m0 = x1, mR1 = x2" in text) == ("local" in agent)
+
+
+def test_a_law_learns_on_the_task_far_below_the_zero_action(tmp_path):
+    # x' = (1 + 0.1 k) x + 0.1 u is unstable without control: the zero action's c1 grows
+    config = preset(
+        "smoke",
+        TASK,
+        agent="l0-poly-td3",
+        episodes=48,
+        warmup_episodes=8,
+        updates_per_episode=40,
+        eval_every=0,
+        eval_episodes=4,
+    )
+    run = train(config, tmp_path / "run")
+    learned = [r["c1"] for r in evaluate_run(run, which="final") if r["noise"] == 0]
+    zero = [
+        r["c1"] for r in zero_action_rows(config) if r["noise"] == 0 and r["set"] != "validation"
+    ]
+    assert np.mean(learned) < 0.1 * np.mean(zero), (np.mean(learned), np.mean(zero))
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["train", "--agent", "l0-local-apg"], "needs the product's own solver"),
+        (["train", "--preset", "fast"], "preset must be one of"),
+        (["train", "--symmetry-replay", "true"], "symmetry_replay: the layout's symmetries needs"),
+        (["train", "--env-device", "cuda"], "env_device must be 'cpu'"),
+        (["modes"], "modes (the linear modes of the solver's step) needs"),
+    ],
+)
+def test_what_needs_the_product_s_solver_is_refused_with_the_reason(
+    tmp_path, capsys, argv, message
+):
+    command, *flags = argv
+    out = ["--out", str(tmp_path / "run"), "--preset", "smoke"] if command == "train" else []
+    if "--preset" in flags:
+        out = out[:2]
+    assert main([command, "--env", TASK, *flags, *out]) == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "run").exists()
+
+
+def test_a_run_steps_its_envs_in_worker_processes_and_prunes_to_a_budget(tmp_path, capsys):
+    register_pde(
+        "drift-workers",
+        drift_task(observation_names=("x1", "x2"), action_names=("u",), workers=2),
+        replace=True,
+    )
+    run = tmp_path / "run"
+    argv = [
+        "--env",
+        "drift-workers",
+        "--agent",
+        "l0-poly-td3",
+        "--preset",
+        "smoke",
+        "--episodes",
+        "8",
+        "--num-envs",
+        "4",
+    ]
+    assert main(["train", *argv, "--out", str(run), "--quiet"]) == 0
+    in_process = tmp_path / "in-process"
+    register_pde(
+        "drift-workers",
+        drift_task(observation_names=("x1", "x2"), action_names=("u",)),
+        replace=True,
+    )
+    assert main(["train", *argv, "--out", str(in_process), "--quiet"]) == 0
+    assert (run / "metrics.csv").read_text() == (in_process / "metrics.csv").read_text()
+    pruned = tmp_path / "pruned"
+    assert (
+        main(
+            ["prune", str(run), "--terms", "2", "--episodes", "4", "--out", str(pruned), "--quiet"]
+        )
+        == 0
+    )
+    law = (pruned / "equations.txt").read_text().splitlines()[0]
+    assert law.startswith("u = tanh(") and law.count(" x") + law.count("(x") <= 4
+
+
+def test_reproduce_on_a_task_writes_its_report_without_the_solver_s_figures(tmp_path, capsys):
+    out = tmp_path / "study"
+    argv = [
+        "reproduce",
+        "--env",
+        TASK,
+        "--preset",
+        "smoke",
+        "--seeds",
+        "1",
+        "--agents",
+        "td3,l0-poly-td3",
+        "--episodes",
+        "8",
+        "--out",
+        str(out),
+    ]
+    assert main(argv) == 0
+    report = (out / "report.md").read_text()
+    assert "| l0-poly-td3 |" in report and "| td3 |" in report
+    assert "Uncontrolled solutions" not in report and "space_time" not in report
+    assert "u = tanh(" in report
+    assert json.loads((out / "study.json").read_text())["env"] == TASK
