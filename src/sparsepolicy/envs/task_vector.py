@@ -36,7 +36,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from sparsepolicy.envs.task import ExternalTask, TaskEnv
-from sparsepolicy.envs.vector import merge_info, scatter_info
+from sparsepolicy.envs.vector import merge_info, per_env_mu, scatter_info
 
 __all__ = ["TaskError", "TaskVectorEnv", "TaskWorkerError"]
 
@@ -332,7 +332,7 @@ class TaskVectorEnv(VectorEnv):
             seeds = [seed + i for i in range(n)] if isinstance(seed, int) else list(seed)
             if len(seeds) != n:
                 raise ValueError(f"seed must be an int or {n} ints; got {len(seeds)}")
-        mus = self._per_env_mu(options.get("mu"))
+        mus = per_env_mu(options.get("mu"), self.task.parameters.dim, n) or [None] * n
         self._set_backend_where("at reset", rows)
         replies = self.backend.reset([(int(i), seeds[i], mus[i]) for i in rows])
         infos = []
@@ -343,20 +343,6 @@ class TaskVectorEnv(VectorEnv):
         self._done[rows] = False
         self._started = True
         return self._obs.copy(), _stacked(infos, rows, n)
-
-    def _per_env_mu(self, mu) -> list[np.ndarray | None]:
-        if mu is None:
-            return [None] * self.num_envs
-        arr = np.asarray(mu, dtype=np.float64)
-        p, n = self.task.parameters.dim, self.num_envs
-        if arr.ndim <= 1 and arr.size == p:
-            return [arr.reshape(p)] * n
-        if arr.shape == (n, p) or (p == 1 and arr.shape == (n,)):
-            return list(arr.reshape(n, p))
-        raise ValueError(
-            f"options['mu'] must be one parameter of {p} value(s) or one row per sub-env "
-            f"({n}, {p}); got shape {arr.shape}"
-        )
 
     def _set_backend_where(self, what: str, rows: np.ndarray) -> None:
         """What a worker's failure message says it was doing (the step and the parameter)."""

@@ -107,26 +107,13 @@ class ParametricPDEVectorEnv(VectorEnv):
             self._np_random, self._np_random_seed = seeding.np_random(seeds[0])
             for i in rows:
                 self._rngs[i] = seeding.np_random(seeds[i])[0]
-        overrides = self._per_env_mu(options.get("mu"), rows)
+        mu = per_env_mu(options.get("mu"), self.pde.parameters.dim, self.num_envs)
+        overrides = None if mu is None else [mu[i] for i in rows]
         obs, info = self.control.reset(rows, [self._rngs[i] for i in rows], overrides)
         self._obs[rows] = obs
         self._pending_reset[rows] = False
         self._started[rows] = True
         return self._obs.copy(), scatter_info(info, rows, self.num_envs)
-
-    def _per_env_mu(self, mu, rows: np.ndarray):
-        if mu is None:
-            return None
-        arr = np.asarray(mu, dtype=np.float64)
-        p = self.pde.parameters.dim
-        if arr.ndim <= 1 and arr.size == p:
-            return [arr.reshape(p)] * len(rows)
-        if arr.shape == (self.num_envs, p) or (p == 1 and arr.shape == (self.num_envs,)):
-            return list(arr.reshape(self.num_envs, p)[rows])
-        raise ValueError(
-            f"options['mu'] must be one parameter of {p} value(s) or one row per sub-env "
-            f"({self.num_envs}, {p}); got shape {arr.shape}"
-        )
 
     def step(self, actions):
         if not np.all(self._started):
@@ -166,6 +153,26 @@ class ParametricPDEVectorEnv(VectorEnv):
         elif self.autoreset_mode == AutoresetMode.NEXT_STEP:
             self._pending_reset = done
         return self._obs.copy(), reward, terminated, truncated, infos
+
+
+def per_env_mu(mu, p: int, n: int) -> list[np.ndarray] | None:
+    """``options["mu"]`` of a vector reset as one ``(p,)`` row per sub-env: one parameter for
+    all ``n`` sub-envs, or one row each; ``None`` stays ``None``.
+
+    Raises:
+        ValueError: Any other shape.
+    """
+    if mu is None:
+        return None
+    arr = np.asarray(mu, dtype=np.float64)
+    if arr.ndim <= 1 and arr.size == p:
+        return [arr.reshape(p)] * n
+    if arr.shape == (n, p) or (p == 1 and arr.shape == (n,)):
+        return list(arr.reshape(n, p))
+    raise ValueError(
+        f"options['mu'] must be one parameter of {p} value(s) or one row per sub-env "
+        f"({n}, {p}); got shape {arr.shape}"
+    )
 
 
 def scatter_info(info: dict[str, np.ndarray], rows: np.ndarray, n: int) -> dict[str, np.ndarray]:
