@@ -6,17 +6,25 @@ The per-actuator law's features grow like the cube of its inputs (``C(n + 3, 3)`
 = 56`` on ``mL1, m0, mR1, fc, fs``). Same batch (256), same critics, one torch thread, the
 agents timed interleaved in one process; medians of ``--repeats``.
 
+On the 8 x 8 lattice (``ks2d-8x8``, 64 jets) the shared law's window has 9 inputs and 220
+monomials, formed for each of 256 x 64 windows; ``PolynomialLibrary.combine`` contracts the
+coefficient tensor with ``[1, x]`` instead. The row ``  features (before)`` is the same agent
+with the features formed and multiplied (``Library.combine``, the path before), in the same
+process, interleaved.
+
 The shared law also runs with the local critic (``td3.critic = "local"``, 64-64: one Q network
 for every actuator, which reads ``batch x actuators`` rows), the row ``+ local critic``. A
 per-actuator law too large to build on a PDE (``ks-176``) is left out of its rows, said so.
 
-    python benchmarks/scale_updates.py [--repeats 3] [--steps 20] [--pdes ks,ks-44,ks-88]
+    python benchmarks/scale_updates.py [--repeats 3] [--steps 20]
+        [--pdes ks,ks-44,ks-88,ks2d-8x8]
 """
 
 from __future__ import annotations
 
 import argparse
 import statistics
+import types
 
 import numpy as np
 import torch
@@ -24,23 +32,33 @@ import torch
 from sparsepolicy.envs import pde_entry
 from sparsepolicy.experiments import preset
 from sparsepolicy.experiments.build import build_agent
+from sparsepolicy.policies import Library
 from update_throughput import filled_buffer, rate  # this script's neighbour
 
 BATCH = 256
 #: Row label -> (agent, td3 overrides).
 AGENTS = {
     "l0-local-td3": ("l0-local-td3", {}),
+    "  features (before)": ("l0-local-td3", {}),
     "+ local critic": ("l0-local-td3", {"critic": "local", "critic_hidden": (64, 64)}),
     "l0-poly-td3": ("l0-poly-td3", {}),
     "td3": ("td3", {}),
 }
 
 
+def form_features(agent) -> None:
+    """Make the agent's actors form the features and multiply (the path before
+    ``PolynomialLibrary.combine``)."""
+    for actor in (agent.actor, agent.actor_target):
+        library = actor.library
+        library.combine = types.MethodType(Library.combine, library)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--steps", type=int, default=20)
-    parser.add_argument("--pdes", default="ks,ks-44,ks-88")
+    parser.add_argument("--pdes", default="ks,ks-44,ks-88,ks2d-8x8")
     args = parser.parse_args()
     torch.set_num_threads(1)
     cases = {}
@@ -53,6 +71,8 @@ def main() -> None:
             except ValueError as err:
                 print(f"{name}, {label}: left out ({err})\n")
                 continue
+            if label == "  features (before)":
+                form_features(agent)
             actor_size = sum(p.numel() for p in agent.actor.parameters())
             rng = np.random.default_rng(0)
             cases[(name, label)] = (
@@ -66,14 +86,14 @@ def main() -> None:
             results[key].append(rate(fn, args.steps))
     print(f"TD3 gradient steps at batch {BATCH}, 1 torch thread; median of {args.repeats}\n")
     print(
-        f"{'pde':<7}{'actuators':>10}  {'agent':<15}{'actor params':>13}{'ms/update':>11}"
+        f"{'pde':<9}{'actuators':>10}  {'agent':<20}{'actor params':>13}{'ms/update':>11}"
         f"{'x local':>9}"
     )
     for (name, agent_name), values in results.items():
         ms = 1000 / statistics.median(values)
         local = 1000 / statistics.median(results[(name, "l0-local-td3")])
         _, n_act, size = cases[(name, agent_name)]
-        print(f"{name:<7}{n_act:>10}  {agent_name:<15}{size:>13,}{ms:>11.2f}{ms / local:>8.1f}x")
+        print(f"{name:<9}{n_act:>10}  {agent_name:<20}{size:>13,}{ms:>11.2f}{ms / local:>8.1f}x")
 
 
 if __name__ == "__main__":

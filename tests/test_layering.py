@@ -16,7 +16,7 @@ import sparsepolicy
 
 SOURCE = Path(sparsepolicy.__file__).parent
 #: The modules every layer may use, which import no layer themselves.
-HELPERS = ("_atomic", "_fields", "_hardware", "_imports", "_threads")
+HELPERS = ("_atomic", "_fields", "_hardware", "_imports", "_memory", "_threads")
 LAYERS = ("agents", "cli", "envs", "experiments", "integrations", "models", "policies", *HELPERS)
 
 #: ``rule: (importing layers, layers they must not import)``.

@@ -1268,11 +1268,13 @@ def main(argv: list[str] | None = None) -> int:
         from sparsepolicy.experiments.study import default_study_directory
 
         args.out = default_study_directory(args.env, args.preset)
+    from sparsepolicy._memory import keep_freed_memory
     from sparsepolicy._threads import set_threads
     from sparsepolicy.experiments.sweep import SweepStopped
 
     try:
         set_threads(args.threads)
+        keep_freed_memory()
         with _env_workers(args.env_workers):
             return args.run(args)
     except KeyboardInterrupt:

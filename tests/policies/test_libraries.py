@@ -251,3 +251,82 @@ def test_config_round_trip(library):
 def test_unknown_library_type():
     with pytest.raises(ValueError, match="library type"):
         library_from_config({"type": "chebyshev", "n_inputs": 2})
+
+
+def _feature_path_refused(library, monkeypatch):
+    """Make ``library``'s features raise: a ``combine`` that still returns took the tensor."""
+
+    def refuse(x):
+        raise AssertionError("combine formed the features")
+
+    monkeypatch.setattr(library, "forward", refuse)
+
+
+@pytest.mark.parametrize(
+    ("n_inputs", "degree", "include_bias", "parameter_degree"),
+    [
+        (9, 3, True, None),
+        (9, 3, True, 1),
+        (5, 3, False, None),
+        (4, 2, True, None),
+        (3, 1, True, None),
+        (2, 0, True, None),
+        (4, 4, True, None),
+    ],
+)
+def test_combine_contracts_the_coefficient_tensor_exactly(
+    n_inputs, degree, include_bias, parameter_degree, monkeypatch
+):
+    """A shared law's ``Theta(x) @ w`` from the coefficient tensor, without the features:
+    equal to the features' value and gradients (in x and w) to float64 rounding."""
+    caps = {"parameter_inputs": [n_inputs - 1], "parameter_degree": parameter_degree}
+    library = PolynomialLibrary(n_inputs, degree, include_bias=include_bias, **caps)
+    rows = 2**18 // library.n_features + 1  # large enough for the tensor (see combine)
+    g = torch.Generator().manual_seed(n_inputs * 10 + degree)
+    x = torch.randn(rows, n_inputs, dtype=torch.float64, generator=g).requires_grad_()
+    w = torch.randn(library.n_features, 1, dtype=torch.float64, generator=g).requires_grad_()
+    expected = library(x) @ w
+    expected_grads = torch.autograd.grad(expected.square().sum(), (x, w))
+    _feature_path_refused(library, monkeypatch)
+    out = library.combine(x, w)
+    grads = torch.autograd.grad(out.square().sum(), (x, w))
+    torch.testing.assert_close(out, expected, rtol=1e-12, atol=1e-12)
+    for got, want in zip(grads, expected_grads, strict=True):
+        torch.testing.assert_close(got, want, rtol=1e-10, atol=1e-10)
+
+
+def test_combine_in_float32_is_as_exact_as_the_features():
+    """fp32, the training precision: on the 2-D KS window's library (5 sensors, 4 local
+    parameters, 220 monomials), batch 256 x 64 actuators, both paths are within 1e-6 of the
+    float64 law relative to its largest value; the gradients in w too."""
+    library = PolynomialLibrary(9, 3)
+    g = torch.Generator().manual_seed(0)
+    x = torch.randn(256 * 64, 9, dtype=torch.float64, generator=g)
+    w = 1e-2 * torch.randn(library.n_features, 1, dtype=torch.float64, generator=g)
+    truth = library(x) @ w
+    x32, w32 = x.float(), w.float().requires_grad_()
+    out = library.combine(x32, w32)
+    (grad,) = torch.autograd.grad(out.sum(), w32)
+    scale = truth.abs().max()
+    assert (out.double() - truth).abs().max() <= 1e-6 * scale
+    grad_truth = library(x).sum(0, keepdim=True).T
+    assert (grad.double() - grad_truth).abs().max() <= 1e-6 * grad_truth.abs().max()
+
+
+@pytest.mark.parametrize(("n_inputs", "n_outputs", "rows"), [(9, 8, 4096), (5, 1, 64)])
+def test_combine_keeps_the_features_where_they_are_cheaper(n_inputs, n_outputs, rows):
+    """Many outputs sharing the features (a per-actuator law), or a small batch: the features,
+    exactly today's product (no reordered sums)."""
+    library = PolynomialLibrary(n_inputs, 3)
+    x = torch.randn(rows, n_inputs)
+    w = torch.randn(library.n_features, n_outputs)
+    assert torch.equal(library.combine(x, w), library(x) @ w)
+
+
+def test_combine_keeps_leading_dims_and_checks_its_input():
+    library = PolynomialLibrary(9, 3)
+    x = torch.randn(4, 1024, 9)
+    w = torch.randn(library.n_features, 2)
+    torch.testing.assert_close(library.combine(x, w), library(x) @ w, rtol=1e-5, atol=1e-4)
+    with pytest.raises(ValueError, match="n_inputs=9"):
+        library.combine(torch.randn(3, 8), w)

@@ -323,3 +323,33 @@ def test_a_placement_that_is_not_shift_equivariant_is_refused_with_the_reason():
         Uneven().local_layout(3)
     with pytest.raises(ValueError, match=r"window must be an integer in \[1, n_sensors=8\]"):
         KS.local_layout(9)
+
+
+def test_the_64_jet_law_in_training_is_its_features_times_its_gated_coefficients():
+    """On ``ks2d-8x8`` a batch of 256 has 16,384 windows: the law is contracted as a tensor
+    (``PolynomialLibrary.combine``), not formed monomial by monomial. On one gate sample, in
+    fp32, the law is within 1e-6 (relative to its largest value) of the features' product in
+    float64, and its gradient in the gated coefficients within 1e-5, as the fp32 features'."""
+    pde = pde_entry("ks2d-8x8").pde
+    actor = local_actor(pde, window=5).train()
+    obs = torch.from_numpy(observations(pde, n=256)).float()
+    torch.manual_seed(3)
+    actions = actor(obs)
+    torch.manual_seed(3)
+    weight = actor.dictionary.weight().detach()
+    rows = actor.dictionary_inputs(obs)
+
+    def law_and_grad(rows, weight, combine):
+        weight = weight.clone().requires_grad_()
+        law = actor.library.combine(rows, weight) if combine else actor.library(rows) @ weight
+        (grad,) = torch.autograd.grad(torch.tanh(law).square().sum(), weight)
+        return law.detach().double(), grad.double()
+
+    truth = law_and_grad(rows.double(), weight.double(), combine=False)
+    law = law_and_grad(rows, weight, combine=True)[0]
+    assert torch.equal(actions, actor.action_scale * torch.tanh(law.float()).reshape(256, -1))
+    for combine in (True, False):
+        # The gradient sums 16,384 windows of either sign: fp32 keeps about 1e-5 of it.
+        pairs = zip(law_and_grad(rows, weight, combine), truth, (1e-6, 1e-5), strict=True)
+        for got, want, rtol in pairs:
+            assert (got - want).abs().max() <= rtol * want.abs().max(), (combine, rtol)

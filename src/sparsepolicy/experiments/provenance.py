@@ -154,9 +154,11 @@ def record(
     Raises:
         ProvenanceMismatch: ``strict`` and the run was begun by other code.
     """
+    from sparsepolicy._memory import allocator_settings
     from sparsepolicy._threads import thread_settings
 
-    now = {**current(), "threads": thread_settings()}  # settable per process, so not cached
+    # settable per process, so not cached
+    now = {**current(), "threads": thread_settings(), "allocator": allocator_settings()}
     data = read(run_dir) if resumed else None
     if data is None:
         data = {"created": now, "resumed": []}

@@ -360,10 +360,12 @@ def _verdict_section(table) -> list[str]:
 def _provenance(runs_dir: Path, results, times: tuple[float, float], first) -> list[str]:
     """What produced the report: versions, machine, threads, the call's time (``times``: its
     runs', then its report's up to its pages), jobs and the code behind each run."""
+    from sparsepolicy._memory import allocator_settings
     from sparsepolicy._threads import thread_settings
 
     runs, report = times
     threads = ", ".join(f"{k} {v}" for k, v in thread_settings().items())
+    allocator = allocator_settings()["allocator"]
     return [
         "## Provenance",
         "",
@@ -371,7 +373,8 @@ def _provenance(runs_dir: Path, results, times: tuple[float, float], first) -> l
         f"Python {platform.python_version()}",
         f"- machine: {platform.platform()}, {platform.processor() or platform.machine()}",
         f"- wall time of this reproduce call: {runs + report:.0f} s (its runs {runs:.0f} s, "
-        f"its report {report:.0f} s); threads of this process: {threads}",
+        f"its report {report:.0f} s); threads of this process: {threads}; "
+        f"allocator: {allocator}",
         "- jobs: " + ", ".join(f"{r.name} {r.status} ({r.wall_time:.0f} s)" for r in results),
         "- code that trained each run (its `provenance.json`): "
         + "; ".join(_trained_by(d) for d in run_directories(runs_dir)),

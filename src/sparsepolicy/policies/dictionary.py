@@ -103,7 +103,7 @@ class SparseDictionary(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """``(..., n_inputs) -> (..., n_outputs)``."""
-        return self.library(x) @ self.weight()
+        return self.library.combine(x, self.weight())
 
     def regularization_loss(self) -> torch.Tensor:
         """The weighted penalty (a scalar tensor): ``l0_penalty * E[L0]``,

@@ -96,6 +96,20 @@ class Library(nn.Module):
         """
         raise NotImplementedError
 
+    def combine(self, x: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
+        """``Theta(x) @ weight``: the linear model of these features with coefficients
+        ``weight``, which a library may compute without forming ``Theta`` (see
+        :meth:`PolynomialLibrary.combine`).
+
+        Args:
+            x: ``(..., n_inputs)`` floating-point tensor.
+            weight: ``(n_features, n_outputs)`` coefficients, of ``x``'s dtype and device.
+
+        Returns:
+            ``(..., n_outputs)``.
+        """
+        return self(x) @ weight
+
     def feature_names(self) -> list[str]:
         """pysindy-style names, one per column: ``1``, ``m1``, ``m1^2``, ``m1 m3``, ``sin(2 x)``."""
         symbols = self.symbols()
@@ -137,7 +151,9 @@ class PolynomialLibrary(Library):
 
     The forward pass is pure torch: each monomial is a product of ``degree`` columns of
     ``[1, x]`` picked by an index matrix derived once from ``powers``, so it runs on any device
-    and dtype, supports autograd, and has no Python loop over features.
+    and dtype, supports autograd, and has no Python loop over features. :meth:`combine`, the
+    law ``Theta(x) @ weight``, contracts the coefficients as a tensor with ``[1, x]`` instead,
+    where that is cheaper.
 
     Args:
         n_inputs: Number of input variables, >= 1.
@@ -202,6 +218,10 @@ class PolynomialLibrary(Library):
             factors[f, : len(idx)] = idx
         self.register_buffer("powers", torch.from_numpy(powers), persistent=False)
         self.register_buffer("_factors", torch.from_numpy(factors.T.copy()), persistent=False)
+        # Feature f's entry in the flattened tensor T[p, q, r, ...] over [1, x]: its factors
+        # (sorted, so each monomial has one entry) read as digits in base n_inputs + 1.
+        entry = np.ravel_multi_index(tuple(factors.T), (self.n_inputs + 1,) * factors.shape[1])
+        self.register_buffer("_entries", torch.from_numpy(entry), persistent=False)
 
     @property
     def n_features(self) -> int:
@@ -225,6 +245,43 @@ class PolynomialLibrary(Library):
         for factor in self._factors[1:]:
             out = out * padded.index_select(0, factor)
         return out.movedim(0, -1)
+
+    def combine(self, x: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
+        """``Theta(x) @ weight``, without forming ``Theta`` where that is cheaper.
+
+        The law ``sum_f w_f prod_j [1, x]_{factor_j(f)}`` is the coefficient tensor
+        ``T[p, q, r]`` (``w_f`` at feature ``f``'s sorted factors, zeros elsewhere) contracted
+        with ``y = [1, x]`` once per slot: ``((y . T) . y) . y``. That is ``(n_inputs + 1)^degree``
+        multiply-adds per row and output, in one matmul and small reductions, against
+        ``n_features * (degree + n_outputs)`` for the features (gathered, multiplied and kept
+        for the backward pass). So the tensor is used where its work is at most twice the
+        features' and the features of the batch would be large (``rows * n_features >=
+        2^18``): a shared law on a lattice (64 windows of 9 inputs, 220 monomials, batch 256:
+        4x faster forward and backward, ``benchmarks/scale_updates.py``), not the per-actuator
+        laws, whose many outputs share the features. Exact to rounding, gradients included.
+
+        Args:
+            x: ``(..., n_inputs)`` floating-point tensor.
+            weight: ``(n_features, n_outputs)`` coefficients, of ``x``'s dtype and device.
+
+        Returns:
+            ``(..., n_outputs)``.
+        """
+        self._check_input(x)
+        n_outputs = weight.shape[-1]
+        slots, width = self._factors.shape[0], self.n_inputs + 1
+        rows = x.numel() // self.n_inputs
+        tensor_work = width**slots * n_outputs
+        if tensor_work > 2 * self.n_features * (slots + n_outputs) or (
+            rows * self.n_features < 2**18
+        ):
+            return self(x) @ weight
+        tensor = weight.new_zeros(width**slots, n_outputs).index_add(0, self._entries, weight)
+        y = torch.cat([x.new_ones((*x.shape[:-1], 1)), x], dim=-1).reshape(rows, width)
+        out = y @ tensor.reshape(width, -1)  # (rows, width^(slots - 1) n_outputs)
+        for _ in range(slots - 1):
+            out = (out.reshape(rows, width, -1) * y[:, :, None]).sum(1)
+        return out.reshape(*x.shape[:-1], n_outputs)
 
     def symbolic(self, variables: Sequence[sympy.Expr] | None = None) -> list[sympy.Expr]:
         variables = self.symbols() if variables is None else tuple(variables)
