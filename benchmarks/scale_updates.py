@@ -10,7 +10,8 @@ On the 8 x 8 lattice (``ks2d-8x8``, 64 jets) the shared law's window has 9 input
 monomials, formed for each of 256 x 64 windows; ``PolynomialLibrary.combine`` contracts the
 coefficient tensor with ``[1, x]`` instead. The row ``  features (before)`` is the same agent
 with the features formed and multiplied (``Library.combine``, the path before), in the same
-process, interleaved.
+process, interleaved. The process keeps freed memory, as every command does
+(``sparsepolicy.keep_freed_memory``; ``benchmarks/allocator.py`` measures what that saves).
 
 The shared law also runs with the local critic (``td3.critic = "local"``, 64-64: one Q network
 for every actuator, which reads ``batch x actuators`` rows), the row ``+ local critic``. A
@@ -29,6 +30,7 @@ import types
 import numpy as np
 import torch
 
+from sparsepolicy import keep_freed_memory
 from sparsepolicy.envs import pde_entry
 from sparsepolicy.experiments import preset
 from sparsepolicy.experiments.build import build_agent
@@ -61,6 +63,7 @@ def main() -> None:
     parser.add_argument("--pdes", default="ks,ks-44,ks-88,ks2d-8x8")
     args = parser.parse_args()
     torch.set_num_threads(1)
+    keep_freed_memory()
     cases = {}
     for name in args.pdes.split(","):
         pde = pde_entry(name).pde

@@ -28,10 +28,10 @@ from sparsepolicy.experiments.train import _Run
 from sparsepolicy.policies import make_actor
 
 
-def shared_law(name: str, seed: int = 0):
+def shared_law(name: str, seed: int = 0, window: int = 3):
     """An L0 shared law on ``name``'s layout with random coefficients and a few closed gates."""
     pde = pde_entry(name).pde
-    layout = local_actor_layout(pde, 3)
+    layout = local_actor_layout(pde, window)
     torch.manual_seed(seed)
     actor = make_actor(
         "local_polynomial",
@@ -52,17 +52,21 @@ def observations(name: str, n: int = 4) -> np.ndarray:
     return obs
 
 
-def test_the_law_moves_to_a_larger_domain_unchanged_and_back_exactly():
-    law = shared_law("ks")
-    larger = law.on_layout(local_actor_layout(pde_entry("ks-88").pde, 3))
-    assert (larger.obs_dim, larger.act_dim) == (33, 32)
+@pytest.mark.parametrize(
+    ("small", "large", "window", "jets"),
+    [("ks", "ks-88", 3, 32), ("ks2d-8x8", "ks2d-16x16", 5, 256)],
+)
+def test_the_law_moves_to_a_larger_domain_unchanged_and_back_exactly(small, large, window, jets):
+    law = shared_law(small, window=window)
+    larger = law.on_layout(local_actor_layout(pde_entry(large).pde, window))
+    assert (larger.obs_dim, larger.act_dim) == (jets + 1, jets)
     assert str(larger.equations().laws) == str(law.equations().laws)  # one law, the same
     assert larger.active_terms().count == law.active_terms().count
     with torch.no_grad():
-        actions = larger(torch.as_tensor(observations("ks-88")))
-    assert actions.shape == (4, 32) and torch.all(actions.abs() <= 1)
-    back = larger.on_layout(local_actor_layout(pde_entry("ks").pde, 3))
-    obs = torch.as_tensor(observations("ks"))
+        actions = larger(torch.as_tensor(observations(large)))
+    assert actions.shape == (4, jets) and torch.all(actions.abs() <= 1)
+    back = larger.on_layout(local_actor_layout(pde_entry(small).pde, window))
+    obs = torch.as_tensor(observations(small))
     with torch.no_grad():
         torch.testing.assert_close(back(obs), law(obs), rtol=0, atol=0)
 
@@ -279,3 +283,25 @@ def test_an_l0_law_moves_into_a_law_without_gates_as_the_same_function(runs):
     with torch.no_grad():
         torch.testing.assert_close(run.agent.actor.eval()(obs), larger(obs), rtol=1e-6, atol=1e-7)
     assert run.warm_start.critics_note == "fresh: the source learned with td3"
+
+
+@pytest.mark.slow
+def test_a_2d_law_moves_to_the_larger_lattice_in_evaluate_and_reproduce(tmp_path, capsys):
+    """The 8 x 8 shared law on ``ks2d-16x16`` (256 jets, twice the side), zero-shot: through
+    ``evaluate --env`` and ``reproduce --transfer``."""
+    out = tmp_path / "rt2d"
+    args = ["reproduce", "--env", "ks2d-8x8", "--preset", "smoke", "--seeds", "1"]
+    args += ["--episodes", "4", "--agents", "l0-local-td3", "--prune", "0"]
+    assert main([*args, "--transfer", "ks2d-16x16", "--out", str(out), "--quiet"]) == 0
+    rows = list(csv.DictReader(open(out / "transfer.csv")))
+    assert {(r["agent"], r["trained_on"], r["env"]) for r in rows} == {
+        ("l0-local-td3", "ks2d-8x8", "ks2d-8x8"),
+        ("l0-local-td3", "ks2d-8x8", "ks2d-16x16"),
+        ("zero-action", "", "ks2d-8x8"),
+        ("zero-action", "", "ks2d-16x16"),
+    }
+    assert "| ks2d-8x8 (64) | ks2d-16x16 (256) |" in (out / "report.md").read_text()
+    run = out / "runs" / "ks2d-8x8" / "l0-local-td3" / "seed-1"
+    capsys.readouterr()
+    assert main(["evaluate", str(run), "--env", "ks2d-16x16", "--n", "1", "--quiet"]) == 0
+    assert "trained on ks2d-8x8, evaluated zero-shot on ks2d-16x16" in capsys.readouterr().out

@@ -15,6 +15,8 @@ Importing :mod:`sparsepolicy` registers the built-in PDEs (:mod:`sparsepolicy.en
 - ``kolmogorov``: ``sparsepolicy/KolmogorovFlow-v0`` (2-D Navier-Stokes, 4 x 4 torques, 250
   control steps),
 - ``ks2d-8x8``, ``kolmogorov-8x8``: ``...-8x8-v0``, the same on an 8 x 8 lattice,
+- ``ks2d-16x16``: ``sparsepolicy/KuramotoSivashinsky2D-16x16-v0``, 2-D KS on twice the side
+  (``L = 44``, 64 x 64 points) with 16 x 16 jets at the 8 x 8 lattice's spacing and resolution,
 
 each with a natively batched ``vector_entry_point`` used by :func:`make_vec`; a user's PDE
 registers through the same :func:`register_pde`.
@@ -178,6 +180,7 @@ BUILT_IN_PDES = {
     "kdv": KortewegDeVries,
     "ks2d": KuramotoSivashinsky2D,
     "ks2d-8x8": functools.partial(KuramotoSivashinsky2D, per_side=8),
+    "ks2d-16x16": functools.partial(KuramotoSivashinsky2D, length=44.0, n_points=64, per_side=16),
     "kolmogorov": KolmogorovFlow,
     "kolmogorov-8x8": functools.partial(KolmogorovFlow, per_side=8),
 }
@@ -190,6 +193,7 @@ BUILT_IN_IDS = {
     "ks-176": "sparsepolicy/KuramotoSivashinsky-L176-v0",
     "ks-352": "sparsepolicy/KuramotoSivashinsky-L352-v0",
     "ks2d-8x8": "sparsepolicy/KuramotoSivashinsky2D-8x8-v0",
+    "ks2d-16x16": "sparsepolicy/KuramotoSivashinsky2D-16x16-v0",
     "kolmogorov-8x8": "sparsepolicy/KolmogorovFlow-8x8-v0",
 }
 

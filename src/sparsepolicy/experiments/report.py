@@ -426,7 +426,8 @@ def _transfer_table(summary: Sequence[dict]) -> list[str]:
     if not summary:
         return []
     cell = {(r["agent"], r["env"], r["set"]): r for r in summary if r["noise"] == 0}
-    envs = list(dict.fromkeys(r["env"] for r in summary))
+    # smallest domain first (the names do not sort by size: ks2d-16x16 < ks2d-8x8)
+    envs = sorted({r["env"] for r in summary}, key=lambda e: pde_entry(e).pde.n_actuators)
     agents = list(dict.fromkeys(r["agent"] for r in summary))
     agents = [REFERENCE_AGENT] + [a for a in agents if a != REFERENCE_AGENT]
     lines = [
