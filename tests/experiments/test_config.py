@@ -215,3 +215,16 @@ def test_smoke_is_a_few_rounds_for_every_agent_its_own_round_size_kept(env):
         assert config.eval_every in (0, config.episodes) or own is None, agent
     # a budget the user sets still wins
     assert preset("smoke", env, agent="l1-local-ars", episodes=144 * 3).rounds == 3
+
+
+def test_the_gates_settle_over_the_last_rounds():
+    config = preset("default", "fisher-kpp", agent="l0-local-apg")  # 4 rounds of 18
+    assert config.gate_settling == 0.5  # the gradient agents' measured default
+    assert [config.gate_settling_at(e) for e in (0, 18, 36, 54)] == [0, 0, 0, 1]
+    wider = preset("default", "fisher-kpp", agent="l0-local-apg", gate_settling=0.75)
+    assert [wider.gate_settling_at(e) for e in (0, 18, 36, 54)] == [0, 0, 0.5, 1]
+    assert preset("default", "ks", agent="l0-local-td3").gate_settling == 0.0  # the paper's
+    with pytest.raises(ValueError, match="gate_settling: agent 'l1-local-apg' has no L0 gates"):
+        preset("default", "ks", agent="l1-local-apg", gate_settling=0.5)
+    with pytest.raises(ValueError, match=r"gate_settling must be in \[0, 1\]"):
+        preset("default", "ks", agent="l0-local-apg", gate_settling=2.0)

@@ -1,7 +1,11 @@
 """End-to-end: short KS training runs learn (l0-poly-td3, whose policy gets sparser, and the
-shared law with the local critic)."""
+shared law with the local critic), and the gradient law on Fisher-KPP exports what controlled
+in training."""
+
+import csv
 
 import numpy as np
+import pytest
 
 from sparsepolicy.envs import KS_PARAMETERS
 from sparsepolicy.experiments import preset, run_policy, train
@@ -59,3 +63,38 @@ def test_a_shared_law_learns_with_the_local_critic(tmp_path):
     )
     learned = np.mean([r["c1"] for r in rows if r["set"] == "interpolation" and r["noise"] == 0])
     assert learned < 0.1 * zero["c1"].mean(), (learned, zero["c1"].mean())
+
+
+def fisher_kpp_gradient_run(tmp_path, **overrides):
+    """``l0-local-apg``'s default run on Fisher-KPP: its last training round's c1 and active
+    terms (``metrics.csv``) and its exported law's mean validation c1 (``eval.csv``)."""
+    config = preset("default", "fisher-kpp", agent="l0-local-apg", **overrides)
+    run = train(config, tmp_path / f"settling-{config.gate_settling}")
+    last = list(csv.DictReader(open(run / "metrics.csv")))[-1]
+    validation = [
+        float(r["c1"]) for r in csv.DictReader(open(run / "eval.csv")) if r["set"] == "validation"
+    ]
+    return float(last["c1"]), int(last["active_terms"]), float(np.mean(validation))
+
+
+#: Fisher-KPP's zero action, mean validation c1 (eval.csv of any run).
+FISHER_KPP_ZERO = 0.575
+
+
+def test_the_gradient_law_that_controls_in_training_is_the_law_exported(tmp_path):
+    """The gates settle onto the deterministic ones over the last round (``gate_settling``
+    0.5, the gradient agents' default): that round trains the exported law itself, and the
+    law exported controls as it did there."""
+    trained_c1, terms, exported_c1 = fisher_kpp_gradient_run(tmp_path)
+    assert terms > 0
+    assert trained_c1 < 0.5 * FISHER_KPP_ZERO and exported_c1 < 0.05 * FISHER_KPP_ZERO
+
+
+@pytest.mark.slow
+def test_with_sampled_gates_throughout_the_controlling_law_exports_as_the_zero_action(tmp_path):
+    """The gap the settling closes: sampled to the end, every gate sits at its lower bound,
+    open 5% of the time with coefficients near 2, so the training episodes are controlled and
+    the deterministic law is 0."""
+    trained_c1, terms, exported_c1 = fisher_kpp_gradient_run(tmp_path, gate_settling=0.0)
+    assert trained_c1 < 0.2 * FISHER_KPP_ZERO
+    assert terms == 0 and exported_c1 == pytest.approx(FISHER_KPP_ZERO, rel=0.01)

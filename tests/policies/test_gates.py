@@ -124,3 +124,29 @@ def test_argument_validation(kwargs, match):
 def test_shape_validation():
     with pytest.raises(ValueError, match="shape"):
         HardConcreteGate((3, 0))
+
+
+def test_the_gap_a_settling_schedule_closes():
+    """At log_alpha = -2.4 the test-time gate is exactly 0 and a training sample is nonzero
+    three times in ten; settled halfway, a training gate is the mean of a sample and the
+    test-time gate; settled, it is the test-time gate, with its gradient."""
+    gate = HardConcreteGate(20_000).train()
+    with torch.no_grad():
+        gate.log_alpha.fill_(-2.4)
+    assert gate.deterministic().max().item() == 0.0
+    torch.manual_seed(0)
+    assert (gate() != 0).float().mean().item() == pytest.approx(0.31, abs=0.01)
+    gate.settle(0.5)
+    torch.manual_seed(1)
+    half = gate()
+    torch.manual_seed(1)
+    torch.testing.assert_close(half, 0.5 * gate.sample() + 0.5 * gate.deterministic())
+    with torch.no_grad():
+        gate.log_alpha.fill_(0.3)  # inside the deterministic gate's slope
+    gate.settle(1.0)
+    assert torch.equal(gate(), gate.eval().deterministic())
+    gate.train()().sum().backward()
+    assert gate.log_alpha.grad.abs().min() > 0
+    assert "settling" not in gate.state_dict()  # a schedule's state, set by the run
+    with pytest.raises(ValueError, match=r"settling fraction must be in \[0, 1\], got 1.5"):
+        gate.settle(1.5)

@@ -42,12 +42,10 @@ class FisherKPP(ParametricPDE):
     name = "fisher-kpp"
     polynomial_flux = (0.0, 0.0, -1.0)  # the reaction -y^2, times r (flux_scale)
     actuation = "bilinear"
-    # fast: random search (the gradient's stochastic gates control the training episodes but
-    # its deterministic gates all close, seed 1; docs/algorithms.md "The fast preset")
-    presets: ClassVar[dict[str, dict[str, Any]]] = {
-        "smoke": {"max_episode_steps": 25},
-        "fast": {"agent": "l1-local-ars"},
-    }
+    # fast is the generic gradient law: with its gates settled onto the exported ones over the
+    # last round, validation c1 0.0010 against random search's 0.032 (seed 1; before the
+    # settling its deterministic gates all closed; docs/algorithms.md "Gates at export")
+    presets: ClassVar[dict[str, dict[str, Any]]] = {"smoke": {"max_episode_steps": 25}}
 
     def __init__(self) -> None:
         self.grid = PeriodicGrid(n_points=64, length=16.0)

@@ -156,15 +156,15 @@ _VARIANTS["apg"] = (
         DICTIONARY_ACTORS["local"],
         "l0",
         model=True,
-        defaults={**_GRADIENT, "l0_penalty": 2e-3},
+        defaults={**_GRADIENT, "l0_penalty": 2e-3, "gate_settling": 0.5},
     ),
 )
 _MEASURED_DEFAULTS = {
     "l0-local-td3": {"td3": {"actor_lr": 1e-3}},
     "l1-poly-ars": _SEARCH,
     "l1-local-ars": _SEARCH,
-    "l0-poly-apg": {**_GRADIENT, "l0_penalty": 2e-3},
-    "l0-local-apg": {**_GRADIENT, "l0_penalty": 2e-3},
+    "l0-poly-apg": {**_GRADIENT, "l0_penalty": 2e-3, "gate_settling": 0.5},
+    "l0-local-apg": {**_GRADIENT, "l0_penalty": 2e-3, "gate_settling": 0.5},
     "l1-poly-apg": _GRADIENT,
     "l1-local-apg": _GRADIENT,
 }
@@ -406,6 +406,17 @@ class TrainConfig:
     )
     """Then the weight stays. 1 is the paper's, 3 the measured choice for few-term laws
     (docs/few-term-laws.md)."""
+    gate_settling: float = option(
+        0.0,
+        "Fraction of the episodes, at the end, over which the L0 gates move from sampled to "
+        "the deterministic ones the law is exported with (0: sampled throughout).",
+        group="policy",
+    )
+    """Linearly, round by round, reaching the deterministic gates at the last round: the
+    last round trains exactly the exported law (the deterministic gates' gradient taken
+    straight through their clip). 0 is the paper's; the l0 gradient agents settle over the
+    last half, their last round of four (measured on six PDEs: docs/algorithms.md, "Gates
+    at export")."""
     l1_penalty: float = option(
         5e-3,
         "Weight of the L1 norm (l1-* agents but ARS: ars.shrinkage).",
@@ -527,6 +538,7 @@ class TrainConfig:
                 ),
                 "l0_penalty": (lambda v: v >= 0, ">= 0"),
                 "l0_penalty_growth": (lambda v: 0 < v <= 1e6, "in (0, 1e6]"),
+                "gate_settling": (lambda v: 0 <= v <= 1, "in [0, 1]"),
                 "l1_penalty": (lambda v: v >= 0, ">= 0"),
                 "eval_every": at_least(0),
                 "model_real_steps": at_least(64, 10_000_000),
@@ -572,6 +584,11 @@ class TrainConfig:
             raise ValueError(
                 f"l0_penalty_growth: agent {self.agent!r} has no L0 penalty to grow (it needs "
                 f"an l0-poly-* or l0-local-* agent); got {self.l0_penalty_growth}"
+            )
+        if self.gate_settling and AGENTS[self.agent].sparsity != "l0":
+            raise ValueError(
+                f"gate_settling: agent {self.agent!r} has no L0 gates to settle (it needs an "
+                f"l0-poly-* or l0-local-* agent); got {self.gate_settling}"
             )
         if self.init_from is not None and AGENTS[self.agent].actor != "local_polynomial":
             raise ValueError(
@@ -649,6 +666,18 @@ class TrainConfig:
         end = self.prune_schedule[0][0] * self.num_envs if self.prune_schedule else self.episodes
         progress = 1.0 if end <= start else min(max((episodes_done - start) / (end - start), 0), 1)
         return self.l0_penalty * self.l0_penalty_growth**progress
+
+    def gate_settling_at(self, episodes_done: int) -> float:
+        """How far the L0 gates have settled in the round after ``episodes_done`` episodes
+        (see ``gate_settling``): 0 before the last ``gate_settling`` of the episodes, then
+        linearly to 1 at the last round."""
+        if not self.gate_settling:
+            return 0.0
+        start = (1.0 - self.gate_settling) * self.episodes
+        last = self.episodes - self.num_envs
+        if episodes_done >= last or last <= start:
+            return 1.0 if episodes_done >= start else 0.0
+        return min(max((episodes_done - start) / (last - start), 0.0), 1.0)
 
     @property
     def prune_selection(self) -> str:

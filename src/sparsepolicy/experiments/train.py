@@ -267,6 +267,14 @@ class _Run:
             penalty = self.config.l0_penalty_at(self.episodes_done)
             self.agent.actor.dictionary.l0_penalty = penalty
 
+    def continue_gate_settling(self) -> None:
+        """Set how far the actor's L0 gates have settled this round
+        (``TrainConfig.gate_settling_at``), a function of the episodes done (exact on
+        resume)."""
+        gate = getattr(getattr(self.agent.actor, "dictionary", None), "gate", None)
+        if self.config.gate_settling and gate is not None and not self.agent.actor.is_pruned:
+            gate.settle(self.config.gate_settling_at(self.episodes_done))
+
     def write_policy(self, run_dir: Path, which: str = "final") -> None:
         """Save the run's current policy as its ``final`` or ``selected`` actor (and, for a
         polynomial law, ``equations.txt`` / ``equations_selected.txt``)."""
@@ -500,6 +508,7 @@ def _train_rounds(
                 if run.round == step_round:  # checkpoints come after rounds: exact on resume
                     prune_stage(run.agent, config, run.pde, run_dir, budget, run.episodes_done)
             run.continue_l0_penalty()
+            run.continue_gate_settling()
             row = run.collect()
             done = run.round == config.rounds
             if done and AGENTS[config.agent].distill:

@@ -10,6 +10,12 @@ sigmoid(log_alpha - beta log(-gamma / zeta))`` (the paper prints ``log(gamma / z
 argument is negative; the minus sign is Louizos et al.'s) and its sum over the gates is the
 expected L0 norm. At test time the gate is the deterministic
 ``clip(sigmoid(log_alpha) (zeta - gamma) + gamma, 0, 1)``.
+
+The two can disagree: at ``log_alpha = -2.4`` the deterministic gate is exactly 0 while a sample
+is nonzero with probability 0.31, so a law trained on the samples may control in training and
+export as nothing (Fisher-KPP's gradient law did, docs/algorithms.md). ``settling`` closes the
+gap: in training the gate is ``(1 - settling) z_sample + settling z_deterministic``, and a
+schedule that ends at 1 trains the last steps on exactly the law that is exported.
 """
 
 from __future__ import annotations
@@ -94,6 +100,20 @@ class HardConcreteGate(nn.Module):
             )
         self.init_keep = float(init_keep)
         self.log_alpha = nn.Parameter(torch.full(torch.Size(_as_shape(shape)), init))
+        # Not saved: a schedule's state, which a run sets before every round (so a resumed run
+        # continues it exactly), not the law's; a saved law trained on from a file starts at 0.
+        self.register_buffer("settling", torch.zeros(()), persistent=False)
+
+    def settle(self, fraction: float) -> None:
+        """Set how far the training gates have moved to the deterministic ones: 0 samples
+        them (Louizos et al.'s), 1 trains with the test-time gates.
+
+        Raises:
+            ValueError: ``fraction`` is not in ``[0, 1]``.
+        """
+        if not 0.0 <= fraction <= 1.0:
+            raise ValueError(f"settling fraction must be in [0, 1], got {fraction!r}")
+        self.settling.fill_(fraction)
 
     def projected_log_alpha(self) -> torch.Tensor:
         """``log_alpha`` after projecting it onto ``log_alpha_bounds`` (the parameter itself)."""
@@ -130,8 +150,18 @@ class HardConcreteGate(nn.Module):
             return self.deterministic() == 0
 
     def forward(self) -> torch.Tensor:
-        """Sampled gates in training mode, deterministic gates in eval mode; shape ``shape``."""
-        return self.sample() if self.training else self.deterministic()
+        """Sampled gates in training mode (moved towards the deterministic ones by
+        :meth:`settle`), deterministic gates in eval mode; shape ``shape``."""
+        settling = float(self.settling)
+        if not self.training:
+            return self.deterministic()
+        if settling == 0.0:
+            return self.sample()
+        # The deterministic gate's value with the gradient of its unclipped line (straight
+        # through the clip): a closed gate whose term would help still learns to open.
+        line = torch.sigmoid(self.projected_log_alpha()) * (self.zeta - self.gamma) + self.gamma
+        settled = line + (line.clamp(0.0, 1.0) - line).detach()
+        return settled if settling == 1.0 else torch.lerp(self.sample(), settled, settling)
 
     def extra_repr(self) -> str:
         return (
