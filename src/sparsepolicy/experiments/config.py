@@ -410,7 +410,7 @@ class TrainConfig:
         0.0,
         "Fraction of the episodes, at the end, over which the L0 gates move from sampled to "
         "the deterministic ones the law is exported with (0: sampled throughout).",
-        group="policy",
+        group="APG",  # any l0 agent's, measured and on by default for APG's: shown with them
     )
     """Linearly, round by round, reaching the deterministic gates at the last round: the
     last round trains exactly the exported law (the deterministic gates' gradient taken
