@@ -49,6 +49,7 @@ def test_ks_is_recovered_from_2000_control_steps_within_2_percent_and_nothing_el
     # every kept term matters: none below 1% of the largest contribution
     assert min(fit.contributions.values()) > 0.01
     assert ks_identification.one_step_error < 0.01
+    assert not fit.linear  # nonlinear: the exact linear fit leaves most of the step unexplained
 
 
 def test_the_model_is_a_pde_of_the_product_and_steps_as_ks_does(ks_identification, tmp_path):
@@ -128,3 +129,24 @@ def test_identify_prints_the_model_and_writes_it(tmp_path, capsys):
     ]:
         assert main(["identify", "--env", "ks", *argv]) == 2
         assert message in capsys.readouterr().err
+
+
+#: CDR in the library's terms: y_t = nu y_xx - c y_x + r y + u.
+CDR_TERMS = {"nu y_xx": 1.0, "c y_x": -1.0, "r y": 1.0}
+
+
+def test_cdr_is_recovered_from_2000_control_steps_within_2_percent_and_nothing_else():
+    """A linear PDE whose control step turns its modes too far for the trapezoid rule (CDR's
+    advection): each mode's exact one-step multiplier, fitted per episode, gives the symbol
+    ``nu (ik)^2 - c ik + r`` at every parameter, and the symbol gives the terms."""
+    identification = identify("cdr", 2000)
+    fit = identification.fit
+    assert identification.real_steps <= 2000
+    assert set(fit.pde.coefficients) == set(CDR_TERMS), fit.equation()
+    for name, value in CDR_TERMS.items():
+        assert fit.pde.coefficients[name] == pytest.approx(value, rel=0.02), name
+    assert fit.pde.gain == pytest.approx(1.0, rel=0.02)
+    assert fit.explained and fit.residual < 0.05
+    assert min(fit.contributions.values()) > 0.01
+    assert identification.one_step_error < 0.01
+    assert fit.linear and fit.pde.forcing_is_increment  # CDR's actuation, as controlgym's

@@ -140,6 +140,8 @@ class IdentifiedPDE(ParametricPDE):
         forcing_modes: The library's highest forcing mode (names must be of that library).
         real_steps: Control steps of the true PDE the model cost (its identification): a run
             inside the model starts its count of real steps there.
+        forcing_is_increment: The actuation and forcing are increments per solver step, as
+            the template's are where it says so (controlgym's CDR); only a linear model.
 
     Raises:
         ValueError: A 2-D template, a name outside the library, or a non-finite coefficient.
@@ -152,6 +154,7 @@ class IdentifiedPDE(ParametricPDE):
         gain: float,
         forcing_modes: int = 4,
         real_steps: int = 0,
+        forcing_is_increment: bool = False,
     ):
         if not isinstance(template.grid, PeriodicGrid):
             raise ValueError("field models are 1-D: the template's grid must be a PeriodicGrid")
@@ -170,6 +173,7 @@ class IdentifiedPDE(ParametricPDE):
         self.gain = float(gain)
         self.forcing_modes = int(forcing_modes)
         self.real_steps = int(real_steps)
+        self.forcing_is_increment = bool(forcing_is_increment)
         self.terms = tuple(library[name] for name in values)
         dynamics = {k: v for k, v in self.to_dict().items() if k != "real_steps"}
         digest = hashlib.sha1(json.dumps(dynamics, sort_keys=True).encode()).hexdigest()
@@ -257,10 +261,16 @@ class IdentifiedPDE(ParametricPDE):
             "gain": self.gain,
             "forcing_modes": self.forcing_modes,
             "real_steps": self.real_steps,
+            "forcing_is_increment": self.forcing_is_increment,
         }
 
     def costing(self, real_steps: int) -> IdentifiedPDE:
         """The same model, its identification counted as ``real_steps`` control steps."""
         return IdentifiedPDE(
-            self.template, self.coefficients, self.gain, self.forcing_modes, real_steps
+            self.template,
+            self.coefficients,
+            self.gain,
+            self.forcing_modes,
+            real_steps,
+            self.forcing_is_increment,
         )

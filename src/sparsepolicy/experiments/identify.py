@@ -149,9 +149,13 @@ class Identification:
         return "\n".join(
             [
                 fit.equation(),
-                f"from {self.real_steps} real control steps of {self.env}; fitted on the "
-                f"{len(fit.modes)} modes the control step resolves ({_ranges(fit.modes)}): "
-                f"residual {fit.residual:.4f}, {verdict}",
+                f"from {self.real_steps} real control steps of {self.env}; "
+                + (
+                    f"linear, each of {len(fit.modes)} modes' one-step multiplier read exactly "
+                    if fit.linear
+                    else f"fitted on the {len(fit.modes)} modes the control step resolves "
+                )
+                + f"({_ranges(fit.modes)}): residual {fit.residual:.4f}, {verdict}",
                 f"held-out one-step error {self.one_step_error:.2e} of the step's change"
                 + (
                     " (the model blows up within one step)" if self.one_step_error == np.inf else ""
@@ -237,4 +241,5 @@ def load_model(path: str | Path) -> IdentifiedPDE:
         gain=model["gain"],
         forcing_modes=model["forcing_modes"],
         real_steps=model["real_steps"],
+        forcing_is_increment=model.get("forcing_is_increment", False),  # a file before it
     )

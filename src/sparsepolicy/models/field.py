@@ -17,6 +17,17 @@ most of the energy (CDR's mean, growing) does not hide the terms that act elsewh
 diffusion). A term is kept when its RMS contribution ``|xi_f| rms(Theta_f)`` is at least
 ``tolerance`` of the target's standard deviation (the regressor's rule:
 :func:`~sparsepolicy.policies.regression.thresholded_least_squares`).
+
+A linear PDE is fitted exactly first. Each Fourier mode of a linear PDE with constant
+coefficients moves on its own over a control step, ``Y_{n+1} = m Y_n + q (gain U_n + F)``,
+with the multiplier ``m = exp(l(k, mu) Dt)``, whatever the step resolves; so a complex least
+squares per episode (one ``mu``) and mode gives ``m``, its logarithm the symbol ``l`` (the
+phase unwrapped along the modes: advection turns CDR's modes by up to 0.75 rad per step,
+too far for the trapezoid rule), and thresholded least squares of the symbols on the
+library's linear terms gives the PDE. ``q`` is the solver's response to the actuation held
+over the step: ``(m - 1) / l`` for a rate, ``(m - 1) / (m^(1/s) - 1)`` for an increment per
+solver step (``s`` per control step, as the template says). Where that linear model does not
+explain the data (a nonlinear PDE: KS), the trapezoid fit runs.
 """
 
 from __future__ import annotations
@@ -36,6 +47,10 @@ FIRST_MODES = 4
 
 #: Refits of the mode set at most (KS and CDR settle after one).
 MODE_ROUNDS = 6
+
+#: The smallest one-step multiplier a linear fit reads a mode's symbol from (a decay of
+#: ``exp(-4.6)`` per control step).
+MEASURABLE = 1e-2
 
 
 @dataclass(frozen=True)
@@ -83,6 +98,8 @@ class FieldFit:
             the library lacks (or the model cannot be trusted), and the fit says so.
         unexplained_level: The level ``residual`` was judged against.
         contributions: ``{term: share}`` of each kept term's contribution, the largest 1.
+        linear: Whether the exact linear fit explained the data (else the trapezoid fit
+            ran; ``modes`` are the modes each read).
     """
 
     pde: IdentifiedPDE
@@ -91,6 +108,7 @@ class FieldFit:
     explained: bool
     unexplained_level: float
     contributions: dict[str, float]
+    linear: bool = False
 
     def equation(self, precision: int = 4) -> str:
         """``y_t = ...`` with every kept term and the actuation ``u``, largest contribution
@@ -138,6 +156,103 @@ def _resolved_modes(template, coefficients, terms, mu, energetic, stiffness) -> 
     return np.flatnonzero(resolved & energetic)
 
 
+def _episodes(mu: np.ndarray) -> np.ndarray:
+    """Each transition's episode, as an index of the distinct parameter rows."""
+    return np.unique(mu, axis=0, return_inverse=True)[1].reshape(-1)
+
+
+def _linear_fit(template: ParametricPDE, data: FieldData, terms, energetic, tolerance):
+    """The linear model of the module docstring: ``(coefficients, modes, residual)``, the
+    coefficients over ``terms`` then the gain, the residual relative to the step's change
+    (``inf`` where it cannot be fitted)."""
+    grid, dt = template.grid, template.timeline.control_dt
+    sub_steps = template.timeline.steps_per_action
+    increment = template.forcing_is_increment
+    Y0 = np.fft.rfft(data.states, axis=1)
+    Y1 = np.fft.rfft(data.next_states, axis=1)
+    U = np.fft.rfft((template.action_scale * data.actions) @ np.asarray(template.actuators), axis=1)
+    modes = np.flatnonzero(energetic)
+    if grid.n_points % 2 == 0:
+        modes = modes[modes != grid.n_modes - 1]  # the Nyquist mode: no odd derivative acts
+    episodes = _episodes(data.mu)
+    n_episodes = episodes.max() + 1
+    multiplier = np.ones((n_episodes, len(modes)), np.complex128)
+    actuation = np.zeros_like(multiplier)
+    constant = np.zeros_like(multiplier)
+    amplitude = np.zeros(multiplier.shape)
+    actuated = np.zeros(multiplier.shape, bool)
+    for e in range(n_episodes):
+        rows = episodes == e
+        amplitude[e] = np.sqrt(np.mean(np.abs(Y0[rows][:, modes]) ** 2, axis=0))
+        actuated[e] = np.abs(U[rows][:, modes]).max(axis=0) > 0
+        for j, k in enumerate(modes):
+            A = np.stack([Y0[rows, k], U[rows, k], np.ones(rows.sum())], axis=1)
+            multiplier[e, j], actuation[e, j], constant[e, j] = np.linalg.lstsq(
+                A, Y1[rows, k], rcond=None
+            )[0]
+    # the modes from the lowest up to the first a step damps below MEASURABLE in any episode:
+    # past it a mode holds the actuation's last push, not its own multiplier
+    damped = np.flatnonzero(np.any(np.abs(multiplier) < MEASURABLE, axis=0))
+    keep = slice(0, damped[0] if len(damped) else len(modes))
+    modes, multiplier = modes[keep], multiplier[:, keep]
+    actuation, constant = actuation[:, keep], constant[:, keep]
+    amplitude, actuated = amplitude[:, keep], actuated[:, keep]
+    # a mode at rounding level in an episode says nothing of its multiplier there
+    heard = amplitude > 1e-7 * amplitude.max(axis=1, keepdims=True)
+    if len(modes) < FIRST_MODES:
+        return None, modes, np.inf
+    phase = np.unwrap(np.angle(multiplier), axis=1)  # along the modes, from the lowest
+    symbol = (np.log(np.abs(multiplier)) + 1j * phase) / dt
+    # the solver's response to what is held over the step (see the module docstring)
+    sub = np.exp(symbol * dt / sub_steps)
+    q = np.where(
+        np.abs(symbol) * dt < 1e-12,
+        sub_steps if increment else dt,
+        (multiplier - 1) / ((sub - 1) if increment else np.where(symbol == 0, 1, symbol)),
+    )
+    mu = np.stack([data.mu[episodes == e][0] for e in range(n_episodes)])
+    linear = [t for t in terms if t.kind == "linear"]
+    features = np.stack(
+        [
+            np.broadcast_to(
+                (1.0 if t.parameter is None else mu[:, t.parameter : t.parameter + 1])
+                * derivative_symbol(grid, t.order)[modes][None, :],
+                multiplier.shape,
+            )
+            for t in linear
+        ],
+        axis=-1,
+    )  # (episode, mode, term)
+    scale = heard / np.maximum(np.abs(symbol), 1e-12 + 1e-6 * np.abs(symbol).max())
+    X = (features * scale[..., None]).reshape(-1, len(linear))
+    b = (symbol * scale).ravel()
+    xi = thresholded_least_squares(
+        np.concatenate([X.real, X.imag]), np.concatenate([b.real, b.imag]), tolerance
+    )
+    pushed = actuated & heard  # the episodes and modes the actuation reached
+    qa = q[pushed]
+    gain = float(np.real(np.vdot(qa, actuation[pushed])) / np.vdot(qa, qa).real)
+    coefficients = np.zeros(len(terms) + 1)
+    index = {t.name: i for i, t in enumerate(terms)}
+    for t, c in zip(linear, xi, strict=True):
+        coefficients[index[t.name]] = c
+    coefficients[-1] = gain
+    # the fitted linear model's own step, from every transition's state
+    model_symbol = np.einsum("emt,t->em", features, xi)
+    m = np.exp(model_symbol * dt)
+    sub = np.exp(model_symbol * dt / sub_steps)
+    response = np.where(
+        np.abs(model_symbol) * dt < 1e-12,
+        sub_steps if increment else dt,
+        (m - 1) / ((sub - 1) if increment else np.where(model_symbol == 0, 1, model_symbol)),
+    )
+    predicted = m[episodes] * Y0[:, modes] + response[episodes] * gain * U[:, modes]
+    weight = 1.0 / np.sqrt(np.mean(np.abs(Y0[:, modes]) ** 2, axis=0))
+    change = np.linalg.norm((Y1[:, modes] - Y0[:, modes]) * weight)
+    residual = float(np.linalg.norm((predicted - Y1[:, modes]) * weight) / change)
+    return coefficients, modes, residual
+
+
 def identify_field_model(
     template: ParametricPDE,
     data: FieldData,
@@ -174,6 +289,20 @@ def identify_field_model(
         raise ValueError(f"{len(data)} transitions cannot fit {len(terms) + 1} terms")
     amplitude = np.sqrt(np.mean(np.abs(np.fft.rfft(data.states, axis=1)) ** 2, axis=0))
     energetic = amplitude > 1e-9 * amplitude.max()
+    coefficients, modes, residual = _linear_fit(template, data, terms, energetic, tolerance)
+    if residual <= unexplained_level:
+        X, _ = _design(template, data, terms, modes)  # each term's size in one step
+        return _fit(
+            template,
+            terms,
+            coefficients,
+            modes,
+            residual,
+            unexplained_level,
+            X,
+            True,
+            forcing_modes,
+        )
     modes = np.flatnonzero(energetic)[:FIRST_MODES]
     mean_mu = data.mu.mean(axis=0)
     for _ in range(MODE_ROUNDS):
@@ -184,6 +313,17 @@ def identify_field_model(
             break
         modes = resolved
     residual = float(np.linalg.norm(X @ coefficients - b) / np.linalg.norm(b))
+    return _fit(
+        template, terms, coefficients, modes, residual, unexplained_level, X, False, forcing_modes
+    )
+
+
+def _fit(
+    template, terms, coefficients, modes, residual, unexplained_level, X, linear, forcing_modes
+) -> FieldFit:
+    """The :class:`FieldFit` of ``coefficients`` (the terms', then the gain), each term's
+    share from its column of the trapezoid design ``X`` (its size over one step); a linear
+    fit takes the template's increments."""
     contribution = np.abs(coefficients) * np.linalg.norm(X, axis=0)
     names = [t.name for t in terms] + ["u"]
     shares = {
@@ -194,5 +334,7 @@ def identify_field_model(
         {t.name: float(c) for t, c in zip(terms, coefficients, strict=False) if c},
         gain=float(coefficients[-1]),
         forcing_modes=forcing_modes,
+        forcing_is_increment=linear and template.forcing_is_increment,
     )
-    return FieldFit(pde, modes, residual, residual <= unexplained_level, unexplained_level, shares)
+    explained = residual <= unexplained_level
+    return FieldFit(pde, modes, residual, explained, unexplained_level, shares, linear)
