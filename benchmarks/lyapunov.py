@@ -1,9 +1,10 @@
 """Leading Lyapunov exponent of the uncontrolled PDEs: is the flow chaotic?
 
-Benettin's method: a reference trajectory from the env's warmed-up state and a copy
-perturbed by ``1e-7`` (mean-free), renormalised every ``--every`` solver steps; the exponent is
-the mean log growth per time unit after ``--skip`` renormalisations. One row per parameter
-(the named test points and the training range's ends), all rows in one batch.
+Benettin's method (``sparsepolicy.envs.leading_lyapunov_exponent``): a reference trajectory
+from the env's warmed-up state and a copy perturbed by ``1e-7`` (mean-free), renormalised every
+``--every`` solver steps; the exponent is the mean log growth per time unit after ``--skip``
+renormalisations. One row per parameter (the named test points and the training range's
+ends), all rows in one batch; ``rms y`` is ``sqrt`` of the mean ``c1`` along the trajectory.
 
     python benchmarks/lyapunov.py [--pdes ks,ks2d,kolmogorov] [--renormalisations 60]
 """
@@ -15,7 +16,7 @@ import argparse
 import numpy as np
 import torch
 
-from sparsepolicy.envs import build_control, pde_entry
+from sparsepolicy.envs import leading_lyapunov_exponent, pde_entry
 
 
 def lyapunov(name: str, renormalisations: int, every: int, skip: int) -> list[tuple]:
@@ -23,28 +24,10 @@ def lyapunov(name: str, renormalisations: int, every: int, skip: int) -> list[tu
     pde = pde_entry(name).make()
     space = pde.parameters
     mus = [space.train_low, space.train_high, *map(np.array, space.test_points.values())]
-    control = build_control(pde, len(mus), max_episode_steps=1)
-    rngs = [np.random.default_rng(0) for _ in mus]
-    control.reset(np.arange(len(mus)), rngs, list(mus))
-    solver, L = control.solver, control.L
-    forcing = torch.as_tensor(control._parametric)
-    Y = control.Y
-    y = solver.physical(Y)
-    eps = 1e-7
-    noise = torch.as_tensor(np.random.default_rng(1).normal(size=y.shape))
-    noise -= noise.mean(dim=1, keepdim=True)
-    Yp = pde.grid.forward(y + eps * noise / noise.norm(dim=1, keepdim=True))
-    logs, rms = [], []
-    for _ in range(renormalisations):
-        Y, y = solver.advance(Y, L, forcing, every, control.flux_scale)
-        Yp, yp = solver.advance(Yp, L, forcing, every, control.flux_scale)
-        distance = (yp - y).norm(dim=1)
-        logs.append(torch.log(distance / eps).numpy())
-        rms.append(y.pow(2).mean(dim=1).sqrt().numpy())
-        Yp = pde.grid.forward(y + eps * (yp - y) / distance[:, None])
-    window = every * pde.timeline.dt
-    exponents = np.mean(logs[skip:], axis=0) / window
-    return [(m, e, r) for m, e, r in zip(mus, exponents, np.mean(rms, axis=0), strict=True)]
+    chaos = leading_lyapunov_exponent(pde, mus, renormalisations, every, skip)
+    # the rms of the state as the mean over renormalisations of sqrt(c1) was, to 1%
+    rms = np.sqrt(chaos.c1_mean)
+    return [(m, e, r) for m, e, r in zip(mus, chaos.exponent, rms, strict=True)]
 
 
 def main() -> None:

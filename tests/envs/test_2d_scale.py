@@ -5,9 +5,8 @@ domain's with smaller fluctuations)."""
 
 import numpy as np
 import pytest
-import torch
 
-from sparsepolicy.envs import build_control, local_actor_layout, make_vec, pde_entry
+from sparsepolicy.envs import leading_lyapunov_exponent, local_actor_layout, make_vec, pde_entry
 
 
 def test_the_larger_lattice_is_registered_at_the_8x8_spacing_and_resolution():
@@ -29,31 +28,11 @@ def test_the_larger_lattice_is_registered_at_the_8x8_spacing_and_resolution():
     assert len(large_layout["sensor_windows"]) == 256
 
 
-def chaos(name: str, mu: float, renormalisations: int = 40, every: int = 20, skip: int = 10):
-    """The leading Lyapunov exponent (Benettin: a copy perturbed by 1e-7, renormalised every
-    ``every`` solver steps, from the env's warmed-up state) and the mean and std of
-    ``c1 = mean(y^2)`` along the reference trajectory."""
-    pde = pde_entry(name).make()
-    control = build_control(pde, 1, max_episode_steps=1)
-    control.reset(np.arange(1), [np.random.default_rng(0)], [np.array([mu])])
-    solver, L = control.solver, control.L
-    forcing = torch.as_tensor(control._parametric)
-    Y = control.Y
-    y = solver.physical(Y)
-    eps = 1e-7
-    noise = torch.as_tensor(np.random.default_rng(1).normal(size=y.shape))
-    noise -= noise.mean(dim=1, keepdim=True)
-    Yp = pde.grid.forward(y + eps * noise / noise.norm(dim=1, keepdim=True))
-    logs, energy = [], []
-    for _ in range(renormalisations):
-        Y, y = solver.advance(Y, L, forcing, every, control.flux_scale)
-        Yp, yp = solver.advance(Yp, L, forcing, every, control.flux_scale)
-        distance = (yp - y).norm(dim=1)
-        logs.append(torch.log(distance / eps).item())
-        energy.append(y.pow(2).mean().item())
-        Yp = pde.grid.forward(y + eps * (yp - y) / distance[:, None])
-    exponent = np.mean(logs[skip:]) / (every * pde.timeline.dt)
-    return exponent, np.mean(energy), np.std(energy)
+def chaos(name: str, mu: float, renormalisations: int = 40):
+    """The leading Lyapunov exponent at ``mu`` and the mean and std of ``c1`` along the
+    trajectory (``leading_lyapunov_exponent``, from the env's warmed-up state)."""
+    found = leading_lyapunov_exponent(pde_entry(name).make(), [[mu]], renormalisations)
+    return found.exponent[0], found.c1_mean[0], found.c1_std[0]
 
 
 def test_the_larger_lattice_is_the_same_extensive_chaos():

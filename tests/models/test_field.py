@@ -36,20 +36,27 @@ def ks_identification():
     return identify("ks", 2000)
 
 
-def test_ks_is_recovered_from_2000_control_steps_within_2_percent_and_nothing_else(
-    ks_identification,
-):
-    fit = ks_identification.fit
-    assert ks_identification.real_steps <= 2000
-    assert set(fit.pde.coefficients) == set(KS_TERMS)
-    for name, value in KS_TERMS.items():
+def assert_recovered(identification, terms: dict[str, float]) -> None:
+    """Every term of ``terms`` and the actuation gain (1) within 2% from at most 2,000 real
+    control steps, nothing else, each kept term above 1% of the largest contribution, and a
+    held-out one-step error under 1% of the step's change."""
+    fit = identification.fit
+    assert identification.real_steps <= 2000
+    assert set(fit.pde.coefficients) == set(terms), fit.equation()
+    for name, value in terms.items():
         assert fit.pde.coefficients[name] == pytest.approx(value, rel=0.02), name
     assert fit.pde.gain == pytest.approx(1.0, rel=0.02)
     assert fit.explained and fit.residual < 0.05
-    # every kept term matters: none below 1% of the largest contribution
     assert min(fit.contributions.values()) > 0.01
-    assert ks_identification.one_step_error < 0.01
-    assert not fit.linear  # nonlinear: the exact linear fit leaves most of the step unexplained
+    assert identification.one_step_error < 0.01
+
+
+def test_ks_is_recovered_from_2000_control_steps_within_2_percent_and_nothing_else(
+    ks_identification,
+):
+    assert_recovered(ks_identification, KS_TERMS)
+    # nonlinear: the exact linear fit leaves most of the step unexplained
+    assert not ks_identification.fit.linear
 
 
 def test_the_model_is_a_pde_of_the_product_and_steps_as_ks_does(ks_identification, tmp_path):
@@ -140,13 +147,6 @@ def test_cdr_is_recovered_from_2000_control_steps_within_2_percent_and_nothing_e
     advection): each mode's exact one-step multiplier, fitted per episode, gives the symbol
     ``nu (ik)^2 - c ik + r`` at every parameter, and the symbol gives the terms."""
     identification = identify("cdr", 2000)
+    assert_recovered(identification, CDR_TERMS)
     fit = identification.fit
-    assert identification.real_steps <= 2000
-    assert set(fit.pde.coefficients) == set(CDR_TERMS), fit.equation()
-    for name, value in CDR_TERMS.items():
-        assert fit.pde.coefficients[name] == pytest.approx(value, rel=0.02), name
-    assert fit.pde.gain == pytest.approx(1.0, rel=0.02)
-    assert fit.explained and fit.residual < 0.05
-    assert min(fit.contributions.values()) > 0.01
-    assert identification.one_step_error < 0.01
     assert fit.linear and fit.pde.forcing_is_increment  # CDR's actuation, as controlgym's

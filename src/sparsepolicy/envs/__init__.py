@@ -31,6 +31,7 @@ from sparsepolicy.envs.allen_cahn import ALLEN_CAHN_PARAMETERS, AllenCahn
 from sparsepolicy.envs.burgers import BURGERS_PARAMETERS, Burgers
 from sparsepolicy.envs.cache import TRANSIENT_CACHE, TransientCache
 from sparsepolicy.envs.cdr import CDR_PARAMETERS, ConvectionDiffusionReaction
+from sparsepolicy.envs.chaos import Chaos, leading_lyapunov_exponent
 from sparsepolicy.envs.checks import check_pde, definition_failures, require_valid_definition
 from sparsepolicy.envs.controllability import LinearModes, linear_modes, step_jacobian
 from sparsepolicy.envs.core import BatchedControl
@@ -100,6 +101,7 @@ __all__ = [
     "AllenCahn",
     "BatchedControl",
     "Burgers",
+    "Chaos",
     "ControlState",
     "ConvectionDiffusionReaction",
     "DifferentiableControl",
@@ -151,6 +153,7 @@ __all__ = [
     "gaussian_actuators",
     "lattice_layout",
     "layout_symmetries",
+    "leading_lyapunov_exponent",
     "linear_modes",
     "local_actor_layout",
     "local_layout",
