@@ -102,7 +102,8 @@ class HardConcreteGate(nn.Module):
         self.log_alpha = nn.Parameter(torch.full(torch.Size(_as_shape(shape)), init))
         # Not saved: a schedule's state, which a run sets before every round (so a resumed run
         # continues it exactly), not the law's; a saved law trained on from a file starts at 0.
-        self.register_buffer("settling", torch.zeros(()), persistent=False)
+        # A float, not a buffer: reading it costs no device sync per forward.
+        self.settling = 0.0
 
     def settle(self, fraction: float) -> None:
         """Set how far the training gates have moved to the deterministic ones: 0 samples
@@ -113,7 +114,7 @@ class HardConcreteGate(nn.Module):
         """
         if not 0.0 <= fraction <= 1.0:
             raise ValueError(f"settling fraction must be in [0, 1], got {fraction!r}")
-        self.settling.fill_(fraction)
+        self.settling = float(fraction)
 
     def projected_log_alpha(self) -> torch.Tensor:
         """``log_alpha`` after projecting it onto ``log_alpha_bounds`` (the parameter itself)."""
@@ -152,7 +153,7 @@ class HardConcreteGate(nn.Module):
     def forward(self) -> torch.Tensor:
         """Sampled gates in training mode (moved towards the deterministic ones by
         :meth:`settle`), deterministic gates in eval mode; shape ``shape``."""
-        settling = float(self.settling)
+        settling = self.settling
         if not self.training:
             return self.deterministic()
         if settling == 0.0:
