@@ -9,7 +9,12 @@ import torch
 from gymnasium.utils.env_checker import check_env
 
 import sparsepolicy
-from sparsepolicy.envs import KuramotoSivashinsky, check_pde, pde_entry
+from sparsepolicy.envs import (
+    ConvectionDiffusionReaction,
+    KuramotoSivashinsky,
+    check_pde,
+    pde_entry,
+)
 from sparsepolicy.envs import registry as registry_module
 from sparsepolicy.envs.identified import IdentifiedPDE, field_library
 from sparsepolicy.experiments.identify import (
@@ -150,3 +155,23 @@ def test_cdr_is_recovered_from_2000_control_steps_within_2_percent_and_nothing_e
     assert_recovered(identification, CDR_TERMS)
     fit = identification.fit
     assert fit.linear and fit.pde.forcing_is_increment  # CDR's actuation, as controlgym's
+
+
+class ForcedCDR(ConvectionDiffusionReaction):
+    """CDR with a parametric forcing, ``0.5 r cos(4 pi x)``, added as CDR adds its actuation
+    (an increment per solver step)."""
+
+    name = "cdr-forced"
+
+    def parametric_forcing(self, mu):
+        profile = torch.as_tensor(np.fft.rfft(np.cos(4 * np.pi * self.grid.x)))
+        return 0.5 * mu[:, 2:3] * profile[None, :]
+
+
+def test_a_forced_linear_pde_is_read_with_its_forcing():
+    sparsepolicy.register_pde("cdr-forced", ForcedCDR)
+    fit = identify("cdr-forced", 2000).fit
+    forced = {**CDR_TERMS, "r cos(2 pi 2 x / 1)": 0.5}
+    assert fit.linear and set(fit.pde.coefficients) == set(forced), fit.equation()
+    for name, value in forced.items():
+        assert fit.pde.coefficients[name] == pytest.approx(value, rel=0.02), name

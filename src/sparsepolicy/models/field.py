@@ -26,8 +26,10 @@ phase unwrapped along the modes: advection turns CDR's modes by up to 0.75 rad p
 too far for the trapezoid rule), and thresholded least squares of the symbols on the
 library's linear terms gives the PDE. ``q`` is the solver's response to the actuation held
 over the step: ``(m - 1) / l`` for a rate, ``(m - 1) / (m^(1/s) - 1)`` for an increment per
-solver step (``s`` per control step, as the template says). Where that linear model does not
-explain the data (a nonlinear PDE: KS), the trapezoid fit runs.
+solver step (``s`` per control step, as the template says). Each mode's constant, per unit
+of that response, is the forcing, fitted on the library's forcing terms and kept where it
+halves the residual. Where that linear model does not explain the data (a nonlinear PDE: KS),
+the trapezoid fit runs.
 """
 
 from __future__ import annotations
@@ -37,7 +39,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from sparsepolicy.envs import ParametricPDE, PeriodicGrid
-from sparsepolicy.envs.identified import IdentifiedPDE, derivative_symbol, field_library
+from sparsepolicy.envs.identified import (
+    IdentifiedPDE,
+    derivative_symbol,
+    field_library,
+    forcing_mode,
+)
 from sparsepolicy.policies.regression import thresholded_least_squares
 
 __all__ = ["FieldData", "FieldFit", "identify_field_model"]
@@ -203,54 +210,75 @@ def _linear_fit(template: ParametricPDE, data: FieldData, terms, energetic, tole
         return None, modes, np.inf
     phase = np.unwrap(np.angle(multiplier), axis=1)  # along the modes, from the lowest
     symbol = (np.log(np.abs(multiplier)) + 1j * phase) / dt
-    # the solver's response to what is held over the step (see the module docstring)
-    sub = np.exp(symbol * dt / sub_steps)
-    q = np.where(
-        np.abs(symbol) * dt < 1e-12,
-        sub_steps if increment else dt,
-        (multiplier - 1) / ((sub - 1) if increment else np.where(symbol == 0, 1, symbol)),
-    )
+    q = _held_response(symbol, dt, sub_steps, increment)
     mu = np.stack([data.mu[episodes == e][0] for e in range(n_episodes)])
-    linear = [t for t in terms if t.kind == "linear"]
-    features = np.stack(
-        [
+
+    def columns(kind: str, shape) -> tuple[list, np.ndarray]:
+        """The ``kind`` terms and their values ``(episode, mode, term)`` on the modes."""
+        chosen = [t for t in terms if t.kind == kind]
+        values = [
             np.broadcast_to(
                 (1.0 if t.parameter is None else mu[:, t.parameter : t.parameter + 1])
-                * derivative_symbol(grid, t.order)[modes][None, :],
+                * shape(t)[modes][None, :],
                 multiplier.shape,
             )
-            for t in linear
-        ],
-        axis=-1,
-    )  # (episode, mode, term)
+            for t in chosen
+        ]
+        return chosen, np.stack(values, axis=-1)
+
+    def regress(features: np.ndarray, target: np.ndarray, scale: np.ndarray) -> np.ndarray:
+        X = (features * scale[..., None]).reshape(-1, features.shape[-1])
+        b = (target * scale).ravel()
+        return thresholded_least_squares(
+            np.concatenate([X.real, X.imag]), np.concatenate([b.real, b.imag]), tolerance
+        )
+
+    linear, features = columns("linear", lambda t: derivative_symbol(grid, t.order))
     scale = heard / np.maximum(np.abs(symbol), 1e-12 + 1e-6 * np.abs(symbol).max())
-    X = (features * scale[..., None]).reshape(-1, len(linear))
-    b = (symbol * scale).ravel()
-    xi = thresholded_least_squares(
-        np.concatenate([X.real, X.imag]), np.concatenate([b.real, b.imag]), tolerance
-    )
+    xi = regress(features, symbol, scale)
     pushed = actuated & heard  # the episodes and modes the actuation reached
     qa = q[pushed]
     gain = float(np.real(np.vdot(qa, actuation[pushed])) / np.vdot(qa, qa).real)
-    coefficients = np.zeros(len(terms) + 1)
-    index = {t.name: i for i, t in enumerate(terms)}
-    for t, c in zip(linear, xi, strict=True):
-        coefficients[index[t.name]] = c
-    coefficients[-1] = gain
     # the fitted linear model's own step, from every transition's state
     model_symbol = np.einsum("emt,t->em", features, xi)
     m = np.exp(model_symbol * dt)
-    sub = np.exp(model_symbol * dt / sub_steps)
-    response = np.where(
-        np.abs(model_symbol) * dt < 1e-12,
-        sub_steps if increment else dt,
-        (m - 1) / ((sub - 1) if increment else np.where(model_symbol == 0, 1, model_symbol)),
-    )
+    response = _held_response(model_symbol, dt, sub_steps, increment)
     predicted = m[episodes] * Y0[:, modes] + response[episodes] * gain * U[:, modes]
     weight = 1.0 / np.sqrt(np.mean(np.abs(Y0[:, modes]) ** 2, axis=0))
     change = np.linalg.norm((Y1[:, modes] - Y0[:, modes]) * weight)
-    residual = float(np.linalg.norm((predicted - Y1[:, modes]) * weight) / change)
+
+    def residual_of(prediction: np.ndarray) -> float:
+        return float(np.linalg.norm((prediction - Y1[:, modes]) * weight) / change)
+
+    residual = residual_of(predicted)
+    # a forcing is kept where it explains the step: the per-mode constants, per unit of the
+    # held response, on the library's forcing terms; kept if it halves the residual
+    forcing, shapes = columns("forcing", lambda t: forcing_mode(grid, t.mode, t.trig))
+    zeta = regress(shapes, constant / q, heard * weight[None, :])
+    forced = predicted + response[episodes] * np.einsum("emt,t->em", shapes, zeta)[episodes]
+    if residual_of(forced) < 0.5 * residual:
+        residual = residual_of(forced)
+    else:
+        zeta = np.zeros_like(zeta)
+    coefficients = np.zeros(len(terms) + 1)
+    index = {t.name: i for i, t in enumerate(terms)}
+    for t, c in zip(linear + forcing, np.concatenate([xi, zeta]), strict=True):
+        coefficients[index[t.name]] = c
+    coefficients[-1] = gain
     return coefficients, modes, residual
+
+
+def _held_response(symbol: np.ndarray, dt: float, sub_steps: int, increment: bool) -> np.ndarray:
+    """The solver's response over one control step ``dt`` to what is held over it, per unit:
+    ``(m - 1) / l`` for a rate, ``(m - 1) / (m^(1/s) - 1)`` for an increment per solver step
+    (``m = exp(l dt)``; the limits ``dt`` and ``s`` where ``l dt`` vanishes)."""
+    m = np.exp(symbol * dt)
+    small = np.abs(symbol) * dt < 1e-12
+    safe = np.where(small, 1.0, symbol)
+    if increment:
+        per_step = np.exp(safe * dt / sub_steps) - 1
+        return np.where(small, sub_steps, (m - 1) / per_step)
+    return np.where(small, dt, (m - 1) / safe)
 
 
 def identify_field_model(
