@@ -139,6 +139,18 @@ def test_verdicts_judge_each_claim_where_both_agents_ran():
     assert by_claim[("l0-poly-td3", "td3")]["runs_x"] == 8
 
 
+def test_a_study_of_shared_laws_judges_them_against_the_dnns_and_feedback():
+    """On 64 jets no law per actuator is built: the study's claims are the shared law's."""
+    rng = np.random.default_rng(7)
+    rows = []
+    for seed in range(4):
+        rows += _rows("l0-local-td3", seed, rng.normal(0.2, 0.01, 6))
+        rows += _rows("td3", seed, rng.normal(2.0, 0.3, 6))
+        rows += _rows("td3-tuned", seed, rng.normal(6.0, 0.3, 6))
+    claims = {(r["x"], r["y"]): r["verdict"] for r in verdicts(rows)}
+    assert claims == {("l0-local-td3", "td3"): "yes", ("l0-local-td3", "td3-tuned"): "yes"}
+
+
 def test_verdicts_refuse_agents_evaluated_on_sets_of_other_sizes_with_a_message():
     # a smoke study (2 entries per set) and a fast one (4) in one directory: a numpy
     # broadcasting error before this message existed

@@ -57,7 +57,8 @@ _BOOTSTRAP_SEED = 0
 
 #: The paper's comparisons, ``(X, Y, claim)``: "X beats Y" (lower c1), each judged on both test
 #: sets, clean and noisy, where both agents ran; the tuned DNN and proportional feedback (one
-#: law, no seeds: ``results.baseline_rows``) are this project's own baselines.
+#: law, no seeds: ``results.baseline_rows``) are this project's own baselines, and the shared
+#: law's claims are the paper's question where a law per actuator cannot be built (64 jets).
 PAPER_CLAIMS = (
     ("l0-poly-td3", "td3", "the L0 law beats the DNN"),
     ("l0-poly-td3", "l1-poly-td3", "L0 beats L1"),
@@ -66,6 +67,9 @@ PAPER_CLAIMS = (
     ("td3", "td3-no-param", "observing the parameter helps the DNN"),
     ("l0-poly-td3", "td3-tuned", "the L0 law beats the tuned DNN"),
     ("l0-poly-td3", "feedback", "the L0 law beats proportional feedback"),
+    ("l0-local-td3", "td3", "the shared L0 law beats the DNN"),
+    ("l0-local-td3", "td3-tuned", "the shared L0 law beats the tuned DNN"),
+    ("l0-local-td3", "feedback", "the shared L0 law beats proportional feedback"),
 )
 
 
