@@ -132,7 +132,15 @@ def test_a_pde_missing_an_attribute_fails_where_it_is_built():
 CHECK_STEPS = 50
 
 
-@pytest.mark.parametrize("name", registered_pdes())
+#: Registry-wide checks that run only with ``-m slow``: ks2d-16x16's (19 s; its own tests,
+#: tests/envs/test_2d_scale.py, step it and check its physics in the default run).
+SLOW_CHECKS = {"ks2d-16x16"}
+
+
+@pytest.mark.parametrize(
+    "name",
+    [pytest.param(n, marks=pytest.mark.slow) if n in SLOW_CHECKS else n for n in registered_pdes()],
+)
 def test_every_registered_pde_passes_check_env_and_check_pde(name):
     entry = pde_entry(name)
     env = gym.make(entry.env_id)
