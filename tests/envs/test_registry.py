@@ -132,9 +132,11 @@ def test_a_pde_missing_an_attribute_fails_where_it_is_built():
 CHECK_STEPS = 50
 
 
-#: Registry-wide checks that run only with ``-m slow``: ks2d-16x16's (19 s; its own tests,
-#: tests/envs/test_2d_scale.py, step it and check its physics in the default run).
-SLOW_CHECKS = {"ks2d-16x16"}
+#: Registry-wide checks that run only with ``-m slow``: those of the 64 x 64 grids, ks2d-16x16's
+#: (19 s) and the HydroGym Kolmogorov flows' (30 s or more); their own tests step them and
+#: check their physics in the default run (tests/envs/test_2d_scale.py,
+#: tests/envs/test_kolmogorov_hydrogym.py).
+SLOW_CHECKS = {"ks2d-16x16", "kolmogorov-hydrogym", "kolmogorov-hydrogym-modal"}
 
 
 @pytest.mark.parametrize(

@@ -17,6 +17,10 @@ Importing :mod:`sparsepolicy` registers the built-in PDEs (:mod:`sparsepolicy.en
 - ``ks2d-8x8``, ``kolmogorov-8x8``: ``...-8x8-v0``, the same on an 8 x 8 lattice,
 - ``ks2d-16x16``: ``sparsepolicy/KuramotoSivashinsky2D-16x16-v0``, 2-D KS on twice the side
   (``L = 44``, 64 x 64 points) with 16 x 16 jets at the 8 x 8 lattice's spacing and resolution,
+- ``kolmogorov-hydrogym``, ``kolmogorov-hydrogym-modal``:
+  ``sparsepolicy/KolmogorovFlow-HydroGym-v0`` and ``...-HydroGym-Modal-v0``, Kolmogorov flow
+  on HydroGym's configuration (64 x 64, ``n = 4``, its ``Re = 200``, our 2500) with 8 x 8
+  torques, or with HydroGym's four modal forces ``sin(k y)``, ``k = 4..7``,
 
 each with a natively batched ``vector_entry_point`` used by :func:`make_vec`; a user's PDE
 registers through the same :func:`register_pde`.
@@ -54,7 +58,12 @@ from sparsepolicy.envs.grid import (
 )
 from sparsepolicy.envs.identified import FieldTerm, IdentifiedPDE, field_library
 from sparsepolicy.envs.kdv import KDV_PARAMETERS, KortewegDeVries
-from sparsepolicy.envs.kolmogorov import KOLMOGOROV_PARAMETERS, KolmogorovFlow
+from sparsepolicy.envs.kolmogorov import (
+    HYDROGYM_KOLMOGOROV_PARAMETERS,
+    KOLMOGOROV_PARAMETERS,
+    KolmogorovFlow,
+    reynolds_from_hydrogym,
+)
 from sparsepolicy.envs.ks import KS_PARAMETERS, KuramotoSivashinsky
 from sparsepolicy.envs.ks2d import KuramotoSivashinsky2D
 from sparsepolicy.envs.parameters import ParameterSpace
@@ -93,6 +102,7 @@ __all__ = [
     "CNAB2",
     "ETDRK4",
     "FISHER_KPP_PARAMETERS",
+    "HYDROGYM_KOLMOGOROV_PARAMETERS",
     "KDV_PARAMETERS",
     "KOLMOGOROV_PARAMETERS",
     "KS_PARAMETERS",
@@ -165,6 +175,7 @@ __all__ = [
     "register_pde",
     "registered_pdes",
     "require_valid_definition",
+    "reynolds_from_hydrogym",
     "step_jacobian",
 ]
 
@@ -186,6 +197,16 @@ BUILT_IN_PDES = {
     "ks2d-16x16": functools.partial(KuramotoSivashinsky2D, length=44.0, n_points=64, per_side=16),
     "kolmogorov": KolmogorovFlow,
     "kolmogorov-8x8": functools.partial(KolmogorovFlow, per_side=8),
+    "kolmogorov-hydrogym": functools.partial(
+        KolmogorovFlow, n_points=64, per_side=8, parameters=HYDROGYM_KOLMOGOROV_PARAMETERS
+    ),
+    "kolmogorov-hydrogym-modal": functools.partial(
+        KolmogorovFlow,
+        n_points=64,
+        per_side=8,
+        parameters=HYDROGYM_KOLMOGOROV_PARAMETERS,
+        modal_wavenumbers=(4, 5, 6, 7),
+    ),
 }
 
 
@@ -198,6 +219,8 @@ BUILT_IN_IDS = {
     "ks2d-8x8": "sparsepolicy/KuramotoSivashinsky2D-8x8-v0",
     "ks2d-16x16": "sparsepolicy/KuramotoSivashinsky2D-16x16-v0",
     "kolmogorov-8x8": "sparsepolicy/KolmogorovFlow-8x8-v0",
+    "kolmogorov-hydrogym": "sparsepolicy/KolmogorovFlow-HydroGym-v0",
+    "kolmogorov-hydrogym-modal": "sparsepolicy/KolmogorovFlow-HydroGym-Modal-v0",
 }
 
 

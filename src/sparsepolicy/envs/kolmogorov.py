@@ -34,7 +34,12 @@ from sparsepolicy.envs.parameters import ParameterSpace
 from sparsepolicy.envs.pde import ParametricPDE, Timeline
 from sparsepolicy.envs.symmetry import LocalParameters, phase_parameters
 
-__all__ = ["KOLMOGOROV_PARAMETERS", "KolmogorovFlow"]
+__all__ = [
+    "HYDROGYM_KOLMOGOROV_PARAMETERS",
+    "KOLMOGOROV_PARAMETERS",
+    "KolmogorovFlow",
+    "reynolds_from_hydrogym",
+]
 
 KOLMOGOROV_PARAMETERS = ParameterSpace(
     names=("Re",),
@@ -46,6 +51,31 @@ KOLMOGOROV_PARAMETERS = ParameterSpace(
 )
 
 
+def reynolds_from_hydrogym(reynolds: float, forcing_wavenumber: int = 4) -> float:
+    """Our ``Re`` of HydroGym's (and Chandler & Kerswell's) ``Re = 1 / nu``.
+
+    HydroGym drives ``(sin(n y), 0)`` at unit amplitude with viscosity ``1 / Re_H``: its
+    laminar flow has amplitude ``U_0 = Re_H / n^2``. Measured in ``U_0`` (time in ``1 / U_0``)
+    the flow is ours with ``Re = U_0 / nu = (Re_H / n)^2``: HydroGym's default 200 is our 2500.
+    """
+    return (reynolds / forcing_wavenumber) ** 2
+
+
+#: Kolmogorov flow about HydroGym's default (``Re_H = 200``, our 2500): trained at
+#: ``Re_H`` 160, 180, 220, tested at 200 (interpolation) and 240 (extrapolation).
+HYDROGYM_KOLMOGOROV_PARAMETERS = ParameterSpace(
+    names=("Re",),
+    low=(reynolds_from_hydrogym(140.0),),
+    high=(reynolds_from_hydrogym(250.0),),
+    grid=(tuple(reynolds_from_hydrogym(r) for r in (160.0, 180.0, 220.0)),),
+    obs_scale=(2500.0,),
+    test_points={
+        "interpolation": (reynolds_from_hydrogym(200.0),),
+        "extrapolation": (reynolds_from_hydrogym(240.0),),
+    },
+)
+
+
 class KolmogorovFlow(ParametricPDE):
     """Kolmogorov flow with ``n = 4`` on ``n_points x n_points`` points of ``[0, 2 pi)^2``.
 
@@ -54,7 +84,15 @@ class KolmogorovFlow(ParametricPDE):
             warm-up is cached per ``Re``) or ``"random"`` (drawn from the env's generator):
             vorticity modes with ``|m|, |n| <= 3`` and ``N(0, 0.2^2)`` amplitudes, mean zero.
         n_points: Points per side (even; a multiple of ``2 * per_side``).
-        per_side: Torques per side (4: 4 x 4; 8: 8 x 8).
+        per_side: Torques (and sensors) per side (4: 4 x 4; 8: 8 x 8).
+        parameters: The parameter space of ``Re`` (default: ``[15, 100]``, trained on 20 to
+            80; :data:`HYDROGYM_KOLMOGOROV_PARAMETERS` is HydroGym's range).
+        modal_wavenumbers: Instead of the torques, one streamwise body force ``(sin(k y), 0)``
+            per wavenumber ``k`` (HydroGym's action set: 4, 5, 6, 7), whose vorticity source
+            is ``-k cos(k y)``; the lattice's sensors stay.
+        modal_amplitude: The modal forces' amplitude at action 1, as a fraction of the
+            laminar body force ``n^2 / Re`` at ``parameters``' interpolation point (HydroGym
+            bounds its actions to 0.5 of its unit forcing).
     """
 
     name = "kolmogorov"
@@ -64,17 +102,27 @@ class KolmogorovFlow(ParametricPDE):
     # reproduce prunes it to 15 terms
     auto: ClassVar[dict[str, Any]] = {"local_window": 5, "reproduce_prune_terms": 15}
 
-    def __init__(self, initial_condition: str = "fixed", n_points: int = 32, per_side: int = 4):
+    def __init__(
+        self,
+        initial_condition: str = "fixed",
+        n_points: int = 32,
+        per_side: int = 4,
+        parameters: ParameterSpace = KOLMOGOROV_PARAMETERS,
+        modal_wavenumbers: tuple[int, ...] | None = None,
+        modal_amplitude: float = 0.5,
+    ):
         if initial_condition not in ("fixed", "random"):
             raise ValueError(
                 f"initial_condition must be 'fixed' or 'random'; got {initial_condition!r}"
             )
+        if parameters.names != ("Re",):
+            raise ValueError(f"parameters must be of ('Re',) alone; got {parameters.names}")
         self.initial_condition_kind = initial_condition
         side = 2.0 * np.pi
         self.grid = PeriodicGrid2D(nx=n_points, ny=n_points, length_x=side, length_y=side)
         if (n_points, per_side) != (32, 4):
             self.name = f"kolmogorov-n{n_points}-a{per_side}"
-        self.parameters = KOLMOGOROV_PARAMETERS
+        self.parameters = parameters
         self.timeline = Timeline(dt=0.25, warmup_steps=400, steps_per_action=1, n_control_steps=250)
         # Wide torques (half the spacing) with a peak source 4 times the laminar flow's
         # vorticity forcing at Re = 64: of the widths 0.2, 0.35, 0.5 of the spacing and peaks
@@ -84,9 +132,23 @@ class KolmogorovFlow(ParametricPDE):
             self.grid, per_side, sigma_cells=0.5 * n_points / per_side, mean_zero=True
         )
         self.action_scale = 4.0
+        n = self.forcing_wavenumber
+        _, y = self.grid.coordinates
+        if modal_wavenumbers is not None:
+            wavenumbers = [int(k) for k in modal_wavenumbers]
+            if not wavenumbers or any(not 1 <= k < n_points // 3 for k in wavenumbers):
+                raise ValueError(
+                    f"modal_wavenumbers must be integers in [1, {n_points // 3}) (resolved after "
+                    f"dealiasing on {n_points} points); got {modal_wavenumbers}"
+                )
+            if not modal_amplitude > 0:
+                raise ValueError(f"modal_amplitude must be > 0; got {modal_amplitude}")
+            self.name = f"kolmogorov-n{n_points}-modes{''.join(map(str, wavenumbers))}"
+            self.actuators = np.stack([-k * np.cos(k * y) for k in wavenumbers])
+            reference = parameters.test_points.get("interpolation", parameters.train_high)[0]
+            self.action_scale = modal_amplitude * n**2 / reference
         # the departure's vorticity stays O(10) on the range; far above that is a failure
         self.blowup_bound = 1.0e3
-        n = self.forcing_wavenumber
         kx, ky = self.grid.wavevectors
         k2 = -self.grid.laplacian
         self._k2 = torch.as_tensor(k2)[None, :]
@@ -98,9 +160,20 @@ class KolmogorovFlow(ParametricPDE):
         mask = self.grid.dealias.copy()
         mask[0] = 0.0  # a periodic flow's mean vorticity is 0
         self._mask = torch.as_tensor(mask)[None, :]
-        _, y = self.grid.coordinates
         self._base_u = torch.as_tensor(np.sin(n * y))[None, :]  # U_L
         self._base_wy = torch.as_tensor(n**2 * np.sin(n * y))[None, :]  # d w_L / dy
+
+    @property
+    def solvers(self) -> tuple[str, ...]:
+        # CNAB2's Adams-Bashforth advection amplifies the grid-scale modes a little each step,
+        # which viscosity damps at the default range's Re <= 100 (on 32 x 32 both solvers give
+        # the same energy and dissipation at Re = 95). At HydroGym's Re = 2500 on 64 x 64 it
+        # no longer does: CNAB2 puts 80% of the enstrophy in the last resolved shell and
+        # dissipates 8 times too much; ETDRK4 0.03%, as CNAB2 at a quarter of its step
+        # (benchmarks/kolmogorov_hydrogym.py, docs/environments.md).
+        if self.parameters.high[0] > KOLMOGOROV_PARAMETERS.high[0]:
+            return ("etdrk4", "cnab2")
+        return ("cnab2", "etdrk4")
 
     def linear_symbol(self, mu: torch.Tensor) -> torch.Tensor:
         return -self._k2 / mu[:, :1]
