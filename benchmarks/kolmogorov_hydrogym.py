@@ -70,10 +70,10 @@ def flow_statistics(vorticity: np.ndarray, nu: float, u0: float) -> dict[str, np
 
 
 def ours(hydrogym_re: float, episodes: int, steps: int, skip: int) -> dict[str, np.ndarray]:
-    """Our solver on ``kolmogorov-hydrogym`` at HydroGym's ``Re_H``: ``episodes`` random
-    initial conditions, each warmed up (100 time units), then ``steps`` control steps
-    uncontrolled; the statistics of every control step after the first ``skip``, in time
-    order (episodes interleaved)."""
+    """Our solver on ``kolmogorov-hydrogym`` at HydroGym's ``Re_H``: ``episodes`` episodes,
+    each warmed up as the env does (50 of HydroGym's time units from its initial state), then
+    ``steps`` control steps uncontrolled; the statistics of every control step after the first
+    ``skip``, in time order (episodes interleaved)."""
     import torch
 
     from sparsepolicy.envs import make_vec, pde_entry, reynolds_from_hydrogym
@@ -81,9 +81,7 @@ def ours(hydrogym_re: float, episodes: int, steps: int, skip: int) -> dict[str, 
     torch.set_num_threads(1)
     entry = pde_entry("kolmogorov-hydrogym")
     reynolds = reynolds_from_hydrogym(hydrogym_re)
-    env = make_vec(
-        entry.env_id, episodes, mu=[reynolds], max_episode_steps=steps, initial_condition="random"
-    )
+    env = make_vec(entry.env_id, episodes, mu=[reynolds], max_episode_steps=steps)
     pde = entry.pde
     _, y = pde.grid.coordinates
     laminar = -N_FORCING * np.cos(N_FORCING * y)  # w_L at unit amplitude
@@ -99,7 +97,7 @@ def ours(hydrogym_re: float, episodes: int, steps: int, skip: int) -> dict[str, 
 
 
 def hydrogym(hydrogym_re: float, duration: float, skip: float) -> dict[str, np.ndarray]:
-    """HydroGym's own solver from its own initial state (``psi = sin x cos y``), uncontrolled
+    """HydroGym's own solver from its own initial state (vorticity ``cos y - sin x``), uncontrolled
     for ``duration`` of its time units, saved every unit; the first ``skip`` left out."""
     from hydrogym.jax.envs.kolmogorov import FlowConfig, PseudoSpectralNavierStokes2D
     from hydrogym.jax.solvers.base import RungeKuttaCrankNicolson
@@ -131,8 +129,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--re", type=float, default=HYDROGYM_RE, help="HydroGym's Re")
     parser.add_argument("--episodes", type=int, default=1, help="our initial conditions")
-    parser.add_argument("--steps", type=int, default=12500, help="our control steps (0.25 each)")
-    parser.add_argument("--skip-steps", type=int, default=2500, help="our transient")
+    parser.add_argument("--steps", type=int, default=10000, help="our control steps (0.25 each)")
+    parser.add_argument("--skip-steps", type=int, default=0, help="ours left out")
     parser.add_argument("--duration", type=float, default=300.0, help="HydroGym's time units")
     parser.add_argument("--skip", type=float, default=50.0, help="HydroGym's transient")
     parser.add_argument("--hydrogym-python", help="python of a venv with hydrogym[jax]")

@@ -4,14 +4,15 @@ its modal actuators, what they can reach, and a solver that resolves the flow th
 import numpy as np
 import pytest
 import torch
-from tests.envs.test_2d_physics import laminar_growth_rate
+from tests.envs.test_2d_physics import advance, laminar_growth_rate
 
 from sparsepolicy.envs import (
+    CNAB2,
+    ETDRK4,
     HYDROGYM_KOLMOGOROV_PARAMETERS,
     KS_PARAMETERS,
     KolmogorovFlow,
     linear_modes,
-    make_vec,
     pde_entry,
     reynolds_from_hydrogym,
 )
@@ -92,12 +93,22 @@ def top_shell_enstrophy(pde, state: np.ndarray) -> float:
 def test_the_hydrogym_configuration_steps_with_a_solver_that_resolves_it():
     entry = pde_entry("kolmogorov-hydrogym")
     assert entry.pde.default_solver == "etdrk4"
+    # from the default family's small departure (the HydroGym start's warm-up is 2,500 steps)
+    pde = KolmogorovFlow(n_points=64, per_side=8, parameters=HYDROGYM_KOLMOGOROV_PARAMETERS)
+    start = pde.initial_condition(np.random.default_rng(0))
     shares = {}
-    for solver in ("etdrk4", "cnab2"):
-        env = make_vec(entry.env_id, 1, mu=[2500.0], max_episode_steps=40, solver=solver)
-        env.reset(seed=0)
-        for _ in range(40):
-            *_, info = env.step(np.zeros((1, entry.pde.n_actuators), np.float32))
-        shares[solver] = top_shell_enstrophy(entry.pde, np.asarray(info["state"]))
+    for solver in (ETDRK4(pde), CNAB2(pde)):
+        _, state = advance(pde, solver, start, [2500.0], 440)
+        shares[solver.name] = top_shell_enstrophy(pde, state.numpy())
     # CNAB2 at its CFL bound piles the enstrophy up at the grid scale there (80%)
     assert shares["etdrk4"] < 1e-2 < 0.1 < shares["cnab2"]
+
+
+def test_the_hydrogym_start_is_its_initial_state_in_our_units_warmed_up_for_50_of_its_units():
+    pde = pde_entry("kolmogorov-hydrogym").pde
+    x, y = pde.grid.coordinates
+    laminar = -4 * np.cos(4 * y)
+    whole = pde.initial_condition(np.random.default_rng(0)) + laminar
+    u0 = 200.0 / 16  # HydroGym's laminar amplitude at its Re = 200
+    np.testing.assert_allclose(whole, (np.cos(y) - np.sin(x)) / u0, atol=1e-14)
+    assert pde.timeline.warmup_steps * pde.timeline.dt == 50 * u0

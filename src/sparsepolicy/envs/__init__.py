@@ -198,10 +198,15 @@ BUILT_IN_PDES = {
     "kolmogorov": KolmogorovFlow,
     "kolmogorov-8x8": functools.partial(KolmogorovFlow, per_side=8),
     "kolmogorov-hydrogym": functools.partial(
-        KolmogorovFlow, n_points=64, per_side=8, parameters=HYDROGYM_KOLMOGOROV_PARAMETERS
+        KolmogorovFlow,
+        initial_condition="hydrogym",
+        n_points=64,
+        per_side=8,
+        parameters=HYDROGYM_KOLMOGOROV_PARAMETERS,
     ),
     "kolmogorov-hydrogym-modal": functools.partial(
         KolmogorovFlow,
+        initial_condition="hydrogym",
         n_points=64,
         per_side=8,
         parameters=HYDROGYM_KOLMOGOROV_PARAMETERS,

@@ -82,7 +82,13 @@ class KolmogorovFlow(ParametricPDE):
     Args:
         initial_condition: ``"fixed"`` (one small departure, the same every episode, so the
             warm-up is cached per ``Re``) or ``"random"`` (drawn from the env's generator):
-            vorticity modes with ``|m|, |n| <= 3`` and ``N(0, 0.2^2)`` amplitudes, mean zero.
+            vorticity modes with ``|m|, |n| <= 3`` and ``N(0, 0.2^2)`` amplitudes, mean zero;
+            or ``"hydrogym"``: HydroGym's initial vorticity ``cos y - sin x`` (velocity 1 in
+            its units, ``1 / U_0`` in ours, ``U_0 = sqrt(Re) / 4`` at the interpolation
+            point) in place of the laminar flow, warmed up for 50 of HydroGym's time units
+            (``50 U_0`` of ours, 625 at its default ``Re``): from near the laminar flow the
+            flow is still far from its attractor after 2,500 time units, from near rest it
+            is on it after 50 of HydroGym's (``benchmarks/kolmogorov_hydrogym.py``).
         n_points: Points per side (even; a multiple of ``2 * per_side``).
         per_side: Torques (and sensors) per side (4: 4 x 4; 8: 8 x 8).
         parameters: The parameter space of ``Re`` (default: ``[15, 100]``, trained on 20 to
@@ -111,9 +117,10 @@ class KolmogorovFlow(ParametricPDE):
         modal_wavenumbers: tuple[int, ...] | None = None,
         modal_amplitude: float = 0.5,
     ):
-        if initial_condition not in ("fixed", "random"):
+        if initial_condition not in ("fixed", "random", "hydrogym"):
             raise ValueError(
-                f"initial_condition must be 'fixed' or 'random'; got {initial_condition!r}"
+                "initial_condition must be 'fixed', 'random' or 'hydrogym'; got "
+                f"{initial_condition!r}"
             )
         if parameters.names != ("Re",):
             raise ValueError(f"parameters must be of ('Re',) alone; got {parameters.names}")
@@ -123,7 +130,12 @@ class KolmogorovFlow(ParametricPDE):
         if (n_points, per_side) != (32, 4):
             self.name = f"kolmogorov-n{n_points}-a{per_side}"
         self.parameters = parameters
-        self.timeline = Timeline(dt=0.25, warmup_steps=400, steps_per_action=1, n_control_steps=250)
+        # HydroGym's laminar amplitude in our units' time: one of its time units is U_0 of ours
+        self._hydrogym_u0 = np.sqrt(parameters.test_points.get("interpolation", (64.0,))[0]) / 4
+        warmup = 400 if initial_condition != "hydrogym" else round(50 * self._hydrogym_u0 / 0.25)
+        self.timeline = Timeline(
+            dt=0.25, warmup_steps=warmup, steps_per_action=1, n_control_steps=250
+        )
         # Wide torques (half the spacing) with a peak source 4 times the laminar flow's
         # vorticity forcing at Re = 64: of the widths 0.2, 0.35, 0.5 of the spacing and peaks
         # 1 to 8, a pair with which a proportional feedback removes the most c1, though at
@@ -205,6 +217,10 @@ class KolmogorovFlow(ParametricPDE):
         return phase_parameters(np.ones(1), phases, "Re_", where, parameter="Re")
 
     def initial_condition(self, rng: np.random.Generator) -> np.ndarray:
+        if self.initial_condition_kind == "hydrogym":
+            x, y = self.grid.coordinates
+            n = self.forcing_wavenumber
+            return (np.cos(y) - np.sin(x)) / self._hydrogym_u0 + n * np.cos(n * y)
         if self.initial_condition_kind == "fixed":
             rng = np.random.default_rng(2024)
         return self.grid.smooth_field(rng, max_mode=3, std=0.2)
