@@ -111,6 +111,32 @@ def hydrogym(hydrogym_re: float, duration: float, skip: float) -> dict[str, np.n
     return flow_statistics(vorticity, nu=1.0 / hydrogym_re, u0=hydrogym_re / N_FORCING**2)
 
 
+def hydrogym_sources() -> dict[str, list[float]]:
+    """What HydroGym's code puts into the vorticity equation for its forcing and for a modal
+    action ``sin(k y)`` along ``x``: per term, its projection on the curl of the force it
+    names and on ``-(k / 2 pi) sin(k y)``, and the share of its norm left outside both."""
+    from hydrogym.jax.envs.kolmogorov import FlowConfig, PseudoSpectralNavierStokes2D
+
+    flow = FlowConfig()
+    equation = PseudoSpectralNavierStokes2D(flow)
+    _, y = (np.asarray(a) for a in flow.load_mesh(""))
+    terms = {"forcing sin(4y)": (4, np.asarray(equation.forcing_term()))}
+    for k in (4, 5, 6, 7):
+        force = (np.sin(k * y), np.zeros_like(y))
+        terms[f"action sin({k}y)"] = (k, np.asarray(equation.control_term(None, force)))
+    rows = {}
+    for name, (k, source_hat) in terms.items():
+        source = np.fft.irfft2(source_hat, s=flow.grid_size)
+        basis = np.stack([-k * np.cos(k * y), -(k / (2 * np.pi)) * np.sin(k * y)])
+        coefficients, *_ = np.linalg.lstsq(basis.reshape(2, -1).T, source.ravel(), rcond=None)
+        left = source.ravel() - coefficients @ basis.reshape(2, -1)
+        rows[name] = [
+            *map(float, coefficients),
+            float(np.linalg.norm(left) / np.linalg.norm(source)),
+        ]
+    return rows
+
+
 def summary(stats: dict[str, np.ndarray]) -> dict[str, list[float]]:
     """Mean, standard deviation, 5th and 95th percentile of each statistic, then its means
     over the five fifths of the record (is it stationary?)."""
@@ -139,7 +165,8 @@ def main() -> None:
     if args.only_hydrogym:  # the half that runs in HydroGym's venv: JSON on stdout
         start = time.perf_counter()
         result = summary(hydrogym(args.re, args.duration, args.skip))
-        print(json.dumps({**result, "wall_s": time.perf_counter() - start}))
+        wall = time.perf_counter() - start
+        print(json.dumps({**result, "wall_s": wall, "sources": hydrogym_sources()}))
         return
     rows = []
     start = time.perf_counter()
@@ -154,6 +181,7 @@ def main() -> None:
             sys.exit(f"HydroGym's half failed:\n{done.stderr[-3000:]}")
         theirs = json.loads(done.stdout.strip().splitlines()[-1])
         label = f"HydroGym ({args.duration - args.skip:.0f} units)"
+        sources = theirs.pop("sources")
         rows.append((label, theirs, theirs.pop("wall_s")))
     print(f"Kolmogorov flow, n = 4, 64 x 64; Re_H = {args.re:g}, our Re = {(args.re / 4) ** 2:g}")
     print(f"{'solver':<34}{'E / E_lam':>20}{'D / D_lam':>20}{'top-shell Z':>14}{'wall s':>8}")
@@ -167,6 +195,11 @@ def main() -> None:
         for k in ("energy", "dissipation"):
             fifths = " ".join(f"{v:.3f}" for v in stats[k][4:])
             print(f"  {label:<34}{k:<12} {stats[k][2]:.3f}-{stats[k][3]:.3f}   {fifths}")
+    if args.hydrogym_python:
+        print("\nHydroGym's vorticity sources = a (curl of the force) + b (-(k / 2 pi) sin(k y)):")
+        print(f"{'term':<20}{'a':>8}{'b':>8}{'outside both':>14}")
+        for name, (a, b, left) in sources.items():
+            print(f"{name:<20}{a:>8.3f}{b:>8.3f}{left:>14.3f}")
 
 
 if __name__ == "__main__":
