@@ -74,3 +74,25 @@ def test_the_2d_figures_show_the_uncontrolled_and_the_end_of_the_episode(tmp_pat
     assert all(r.startswith("uncontrolled,") for r in rows[1:])
     c1 = np.array([float(r.split(",")[2]) for r in rows[1:]])
     assert np.all(c1 > 1.0)  # the departure from the laminar flow, uncontrolled
+
+
+def test_the_states_share_one_colour_scale_and_each_actuation_row_its_own():
+    y_small, y_large = np.array([0.5, -1.0]), np.array([2.0, -3.0])
+    u_row, zeros = np.array([0.2, -0.1]), np.zeros(2)
+    rows = [("y", [y_small, y_large]), ("y", [y_small]), ("u", [u_row]), ("u", [zeros])]
+    assert figures.colour_limits(rows) == [3.0, 3.0, 0.2, 1.0]
+
+
+def test_a_row_of_2d_snapshots_is_drawn_on_one_colour_scale_with_one_colour_bar(
+    tmp_path, monkeypatch
+):
+    drawn = []
+    monkeypatch.setattr(figures, "_save", lambda fig, path: drawn.append(fig) or [path])
+    figures.space_time(None, pde_entry("kolmogorov"), tmp_path / "s", max_episode_steps=3)
+    (fig,) = drawn
+    images = [im for ax in fig.axes for im in ax.get_images()]
+    assert len(images) == 2  # the uncontrolled state at the two test points
+    assert images[0].get_clim() == images[1].get_clim()
+    peak = max(float(np.max(np.abs(im.get_array()))) for im in images)
+    assert images[0].get_clim() == (-peak, peak)
+    assert len(fig.axes) == 2 + 1  # one colour bar for the row

@@ -365,6 +365,20 @@ def snapshot_panel(ax, field: np.ndarray, pde, lim: float | None = None):
     return image
 
 
+def colour_limits(rows: Sequence[tuple[str, Sequence[np.ndarray]]]) -> list[float]:
+    """One colour limit per row of panels, ``rows`` being ``(field name, the row's fields)``:
+    the states (``"y"``) of every row share the largest ``|y|`` of them all, so that a
+    controlled state reads against the uncontrolled one on the same scale; any other row
+    (an actuation) its own largest value. A row of zeros gets 1."""
+
+    def peak(fields: Sequence[np.ndarray]) -> float:
+        return max((float(np.max(np.abs(f))) for f in fields), default=0.0)
+
+    state = max((peak(fields) for name, fields in rows if name == "y"), default=0.0)
+    limits = [state if name == "y" else peak(fields) for name, fields in rows]
+    return [lim or 1.0 for lim in limits]
+
+
 def field_panel(ax, field: np.ndarray, pde, lim: float | None = None):
     """A field's history ``(T + 1, n_points)`` on ``ax``: space-time in 1-D
     (:func:`space_time_panel`), the last snapshot in 2-D (:func:`snapshot_panel`)."""
@@ -383,7 +397,9 @@ def space_time(
 ) -> list[Path]:
     """Fig. 4 / 6: y(x, t) and u(x, t) per agent (first seed, selected policy) at each
     parameter; for a 2-D PDE the state and the actuation at the episode's end, the
-    uncontrolled state beside them.
+    uncontrolled state beside them. Every state panel is on one colour scale (the controlled
+    states against the uncontrolled one), each actuation row on its own, one colour bar per
+    row (:func:`colour_limits`).
 
     Args:
         sweep_dir: The sweep (``None`` with ``agents=()``: uncontrolled only).
@@ -413,28 +429,36 @@ def space_time(
     )
     where = "(x, t)" if pde.grid.ndim == 1 else "(x, y) at the end"
     data = []
+    rollouts = {
+        agent: [_rollout(entry, policy, mu, max_episode_steps) for mu in mus]
+        for agent, policy in policies.items()
+    }
+    panels = [(a, name) for a in rollouts for name in ["y", "u"][: fields_per_policy[a]]]
+    # what a panel shows: the whole history in 1-D, the last snapshot in 2-D (field_panel)
+    shown = [
+        [r[name][-1] if pde.grid.ndim == 2 else r[name] for r in rollouts[a]] for a, name in panels
+    ]
+    limits = colour_limits(
+        [(name, fields) for (_, name), fields in zip(panels, shown, strict=True)]
+    )
+    for row, ((agent, label), lim) in enumerate(zip(panels, limits, strict=True)):
+        for j, (mu, r) in enumerate(zip(mus, rollouts[agent], strict=True)):
+            ax = axes[row, j]
+            image = field_panel(ax, r[label], pde, lim)
+            ax.set_ylabel(f"{agent}\n{label}{where}" if j == 0 else "")
+            mu_text = ", ".join(
+                f"{n}={v:.3g}" for n, v in zip(pde.parameters.names, mu, strict=True)
+            )
+            ax.set_title(f"{mu_text}: c1={r['c1']:.3f}, alpha c2={r['alpha_c2']:.4f}", fontsize=9)
+        fig.colorbar(image, ax=list(axes[row]), pad=0.01)
     for j, mu in enumerate(mus):
-        row = 0
-        for agent, policy in policies.items():
-            r = _rollout(entry, policy, mu, max_episode_steps)
-            fields = [("y", r["y"]), ("u", r["u"])][: fields_per_policy[agent]]
-            for label, field in fields:
-                ax = axes[row, j]
-                row += 1
-                fig.colorbar(field_panel(ax, field, pde), ax=ax, pad=0.01)
-                ax.set_ylabel(f"{agent}\n{label}{where}" if j == 0 else "")
-                mu_text = ", ".join(
-                    f"{n}={v:.3g}" for n, v in zip(pde.parameters.names, mu, strict=True)
-                )
-                ax.set_title(
-                    f"{mu_text}: c1={r['c1']:.3f}, alpha c2={r['alpha_c2']:.4f}", fontsize=9
-                )
+        for agent, rs in rollouts.items():
             data.append(
                 {
                     "agent": agent,
                     "mu": " ".join(f"{v:.6g}" for v in mu),
-                    "c1": r["c1"],
-                    "alpha_c2": r["alpha_c2"],
+                    "c1": rs[j]["c1"],
+                    "alpha_c2": rs[j]["alpha_c2"],
                 }
             )
     for ax in axes[-1]:
