@@ -11,6 +11,11 @@ on another PDE of the family (``ks`` runs with ``--env ks-176``) is scored zero-
 rebuilt on this PDE's layout (``evaluate.transferred_policy``).
 
     python benchmarks/feedback_baseline.py --env ks [--gains 1,3,10,30,100] [--runs DIR ...]
+        [--test-sets-only]
+
+Gain 0 is the zero action. ``--test-sets-only`` leaves out the training grid and the validation
+set (and so the selection): on a PDE whose every parameter costs a long warm-up (the HydroGym
+Kolmogorov flows: 2,500 solver steps on 64 x 64 each) it halves the parameters to warm up.
 
 prints one row per policy: the clean return on the training grid (the mean over its points:
 what a learner on this PDE maximises), the clean validation return, c1 on interpolation and
@@ -45,7 +50,8 @@ def score(env_id, policy, plan) -> dict:
     rows = evaluate_policy(env_id, policy, plan)
 
     def mean(key, set_name, noisy):
-        return np.mean([r[key] for r in rows if r["set"] == set_name and (r["noise"] > 0) == noisy])
+        values = [r[key] for r in rows if r["set"] == set_name and (r["noise"] > 0) == noisy]
+        return float(np.mean(values)) if values else float("nan")  # a set left out
 
     return {
         "training": mean("return", "training grid", False),
@@ -60,12 +66,17 @@ def main() -> None:
     parser.add_argument("--env", default="ks")
     parser.add_argument("--gains", default=",".join(f"{g:g}" for g in FEEDBACK_GAINS))
     parser.add_argument("--runs", nargs="*", default=[], help="run directories to score beside")
+    parser.add_argument(
+        "--test-sets-only", action="store_true", help="no training grid, no validation"
+    )
     args = parser.parse_args()
     torch.set_num_threads(1)
     entry = pde_entry(args.env)
     config = preset("default", entry.name)
     plan = [("training grid", entry.pde.parameters.grid_points(), 0.0)]
     plan += evaluation_plan(entry.pde.parameters, config)
+    if args.test_sets_only:
+        plan = [cell for cell in plan if cell[0] not in ("training grid", "validation")]
     weights = actuator_sensors(entry.pde)
     if weights is None:
         raise SystemExit(f"{args.env}: an actuator has no sensor at its peak")
@@ -74,8 +85,9 @@ def main() -> None:
         scored.append(
             (f"feedback K={gain:g}", score(entry.env_id, feedback_policy(weights, gain), plan))
         )
-    best = max(range(len(scored)), key=lambda i: scored[i][1]["validation"])
-    scored[best] = (scored[best][0] + " (selected)", scored[best][1])
+    if not args.test_sets_only:
+        best = max(range(len(scored)), key=lambda i: scored[i][1]["validation"])
+        scored[best] = (scored[best][0] + " (selected)", scored[best][1])
     for run in args.runs:
         policy, law, run_config = load_run_policy(run, "selected")
         name = f"{run_config.agent} seed {run_config.seed}"
