@@ -180,6 +180,15 @@ __all__ = [
 ]
 
 
+#: Kolmogorov flow on HydroGym's configuration: its grid, initial state and Reynolds numbers.
+_HYDROGYM_KOLMOGOROV = functools.partial(
+    KolmogorovFlow,
+    initial_condition="hydrogym",
+    n_points=64,
+    per_side=8,
+    parameters=HYDROGYM_KOLMOGOROV_PARAMETERS,
+)
+
 #: The PDEs that ship with sparsepolicy, by registry name.
 BUILT_IN_PDES = {
     "ks": KuramotoSivashinsky,
@@ -197,20 +206,9 @@ BUILT_IN_PDES = {
     "ks2d-16x16": functools.partial(KuramotoSivashinsky2D, length=44.0, n_points=64, per_side=16),
     "kolmogorov": KolmogorovFlow,
     "kolmogorov-8x8": functools.partial(KolmogorovFlow, per_side=8),
-    "kolmogorov-hydrogym": functools.partial(
-        KolmogorovFlow,
-        initial_condition="hydrogym",
-        n_points=64,
-        per_side=8,
-        parameters=HYDROGYM_KOLMOGOROV_PARAMETERS,
-    ),
+    "kolmogorov-hydrogym": _HYDROGYM_KOLMOGOROV,
     "kolmogorov-hydrogym-modal": functools.partial(
-        KolmogorovFlow,
-        initial_condition="hydrogym",
-        n_points=64,
-        per_side=8,
-        parameters=HYDROGYM_KOLMOGOROV_PARAMETERS,
-        modal_wavenumbers=(4, 5, 6, 7),
+        _HYDROGYM_KOLMOGOROV, modal_wavenumbers=(4, 5, 6, 7)
     ),
 }
 
