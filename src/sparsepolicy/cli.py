@@ -770,16 +770,17 @@ def sweep_command(args: argparse.Namespace) -> int:
 def reproduce_command(args: argparse.Namespace) -> int:
     """Sweep + evaluation + figures + report; the main job."""
     from sparsepolicy.envs import pde_entry
-    from sparsepolicy.experiments.config import AGENTS
+    from sparsepolicy.experiments.config import AGENTS, agent_spec
     from sparsepolicy.experiments.presets import pde_auto
     from sparsepolicy.experiments.report import reproduce
 
     agents, seeds, overrides = _sweep_plan(args)
     default_prune = pde_auto(pde_entry(args.env))["reproduce_prune_terms"]
     prune = default_prune if args.prune is None else args.prune
-    polynomial = [a for a in agents if AGENTS[a].has_law]
+    kinds = [AGENTS.get(agent_spec(a)[0]) for a in agents]  # unknown ones: refused by the plan
+    polynomial = [k for k in kinds if k is not None and k.has_law]
     transfer = [pde_entry(e).name for e in (args.transfer or "").split(",") if e]
-    if transfer and not any(AGENTS[a].actor == "local_polynomial" for a in agents):
+    if transfer and not any(k is not None and k.actor == "local_polynomial" for k in kinds):
         raise ValueError(
             "--transfer evaluates shared laws on other PDEs: add a shared-law agent to --agents "
             "(l0-local-td3, l1-local-td3, ...)"
@@ -815,8 +816,10 @@ def _sweep_flags(parser: argparse.ArgumentParser, out_help: str, out_required: b
     parser.add_argument(
         "--agents",
         default=None,
-        help="comma-separated agents (default: the preset's agent where it names one, as "
-        f"fast does, else the paper's four and td3-tuned: {','.join(REPRODUCE_AGENTS)})",
+        help="comma-separated agents, AGENT@PRESET for one under its own preset (e.g. "
+        "l0-local-apg@fast beside default TD3 runs) (default: the preset's agent where it "
+        f"names one, as fast does, else the paper's four and td3-tuned: "
+        f"{','.join(REPRODUCE_AGENTS)})",
     )
     parser.add_argument(
         "--seeds",

@@ -82,3 +82,33 @@ def test_reproduce_refuses_another_study_in_under_five_seconds(tmp_path, capsys)
     error = capsys.readouterr().err
     assert "holds another study" in error and "--overwrite" in error
     assert not (out / "runs").exists()  # nothing trained
+
+
+def test_an_agent_under_its_own_preset_joins_the_study_in_its_own_run_directory(tmp_path):
+    from sparsepolicy.experiments.config import preset
+
+    jobs = plan_jobs("ks2d-8x8", ["l0-local-td3", "l0-local-apg@fast"], [1], "default", tmp_path)
+    fast = jobs[1]
+    assert fast.run_dir == str(tmp_path / "ks2d-8x8" / "l0-local-apg" / "seed-1")
+    assert fast.config == preset("fast", "ks2d-8x8", seed=1)
+    assert jobs[0].config == preset("default", "ks2d-8x8", agent="l0-local-td3", seed=1)
+    check_study(tmp_path / "study", "ks2d-8x8", "default", jobs)  # the same evaluation sets
+
+
+def test_an_agent_named_under_two_presets_or_no_preset_is_refused():
+    with pytest.raises(ValueError, match=r"\['l0-local-apg'\] named under two presets"):
+        plan_jobs("ks", ["l0-local-apg", "l0-local-apg@fast"], [1], "default", "out")
+    with pytest.raises(ValueError, match="'td3@' names no preset after '@'"):
+        plan_jobs("ks", ["td3@"], [1], "default", "out")
+    with pytest.raises(ValueError, match="the preset 'fast' of ks trains 'l0-local-apg'"):
+        plan_jobs("ks", ["td3@fast"], [1], "default", "out")
+
+
+def test_agents_whose_presets_evaluate_on_other_sets_are_refused_before_any_run(tmp_path):
+    from dataclasses import replace
+
+    jobs = _jobs(tmp_path, "smoke", agents=("l0-poly-td3", "td3"))
+    jobs[1] = replace(jobs[1], config=replace(jobs[1].config, eval_episodes=8))
+    with pytest.raises(StudyMismatch, match=r"evaluate on sets of other sizes.*td3: \{"):
+        check_study(tmp_path, "ks", "smoke", jobs)
+    assert not (tmp_path / STUDY_FILE).exists()

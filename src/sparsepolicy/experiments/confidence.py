@@ -58,7 +58,9 @@ _BOOTSTRAP_SEED = 0
 #: The paper's comparisons, ``(X, Y, claim)``: "X beats Y" (lower c1), each judged on both test
 #: sets, clean and noisy, where both agents ran; the tuned DNN and proportional feedback (one
 #: law, no seeds: ``results.baseline_rows``) are this project's own baselines, and the shared
-#: law's claims are the paper's question where a law per actuator cannot be built (64 jets).
+#: law's claims are the paper's question where a law per actuator cannot be built (64 jets),
+#: and whether ``--preset fast``'s gradient trainer (``l0-local-apg@fast`` in a study) finds a
+#: better shared law than TD3.
 PAPER_CLAIMS = (
     ("l0-poly-td3", "td3", "the L0 law beats the DNN"),
     ("l0-poly-td3", "l1-poly-td3", "L0 beats L1"),
@@ -70,6 +72,7 @@ PAPER_CLAIMS = (
     ("l0-local-td3", "td3", "the shared L0 law beats the DNN"),
     ("l0-local-td3", "td3-tuned", "the shared L0 law beats the tuned DNN"),
     ("l0-local-td3", "feedback", "the shared L0 law beats proportional feedback"),
+    ("l0-local-apg", "l0-local-td3", "the shared law by gradients beats TD3's"),
 )
 
 

@@ -39,6 +39,7 @@ __all__ = [
     "AgentSpec",
     "PruneConfig",
     "TrainConfig",
+    "agent_spec",
     "load_config",
     "preset",
     "preset_agent",
@@ -776,6 +777,16 @@ def _preset_fields(name: str, env: str) -> dict[str, Any]:
     if name not in presets:
         raise ValueError(f"preset must be one of {sorted(presets)} for {env}; got {name!r}")
     return presets[name]
+
+
+def agent_spec(spec: str) -> tuple[str, str | None]:
+    """An agent of a sweep, ``"agent"`` or ``"agent@preset"`` (that agent under its own
+    preset, e.g. ``l0-local-apg@fast`` beside the study's ``default`` TD3 runs): the agent
+    and the preset, None for the sweep's."""
+    agent, at, own = spec.partition("@")
+    if at and not own:
+        raise ValueError(f"agents: {spec!r} names no preset after '@' (e.g. l0-local-apg@fast)")
+    return agent, own or None
 
 
 def preset_agent(name: str, env: str) -> str | None:

@@ -75,10 +75,21 @@ def check_study(
 
     Raises:
         StudyMismatch: ``out`` holds another study (another PDE, preset or evaluation sizes,
-            by its ``study.json`` or by its runs' configs), or a run of a job's agent and seed
-            with another config; the message names what differs and the way out.
+            by its ``study.json`` or by its runs' configs), a run of a job's agent and seed
+            with another config, or jobs (of agents under their own presets) with evaluation
+            sets of other sizes; the message names what differs and the way out.
     """
     out = Path(out)
+    evaluations = {
+        job.config.agent: {f: getattr(job.config, f) for f in EVALUATION_FIELDS} for job in jobs
+    }
+    if len({tuple(v.values()) for v in evaluations.values()}) > 1:
+        shown = "; ".join(f"{agent}: {sets}" for agent, sets in evaluations.items())
+        raise StudyMismatch(
+            f"the agents' presets evaluate on sets of other sizes ({shown}); a study evaluates "
+            "every run on the same sets: give the agent the evaluation sizes of the others "
+            "(--config), or run it in a study of its own"
+        )
     key = study_key(env, preset_name, jobs)
     if overwrite:
         for name in STUDY_OUTPUTS:

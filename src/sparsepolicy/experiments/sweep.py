@@ -39,6 +39,7 @@ from sparsepolicy.experiments import provenance
 from sparsepolicy.experiments.config import (
     AGENTS,
     TrainConfig,
+    agent_spec,
     preset,
     read_run_config,
     run_label,
@@ -97,15 +98,28 @@ def plan_jobs(
     out: str | Path,
     overrides: dict[str, Any] | None = None,
 ) -> list[Job]:
-    """The jobs of a sweep: every agent with every seed, in ``out/<env>/<agent>/seed-<seed>``."""
+    """The jobs of a sweep: every agent with every seed, in ``out/<env>/<agent>/seed-<seed>``;
+    an agent given as ``agent@preset`` trains under that preset (``config.agent_spec``).
+
+    Raises:
+        ValueError: No agent or seed, or an agent named twice (under two presets: one run
+            directory).
+    """
     if not agents or not seeds:
         raise ValueError("a sweep needs at least one agent and one seed")
     require_valid_definition(pde_entry(env).pde)  # refused before any job starts
+    specs = [agent_spec(spec) for spec in dict.fromkeys(agents)]
+    names = [agent for agent, _ in specs]
+    twice = sorted({a for a in names if names.count(a) > 1})
+    if twice:
+        raise ValueError(f"agents: {twice} named under two presets; one run per agent and seed")
     jobs = []
     # one job per run directory: a repeated agent or seed would train the same run twice
-    for agent in dict.fromkeys(agents):
+    for agent, own_preset in specs:
         for seed in dict.fromkeys(seeds):
-            config = preset(preset_name, env, agent=agent, seed=seed, **(overrides or {}))
+            config = preset(
+                own_preset or preset_name, env, agent=agent, seed=seed, **(overrides or {})
+            )
             run_dir = str(Path(out) / env / agent / f"seed-{seed}")
             jobs.append(Job(config, run_dir, pde=config.pde_entry.registration()))
     return jobs
