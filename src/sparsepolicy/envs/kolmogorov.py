@@ -20,6 +20,11 @@ whose vorticity source is a Gaussian, made mean-zero because the mean vorticity 
 flow is 0. The flow's symmetries that map the 4 x 4 lattice onto itself (tested): the lattice
 shifts (one lattice step in ``y`` is a whole forcing period ``2 pi / n``), and the half turn
 ``(x, y) -> (-x, -y)``.
+
+HydroGym's Kolmogorov flow is this flow at ``Re = (Re_H / n)^2`` (:func:`reynolds_from_hydrogym`):
+its configuration (64 x 64, ``Re_H`` about its default 200, its initial state, its four modal
+forces ``sin(k y)`` in place of the torques) is built from the arguments below and registered
+as ``kolmogorov-hydrogym`` and ``kolmogorov-hydrogym-modal`` (docs/environments.md).
 """
 
 from __future__ import annotations
@@ -130,8 +135,10 @@ class KolmogorovFlow(ParametricPDE):
         if (n_points, per_side) != (32, 4):
             self.name = f"kolmogorov-n{n_points}-a{per_side}"
         self.parameters = parameters
-        # HydroGym's laminar amplitude in our units' time: one of its time units is U_0 of ours
-        self._hydrogym_u0 = np.sqrt(parameters.test_points.get("interpolation", (64.0,))[0]) / 4
+        # the Re at which HydroGym's units and its actions' bound are converted to ours
+        reference = parameters.test_points.get("interpolation", parameters.train_high)[0]
+        # its laminar amplitude U_0 = Re_H / n^2 = sqrt(Re) / n: its time unit is U_0 of ours
+        self._hydrogym_u0 = np.sqrt(reference) / self.forcing_wavenumber
         warmup = 400 if initial_condition != "hydrogym" else round(50 * self._hydrogym_u0 / 0.25)
         self.timeline = Timeline(
             dt=0.25, warmup_steps=warmup, steps_per_action=1, n_control_steps=250
@@ -157,7 +164,6 @@ class KolmogorovFlow(ParametricPDE):
                 raise ValueError(f"modal_amplitude must be > 0; got {modal_amplitude}")
             self.name = f"kolmogorov-n{n_points}-modes{''.join(map(str, wavenumbers))}"
             self.actuators = np.stack([-k * np.cos(k * y) for k in wavenumbers])
-            reference = parameters.test_points.get("interpolation", parameters.train_high)[0]
             self.action_scale = modal_amplitude * n**2 / reference
         # the departure's vorticity stays O(10) on the range; far above that is a failure
         self.blowup_bound = 1.0e3
