@@ -96,3 +96,10 @@ def test_a_row_of_2d_snapshots_is_drawn_on_one_colour_scale_with_one_colour_bar(
     peak = max(float(np.max(np.abs(im.get_array()))) for im in images)
     assert images[0].get_clim() == (-peak, peak)
     assert len(fig.axes) == 2 + 1  # one colour bar for the row
+
+
+def test_the_uncontrolled_state_sets_the_states_scale_where_it_is_shown():
+    # a DNN that blows the state up saturates instead of washing every other panel out
+    uncontrolled, blown_up = [np.array([4.0, -2.0])], [np.array([100.0, -50.0])]
+    rows = [("y", uncontrolled), ("y", blown_up), ("u", [np.array([1.0])])]
+    assert figures.colour_limits(rows, reference=uncontrolled) == [4.0, 4.0, 1.0]

@@ -365,16 +365,23 @@ def snapshot_panel(ax, field: np.ndarray, pde, lim: float | None = None):
     return image
 
 
-def colour_limits(rows: Sequence[tuple[str, Sequence[np.ndarray]]]) -> list[float]:
-    """One colour limit per row of panels, ``rows`` being ``(field name, the row's fields)``:
-    the states (``"y"``) of every row share the largest ``|y|`` of them all, so that a
-    controlled state reads against the uncontrolled one on the same scale; any other row
-    (an actuation) its own largest value. A row of zeros gets 1."""
+def colour_limits(
+    rows: Sequence[tuple[str, Sequence[np.ndarray]]],
+    reference: Sequence[np.ndarray] | None = None,
+) -> list[float]:
+    """One colour limit per row of panels, ``rows`` being ``(field name, the row's fields)``.
+
+    The states (``"y"``) of every row share one limit, so that a controlled state reads
+    against the uncontrolled one on the same scale: the largest ``|y|`` of ``reference`` (the
+    uncontrolled states, where the figure shows them; a state beyond it saturates), else of
+    all the states. Any other row (an actuation) gets its own largest value; a row of zeros 1.
+    """
 
     def peak(fields: Sequence[np.ndarray]) -> float:
         return max((float(np.max(np.abs(f))) for f in fields), default=0.0)
 
-    state = max((peak(fields) for name, fields in rows if name == "y"), default=0.0)
+    states = [f for name, fields in rows if name == "y" for f in fields]
+    state = peak(reference) if reference is not None else peak(states)
     limits = [state if name == "y" else peak(fields) for name, fields in rows]
     return [lim or 1.0 for lim in limits]
 
@@ -397,9 +404,9 @@ def space_time(
 ) -> list[Path]:
     """Fig. 4 / 6: y(x, t) and u(x, t) per agent (first seed, selected policy) at each
     parameter; for a 2-D PDE the state and the actuation at the episode's end, the
-    uncontrolled state beside them. Every state panel is on one colour scale (the controlled
-    states against the uncontrolled one), each actuation row on its own, one colour bar per
-    row (:func:`colour_limits`).
+    uncontrolled state beside them. Every state panel is on one colour scale, the uncontrolled
+    state's where it is shown (a controlled state beyond it saturates), each actuation row on
+    its own, one colour bar per row (:func:`colour_limits`).
 
     Args:
         sweep_dir: The sweep (``None`` with ``agents=()``: uncontrolled only).
@@ -438,8 +445,10 @@ def space_time(
     shown = [
         [r[name][-1] if pde.grid.ndim == 2 else r[name] for r in rollouts[a]] for a, name in panels
     ]
+    uncontrolled = [f for (a, _), f in zip(panels, shown, strict=True) if a == "uncontrolled"]
     limits = colour_limits(
-        [(name, fields) for (_, name), fields in zip(panels, shown, strict=True)]
+        [(name, fields) for (_, name), fields in zip(panels, shown, strict=True)],
+        uncontrolled[0] if uncontrolled else None,
     )
     for row, ((agent, label), lim) in enumerate(zip(panels, limits, strict=True)):
         for j, (mu, r) in enumerate(zip(mus, rollouts[agent], strict=True)):
