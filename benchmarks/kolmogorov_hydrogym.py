@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import time
@@ -69,11 +70,11 @@ def flow_statistics(vorticity: np.ndarray, nu: float, u0: float) -> dict[str, np
     }
 
 
-def ours(hydrogym_re: float, episodes: int, steps: int, skip: int) -> dict[str, np.ndarray]:
-    """Our solver on ``kolmogorov-hydrogym`` at HydroGym's ``Re_H``: ``episodes`` episodes,
-    each warmed up as the env does (50 of HydroGym's time units from its initial state), then
-    ``steps`` control steps uncontrolled; the statistics of every control step after the first
-    ``skip``, in time order (episodes interleaved)."""
+def ours(hydrogym_re: float, steps: int, skip: int) -> dict[str, np.ndarray]:
+    """Our solver on ``kolmogorov-hydrogym`` at HydroGym's ``Re_H``: one episode (every
+    episode starts from the same state), warmed up as the env does (50 of HydroGym's time
+    units from its initial state), then ``steps`` control steps uncontrolled; the statistics
+    of every control step after the first ``skip``."""
     import torch
 
     from sparsepolicy.envs import make_vec, pde_entry, reynolds_from_hydrogym
@@ -81,7 +82,7 @@ def ours(hydrogym_re: float, episodes: int, steps: int, skip: int) -> dict[str, 
     torch.set_num_threads(1)
     entry = pde_entry("kolmogorov-hydrogym")
     reynolds = reynolds_from_hydrogym(hydrogym_re)
-    env = make_vec(entry.env_id, episodes, mu=[reynolds], max_episode_steps=steps)
+    env = make_vec(entry.env_id, 1, mu=[reynolds], max_episode_steps=steps)
     pde = entry.pde
     _, y = pde.grid.coordinates
     laminar = -N_FORCING * np.cos(N_FORCING * y)  # w_L at unit amplitude
@@ -89,7 +90,7 @@ def ours(hydrogym_re: float, episodes: int, steps: int, skip: int) -> dict[str, 
     _, info = env.reset(seed=0)
     fields = []
     for step in range(steps):
-        _, _, _, _, info = env.step(np.zeros((episodes, pde.n_actuators), np.float32))
+        _, _, _, _, info = env.step(np.zeros((1, pde.n_actuators), np.float32))
         if step >= skip:
             fields.append(np.asarray(info["state"]) + laminar)
     vorticity = np.stack(fields).reshape(-1, n, n)
@@ -154,7 +155,6 @@ def summary(stats: dict[str, np.ndarray]) -> dict[str, list[float]]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--re", type=float, default=HYDROGYM_RE, help="HydroGym's Re")
-    parser.add_argument("--episodes", type=int, default=1, help="our initial conditions")
     parser.add_argument("--steps", type=int, default=10000, help="our control steps (0.25 each)")
     parser.add_argument("--skip-steps", type=int, default=0, help="ours left out")
     parser.add_argument("--duration", type=float, default=300.0, help="HydroGym's time units")
@@ -170,13 +170,16 @@ def main() -> None:
         return
     rows = []
     start = time.perf_counter()
-    mine = summary(ours(args.re, args.episodes, args.steps, args.skip_steps))
-    span = args.episodes * (args.steps - args.skip_steps) * 0.25 / (args.re / N_FORCING**2)
+    mine = summary(ours(args.re, args.steps, args.skip_steps))
+    span = (args.steps - args.skip_steps) * 0.25 / (args.re / N_FORCING**2)
     rows.append((f"sparsepolicy ({span:.0f} HydroGym units)", mine, time.perf_counter() - start))
     if args.hydrogym_python:
         command = [args.hydrogym_python, __file__, "--only-hydrogym", "--re", str(args.re)]
         command += ["--duration", str(args.duration), "--skip", str(args.skip)]
-        done = subprocess.run(command, capture_output=True, text=True, check=False)
+        # one thread, as ours: XLA's CPU client otherwise spins a pool per core
+        single = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+        environment = {**os.environ, "XLA_FLAGS": single}
+        done = subprocess.run(command, capture_output=True, text=True, check=False, env=environment)
         if done.returncode:
             sys.exit(f"HydroGym's half failed:\n{done.stderr[-3000:]}")
         theirs = json.loads(done.stdout.strip().splitlines()[-1])
