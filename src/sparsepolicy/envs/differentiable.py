@@ -98,6 +98,13 @@ class DifferentiableControl:
             forcing=forcing.to(self.device).expand(shape),
         )
 
+    def begin(self, env, seed: int, mu) -> tuple[ControlState, ParameterTerms]:
+        """Reset ``env`` (the PDE's vector env, whose solver this is) with ``seed`` at the
+        parameters ``mu (B, P)``; its states and parameter terms."""
+        env.reset(seed=seed, options={"mu": mu})
+        control = env.control
+        return self.state(control.Y.clone()), self.terms(torch.as_tensor(control.mu))
+
     def state(self, Y: torch.Tensor) -> ControlState:
         """The state of spectra ``Y (B, n_modes)`` (an env's ``control.Y``)."""
         return ControlState(Y, self.solver.physical(Y))
@@ -106,6 +113,21 @@ class DifferentiableControl:
         """Noise-free observations ``(B, n_sensors + P)`` float64: the sensor readings, then
         the observed parameters ``mu / obs_scale``, as the env returns them."""
         return torch.cat([state.y[:, self._sensors], terms.observed], dim=1)
+
+    @staticmethod
+    def restart(state: ControlState, live: torch.Tensor) -> ControlState:
+        """The rows ``live (B,)`` of ``state``, the others zero (a blown-up row goes on from
+        zero, out of the gradient)."""
+        live = live[:, None]
+        return ControlState(torch.where(live, state.Y, 0.0), torch.where(live, state.y, 0.0))
+
+    @staticmethod
+    def detach(state: ControlState) -> ControlState:
+        return ControlState(state.Y.detach(), state.y.detach())
+
+    def reward_bound(self) -> float:
+        """The per-step charge of a blown-up row (:meth:`ParametricPDE.reward_bound`)."""
+        return self.pde.reward_bound()
 
     def step(self, state: ControlState, action: torch.Tensor, terms: ParameterTerms) -> StepResult:
         """One control step of normalised actions ``(B, n_actuators)`` in ``[-1, 1]`` (not

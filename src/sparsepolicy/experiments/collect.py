@@ -33,8 +33,8 @@ import torch
 
 from sparsepolicy.agents import ReplayBuffer, Rollout
 from sparsepolicy.envs import (
-    ControlState,
     DifferentiableControl,
+    ExternalTask,
     LayoutSymmetry,
     layout_symmetries,
     make_vec,
@@ -320,16 +320,20 @@ class GradientCollection(Collection):
     def __init__(self, config: TrainConfig, env, agent) -> None:
         super().__init__(config, env, agent)
         self.horizon = int(min(agent.config.horizon or np.inf, env.max_episode_steps))
-        self.dynamics = DifferentiableControl(env.pde, env.control.solver)
+        # a PDE's solver, or a task that is a torch function of its inputs (a sensor model)
+        task = env.pde
+        self.dynamics = (
+            task.control()
+            if isinstance(task, ExternalTask)
+            else DifferentiableControl(task, env.control.solver)
+        )
 
     def run_round(self, rng: np.random.Generator, round_index: int) -> RoundResult:
-        n, pde, window = self.config.num_envs, self.env.pde, self.agent.config.window
-        self.env.reset(
-            seed=self.reset_seed(round_index), options={"mu": self.grid_parameters(n, rng)}
+        n, window = self.config.num_envs, self.agent.config.window
+        dynamics = self.dynamics
+        state, terms = dynamics.begin(
+            self.env, self.reset_seed(round_index), self.grid_parameters(n, rng)
         )
-        control = self.env.control
-        terms = self.dynamics.terms(torch.as_tensor(control.mu))
-        state = self.dynamics.state(control.Y.clone())
         alive = torch.ones(n, dtype=torch.bool)
         sums = torch.zeros(4, n, dtype=torch.float64)  # return, c1, c2, saturated, per row
         steps = torch.zeros(n, dtype=torch.float64)
@@ -338,10 +342,10 @@ class GradientCollection(Collection):
             stop = min(start + window, self.horizon)
             window_reward = torch.zeros((), dtype=torch.float64)
             for t in range(start, stop):
-                action = self.agent.policy(self.dynamics.observe(state, terms))
+                action = self.agent.policy(dynamics.observe(state, terms))
                 if not torch.isfinite(action).all():
                     raise ValueError(_diverged(round_index * n))
-                result = self.dynamics.step(state, action, terms)
+                result = dynamics.step(state, action, terms)
                 window_reward = window_reward + torch.where(alive, result.reward, 0.0).sum() / n
                 with torch.no_grad():
                     saturated = (action.abs() >= SATURATED).double().mean(dim=1)
@@ -351,24 +355,21 @@ class GradientCollection(Collection):
                     sums += torch.where(alive, row, 0.0)
                     steps += alive
                     ended = alive & result.blowup  # the env's penalty replaces the step's
-                    left = (self.horizon - t) * pde.reward_bound()
+                    left = (self.horizon - t) * dynamics.reward_bound()
                     sums[0] -= torch.where(ended, left + result.reward, 0.0)
                     alive = alive & ~result.blowup
                 # a blown-up row goes on from zero, out of the gradient (a zero gradient into
                 # a finite state stays zero; one that overflowed makes the step skip)
-                live = alive[:, None]
-                state = ControlState(
-                    torch.where(live, result.state.Y, 0.0), torch.where(live, result.state.y, 0.0)
-                )
+                state = dynamics.restart(result.state, alive)
             updates.append(self.agent.update(window_reward / (stop - start)))
-            state = ControlState(state.Y.detach(), state.y.detach())
+            state = dynamics.detach(state)
         returns, c1, c2, saturated = sums.numpy()
         taken = steps.numpy()
         episodes = Episodes(
-            mu=control.mu.copy(),
+            mu=terms.mu.detach().cpu().numpy().copy(),
             returns=returns,
             c1=c1 / taken,
-            alpha_c2=pde.alpha * c2 / taken,
+            alpha_c2=self.env.pde.alpha * c2 / taken,
             steps=taken.astype(np.int64),
             blowup=~alive.numpy(),
         )

@@ -88,10 +88,10 @@ class AgentSpec:
         overrides: Hyperparameters of the algorithm's section, always applied over it.
         defaults: Config fields that :func:`preset` applies (so the CLI, sweeps and
             ``reproduce``), under any value the user sets.
-        model: The agent learns inside a field model of the PDE, identified first from
-            ``model_real_steps`` real control steps (:mod:`sparsepolicy.experiments.identify`):
-            it selects on the model's validation episodes, and its test sets are scored on the
-            true PDE.
+        model: The agent learns inside a model identified first from ``model_real_steps``
+            real control steps (:mod:`sparsepolicy.experiments.identify`): a field model of a
+            PDE, a sensor model of an external task. It selects on the model's validation
+            episodes, and its test sets are scored on the true PDE or task.
     """
 
     name: str
@@ -362,6 +362,13 @@ class TrainConfig:
     )
     """Seven eighths fit the field model, one eighth measures it (``sparsepolicy identify``);
     KS's terms come out within 0.2% from 2,000 (docs/models.md)."""
+    model_degree: int = option(
+        1,
+        "Degree of an external task's sensor model (a PDE's field model has its own terms).",
+        group="APG",
+    )
+    """Measured on KS as a black box (8 sensors, docs/models.md): degree 1 gave the better law
+    (0.85 / 1.02 against 1.32 / 1.53 at degree 2, seed 1)."""
     init_from: str | None = option(
         None,
         "A finished l0-local-* or l1-local-* run whose selected law starts the actor.",
@@ -543,6 +550,7 @@ class TrainConfig:
                 "l1_penalty": (lambda v: v >= 0, ">= 0"),
                 "eval_every": at_least(0),
                 "model_real_steps": at_least(64, 10_000_000),
+                "model_degree": at_least(1, 3),
                 "eval_episodes": at_least(1, 10_000),
                 "eval_noise": (lambda v: v >= 0, ">= 0"),
                 "validation_episodes": at_least(1, 10_000),
@@ -558,10 +566,10 @@ class TrainConfig:
         entry = _env_entry(self.env)
         if entry.is_task:
             self._check_task_fields(entry.pde)
-        if AGENTS[self.agent].model and (entry.is_task or entry.pde.grid.ndim != 1):
+        if AGENTS[self.agent].model and not entry.is_task and entry.pde.grid.ndim != 1:
             raise ValueError(
                 f"agent {self.agent!r} learns inside a field model, which needs a 1-D PDE's "
-                f"state; {self.env!r} is {'an external task' if entry.is_task else '2-D'}"
+                f"state (or an external task's observation: a sensor model); {self.env!r} is 2-D"
             )
         if self.prune.terms:
             if not AGENTS[self.agent].has_law:
@@ -616,7 +624,9 @@ class TrainConfig:
         """Refuse what an external task cannot run: gradients through the solver (APG), the
         solver's shift symmetries (symmetry replay), a device for the solver."""
         collection = ALGORITHMS[self.algorithm][0].collection
-        if collection == "gradient":
+        # gradients run through a task that is a torch function (a sensor model), or through
+        # the sensor model a model-based agent identifies first
+        if collection == "gradient" and not (task.differentiable or AGENTS[self.agent].model):
             raise ValueError(f"agent {self.agent!r}: " + str(task.refuse("analytic gradients")))
         if self.symmetry_replay:
             raise ValueError("symmetry_replay: " + str(task.refuse("the layout's symmetries")))

@@ -1,10 +1,14 @@
-"""Identify a field model of a PDE from a few of its episodes, and say how good it is.
+"""Identify a model of a PDE's or a task's dynamics from a few of its episodes, and say how
+good it is: a field model (:mod:`sparsepolicy.models.field`) where the env has a state, a
+sensor model (:mod:`sparsepolicy.models.sensor`) of the observation where it has none (an
+external task).
 
 The data are what the issue's protocol allows: episodes on the training grid only, half of
 them uncontrolled and half under uniformly random actions (so that the actuation gain is seen);
 the model's errors are taken on held-out episodes of the training box, never the test sets
 (shared/SPEC.md section 10). The real control steps used are counted and written with the
-model.
+model. Beside the one-step error, every identification reports its held-out *rollout* error:
+the model run freely from a held-out episode's first state under that episode's actions.
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ import torch
 from sparsepolicy._atomic import atomic_write_text
 from sparsepolicy.envs import (
     DifferentiableControl,
+    ExternalTask,
     PDEEntry,
     PeriodicGrid,
     make_vec,
@@ -31,15 +36,29 @@ from sparsepolicy.envs import (
 from sparsepolicy.envs.identified import IdentifiedPDE
 from sparsepolicy.envs.solvers import make_solver
 from sparsepolicy.experiments.rollout import run_episodes
-from sparsepolicy.models import FieldData, FieldFit, identify_field_model
+from sparsepolicy.models import (
+    FieldData,
+    FieldFit,
+    SensorData,
+    SensorFit,
+    SensorModel,
+    SensorModelTask,
+    identify_field_model,
+    identify_sensor_model,
+    sensor_model_task,
+)
 
 __all__ = [
     "Identification",
+    "Recording",
     "collect_field_data",
+    "collect_sensor_data",
     "identify",
     "load_model",
     "one_step_error",
+    "record_episodes",
     "register_model",
+    "rollout_errors",
     "save_identification",
 ]
 
@@ -47,23 +66,54 @@ __all__ = [
 DATA_SEED, HOLDOUT_SEED = 4_100, 4_200
 
 
-def collect_field_data(
+#: Control steps after which the held-out rollout error is reported (and the episode's end).
+ROLLOUT_HORIZONS = (1, 10)
+
+
+@dataclass(frozen=True)
+class Recording:
+    """Episodes of an env in lockstep, as identification reads them.
+
+    Attributes:
+        fields: What the model predicts, ``(T + 1, n, D)``: the states (``info["state"]``) of
+            a PDE, the env's own observation entries of a task (initial first).
+        actions: ``(T, n, Na)`` in ``[-1, 1]``.
+        state_cost: ``c1`` of every step, ``(T, n)``.
+        action_cost: ``c2`` of every step, ``(T, n)``.
+        valid: ``(T, n)``: the transition's episode was alive and neither end blew up.
+        alive: ``(T, n)``: the episode took the step (a real control step spent).
+        mu: ``(n, P)`` physical parameters.
+    """
+
+    fields: np.ndarray
+    actions: np.ndarray
+    state_cost: np.ndarray
+    action_cost: np.ndarray
+    valid: np.ndarray
+    alive: np.ndarray
+    mu: np.ndarray
+
+    @property
+    def real_steps(self) -> int:
+        """The control steps the episodes took."""
+        return int(self.alive.sum())
+
+
+def record_episodes(
     env: str, control_steps: int, num_envs: int = 8, seed: int = DATA_SEED
-) -> FieldData:
-    """``control_steps`` transitions of ``env``'s states: ``num_envs`` episodes of
-    ``control_steps // num_envs`` steps on training-grid parameters (drawn with ``seed``),
-    the first half uncontrolled, the second under actions uniform in ``[-1, 1]``; transitions
-    from a blown-up state are dropped.
+) -> Recording:
+    """``num_envs`` episodes of ``control_steps // num_envs`` steps of ``env`` on
+    training-grid parameters (drawn with ``seed``), the first half uncontrolled, the second
+    under actions uniform in ``[-1, 1]``.
 
     Raises:
-        ValueError: ``env`` is an external task (no state), or fewer steps than envs.
+        ValueError: Fewer steps than envs.
     """
     entry = pde_entry(env)
-    if entry.is_task:
-        raise ValueError(f"{env!r} is an external task: a field model needs the env's state")
     steps = control_steps // num_envs
     if steps < 1:
         raise ValueError(f"control_steps must be at least num_envs={num_envs}; got {control_steps}")
+    task = entry.pde if entry.is_task else None
     rng = np.random.default_rng(seed)
     grid = entry.pde.parameters.grid_points()
     mu = grid[rng.choice(len(grid), num_envs)]
@@ -74,31 +124,136 @@ def collect_field_data(
         noise = rng.uniform(-1.0, 1.0, (num_envs, entry.pde.n_actuators))
         return np.where(random_rows[:, None], noise, 0.0)
 
-    episodes = run_episodes(vec, policy, seed=seed, mu=mu, record=True)
-    data = FieldData.from_episodes(episodes.states, episodes.actions, episodes.mu)
-    bound = entry.pde.blowup_bound  # a NaN compares False: a non-finite state is dropped too
-    ok = (np.abs(data.states).max(axis=1) <= bound) & (
-        np.abs(data.next_states).max(axis=1) <= bound
+    out: dict[str, list] = {k: [] for k in ("fields", "actions", "c1", "c2", "alive")}
+
+    def on_step(step) -> None:
+        if task is not None:  # a task's field is its own observation entries
+            if not out["fields"]:
+                out["fields"].append(step.obs[:, : task.n_sensors].astype(np.float64))
+            out["fields"].append(step.next_obs[:, : task.n_sensors].astype(np.float64))
+        out["actions"].append(np.asarray(step.action, np.float64))
+        out["c1"].append(np.asarray(step.info["state_cost"], np.float64))
+        out["c2"].append(np.asarray(step.info["action_cost"], np.float64))
+        out["alive"].append(step.alive.copy())
+
+    episodes = run_episodes(vec, policy, seed=seed, mu=mu, on_step=on_step, record=task is None)
+    vec.close()
+    fields = np.stack(out["fields"]) if task is not None else episodes.states
+    # a NaN compares False: a non-finite state is dropped too
+    finite = np.abs(fields).max(axis=2) <= (np.inf if task else entry.pde.blowup_bound)
+    alive = np.stack(out["alive"])
+    return Recording(
+        fields,
+        np.stack(out["actions"]),
+        np.stack(out["c1"]),
+        np.stack(out["c2"]),
+        alive & finite[:-1] & finite[1:],
+        alive,
+        np.asarray(episodes.mu, np.float64),
     )
+
+
+def collect_field_data(
+    env: str, control_steps: int, num_envs: int = 8, seed: int = DATA_SEED
+) -> FieldData:
+    """``control_steps`` transitions of ``env``'s states (:func:`record_episodes`);
+    transitions from or to a blown-up state are dropped.
+
+    Raises:
+        ValueError: ``env`` is an external task (no state), or fewer steps than envs.
+    """
+    if pde_entry(env).is_task:
+        raise ValueError(f"{env!r} is an external task: a field model needs the env's state")
+    return _field_data(record_episodes(env, control_steps, num_envs, seed))
+
+
+def _field_data(recording: Recording) -> FieldData:
+    data = FieldData.from_episodes(recording.fields, recording.actions, recording.mu)
+    ok = recording.valid.reshape(-1)
     return FieldData(data.states[ok], data.next_states[ok], data.actions[ok], data.mu[ok])
 
 
-def one_step_error(model: IdentifiedPDE, data: FieldData) -> float:
-    """The model's relative RMS error over one control step from the true states under the
-    true actions, ``||y_model - y_true|| / ||y_true - y||`` over ``data``'s transitions: the
-    error relative to the change the step makes (0: exact; 1: no better than standing
-    still); ``inf`` where the model blows up."""
+def collect_sensor_data(
+    env: str, control_steps: int, num_envs: int = 8, seed: int = DATA_SEED
+) -> SensorData:
+    """``control_steps`` transitions of a task's observations and costs
+    (:func:`record_episodes`), with every episode's first observation."""
+    return _sensor_data(record_episodes(env, control_steps, num_envs, seed))
+
+
+def _sensor_data(recording: Recording) -> SensorData:
+    fields, t = recording.fields, recording.actions.shape[0]
+    ok = recording.valid.reshape(-1)
+    n = recording.mu.shape[0]
+
+    def flat(x: np.ndarray) -> np.ndarray:
+        return x.reshape(t * n, *x.shape[2:])[ok]
+
+    return SensorData(
+        observations=flat(fields[:-1]),
+        next_observations=flat(fields[1:]),
+        actions=flat(recording.actions),
+        mu=np.broadcast_to(recording.mu[None], (t, *recording.mu.shape)).reshape(t * n, -1)[ok],
+        state_cost=flat(recording.state_cost),
+        action_cost=flat(recording.action_cost),
+        starts=fields[0],
+    )
+
+
+def _stepper(model: IdentifiedPDE | SensorModelTask):
+    """``(fields (B, D), actions (B, Na), mu (B, P)) -> next fields`` of a model, float64."""
+    if isinstance(model, SensorModelTask):
+        return lambda s, a, mu: model.model.step_numpy(s, a, mu)[0]
     solver = make_solver(model.default_solver, model, model.solvers)
     control = DifferentiableControl(model, solver)
-    with torch.no_grad():
-        terms = control.terms(torch.as_tensor(data.mu, dtype=torch.float64))
-        state = control.state(model.grid.forward(torch.as_tensor(data.states)))
-        step = control.step(state, torch.as_tensor(data.actions), terms)
-    predicted = step.state.y.numpy()
+
+    def step(y: np.ndarray, a: np.ndarray, mu: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            terms = control.terms(torch.as_tensor(mu, dtype=torch.float64))
+            state = control.state(model.grid.forward(torch.as_tensor(y)))
+            return control.step(state, torch.as_tensor(a), terms).state.y.numpy()
+
+    return step
+
+
+def one_step_error(model: IdentifiedPDE | SensorModelTask, data: FieldData | SensorData) -> float:
+    """The model's relative RMS error over one control step from the true states (a task's:
+    observations) under the true actions, ``||y_model - y_true|| / ||y_true - y||`` over
+    ``data``'s transitions: the error relative to the change the step makes (0: exact; 1: no
+    better than standing still); ``inf`` where the model blows up."""
+    if isinstance(data, SensorData):
+        y, after = data.observations, data.next_observations
+    else:
+        y, after = data.states, data.next_states
+    predicted = _stepper(model)(y, data.actions, data.mu)
     if not np.all(np.isfinite(predicted)):
         return float("inf")  # the model blows up: a term the data did not pin down
-    change = np.linalg.norm(data.next_states - data.states)
-    return float(np.linalg.norm(predicted - data.next_states) / change)
+    return float(np.linalg.norm(predicted - after) / np.linalg.norm(after - y))
+
+
+def rollout_errors(
+    model: IdentifiedPDE | SensorModelTask,
+    recording: Recording,
+    horizons: tuple[int, ...] = ROLLOUT_HORIZONS,
+) -> dict[int, float]:
+    """The model run freely from each recorded episode's first state under its actions:
+    ``{h: median over episodes of ||y_model(h) - y_true(h)|| / ||y_true(h)||}`` after ``h``
+    control steps, for each of ``horizons`` within the episodes and their end (``inf`` where
+    the model blew up). Episodes that blew up before ``h`` are left out of ``h``."""
+    t = recording.actions.shape[0]
+    step = _stepper(model)
+    y = recording.fields[0]
+    out = {}
+    valid = np.cumprod(recording.valid, axis=0).astype(bool)  # valid up to and with step n
+    with np.errstate(all="ignore"):
+        for n in range(1, t + 1):
+            y = step(y, recording.actions[n - 1], recording.mu)
+            if n in horizons or n == t:
+                rows = valid[n - 1]
+                truth = recording.fields[n][rows]
+                error = np.linalg.norm(y[rows] - truth, axis=1) / np.linalg.norm(truth, axis=1)
+                out[n] = float(np.median(np.where(np.isfinite(error), error, np.inf)))
+    return out
 
 
 @dataclass(frozen=True)
@@ -106,60 +261,106 @@ class Identification:
     """A fitted model with what it was fitted on and how it does on held-out episodes.
 
     Attributes:
-        env: The PDE the data came from.
-        fit: The field model and its fit; ``fit.pde.real_steps`` counts every real control
-            step spent on it (fit and held-out episodes).
+        env: The PDE or task the data came from.
+        fit: The field model's fit (a PDE) or the sensor model's (a task).
+        model: What runs: the :class:`IdentifiedPDE`, or the :class:`SensorModelTask`;
+            ``model.real_steps`` counts every real control step spent on it (fit and
+            held-out episodes).
         one_step_error: Held-out error of one control step from true states, relative to
             the step's change (:func:`one_step_error`).
+        rollout_errors: Held-out error of the free rollout after so many control steps,
+            relative to the true state (:func:`rollout_errors`).
     """
 
     env: str
-    fit: FieldFit
+    fit: FieldFit | SensorFit
+    model: IdentifiedPDE | SensorModelTask
     one_step_error: float
+    rollout_errors: dict[int, float]
 
     @property
     def real_steps(self) -> int:
         """Control steps of the true env the model cost."""
-        return self.fit.pde.real_steps
+        return self.model.real_steps
+
+    @property
+    def kind(self) -> str:
+        return "sensor" if isinstance(self.fit, SensorFit) else "field"
+
+    def equations(self) -> list[str]:
+        """The model as text: the field model's ``y_t = ...``, or the sensor model's lines."""
+        if isinstance(self.fit, SensorFit):
+            return self.fit.model.equations()
+        return [self.fit.equation()]
 
     def to_dict(self) -> dict[str, Any]:
-        return {
-            "env": self.env,
-            "model": self.fit.pde.to_dict(),
-            "fit": {
+        errors = {
+            "one_step_error": self.one_step_error,
+            "rollout_errors": {str(h): e for h, e in self.rollout_errors.items()},
+        }
+        if isinstance(self.fit, SensorFit):
+            fit = {
+                "residual": self.fit.residual,
+                "cost_residual": self.fit.cost_residual,
+                **errors,
+            }
+            model = self.model.model.to_dict()
+        else:
+            fit = {
                 "modes": self.fit.modes.tolist(),
                 "residual": self.fit.residual,
                 "explained": self.fit.explained,
                 "unexplained_level": self.fit.unexplained_level,
                 "contributions": self.fit.contributions,
-                "one_step_error": self.one_step_error,
-            },
-            "equation": self.fit.equation(),
+                **errors,
+            }
+            model = self.model.to_dict()
+        return {
+            "env": self.env,
+            "kind": self.kind,
+            "model": model,
+            "fit": fit,
+            "equation": "\n".join(self.equations()),
         }
 
     def report(self) -> str:
-        """What ``sparsepolicy identify`` prints."""
+        """What ``sparsepolicy identify`` (and ``sparsepolicy model``) prints."""
         fit = self.fit
-        verdict = (
-            "explained"
-            if fit.explained
-            else f"NOT explained: the data hold a term outside the library (residual above "
-            f"{fit.unexplained_level:g})"
-        )
+        if isinstance(fit, SensorFit):
+            m = fit.model
+            form = (
+                f"one map shared by the {m.n_sensors} sensors, on the window "
+                f"({', '.join(m.window_names)})"
+                if m.shared
+                else f"a map per sensor of all {m.n_sensors} entries"
+            )
+            how = (
+                f"a sensor model (degree {m.degree}, {form}; {m.n_terms} terms): residual "
+                f"{fit.residual:.4f}, c1's {fit.cost_residual:.4f}"
+            )
+        else:
+            verdict = (
+                "explained"
+                if fit.explained
+                else f"NOT explained: the data hold a term outside the library (residual above "
+                f"{fit.unexplained_level:g})"
+            )
+            how = (
+                f"linear, each of {len(fit.modes)} modes' one-step multiplier read exactly "
+                if fit.linear
+                else f"fitted on the {len(fit.modes)} modes the control step resolves "
+            ) + f"({_ranges(fit.modes)}): residual {fit.residual:.4f}, {verdict}"
+        rollout = ", ".join(f"{e:.2e} after {h}" for h, e in self.rollout_errors.items())
         return "\n".join(
             [
-                fit.equation(),
-                f"from {self.real_steps} real control steps of {self.env}; "
-                + (
-                    f"linear, each of {len(fit.modes)} modes' one-step multiplier read exactly "
-                    if fit.linear
-                    else f"fitted on the {len(fit.modes)} modes the control step resolves "
-                )
-                + f"({_ranges(fit.modes)}): residual {fit.residual:.4f}, {verdict}",
+                *self.equations(),
+                f"from {self.real_steps} real control steps of {self.env}; {how}",
                 f"held-out one-step error {self.one_step_error:.2e} of the step's change"
                 + (
                     " (the model blows up within one step)" if self.one_step_error == np.inf else ""
                 ),
+                f"held-out rollout error (of the state's size, median of episodes): {rollout} "
+                "control steps",
             ]
         )
 
@@ -177,27 +378,60 @@ def _ranges(modes: np.ndarray) -> str:
 def identify(
     env: str, control_steps: int = 2000, num_envs: int = 8, seed: int = 0, **fit_options: Any
 ) -> Identification:
-    """Spend ``control_steps`` real control steps of ``env`` on a field model: seven eighths
-    fit it (:func:`collect_field_data`, :func:`~sparsepolicy.models.identify_field_model`),
-    one eighth, from other episodes, measures it (:func:`one_step_error`).
+    """Spend ``control_steps`` real control steps of ``env`` on a model: seven eighths fit
+    it, one eighth, from other episodes, measures it (:func:`one_step_error`,
+    :func:`rollout_errors`). A PDE gets a field model
+    (:func:`~sparsepolicy.models.identify_field_model`), an external task a sensor model
+    (:func:`~sparsepolicy.models.identify_sensor_model`, shared by the sensors where the
+    task's layout allows).
 
     Args:
-        env: A registered PDE with a state (not an external task).
+        env: A registered 1-D PDE or task.
         control_steps: Real control steps in all.
         num_envs: Episodes of the fit, run side by side.
         seed: Offset of the data's seeds (each seed its own episodes).
-        **fit_options: For :func:`~sparsepolicy.models.identify_field_model`.
+        **fit_options: For the fit (``tolerance``; a sensor model's ``degree``).
     """
     entry = pde_entry(env)
     if not entry.is_task and not isinstance(entry.pde.grid, PeriodicGrid):
         raise ValueError(f"field models are 1-D; {env!r} has a 2-D grid")
     held_out = control_steps // 8
-    data = collect_field_data(env, control_steps - held_out, num_envs, DATA_SEED + seed)
-    fit = identify_field_model(pde_entry(env).pde, data, **fit_options)
-    holdout = collect_field_data(env, held_out, num_envs, HOLDOUT_SEED + seed)
-    spent = len(data) + len(holdout)
-    fit = dataclasses.replace(fit, pde=fit.pde.costing(spent))
-    return Identification(env, fit, one_step_error(fit.pde, holdout))
+    data = record_episodes(env, control_steps - held_out, num_envs, DATA_SEED + seed)
+    holdout = record_episodes(env, held_out, num_envs, HOLDOUT_SEED + seed)
+    spent = data.real_steps + holdout.real_steps
+    if entry.is_task:
+        fit = _fit_sensor_model(entry.pde, _sensor_data(data), **fit_options)
+        model = sensor_model_task(fit.model.costing(spent), entry.pde)
+        test = _sensor_data(holdout)
+    else:
+        fit = identify_field_model(entry.pde, _field_data(data), **fit_options)
+        fit = dataclasses.replace(fit, pde=fit.pde.costing(spent))
+        model = fit.pde
+        test = _field_data(holdout)
+    return Identification(
+        env, fit, model, one_step_error(model, test), rollout_errors(model, holdout)
+    )
+
+
+def _fit_sensor_model(task: ExternalTask, data: SensorData, **options: Any) -> SensorFit:
+    """:func:`~sparsepolicy.models.identify_sensor_model` in ``task``'s names, layout and
+    action box."""
+    names = task.signal_names
+    layout = None if task.layout is None else task.layout.local_layout(task)
+    return identify_sensor_model(
+        data,
+        observation_names=names[: task.n_sensors],
+        action_names=task.law_action_names,
+        parameter_names=task.parameters.names,
+        obs_scale=task.parameters.obs_scale,
+        sensor_windows=None if layout is None else layout.sensor_windows,
+        window_names=() if layout is None else layout.window_names,
+        parameter_weights=None if layout is None else layout.parameters.weights,
+        local_parameter_names=() if layout is None else layout.parameters.names,
+        action_low=task.action_low,
+        action_high=task.action_high,
+        **options,
+    )
 
 
 def save_identification(identification: Identification, path: str | Path) -> Path:
@@ -209,10 +443,13 @@ def save_identification(identification: Identification, path: str | Path) -> Pat
     return target
 
 
-def register_model(model: IdentifiedPDE, env: str, name: str | None = None) -> PDEEntry:
-    """Register ``model`` (a field model of ``env``) as a PDE, with ``env``'s presets and
-    ``"auto"`` values, so that every trainer runs inside it: ``train(preset("fast", name))``.
-    Default name ``<env>-model``; an entry of that name is replaced."""
+def register_model(
+    model: IdentifiedPDE | SensorModelTask, env: str, name: str | None = None
+) -> PDEEntry:
+    """Register ``model`` (a field model of the PDE ``env``, or a sensor model of the task
+    ``env``) with ``env``'s presets and ``"auto"`` values, so that every trainer runs inside
+    it: ``train(preset("fast", name))``. Default name ``<env>-model``; an entry of that name
+    is replaced."""
     source = pde_entry(env)
     name = name or f"{env}-model"
     return register_pde(
@@ -225,18 +462,22 @@ def register_model(model: IdentifiedPDE, env: str, name: str | None = None) -> P
     )
 
 
-def _the_model(model: IdentifiedPDE) -> IdentifiedPDE:
+def _the_model(model):
     return model
 
 
-def load_model(path: str | Path) -> IdentifiedPDE:
-    """The :class:`IdentifiedPDE` of a ``model.json`` (or the directory holding one)."""
+def load_model(path: str | Path) -> IdentifiedPDE | SensorModelTask:
+    """The model of a ``model.json`` (or the directory holding one): an
+    :class:`IdentifiedPDE`, or a sensor model's :class:`SensorModelTask`."""
     file = Path(path)
     file = file / "model.json" if file.is_dir() else file
     record = json.loads(file.read_text())
     model = record["model"]
+    source = pde_entry(record["env"]).pde
+    if record.get("kind") == "sensor":
+        return sensor_model_task(SensorModel.from_dict(model), source)
     return IdentifiedPDE(
-        pde_entry(record["env"]).pde,
+        source,
         model["coefficients"],
         gain=model["gain"],
         forcing_modes=model["forcing_modes"],

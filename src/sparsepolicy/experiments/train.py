@@ -66,6 +66,7 @@ from sparsepolicy.experiments.runs import (
     write_train_seconds,
 )
 from sparsepolicy.experiments.stages import distill_stage, prune_stage
+from sparsepolicy.models import SensorModelTask
 from sparsepolicy.policies import save_actor
 from sparsepolicy.policies.distill import require_method
 
@@ -116,8 +117,11 @@ class _Run:
         self.identification = None
         self.env_id = config.pde_entry.env_id
         if AGENTS[config.agent].model:
-            self.identification = identify(config.env, config.model_real_steps, seed=config.seed)
-            model = self.identification.fit.pde
+            options = {"degree": config.model_degree} if config.pde_entry.is_task else {}
+            self.identification = identify(
+                config.env, config.model_real_steps, seed=config.seed, **options
+            )
+            model = self.identification.model
             self.env_id = register_model(model, config.env, model.name).env_id
         self.env = make_vec(
             self.env_id,
@@ -137,7 +141,7 @@ class _Run:
         self.distilled: torch.nn.Module | None = None
         # control steps so far (shared/SPEC.md section 10): inside an identified model its
         # own steps are model steps, and the real ones are what the model cost
-        self.in_model = isinstance(self.pde, IdentifiedPDE)
+        self.in_model = isinstance(self.pde, IdentifiedPDE | SensorModelTask)
         self.steps = {"real": self.pde.real_steps if self.in_model else 0, "model": 0}
         self.counted = "model" if self.in_model else "real"  # where this run's own steps go
 
