@@ -75,3 +75,57 @@ def make_deaf_drift(mu) -> Drift:
 
 #: The drift task with named signals, reached as ``--env task_envs:drift`` (sweeps, Ray).
 drift = drift_task(observation_names=("x1", "x2"), action_names=("u",))
+
+
+#: The ring's growth rate ``g``, trained on 0.5 and 1.
+RING = ParameterSpace(names=("g",), low=(0.0,), high=(2.0,), grid=((0.5, 1.0),), obs_scale=(1.0,))
+
+
+class Ring(gym.Env):
+    """Six cells on a ring, diffusing and growing, each with its own actuator:
+    ``x_j' = x_j + 0.2 (x_{j-1} - 2 x_j + x_{j+1}) + 0.05 g x_j + 0.3 u_j``, ``u`` in
+    ``[-1, 1]``; ``c1 = mean x^2`` (``info["cost"]``). Unstable without control for ``g > 0``:
+    a known answer for a sensor model shared by the sensors."""
+
+    def __init__(self):
+        self.g = 1.0
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (6,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (6,), np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.g = float(options["mu"][0]) if options and "mu" in options else 1.0
+        self.x = self.np_random.uniform(-1, 1, 6)
+        return self.x.astype(np.float32), {}
+
+    def step(self, action):
+        cost = float(np.mean(self.x**2))
+        x = self.x
+        laplacian = np.roll(x, 1) - 2 * x + np.roll(x, -1)
+        self.x = x + 0.2 * laplacian + 0.05 * self.g * x + 0.3 * np.asarray(action, np.float64)
+        return self.x.astype(np.float32), -cost, False, False, {"cost": cost}
+
+
+def make_ring() -> Ring:
+    return Ring()
+
+
+#: Each actuator's window: the cell to its left, its own, the one to its right.
+RING_WINDOWS = [[(j - 1) % 6, j, (j + 1) % 6] for j in range(6)]
+
+
+def ring_task(**fields) -> ExternalTask:
+    from sparsepolicy.envs import TaskLayout
+
+    return ExternalTask(
+        make_ring,
+        RING,
+        **{
+            "max_episode_steps": 40,
+            "name": "ring",
+            "mu_via": "reset",
+            "cost": "cost",
+            "layout": TaskLayout(RING_WINDOWS, ("mL1", "m0", "mR1")),
+            **fields,
+        },
+    )

@@ -1163,7 +1163,8 @@ def _simulate_parser(commands, common: argparse.ArgumentParser) -> None:
 def _identify_parser(commands, common: argparse.ArgumentParser) -> None:
     ident = commands.add_parser(
         "identify",
-        help="fit a sparse model of a PDE's dynamics, in its own terms, from a few episodes",
+        help="fit a sparse model of a PDE's dynamics, in its own terms (a task's: of its "
+        "observation), from a few episodes",
         parents=[common],
     )
     _env_flag(ident)
@@ -1186,19 +1187,33 @@ def _identify_parser(commands, common: argparse.ArgumentParser) -> None:
         default=0.01,
         help="smallest RMS contribution of a kept term, relative to the step's (default: 0.01)",
     )
+    ident.add_argument(
+        "--degree",
+        type=int,
+        default=1,
+        help="an external task's sensor model: the degree of its polynomial library "
+        "(default: 1, measured on KS as a black box: docs/models.md)",
+    )
     ident.add_argument("--out", default=None, help="directory for model.json (default: none)")
     ident.set_defaults(run=identify_command)
 
 
 def identify_command(args: argparse.Namespace) -> int:
-    """Fit a field model of ``--env`` and print it with its errors."""
+    """Fit a model of ``--env`` (a field model of a PDE, a sensor model of a task) and print
+    it with its errors."""
+    from sparsepolicy.envs import pde_entry
     from sparsepolicy.experiments.identify import identify, save_identification
 
     if args.steps < 1 or args.num_envs < 1:
         raise ValueError(f"--steps and --num-envs must be >= 1; got {args.steps}, {args.num_envs}")
     if not 0 <= args.tolerance < 1:
         raise ValueError(f"--tolerance must be in [0, 1); got {args.tolerance}")
-    result = identify(args.env, args.steps, args.num_envs, args.seed, tolerance=args.tolerance)
+    if not 1 <= args.degree <= 3:
+        raise ValueError(f"--degree must be in [1, 3]; got {args.degree}")
+    options = {"degree": args.degree} if pde_entry(args.env).is_task else {}
+    result = identify(
+        args.env, args.steps, args.num_envs, args.seed, tolerance=args.tolerance, **options
+    )
     print(result.report())
     if args.out is not None:
         print(f"model written to {save_identification(result, args.out)}")

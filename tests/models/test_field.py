@@ -137,10 +137,13 @@ def test_identify_prints_the_model_and_writes_it(tmp_path, capsys):
     for argv, message in [
         (["--steps", "4"], "control_steps must be at least num_envs=8; got 4"),
         (["--env", "ks2d"], "field models are 1-D; 'ks2d' has a 2-D grid"),
-        (["--env", "pendulum_task:pendulum"], "is an external task: a field model needs"),
+        (["--degree", "0"], "--degree must be in [1, 3]; got 0"),
     ]:
         assert main(["identify", "--env", "ks", *argv]) == 2
         assert message in capsys.readouterr().err
+    # an external task has no state: its observation gets a sensor model
+    assert main(["identify", "--env", "pendulum_task:pendulum", "--steps", "400"]) == 0
+    assert "a sensor model (degree 1, a map per sensor" in capsys.readouterr().out
 
 
 #: CDR in the library's terms: y_t = nu y_xx - c y_x + r y + u.
