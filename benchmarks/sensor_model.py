@@ -1,0 +1,124 @@
+"""A law for a simulator the product can only step: KS as a black box (8 sensors, gymnasium
+only), a sensor model identified from 2,000 real control steps, the shared law trained inside
+it by gradients, scored on the true task; against TD3's shared law on the same task.
+
+Per seed (1, 7, 92, 256), in one run:
+
+1. **sensor model, degree D** (each of ``--degrees``): ``l0-local-model-apg`` on the black box
+   spends ``--steps`` real control steps on a sensor model of its observation (one map shared
+   by the sensors, on KS's 3-sensor windows), trains inside it and selects on the model's
+   validation episodes;
+2. **TD3** (the baseline: what runs on a black box without a model): ``l0-local-td3`` with the
+   ``default`` preset on the same task (``--td3-episodes`` to shorten it; 0: leave it out).
+
+Every selected law is scored on the true task's test sets (clean and with sensor noise 0.25).
+Real steps count learning and selection on the true task (shared/SPEC.md section 10), as every
+run's ``metrics.csv`` does; the test sets are not counted. Prints one row per seed and path,
+then the medians.
+
+::
+
+    python benchmarks/sensor_model.py [--seeds 1,7,92,256] [--steps 2000] [--degrees 1,2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+import sparsepolicy
+from sparsepolicy.experiments.config import preset
+from sparsepolicy.experiments.evaluate import evaluate_run
+from sparsepolicy.experiments.runs import CsvLog
+from sparsepolicy.experiments.train import train
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "examples"))
+from black_boxes import black_box
+
+TASK = "ks-black-box"
+
+
+def real_steps_of(run: Path) -> int:
+    """The run's real control steps: its last metrics row, plus the validation episodes of
+    the evaluation at that row (a row counts the evaluations before it)."""
+    rows = CsvLog(run / "metrics.csv", []).read()
+    last = rows[-1]
+    in_model = int(last["model_steps"]) > 0
+    validation = [
+        r
+        for r in CsvLog(run / "eval.csv", []).read()
+        if r["set"] == "validation" and r["episode"] == last["episode"] and r["noise"] == "0.0"
+    ]
+    # inside a model the validation episodes are the model's
+    return int(last["real_steps"]) + (0 if in_model else 1000 * len(validation))
+
+
+def scores(run: Path) -> dict[str, float]:
+    """Mean c1 of the selected law on the true task's test sets, clean and noisy."""
+    rows = evaluate_run(run, which="selected", env=TASK)
+    out = {}
+    for name in ("interpolation", "extrapolation"):
+        for noise, label in ((0.0, "clean"), (0.25, "noisy")):
+            values = [r["c1"] for r in rows if r["set"] == name and r["noise"] == noise]
+            out[f"{name[:6]}. {label}"] = float(np.mean(values))
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--seeds", default="1,7,92,256")
+    parser.add_argument("--steps", type=int, default=2000)
+    parser.add_argument("--degrees", default="1,2")
+    parser.add_argument("--td3-episodes", type=int, default=200)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    sparsepolicy.register_pde(TASK, black_box("ks"), replace=True)
+    seeds = [int(s) for s in args.seeds.split(",")]
+    paths = [(f"sensor model, degree {d}", int(d)) for d in args.degrees.split(",")]
+    if args.td3_episodes:
+        paths.append(("TD3 (l0-local-td3)", None))
+    table = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for seed in seeds:
+            for name, degree in paths:
+                if degree is None:
+                    config = preset(
+                        "default", TASK, agent="l0-local-td3", seed=seed, episodes=args.td3_episodes
+                    )
+                else:
+                    config = preset(
+                        "default",
+                        TASK,
+                        agent="l0-local-model-apg",
+                        seed=seed,
+                        model_real_steps=args.steps,
+                        model_degree=degree,
+                    )
+                start = time.perf_counter()
+                run = train(config, Path(tmp) / f"{seed}-{degree}")
+                wall = time.perf_counter() - start
+                table.append((name, seed, real_steps_of(run), wall, scores(run)))
+                print(f"# {name}, seed {seed}: {wall:.1f} s", flush=True)
+    columns = list(table[0][4])
+    print("| path | seed | real control steps | wall s | " + " | ".join(columns) + " |")
+    print("|---|---:|---:|---:|" + "---:|" * len(columns))
+    for name, seed, steps, wall, score in table:
+        cells = " | ".join(f"{score[c]:.4f}" for c in columns)
+        print(f"| {name} | {seed} | {steps:,} | {wall:.1f} | {cells} |")
+    for name, _ in paths:
+        rows = [r for r in table if r[0] == name]
+        cells = " | ".join(f"{statistics.median(r[4][c] for r in rows):.4f}" for c in columns)
+        steps = statistics.median(r[2] for r in rows)
+        wall = statistics.median(r[3] for r in rows)
+        print(f"| {name}, median | - | {steps:,.0f} | {wall:.1f} | {cells} |")
+
+
+if __name__ == "__main__":
+    main()
