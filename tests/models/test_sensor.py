@@ -144,3 +144,47 @@ def test_collected_data_keep_each_episode_s_start_and_count_every_step():
     data = collect_sensor_data("ring", 80, num_envs=4)
     assert len(data) == 80 and data.starts.shape == (4, 6)
     assert pde_entry("ring").is_task
+
+
+def test_a_refit_runs_the_law_on_the_true_task_and_a_resumed_run_refits_as_the_first(tmp_path):
+    """model_refits=1 of 4 rounds: before round 3 the law runs 448 real steps, the model is
+    refitted on both recordings and written under models/refit-1; the count of real steps
+    grows by them there. Stopped after the refit's round and resumed, the run reads the
+    refit's data back and ends byte-identical."""
+    from sparsepolicy.experiments.config import preset
+    from sparsepolicy.experiments.identify import load_model
+    from sparsepolicy.experiments.runs import CsvLog
+    from sparsepolicy.experiments.train import train
+
+    config = preset(
+        "default",
+        "ring",
+        agent="l0-local-model-apg",
+        model_real_steps=448,
+        model_degree=2,
+        model_refits=1,
+        model_refit_steps=448,
+        checkpoint_every=18,
+        eval_episodes=2,
+    )
+    assert config.refit_rounds == (2,)
+    whole = train(config, tmp_path / "whole")
+    rows = CsvLog(whole / "metrics.csv", []).read()
+    assert [int(r["real_steps"]) for r in rows] == [448, 448, 896, 896]
+    refit = whole / "models" / "refit-1"
+    assert (refit / "data.npz").exists()
+    assert load_model(refit).real_steps == 896 == load_model(whole).real_steps
+    part = tmp_path / "part"
+    train(config, part, stop_after_rounds=3)
+    train(config, part, resume=True)
+    for name in ("metrics.csv", "eval.csv"):
+        assert (part / name).read_text() == (whole / name).read_text(), name
+
+
+def test_refits_need_a_model_and_a_round_after_each():
+    from sparsepolicy.experiments.config import preset
+
+    with pytest.raises(ValueError, match="model_refits: agent 'l0-local-td3' learns on the true"):
+        preset("default", "ring", agent="l0-local-td3", model_refits=1)
+    with pytest.raises(ValueError, match="model_refits must leave a round .* at most 3"):
+        preset("default", "ring", agent="l0-local-model-apg", model_refits=4)

@@ -367,8 +367,19 @@ class TrainConfig:
         "Degree of an external task's sensor model (a PDE's field model has its own terms).",
         group="APG",
     )
-    """Measured on KS as a black box (8 sensors, docs/models.md): degree 1 gave the better law
-    (0.85 / 1.02 against 1.32 / 1.53 at degree 2, seed 1)."""
+    """Measured on KS as a black box (8 sensors, docs/models.md)."""
+    model_refits: int = option(
+        0,
+        "Times a model-based agent refits its model while it trains, each time adding the "
+        "episodes its law runs on the true env (SINDy-RL's loop).",
+        group="APG",
+    )
+    """The refits split the rounds evenly (``TrainConfig.refit_rounds``). Each refit's data
+    and model are written to the run directory (``models/``), and a resumed run reads them
+    back."""
+    model_refit_steps: int = option(
+        1000, "Real control steps of each refit's episodes on the true env.", group="APG"
+    )
     init_from: str | None = option(
         None,
         "A finished l0-local-* or l1-local-* run whose selected law starts the actor.",
@@ -551,6 +562,8 @@ class TrainConfig:
                 "eval_every": at_least(0),
                 "model_real_steps": at_least(64, 10_000_000),
                 "model_degree": at_least(1, 3),
+                "model_refits": at_least(0, 1000),
+                "model_refit_steps": at_least(8, 10_000_000),
                 "eval_episodes": at_least(1, 10_000),
                 "eval_noise": (lambda v: v >= 0, ">= 0"),
                 "validation_episodes": at_least(1, 10_000),
@@ -570,6 +583,17 @@ class TrainConfig:
             raise ValueError(
                 f"agent {self.agent!r} learns inside a field model, which needs a 1-D PDE's "
                 f"state (or an external task's observation: a sensor model); {self.env!r} is 2-D"
+            )
+        if self.model_refits and not AGENTS[self.agent].model:
+            raise ValueError(
+                f"model_refits: agent {self.agent!r} learns on the true env, with no model to "
+                f"refit (it needs a model-based agent, *-model-*); got {self.model_refits}"
+            )
+        if self.model_refits >= self.rounds:
+            raise ValueError(
+                f"model_refits must leave a round of training after each refit: at most "
+                f"{self.rounds - 1} for episodes={self.episodes} (rounds of num_envs="
+                f"{self.num_envs}); got {self.model_refits}"
             )
         if self.prune.terms:
             if not AGENTS[self.agent].has_law:
@@ -655,6 +679,13 @@ class TrainConfig:
     def prune_round(self) -> int | None:
         """The round before which the actor is pruned (rounds done), ``None`` without pruning."""
         return -(-self.prune.at_episode // self.num_envs) if self.prune.terms else None
+
+    @property
+    def refit_rounds(self) -> tuple[int, ...]:
+        """The rounds (done) before which a model-based agent refits its model: the
+        ``model_refits`` split the rounds evenly."""
+        n = self.model_refits
+        return tuple(k * self.rounds // (n + 1) for k in range(1, n + 1))
 
     @property
     def prune_schedule(self) -> tuple[tuple[int, int], ...]:

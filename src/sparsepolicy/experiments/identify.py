@@ -15,15 +15,17 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import io
 import json
-from dataclasses import dataclass
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
-from sparsepolicy._atomic import atomic_write_text
+from sparsepolicy._atomic import atomic_write_bytes, atomic_write_text
 from sparsepolicy.envs import (
     DifferentiableControl,
     ExternalTask,
@@ -54,17 +56,25 @@ __all__ = [
     "collect_field_data",
     "collect_sensor_data",
     "identify",
+    "identify_from",
     "load_model",
+    "load_recording",
     "one_step_error",
     "record_episodes",
     "register_model",
     "rollout_errors",
     "save_identification",
+    "save_recording",
 ]
 
-#: Seeds of the identification episodes and of the held-out ones (apart from evaluation's).
-DATA_SEED, HOLDOUT_SEED = 4_100, 4_200
+#: Seeds of the identification episodes, of the held-out ones and of the refits' (apart from
+#: evaluation's).
+DATA_SEED, HOLDOUT_SEED, REFIT_SEED = 4_100, 4_200, 4_300
 
+
+#: Std of the exploration noise on half of a refit's episodes (the law's own actions are the
+#: other half).
+EXPLORATION = 0.3
 
 #: Control steps after which the held-out rollout error is reported (and the episode's end).
 ROLLOUT_HORIZONS = (1, 10)
@@ -100,11 +110,17 @@ class Recording:
 
 
 def record_episodes(
-    env: str, control_steps: int, num_envs: int = 8, seed: int = DATA_SEED
+    env: str,
+    control_steps: int,
+    num_envs: int = 8,
+    seed: int = DATA_SEED,
+    law: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> Recording:
     """``num_envs`` episodes of ``control_steps // num_envs`` steps of ``env`` on
-    training-grid parameters (drawn with ``seed``), the first half uncontrolled, the second
-    under actions uniform in ``[-1, 1]``.
+    training-grid parameters (drawn with ``seed``): without a ``law`` the first half
+    uncontrolled, the second under actions uniform in ``[-1, 1]``; with one (a refit's data,
+    where the law now takes the flow) the first half under the law, the second under the law
+    plus Gaussian noise of std :data:`EXPLORATION` (clipped to ``[-1, 1]``).
 
     Raises:
         ValueError: Fewer steps than envs.
@@ -121,8 +137,11 @@ def record_episodes(
     vec = make_vec(entry.env_id, num_envs, autoreset_mode="Disabled", max_episode_steps=steps)
 
     def policy(obs: np.ndarray) -> np.ndarray:
-        noise = rng.uniform(-1.0, 1.0, (num_envs, entry.pde.n_actuators))
-        return np.where(random_rows[:, None], noise, 0.0)
+        shape = (num_envs, entry.pde.n_actuators)
+        if law is None:
+            return np.where(random_rows[:, None], rng.uniform(-1.0, 1.0, shape), 0.0)
+        noise = np.where(random_rows[:, None], rng.normal(0.0, EXPLORATION, shape), 0.0)
+        return np.clip(np.asarray(law(obs), np.float64) + noise, -1.0, 1.0)
 
     out: dict[str, list] = {k: [] for k in ("fields", "actions", "c1", "c2", "alive")}
 
@@ -151,6 +170,19 @@ def record_episodes(
         alive,
         np.asarray(episodes.mu, np.float64),
     )
+
+
+def save_recording(recording: Recording, path: str | Path) -> None:
+    """Write ``recording`` to ``path`` (``.npz``, atomically)."""
+    buffer = io.BytesIO()
+    np.savez(buffer, **{f.name: getattr(recording, f.name) for f in dataclasses.fields(Recording)})
+    atomic_write_bytes(path, buffer.getvalue())
+
+
+def load_recording(path: str | Path) -> Recording:
+    """The :class:`Recording` :func:`save_recording` wrote (arrays only: no code runs)."""
+    with np.load(path, allow_pickle=False) as arrays:
+        return Recording(**{f.name: arrays[f.name] for f in dataclasses.fields(Recording)})
 
 
 def collect_field_data(
@@ -270,6 +302,8 @@ class Identification:
             the step's change (:func:`one_step_error`).
         rollout_errors: Held-out error of the free rollout after so many control steps,
             relative to the true state (:func:`rollout_errors`).
+        data: The recordings the model was fitted on (a refit adds one).
+        holdout: The held-out recording it was measured on.
     """
 
     env: str
@@ -277,6 +311,8 @@ class Identification:
     model: IdentifiedPDE | SensorModelTask
     one_step_error: float
     rollout_errors: dict[int, float]
+    data: tuple[Recording, ...] = field(default=(), repr=False, compare=False)
+    holdout: Recording | None = field(default=None, repr=False, compare=False)
 
     @property
     def real_steps(self) -> int:
@@ -398,18 +434,47 @@ def identify(
     held_out = control_steps // 8
     data = record_episodes(env, control_steps - held_out, num_envs, DATA_SEED + seed)
     holdout = record_episodes(env, held_out, num_envs, HOLDOUT_SEED + seed)
-    spent = data.real_steps + holdout.real_steps
+    return identify_from(env, [data], holdout, **fit_options)
+
+
+def identify_from(
+    env: str, data: Sequence[Recording], holdout: Recording, **fit_options: Any
+) -> Identification:
+    """The model of ``env`` fitted on every recording of ``data`` and measured on
+    ``holdout``; its cost is the real steps of all of them. :func:`identify` is this on one
+    recording of a few episodes; a refit adds the episodes its law ran."""
+    entry = pde_entry(env)
+    spent = sum(r.real_steps for r in data) + holdout.real_steps
     if entry.is_task:
-        fit = _fit_sensor_model(entry.pde, _sensor_data(data), **fit_options)
+        joined = _join([_sensor_data(r) for r in data])
+        fit = _fit_sensor_model(entry.pde, joined, **fit_options)
         model = sensor_model_task(fit.model.costing(spent), entry.pde)
         test = _sensor_data(holdout)
     else:
-        fit = identify_field_model(entry.pde, _field_data(data), **fit_options)
+        joined = _join([_field_data(r) for r in data])
+        fit = identify_field_model(entry.pde, joined, **fit_options)
         fit = dataclasses.replace(fit, pde=fit.pde.costing(spent))
         model = fit.pde
         test = _field_data(holdout)
     return Identification(
-        env, fit, model, one_step_error(model, test), rollout_errors(model, holdout)
+        env,
+        fit,
+        model,
+        one_step_error(model, test),
+        rollout_errors(model, holdout),
+        tuple(data),
+        holdout,
+    )
+
+
+def _join(parts):
+    """One :class:`FieldData` or :class:`SensorData` of several, their rows stacked."""
+    kind = type(parts[0])
+    return kind(
+        **{
+            f.name: np.concatenate([getattr(p, f.name) for p in parts])
+            for f in dataclasses.fields(kind)
+        }
     )
 
 

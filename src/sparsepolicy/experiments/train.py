@@ -51,7 +51,16 @@ from sparsepolicy.experiments.evaluate import (
     evaluation_plan,
     selected_episode,
 )
-from sparsepolicy.experiments.identify import identify, register_model, save_identification
+from sparsepolicy.experiments.identify import (
+    REFIT_SEED,
+    identify,
+    identify_from,
+    load_recording,
+    record_episodes,
+    register_model,
+    save_identification,
+    save_recording,
+)
 from sparsepolicy.experiments.laws import law_equations
 from sparsepolicy.experiments.rollout import Step
 from sparsepolicy.experiments.runlog import EVAL_COLUMNS, METRICS, UPDATE_METRICS, RunLog
@@ -112,24 +121,16 @@ class _Run:
                 require_method(method)
             except ImportError as err:
                 raise ValueError(f"agent {config.agent!r}: {err}") from err
-        # a model-based agent learns inside a field model of the PDE, identified here (the
+        # a model-based agent learns inside a model of the PDE or task, identified here (the
         # same config identifies the same model, so a resumed run finds it again)
         self.identification = None
         self.env_id = config.pde_entry.env_id
         if AGENTS[config.agent].model:
-            options = {"degree": config.model_degree} if config.pde_entry.is_task else {}
             self.identification = identify(
-                config.env, config.model_real_steps, seed=config.seed, **options
+                config.env, config.model_real_steps, seed=config.seed, **self.fit_options
             )
-            model = self.identification.model
-            self.env_id = register_model(model, config.env, model.name).env_id
-        self.env = make_vec(
-            self.env_id,
-            config.num_envs,
-            autoreset_mode="Disabled",
-            max_episode_steps=config.max_episode_steps,
-            device=config.env_device,
-        )
+            self.env_id = self._register(self.identification.model)
+        self.env = self._make_env()
         self.pde = self.env.pde
         self.warm_start = warm_start(config, self.pde)
         self.agent = build_agent(config, self.pde, self.warm_start).to(check_device(config.device))
@@ -148,6 +149,59 @@ class _Run:
     @property
     def episodes_done(self) -> int:
         return self.round * self.config.num_envs
+
+    @property
+    def fit_options(self) -> dict[str, Any]:
+        """The model fit's options: a sensor model's degree on a task."""
+        return {"degree": self.config.model_degree} if self.config.pde_entry.is_task else {}
+
+    def _register(self, model) -> str:
+        return register_model(model, self.config.env, model.name).env_id
+
+    def _make_env(self):
+        config = self.config
+        return make_vec(
+            self.env_id,
+            config.num_envs,
+            autoreset_mode="Disabled",
+            max_episode_steps=config.max_episode_steps,
+            device=config.env_device,
+        )
+
+    def refit(self, run_dir: Path, k: int) -> None:
+        """Refit ``k`` (SINDy-RL's loop): run the current law on the true env for
+        ``model_refit_steps`` real control steps (:func:`record_episodes`, half of the
+        episodes with exploration noise), refit the model on every recording so far, write
+        both under ``models/refit-<k>/`` (and the model to ``model.json``), and train inside
+        the new model from here on."""
+        config = self.config
+        seed = REFIT_SEED + 100 * k + config.seed
+        recording = record_episodes(
+            config.env, config.model_refit_steps, seed=seed, law=self.policy
+        )
+        out = run_dir / "models" / f"refit-{k}"
+        out.mkdir(parents=True, exist_ok=True)
+        save_recording(recording, out / "data.npz")
+        self._use_refit(recording)
+        save_identification(self.identification, out)
+        save_identification(self.identification, run_dir)
+        self.steps["real"] += recording.real_steps
+
+    def _use_refit(self, recording) -> None:
+        """Refit the model with ``recording`` added and train inside it: a new vector env,
+        and a collection fed by it with the old one's state."""
+        before = self.identification
+        self.identification = identify_from(
+            self.config.env, [*before.data, recording], before.holdout, **self.fit_options
+        )
+        self.env.close()
+        self.env_id = self._register(self.identification.model)
+        self.env = self._make_env()
+        self.pde = self.env.pde
+        state = self.collection.state_dict()
+        agent_cls, _ = ALGORITHMS[self.config.algorithm]
+        self.collection = COLLECTIONS[agent_cls.collection](self.config, self.env, self.agent)
+        self.collection.load_state_dict(state)
 
     def checkpoint(self, path: Path) -> None:
         state = self.collection.state_dict()
@@ -188,6 +242,10 @@ class _Run:
         self.round = int(state["round"])
         self.steps = dict(state["steps"]) if "steps" in state else self._steps_from_logs(path)
         self.agent.load_state_dict(state["agent"])
+        # the refits done before the checkpoint, from their saved data (a later one reruns)
+        for k, at in enumerate(self.config.refit_rounds, 1):
+            if at < self.round:
+                self._use_refit(load_recording(path.parent / "models" / f"refit-{k}" / "data.npz"))
         self.collection.load_state_dict({k: v.numpy() for k, v in state["buffer"].items()})
         self.rng.bit_generator.state = state["numpy_rng"]
         torch.set_rng_state(state["torch_rng"])
@@ -508,6 +566,9 @@ def _train_rounds(
     rounds_this_call = 0
     with RunLog(run_dir, run.episodes_done) as log:
         while run.round < config.rounds:
+            for k, at in enumerate(config.refit_rounds, 1):
+                if run.round == at:  # before the round, after the checkpoint: exact on resume
+                    run.refit(run_dir, k)
             for step_round, budget in config.prune_schedule:
                 if run.round == step_round:  # checkpoints come after rounds: exact on resume
                     prune_stage(run.agent, config, run.pde, run_dir, budget, run.episodes_done)
