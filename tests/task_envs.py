@@ -129,3 +129,37 @@ def ring_task(**fields) -> ExternalTask:
             **fields,
         },
     )
+
+
+class HiddenOscillator(gym.Env):
+    """``x1' = x1 + 0.1 x2``, ``x2' = x2 - 0.1 (1 + 0.1 w) x1 + 0.1 u``, only ``x1`` observed:
+    ``x1_{n+1} - x1_n = x1_n - (1.01 + 0.001 w) x1_{n-1} + 0.01 u_{n-1}`` needs the past."""
+
+    def __init__(self):
+        self.w = 1.0
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (1,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.w = float(options["mu"][0]) if options and "mu" in options else 1.0
+        self.x = self.np_random.uniform(-1, 1, 2)
+        return self.x[:1].astype(np.float32), {}
+
+    def step(self, action):
+        cost = float(self.x[0] ** 2)
+        x1, x2 = self.x
+        self.x = np.array(
+            [x1 + 0.1 * x2, x2 - 0.1 * (1 + 0.1 * self.w) * x1 + 0.1 * float(action[0])]
+        )
+        return self.x[:1].astype(np.float32), -cost, False, False, {}
+
+
+def make_hidden_oscillator() -> HiddenOscillator:
+    return HiddenOscillator()
+
+
+def hidden_oscillator_task() -> ExternalTask:
+    return ExternalTask(
+        make_hidden_oscillator, RING, max_episode_steps=200, name="oscillator", mu_via="reset"
+    )

@@ -1194,6 +1194,13 @@ def _identify_parser(commands, common: argparse.ArgumentParser) -> None:
         help="an external task's sensor model: the degree of its polynomial library "
         "(default: 1, measured on KS as a black box: docs/models.md)",
     )
+    ident.add_argument(
+        "--delays",
+        type=int,
+        default=0,
+        help="an external task's sensor model: the past observations and actions it reads "
+        "(default: 0)",
+    )
     ident.add_argument("--out", default=None, help="directory for model.json (default: none)")
     ident.set_defaults(run=identify_command)
 
@@ -1210,7 +1217,10 @@ def identify_command(args: argparse.Namespace) -> int:
         raise ValueError(f"--tolerance must be in [0, 1); got {args.tolerance}")
     if not 1 <= args.degree <= 3:
         raise ValueError(f"--degree must be in [1, 3]; got {args.degree}")
-    options = {"degree": args.degree} if pde_entry(args.env).is_task else {}
+    if not 0 <= args.delays <= 16:
+        raise ValueError(f"--delays must be in [0, 16]; got {args.delays}")
+    task = pde_entry(args.env).is_task
+    options = {"degree": args.degree, "delays": args.delays} if task else {}
     result = identify(
         args.env, args.steps, args.num_envs, args.seed, tolerance=args.tolerance, **options
     )

@@ -143,7 +143,7 @@ def test_identify_prints_the_model_and_writes_it(tmp_path, capsys):
         assert message in capsys.readouterr().err
     # an external task has no state: its observation gets a sensor model
     assert main(["identify", "--env", "pendulum_task:pendulum", "--steps", "400"]) == 0
-    assert "a sensor model (degree 1, a map per sensor" in capsys.readouterr().out
+    assert "a sensor model (degree 1, 0 delays, a map per sensor" in capsys.readouterr().out
 
 
 #: CDR in the library's terms: y_t = nu y_xx - c y_x + r y + u.

@@ -186,5 +186,25 @@ def test_refits_need_a_model_and_a_round_after_each():
 
     with pytest.raises(ValueError, match="model_refits: agent 'l0-local-td3' learns on the true"):
         preset("default", "ring", agent="l0-local-td3", model_refits=1)
-    with pytest.raises(ValueError, match="model_refits must leave a round .* at most 3"):
+    with pytest.raises(ValueError, match=r"model_refits must leave a round .* at most 3"):
         preset("default", "ring", agent="l0-local-model-apg", model_refits=4)
+
+
+def test_a_hidden_state_needs_the_delays():
+    """Only x1 of an oscillator is observed: without its past the one-step map cannot know
+    x2 (an error of the order of the change); one delay makes it exact but for each
+    episode's first step, padded with the first observation (the held-out episodes are 25
+    steps: that step is most of what is left)."""
+    from task_envs import hidden_oscillator_task
+
+    sparsepolicy.register_pde("oscillator", hidden_oscillator_task())
+    blind = identify("oscillator", 1600, degree=2, delays=0)
+    delayed = identify("oscillator", 1600, degree=2, delays=1)
+    assert blind.one_step_error > 0.5
+    assert delayed.one_step_error < 0.2 * blind.one_step_error
+    assert delayed.model.model.input_names == ("m1", "a1", "m1_1", "a1_1", "g")
+    model = delayed.model.model
+    names = model.library.feature_names()
+    fitted = dict(zip(names, model.coefficients[:, 0], strict=True))
+    assert fitted["m1"] == pytest.approx(1.0, abs=0.02)
+    assert fitted["m1_1"] + fitted.get("m1_1 g", 0) == pytest.approx(-1.011, abs=0.02)

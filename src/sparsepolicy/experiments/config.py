@@ -368,6 +368,14 @@ class TrainConfig:
         group="APG",
     )
     """Measured on KS as a black box (8 sensors, docs/models.md)."""
+    model_delays: int = option(
+        0,
+        "Past observations and actions an external task's sensor model reads (its delay "
+        "embedding).",
+        group="APG",
+    )
+    """A few sensors of a PDE are not its state: their past stands in for the modes they
+    miss (measured on KS as a black box: docs/models.md)."""
     model_refits: int = option(
         0,
         "Times a model-based agent refits its model while it trains, each time adding the "
@@ -562,6 +570,7 @@ class TrainConfig:
                 "eval_every": at_least(0),
                 "model_real_steps": at_least(64, 10_000_000),
                 "model_degree": at_least(1, 3),
+                "model_delays": at_least(0, 16),
                 "model_refits": at_least(0, 1000),
                 "model_refit_steps": at_least(8, 10_000_000),
                 "eval_episodes": at_least(1, 10_000),

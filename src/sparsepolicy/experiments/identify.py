@@ -206,58 +206,77 @@ def _field_data(recording: Recording) -> FieldData:
 
 
 def collect_sensor_data(
-    env: str, control_steps: int, num_envs: int = 8, seed: int = DATA_SEED
+    env: str, control_steps: int, num_envs: int = 8, seed: int = DATA_SEED, delays: int = 0
 ) -> SensorData:
     """``control_steps`` transitions of a task's observations and costs
-    (:func:`record_episodes`), with every episode's first observation."""
-    return _sensor_data(record_episodes(env, control_steps, num_envs, seed))
+    (:func:`record_episodes`), with every episode's first observation and each transition's
+    ``delays`` past observations and actions."""
+    return _sensor_data(record_episodes(env, control_steps, num_envs, seed), delays)
 
 
-def _sensor_data(recording: Recording) -> SensorData:
-    fields, t = recording.fields, recording.actions.shape[0]
+def _sensor_data(recording: Recording, delays: int = 0) -> SensorData:
+    fields, actions = recording.fields, recording.actions
+    t, n = actions.shape[:2]
     ok = recording.valid.reshape(-1)
-    n = recording.mu.shape[0]
 
     def flat(x: np.ndarray) -> np.ndarray:
         return x.reshape(t * n, *x.shape[2:])[ok]
 
+    # before its episode an observation was its first value and the actions zero
+    past_fields = [fields[np.maximum(np.arange(t) - lag, 0)] for lag in range(1, delays + 1)]
+    padded = np.concatenate([np.zeros((delays, *actions.shape[1:])), actions])
+    past_actions = [padded[delays - lag : delays - lag + t] for lag in range(1, delays + 1)]
+    history = np.concatenate([*past_fields, *past_actions, np.zeros((t, n, 0))], axis=2)
     return SensorData(
         observations=flat(fields[:-1]),
         next_observations=flat(fields[1:]),
-        actions=flat(recording.actions),
+        actions=flat(actions),
         mu=np.broadcast_to(recording.mu[None], (t, *recording.mu.shape)).reshape(t * n, -1)[ok],
         state_cost=flat(recording.state_cost),
         action_cost=flat(recording.action_cost),
         starts=fields[0],
+        history=flat(history),
     )
 
 
 def _stepper(model: IdentifiedPDE | SensorModelTask):
-    """``(fields (B, D), actions (B, Na), mu (B, P)) -> next fields`` of a model, float64."""
+    """``(start, step, observe)`` of a model, on float64 arrays: the state of first fields
+    ``(B, D)``, the next state of a state, actions ``(B, Na)`` and ``mu (B, P)``, and a
+    state's field (a sensor model's state holds its past)."""
     if isinstance(model, SensorModelTask):
-        return lambda s, a, mu: model.model.step_numpy(s, a, mu)[0]
+        sensors = model.model
+
+        def start(y: np.ndarray) -> np.ndarray:
+            return sensors.initial_state(torch.as_tensor(y)).numpy()
+
+        def step(h: np.ndarray, a: np.ndarray, mu: np.ndarray) -> np.ndarray:
+            return sensors.step_numpy(h, a, mu)[0]
+
+        return start, step, lambda h: h[:, : sensors.n_sensors]
     solver = make_solver(model.default_solver, model, model.solvers)
     control = DifferentiableControl(model, solver)
 
-    def step(y: np.ndarray, a: np.ndarray, mu: np.ndarray) -> np.ndarray:
+    def advance(y: np.ndarray, a: np.ndarray, mu: np.ndarray) -> np.ndarray:
         with torch.no_grad():
             terms = control.terms(torch.as_tensor(mu, dtype=torch.float64))
             state = control.state(model.grid.forward(torch.as_tensor(y)))
             return control.step(state, torch.as_tensor(a), terms).state.y.numpy()
 
-    return step
+    return (lambda y: y), advance, (lambda y: y)
 
 
 def one_step_error(model: IdentifiedPDE | SensorModelTask, data: FieldData | SensorData) -> float:
     """The model's relative RMS error over one control step from the true states (a task's:
-    observations) under the true actions, ``||y_model - y_true|| / ||y_true - y||`` over
-    ``data``'s transitions: the error relative to the change the step makes (0: exact; 1: no
-    better than standing still); ``inf`` where the model blows up."""
+    observations, with their past) under the true actions, ``||y_model - y_true|| /
+    ||y_true - y||`` over ``data``'s transitions: the error relative to the change the step
+    makes (0: exact; 1: no better than standing still); ``inf`` where the model blows up."""
+    _, step, observe = _stepper(model)
     if isinstance(data, SensorData):
-        y, after = data.observations, data.next_observations
+        y, after, state = data.observations, data.next_observations, data.states
     else:
         y, after = data.states, data.next_states
-    predicted = _stepper(model)(y, data.actions, data.mu)
+        state = y
+    predicted = observe(step(state, data.actions, data.mu))
     if not np.all(np.isfinite(predicted)):
         return float("inf")  # the model blows up: a term the data did not pin down
     return float(np.linalg.norm(predicted - after) / np.linalg.norm(after - y))
@@ -273,17 +292,18 @@ def rollout_errors(
     control steps, for each of ``horizons`` within the episodes and their end (``inf`` where
     the model blew up). Episodes that blew up before ``h`` are left out of ``h``."""
     t = recording.actions.shape[0]
-    step = _stepper(model)
-    y = recording.fields[0]
+    start, step, observe = _stepper(model)
+    state = start(recording.fields[0])
     out = {}
     valid = np.cumprod(recording.valid, axis=0).astype(bool)  # valid up to and with step n
     with np.errstate(all="ignore"):
         for n in range(1, t + 1):
-            y = step(y, recording.actions[n - 1], recording.mu)
+            state = step(state, recording.actions[n - 1], recording.mu)
             if n in horizons or n == t:
                 rows = valid[n - 1]
                 truth = recording.fields[n][rows]
-                error = np.linalg.norm(y[rows] - truth, axis=1) / np.linalg.norm(truth, axis=1)
+                y = observe(state)[rows]
+                error = np.linalg.norm(y - truth, axis=1) / np.linalg.norm(truth, axis=1)
                 out[n] = float(np.median(np.where(np.isfinite(error), error, np.inf)))
     return out
 
@@ -371,7 +391,8 @@ class Identification:
                 else f"a map per sensor of all {m.n_sensors} entries"
             )
             how = (
-                f"a sensor model (degree {m.degree}, {form}; {m.n_terms} terms): residual "
+                f"a sensor model (degree {m.degree}, {m.delays} delays, {form}; {m.n_terms} "
+                f"terms): residual "
                 f"{fit.residual:.4f}, c1's {fit.cost_residual:.4f}"
             )
         else:
@@ -426,7 +447,8 @@ def identify(
         control_steps: Real control steps in all.
         num_envs: Episodes of the fit, run side by side.
         seed: Offset of the data's seeds (each seed its own episodes).
-        **fit_options: For the fit (``tolerance``; a sensor model's ``degree``).
+        **fit_options: For the fit (``tolerance``; a sensor model's ``degree`` and
+            ``delays``).
     """
     entry = pde_entry(env)
     if not entry.is_task and not isinstance(entry.pde.grid, PeriodicGrid):
@@ -446,10 +468,11 @@ def identify_from(
     entry = pde_entry(env)
     spent = sum(r.real_steps for r in data) + holdout.real_steps
     if entry.is_task:
-        joined = _join([_sensor_data(r) for r in data])
+        delays = fit_options.get("delays", 0)
+        joined = _join([_sensor_data(r, delays) for r in data])
         fit = _fit_sensor_model(entry.pde, joined, **fit_options)
         model = sensor_model_task(fit.model.costing(spent), entry.pde)
-        test = _sensor_data(holdout)
+        test = _sensor_data(holdout, delays)
     else:
         joined = _join([_field_data(r) for r in data])
         fit = identify_field_model(entry.pde, joined, **fit_options)

@@ -152,8 +152,11 @@ class _Run:
 
     @property
     def fit_options(self) -> dict[str, Any]:
-        """The model fit's options: a sensor model's degree on a task."""
-        return {"degree": self.config.model_degree} if self.config.pde_entry.is_task else {}
+        """The model fit's options: a sensor model's degree and delays on a task."""
+        config = self.config
+        if not config.pde_entry.is_task:
+            return {}
+        return {"degree": config.model_degree, "delays": config.model_delays}
 
     def _register(self, model) -> str:
         return register_model(model, self.config.env, model.name).env_id

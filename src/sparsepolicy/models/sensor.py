@@ -1,9 +1,11 @@
 """Sensor models: the dynamics of what a task's env shows, identified from its transitions.
 
 An external task (a user's simulator, a gymnasium env) has no state the product can read, only
-its observation. A *sensor model* is a one-step map of the observation itself::
+its observation. A *sensor model* is a one-step map of the observation itself, with its last
+``delays`` values and actions (a delay embedding: a few sensors of a PDE are not a state, and
+their past stands in for the modes they miss)::
 
-    s_{n+1} = s_n + Theta(s_n, a_n, mu) Xi,
+    s_{n+1} = s_n + Theta(s_n, a_n, s_{n-1}, a_{n-1}, ..., s_{n-d}, a_{n-d}, mu) Xi,
 
 ``Theta`` a polynomial library of the product (:class:`~sparsepolicy.policies.PolynomialLibrary`,
 one powers matrix for the features, their names and the printed equations), affine in the
@@ -17,6 +19,11 @@ sensors, as the shared law is by all actuators: sensor ``j``'s change is a funct
 window around it, the actions at those window sensors' actuators and the local parameters.
 That is the law's own equivariant form, fitted on ``Ns`` times as many rows as each global
 output. Otherwise each sensor has its own map of every observation entry, action and parameter.
+
+The model's state is ``h_n = [s_n, s_{n-1} .. s_{n-d}, a_{n-1} .. a_{n-d}]``. Before an
+episode the observation is taken to have been its first value and the actions zero; the fit
+pads the first steps of each recorded episode the same way, so the model is fitted on the
+convention it starts from.
 
 The costs the env reports are fitted as a constant plus a weighted sum of squares, ``c1`` of
 the observation's entries and ``c2`` of the action's, every weight nonnegative
@@ -61,6 +68,8 @@ class SensorData:
         state_cost: ``c1`` of each step, ``(N,)``.
         action_cost: ``c2`` of each step, ``(N,)``.
         starts: Every episode's first observation, ``(E, Ns)``: where a model episode starts.
+        history: ``(N, d (Ns + Na))``: ``[s_{n-1} .. s_{n-d}, a_{n-1} .. a_{n-d}]`` of each
+            transition, padded before its episode (see the module docstring); ``d = 0``: empty.
     """
 
     observations: np.ndarray
@@ -70,9 +79,15 @@ class SensorData:
     state_cost: np.ndarray
     action_cost: np.ndarray
     starts: np.ndarray
+    history: np.ndarray
 
     def __len__(self) -> int:
         return self.observations.shape[0]
+
+    @property
+    def states(self) -> np.ndarray:
+        """The model states ``h_n`` of the transitions, ``(N, Ns + d (Ns + Na))``."""
+        return np.concatenate([self.observations, self.history], axis=1)
 
 
 #: The name of a window's own sensor, the one at its actuator (the product's layouts' name).
@@ -112,6 +127,7 @@ class SensorModel:
         parameter_names: ``P`` identifiers of the parameters.
         obs_scale: ``(P,)``: the model sees ``mu / obs_scale``, as the laws do.
         degree: Total degree of the state model's library.
+        delays: Past observations and actions the map reads (``d``).
         coefficients: ``(F, outputs)``: one output per sensor, or one shared output.
         cost_coefficients: ``(1 + Ns + Na, 2)``: ``c1`` and ``c2`` on ``1``, the squared
             observation entries and the squared actions, all ``>= 0`` (``c1``'s on the
@@ -134,6 +150,7 @@ class SensorModel:
     parameter_names: tuple[str, ...]
     obs_scale: np.ndarray
     degree: int
+    delays: int
     coefficients: np.ndarray
     cost_coefficients: np.ndarray
     bound: float
@@ -178,11 +195,18 @@ class SensorModel:
     @property
     def input_names(self) -> tuple[str, ...]:
         """The state library's variables: a window's sensors, their actuators' actions
-        (``a_<name>``) and the local parameters; or every entry, action and parameter."""
-        if self.shared:
-            actions = tuple(f"a_{name}" for name in self.window_names)
-            return self.window_names + actions + self.local_parameter_names
-        return self.observation_names + self.action_names + self.parameter_names
+        (``a_<name>``), then the same ``1 .. d`` steps ago (``<name>_1``), then the local
+        parameters; or every entry and action, now and ``1 .. d`` steps ago, and the
+        parameters."""
+        names: tuple[str, ...] = ()
+        for lag in range(self.delays + 1):
+            suffix = f"_{lag}" if lag else ""  # m0_1: m0 one control step ago
+            if self.shared:
+                names += tuple(f"{n}{suffix}" for n in self.window_names)
+                names += tuple(f"a_{n}{suffix}" for n in self.window_names)
+            else:
+                names += tuple(f"{n}{suffix}" for n in self.observation_names + self.action_names)
+        return names + (self.local_parameter_names if self.shared else self.parameter_names)
 
     # ------------------------------------------------------------------------------ stepping
     def _tensors(self, like: torch.Tensor) -> dict[str, torch.Tensor]:
@@ -206,39 +230,71 @@ class SensorModel:
             self._built[key] = t
         return self._built[key]
 
-    def inputs(self, s: torch.Tensor, a: torch.Tensor, mu: torch.Tensor) -> torch.Tensor:
+    @property
+    def state_size(self) -> int:
+        """Entries of the model state ``h``: ``Ns + d (Ns + Na)``."""
+        return self.n_sensors + self.delays * (self.n_sensors + self.n_actuators)
+
+    def initial_state(self, s: torch.Tensor) -> torch.Tensor:
+        """The state ``(B, state_size)`` of first observations ``(B, Ns)``: the observation
+        repeated into the past, the past actions zero."""
+        past = s.new_zeros((s.shape[0], self.delays * self.n_actuators))
+        return torch.cat([s.repeat(1, self.delays + 1), past], dim=1)
+
+    def _lags(self, h: torch.Tensor, a: torch.Tensor) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        """``[(s_{n-l}, a_{n-l}) for l = 0 .. d]`` of the state ``h`` and the action ``a``."""
+        ns, na, d = self.n_sensors, self.n_actuators, self.delays
+        past = h[:, ns * (d + 1) :]
+        return [(h[:, :ns], a)] + [
+            (h[:, ns * lag : ns * (lag + 1)], past[:, na * (lag - 1) : na * lag])
+            for lag in range(1, d + 1)
+        ]
+
+    def inputs(self, h: torch.Tensor, a: torch.Tensor, mu: torch.Tensor) -> torch.Tensor:
         """The state library's inputs: ``(B, Ns, n_inputs)`` shared, ``(B, n_inputs)`` else.
 
         Args:
-            s: Observations ``(B, Ns)``.
+            h: Model states ``(B, state_size)`` (observations, without delays).
             a: The product's actions ``(B, Na)``.
             mu: Physical parameters ``(B, P)``.
         """
-        t = self._tensors(s)
+        t = self._tensors(h)
         observed = mu / t["scale"]
         if not self.shared:
-            return torch.cat([s, a, observed], dim=-1)
+            parts = [x for pair in self._lags(h, a) for x in pair]
+            return torch.cat([*parts, observed], dim=-1)
+        parts = [x for s, u in self._lags(h, a) for x in (s[:, t["windows"]], u[:, t["actuators"]])]
         local = torch.einsum("jkp,bp->bjk", t["weights"], observed)
-        return torch.cat([s[:, t["windows"]], a[:, t["actuators"]], local], dim=-1)
+        return torch.cat([*parts, local], dim=-1)
 
-    def step(self, s: torch.Tensor, a: torch.Tensor, mu: torch.Tensor) -> torch.Tensor:
-        """The next observations ``(B, Ns)`` (differentiable in every argument)."""
-        change = self.library.combine(self.inputs(s, a, mu), self._tensors(s)["xi"])
-        return s + (change[..., 0] if self.shared else change)
+    def observation(self, h: torch.Tensor) -> torch.Tensor:
+        """The observations ``(B, Ns)`` of states ``h``."""
+        return h[:, : self.n_sensors]
+
+    def step(self, h: torch.Tensor, a: torch.Tensor, mu: torch.Tensor) -> torch.Tensor:
+        """The next states ``(B, state_size)`` (differentiable in every argument)."""
+        change = self.library.combine(self.inputs(h, a, mu), self._tensors(h)["xi"])
+        s = self.observation(h)
+        after = s + (change[..., 0] if self.shared else change)
+        if not self.delays:
+            return after
+        ns, na, d = self.n_sensors, self.n_actuators, self.delays
+        past = h[:, ns * (d + 1) :]
+        return torch.cat([after, h[:, : ns * d], a, past[:, : na * (d - 1)]], dim=1)
 
     def costs(
-        self, s: torch.Tensor, a: torch.Tensor, mu: torch.Tensor
+        self, h: torch.Tensor, a: torch.Tensor, mu: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """The model's ``c1`` and ``c2`` ``(B,)`` of the step from ``s`` under ``a``."""
-        both = _cost_features(s, a) @ self._tensors(s)["zeta"]
+        """The model's ``c1`` and ``c2`` ``(B,)`` of the step from ``h`` under ``a``."""
+        both = _cost_features(self.observation(h), a) @ self._tensors(h)["zeta"]
         return both[:, 0], both[:, 1]
 
     def step_numpy(
-        self, s: np.ndarray, a: np.ndarray, mu: np.ndarray
+        self, h: np.ndarray, a: np.ndarray, mu: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """:meth:`step` and :meth:`costs` of float64 arrays ``(B, .)``: ``(next, c1, c2)``."""
         with torch.no_grad():
-            args = [torch.as_tensor(np.asarray(x, np.float64)) for x in (s, a, mu)]
+            args = [torch.as_tensor(np.asarray(x, np.float64)) for x in (h, a, mu)]
             c1, c2 = self.costs(*args)
             return self.step(*args).numpy(), c1.numpy(), c2.numpy()
 
@@ -361,6 +417,7 @@ def identify_sensor_model(
     parameter_weights: np.ndarray | None = None,
     local_parameter_names: Sequence[str] = (),
     degree: int = 2,
+    delays: int = 0,
     tolerance: float = 0.01,
     shared: bool = True,
     action_low: np.ndarray | None = None,
@@ -379,6 +436,8 @@ def identify_sensor_model(
         parameter_weights: ``(Na, K, P)`` local parameter features of the layout.
         local_parameter_names: ``K`` names of those.
         degree: Total degree of the state library.
+        delays: Past observations and actions the map reads; ``data.history`` must hold
+            that many.
         shared: One map shared by the sensors where the layout allows (else one per sensor).
         tolerance: Smallest RMS contribution of a kept term, relative to the target's std.
         action_low, action_high: The env's action box (default ``[-1, 1]``).
@@ -396,6 +455,7 @@ def identify_sensor_model(
         parameter_names=tuple(parameter_names),
         obs_scale=np.asarray(obs_scale, np.float64),
         degree=int(degree),
+        delays=int(delays),
         coefficients=np.zeros((0, 0)),
         cost_coefficients=np.zeros((0, 0)),
         bound=float(bound_factor * np.abs(data.observations).max()),
@@ -413,11 +473,16 @@ def identify_sensor_model(
         parameter_weights=None if owner is None else np.asarray(parameter_weights, np.float64),
         local_parameter_names=tuple(local_parameter_names) if owner is not None else (),
     )
-    s, a, mu = (
-        torch.as_tensor(x, dtype=torch.float64) for x in (data.observations, data.actions, data.mu)
+    if data.history.shape[1] != delays * (n_sensors + n_actuators):
+        raise ValueError(
+            f"the data hold {data.history.shape[1]} history entries; delays={delays} needs "
+            f"{delays * (n_sensors + n_actuators)}"
+        )
+    h, a, mu = (
+        torch.as_tensor(x, dtype=torch.float64) for x in (data.states, data.actions, data.mu)
     )
     with torch.no_grad():
-        theta = model.library(model.inputs(s, a, mu)).numpy()
+        theta = model.library(model.inputs(h, a, mu)).numpy()
     change = data.next_observations - data.observations
     if model.shared:  # every sensor a row of the one map
         theta = theta.reshape(-1, theta.shape[-1])

@@ -59,30 +59,39 @@ class SensorModelEnv(gym.Env):
             model.action_low.astype(np.float32), model.action_high.astype(np.float32)
         )
         self.mu = np.zeros(len(model.parameter_names))
-        self.s = model.starts[0].copy()
+        self.h = np.zeros(model.state_size)  # the model state: observation, its past
         self.steps = 0
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
         if options is not None and options.get("mu") is not None:
             self.mu = np.asarray(options["mu"], np.float64)
-        self.s = self.model.starts[self.np_random.integers(len(self.model.starts))].copy()
+        start = self.model.starts[self.np_random.integers(len(self.model.starts))]
+        with torch.no_grad():
+            self.h = self.model.initial_state(torch.as_tensor(start[None]))[0].numpy()
         self.steps = 0
-        return self.s.astype(np.float32), {}
+        return start.astype(np.float32), {}
 
     def step(self, action):
         low, high = self.model.action_low, self.model.action_high
         a = 2.0 * (np.asarray(action, np.float64) - low) / (high - low) - 1.0
-        s, c1, c2 = self.model.step_numpy(self.s[None], a[None], self.mu[None])
+        h, c1, c2 = self.model.step_numpy(self.h[None], a[None], self.mu[None])
         self.steps += 1
+        s = h[0, : self.model.n_sensors]
         blowup = not np.all(np.isfinite(s)) or np.abs(s).max() > self.model.bound
         state_cost = float(c1[0])
         if blowup:
             state_cost = self.penalty * (self.max_episode_steps - self.steps + 1)
-            s = np.zeros_like(s)
-        self.s = s[0]
+            h = np.zeros_like(h)
+        self.h = h[0]
         info = {"state_cost": state_cost, "action_cost": float(c2[0])}
-        return self.s.astype(np.float32), -state_cost, bool(blowup), False, info
+        return (
+            self.h[: self.model.n_sensors].astype(np.float32),
+            -state_cost,
+            bool(blowup),
+            False,
+            info,
+        )
 
 
 @dataclass(frozen=True, eq=False)
@@ -140,7 +149,7 @@ class _Terms:
 class SensorControl:
     """:class:`SensorModelTask`'s control step in torch, with the interface of
     :class:`~sparsepolicy.envs.DifferentiableControl` that the gradient collection uses:
-    the state is the observation ``(B, Ns)`` float64."""
+    the state is the model's, ``(B, state_size)`` float64: the observation and its past."""
 
     def __init__(self, task: SensorModelTask):
         self.task = task
@@ -150,18 +159,19 @@ class SensorControl:
     def begin(self, env, seed: int, mu: np.ndarray) -> tuple[torch.Tensor, _Terms]:
         """Reset ``env`` (the task's vector env) and return its states and parameter terms."""
         obs, info = env.reset(seed=seed, options={"mu": mu})
-        state = torch.as_tensor(np.asarray(obs, np.float64)[:, : self.model.n_sensors])
+        first = torch.as_tensor(np.asarray(obs, np.float64)[:, : self.model.n_sensors])
+        state = self.model.initial_state(first)
         mu_t = torch.as_tensor(np.asarray(info["mu"], np.float64))
         return state, _Terms(mu_t, mu_t / self._scale)
 
     def observe(self, state: torch.Tensor, terms: _Terms) -> torch.Tensor:
-        return torch.cat([state, terms.observed], dim=1)
+        return torch.cat([self.model.observation(state), terms.observed], dim=1)
 
     def step(self, state: torch.Tensor, action: torch.Tensor, terms: _Terms) -> StepResult:
         action = action.to(torch.float64)
         state_cost, action_cost = self.model.costs(state, action, terms.mu)
         after = self.model.step(state, action, terms.mu)
-        peak = after.detach().abs().amax(dim=1)
+        peak = self.model.observation(after).detach().abs().amax(dim=1)
         blowup = ~torch.isfinite(peak) | (peak > self.model.bound)
         reward = -(state_cost + self.task.alpha * action_cost)
         return StepResult(after, reward, state_cost, action_cost, blowup)
