@@ -23,8 +23,12 @@ POLICIES = ("zero", "random", "saturate")
 
 
 def _pde_name(text: str) -> str:
-    """``--env``: a registered PDE or ``module:Factory`` (imported and registered here)."""
+    """``--env``: a registered PDE, ``module:Factory`` (imported and registered here), or a
+    saved model's ``model.json`` (or its directory), registered under its absolute path."""
     from sparsepolicy.envs import pde_entry
+
+    if text.endswith(".json") or Path(text).is_dir():
+        import sparsepolicy.experiments.identify  # noqa: F401  (its resolver reads model files)
 
     try:
         return pde_entry(text).name
@@ -41,8 +45,8 @@ def _env_flag(parser: argparse.ArgumentParser) -> None:
         "--env",
         type=_pde_name,
         default="ks",
-        help=f"the PDE: one of {', '.join(registered_pdes())}, or module:Factory for your own "
-        "(docs/custom-pde.md) (default: ks)",
+        help=f"the PDE: one of {', '.join(registered_pdes())}, module:Factory for your own "
+        "(docs/custom-pde.md), or a saved model's model.json (docs/models.md) (default: ks)",
     )
 
 
@@ -1203,6 +1207,14 @@ def _identify_parser(commands, common: argparse.ArgumentParser) -> None:
     )
     ident.add_argument("--out", default=None, help="directory for model.json (default: none)")
     ident.set_defaults(run=identify_command)
+    model = commands.add_parser(
+        "model",
+        help="print a saved model (identify --out, or a model-based run) with its held-out "
+        "errors, and each refit's",
+        parents=[common],
+    )
+    model.add_argument("path", help="a model.json, or the directory holding one (a run)")
+    model.set_defaults(run=model_command)
 
 
 def identify_command(args: argparse.Namespace) -> int:
@@ -1227,6 +1239,28 @@ def identify_command(args: argparse.Namespace) -> int:
     print(result.report())
     if args.out is not None:
         print(f"model written to {save_identification(result, args.out)}")
+    return 0
+
+
+def model_command(args: argparse.Namespace) -> int:
+    """Print the model of ``path`` as ``identify`` did, then each refit's (a run's
+    ``models/refit-<k>``)."""
+    import json
+
+    path = Path(args.path)
+    file = path / "model.json" if path.is_dir() else path
+    if not file.is_file():
+        raise ValueError(f"{args.path}: no model.json there (sparsepolicy identify --out DIR)")
+    record = json.loads(file.read_text())
+    if "equation" not in record:
+        raise ValueError(f"{file} is not a saved model")
+    print(record.get("report", record["equation"]))
+    refits = path / "models"
+    if path.is_dir() and refits.is_dir():
+        for k in range(1, len(list(refits.glob("refit-*"))) + 1):
+            refit = json.loads((refits / f"refit-{k}" / "model.json").read_text())
+            print(f"\nrefit {k}:")
+            print(refit.get("report", refit["equation"]))
     return 0
 
 

@@ -131,11 +131,13 @@ def test_a_law_trained_inside_the_sensor_model_controls_the_true_task(tmp_path):
     assert learned < 0.2 * uncontrolled, (learned, uncontrolled)
 
 
-def test_gradients_still_need_a_model_or_a_differentiable_task():
+def test_gradients_still_need_a_model_or_a_differentiable_task(tmp_path):
     from sparsepolicy.experiments.config import preset
+    from sparsepolicy.experiments.train import train
 
     with pytest.raises(ValueError, match="analytic gradients needs the product's own solver"):
-        preset("default", "ring", agent="l0-local-apg")
+        train(preset("default", "ring", agent="l0-local-apg"), tmp_path / "run")
+    assert not (tmp_path / "run").exists()
     with pytest.raises(ValueError, match=r"which needs a 1-D PDE's state .* 'ks2d' is 2-D"):
         preset("default", "ks2d", agent="l0-local-model-apg")
 

@@ -75,6 +75,7 @@ from sparsepolicy.envs.registry import (
     is_registered,
     pde_entry,
     register_pde,
+    register_resolver,
     registered_pdes,
 )
 from sparsepolicy.envs.solvers import CNAB2, ETDRK4, SOLVERS, ExactLinear, Solver
@@ -173,6 +174,7 @@ __all__ = [
     "phase_parameters",
     "register_envs",
     "register_pde",
+    "register_resolver",
     "registered_pdes",
     "require_valid_definition",
     "reynolds_from_hydrogym",

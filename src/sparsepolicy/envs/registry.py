@@ -54,6 +54,7 @@ __all__ = [
     "is_registered",
     "pde_entry",
     "register_pde",
+    "register_resolver",
     "registered_pdes",
 ]
 
@@ -61,6 +62,12 @@ __all__ = [
 ENTRY_POINT_GROUP = "sparsepolicy.pdes"
 
 _NAME = re.compile(r"^[A-Za-z_][\w.-]*(:[A-Za-z_]\w*)?$")
+
+#: A saved model's file, a name too (``runs/x/model.json``): what a resolver registers.
+_FILE_NAME = re.compile(r"^\S+\.json$")
+
+#: Who registers names nothing else knows (:func:`register_resolver`).
+_RESOLVERS: list[Callable[[str], Any]] = []
 
 
 @dataclass(frozen=True)
@@ -167,8 +174,9 @@ def register_pde(
     """Register a PDE under ``name`` and its gymnasium id (with a batched vector entry point).
 
     Args:
-        name: Letters, digits, ``_ . -``, optionally ``module:Factory``; not yet registered
-            (unless ``replace``).
+        name: Letters, digits, ``_ . -``, optionally ``module:Factory``, or the path of a
+            saved model's ``*.json`` (with ``env_id``); not yet registered (unless
+            ``replace``).
         factory: A :class:`ParametricPDE` subclass or a callable returning one. Its class
             attributes ``presets`` and ``auto``, if any, are used where the arguments are
             ``None``. Or an :class:`ExternalTask` (or a callable returning one), whose own
@@ -187,10 +195,10 @@ def register_pde(
         ValueError: A bad or taken name or id, presets that are not mappings of field names,
             or ``auto`` that is not a mapping.
     """
-    if not isinstance(name, str) or not _NAME.match(name):
+    if not isinstance(name, str) or not (_NAME.match(name) or _FILE_NAME.match(name)):
         raise ValueError(
-            f"PDE name must be letters, digits, '_', '.', '-' (optionally 'module:Factory'); "
-            f"got {name!r}"
+            f"PDE name must be letters, digits, '_', '.', '-' (optionally 'module:Factory'), "
+            f"or a model file's path (*.json); got {name!r}"
         )
     if isinstance(factory, ExternalTask):
         factory = functools.partial(_given, factory)
@@ -275,8 +283,19 @@ def registered_pdes() -> tuple[str, ...]:
     return tuple(sorted(_REGISTRY))
 
 
+def register_resolver(resolver: Callable[[str], PDEEntry | None]) -> None:
+    """Let ``resolver`` register names that no entry, entry point or import path is: it
+    returns the entry it registered for the name, or ``None`` (not its kind of name). The
+    experiments register one for a saved model's file (``--env runs/x/model.json``), which
+    layers above the environments cannot be imported from here. Registering it twice is
+    once."""
+    if resolver not in _RESOLVERS:
+        _RESOLVERS.append(resolver)
+
+
 def pde_entry(name: str) -> PDEEntry:
-    """The entry of ``name``: registered, installed (entry point) or ``module:Factory``.
+    """The entry of ``name``: registered, installed (entry point), found by a resolver (a
+    saved model's file) or ``module:Factory``.
 
     Raises:
         ValueError: No such PDE, naming the registered ones; or the import path fails (with
@@ -287,11 +306,15 @@ def pde_entry(name: str) -> PDEEntry:
     _load_entry_points()
     if name in _REGISTRY:
         return _REGISTRY[name]
+    for resolve in _RESOLVERS:
+        entry = resolve(name)
+        if entry is not None:
+            return entry
     if isinstance(name, str) and ":" in name and _NAME.match(name):
         return _import_pde(name, str(Path.cwd()))
     raise ValueError(
         f"no PDE named {name!r}; registered: {list(registered_pdes())} (or give "
-        "'module:Factory' for a PDE in your own module)"
+        "'module:Factory' for a PDE in your own module, or a saved model's model.json)"
     )
 
 

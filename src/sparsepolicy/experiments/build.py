@@ -17,7 +17,7 @@ import torch
 
 from sparsepolicy._hardware import resolve_precision
 from sparsepolicy.agents import ALGORITHMS, Agent
-from sparsepolicy.envs import local_actor_layout, observation_names
+from sparsepolicy.envs import ExternalTask, local_actor_layout, observation_names
 from sparsepolicy.experiments.config import AGENTS, TrainConfig
 from sparsepolicy.policies import (
     LocalPolynomialActor,
@@ -66,12 +66,18 @@ def _observed_columns(config: TrainConfig, pde) -> list[int]:
 
 
 def require_buildable(config: TrainConfig, pde) -> None:
-    """Refuse, before anything is built, an agent whose actor would be a law per actuator
-    with more than :data:`MAX_DICTIONARY_COEFFICIENTS` coefficients.
+    """Refuse, before anything is built, gradients through an external task that is not a
+    torch function (a model-based agent identifies a sensor model of it first), and an agent
+    whose actor would be a law per actuator with more than
+    :data:`MAX_DICTIONARY_COEFFICIENTS` coefficients.
 
     Raises:
-        ValueError: Naming the terms, the actuators and the shared law's size instead.
+        ValueError: Naming the task; or the terms, the actuators and the shared law's size.
     """
+    gradient = ALGORITHMS[config.algorithm][0].collection == "gradient"
+    if gradient and isinstance(pde, ExternalTask) and not pde.differentiable:
+        if not AGENTS[config.agent].model:
+            raise ValueError(f"agent {config.agent!r}: " + str(pde.refuse("analytic gradients")))
     if AGENTS[config.agent].actor != "sparse_polynomial":
         return
     obs_dim = len(_observed_columns(config, pde))

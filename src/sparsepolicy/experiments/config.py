@@ -654,13 +654,10 @@ class TrainConfig:
             )
 
     def _check_task_fields(self, task) -> None:
-        """Refuse what an external task cannot run: gradients through the solver (APG), the
-        solver's shift symmetries (symmetry replay), a device for the solver."""
-        collection = ALGORITHMS[self.algorithm][0].collection
-        # gradients run through a task that is a torch function (a sensor model), or through
-        # the sensor model a model-based agent identifies first
-        if collection == "gradient" and not (task.differentiable or AGENTS[self.agent].model):
-            raise ValueError(f"agent {self.agent!r}: " + str(task.refuse("analytic gradients")))
+        """Refuse what an external task cannot run: the solver's shift symmetries (symmetry
+        replay), a device for the solver. (Gradients through it are refused when a run is
+        built, ``require_buildable``: a law learned inside a sensor model by gradients is
+        evaluated on the true task with this config.)"""
         if self.symmetry_replay:
             raise ValueError("symmetry_replay: " + str(task.refuse("the layout's symmetries")))
         if self.env_device != "cpu":

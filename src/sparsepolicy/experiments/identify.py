@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import hashlib
 import io
 import json
 from collections.abc import Callable, Sequence
@@ -31,9 +32,11 @@ from sparsepolicy.envs import (
     ExternalTask,
     PDEEntry,
     PeriodicGrid,
+    is_registered,
     make_vec,
     pde_entry,
     register_pde,
+    register_resolver,
 )
 from sparsepolicy.envs.identified import IdentifiedPDE
 from sparsepolicy.envs.solvers import make_solver
@@ -59,6 +62,7 @@ __all__ = [
     "identify_from",
     "load_model",
     "load_recording",
+    "model_file_entry",
     "one_step_error",
     "record_episodes",
     "register_model",
@@ -377,6 +381,7 @@ class Identification:
             "model": model,
             "fit": fit,
             "equation": "\n".join(self.equations()),
+            "report": self.report(),
         }
 
     def report(self) -> str:
@@ -532,12 +537,15 @@ def save_identification(identification: Identification, path: str | Path) -> Pat
 
 
 def register_model(
-    model: IdentifiedPDE | SensorModelTask, env: str, name: str | None = None
+    model: IdentifiedPDE | SensorModelTask,
+    env: str,
+    name: str | None = None,
+    env_id: str | None = None,
 ) -> PDEEntry:
     """Register ``model`` (a field model of the PDE ``env``, or a sensor model of the task
     ``env``) with ``env``'s presets and ``"auto"`` values, so that every trainer runs inside
-    it: ``train(preset("fast", name))``. Default name ``<env>-model``; an entry of that name
-    is replaced."""
+    it: ``train(preset("fast", name))``. Default name ``<env>-model``, default id
+    ``sparsepolicy/<name>-v0``; an entry of that name is replaced."""
     source = pde_entry(env)
     name = name or f"{env}-model"
     return register_pde(
@@ -545,9 +553,40 @@ def register_model(
         functools.partial(_the_model, model),
         presets=source.presets,
         auto=source.auto,
-        env_id=f"sparsepolicy/{name}-v0",
+        env_id=env_id or f"sparsepolicy/{name}-v0",
         replace=True,
     )
+
+
+def model_file_entry(name: str) -> PDEEntry | None:
+    """The entry of a saved model (``--env runs/x/model.json``, or the directory holding
+    one), registered under the file's absolute path, so that a resumed run, a sweep's
+    workers and ``evaluate`` find it again by that name; ``None`` for a name that is no
+    model file (the registry's resolver, :func:`~sparsepolicy.envs.register_resolver`).
+
+    Raises:
+        ValueError: A ``.json`` file that is not a saved model.
+    """
+    path = Path(name)
+    file = path / "model.json" if path.is_dir() else path
+    if file.suffix != ".json" or not file.is_file():
+        return None
+    resolved = str(file.resolve())
+    if is_registered(resolved):
+        return pde_entry(resolved)
+    try:
+        model = load_model(file)
+    except (KeyError, TypeError, json.JSONDecodeError) as err:
+        raise ValueError(
+            f"{file} is not a saved model (sparsepolicy identify --out, or a model-based "
+            f"run's model.json): {type(err).__name__}: {err}"
+        ) from err
+    source = json.loads(file.read_text())["env"]
+    digest = hashlib.sha1(resolved.encode()).hexdigest()[:12]
+    return register_model(model, source, resolved, env_id=f"sparsepolicy/model-file-{digest}-v0")
+
+
+register_resolver(model_file_entry)
 
 
 def _the_model(model):
