@@ -45,8 +45,8 @@ def _env_flag(parser: argparse.ArgumentParser) -> None:
         "--env",
         type=_pde_name,
         default="ks",
-        help=f"the PDE: one of {', '.join(registered_pdes())}, module:Factory for your own "
-        "(docs/custom-pde.md), or a saved model's model.json (docs/models.md) (default: ks)",
+        help=f"the PDE: one of {', '.join(registered_pdes())}, module:Factory (your own: "
+        "docs/custom-pde.md) or a model.json (docs/models.md) (default: ks)",
     )
 
 
