@@ -210,3 +210,47 @@ def test_a_hidden_state_needs_the_delays():
     fitted = dict(zip(names, model.coefficients[:, 0], strict=True))
     assert fitted["m1"] == pytest.approx(1.0, abs=0.02)
     assert fitted["m1_1"] + fitted.get("m1_1 g", 0) == pytest.approx(-1.011, abs=0.02)
+
+
+def test_dyna_adds_the_model_s_episodes_to_the_replay_and_counts_them_apart(tmp_path):
+    """l0-local-dyna-td3 learns on the true task: after each real round past the warm-up,
+    dyna_ratio rounds of model episodes go into its replay, with their updates. Real steps:
+    the model's cost, then the real rounds; model steps: the imagined ones. A stopped and
+    resumed run ends byte-identical."""
+    from sparsepolicy.experiments.config import preset
+    from sparsepolicy.experiments.runs import CsvLog
+    from sparsepolicy.experiments.train import train
+
+    config = preset(
+        "smoke",
+        "ring",
+        agent="l0-local-dyna-td3",
+        model_real_steps=448,
+        model_degree=2,
+        dyna_ratio=2,
+        episodes=24,
+        warmup_episodes=8,
+        num_envs=8,
+        checkpoint_every=8,
+        eval_every=0,
+    )
+    whole = train(config, tmp_path / "whole")
+    rows = CsvLog(whole / "metrics.csv", []).read()
+    episode = 40  # the ring's control steps per episode
+    assert [int(r["real_steps"]) for r in rows] == [448 + k * 8 * episode for k in (1, 2, 3)]
+    assert [int(r["model_steps"]) for r in rows] == [0, 2 * 8 * episode, 4 * 8 * episode]
+    # every episode, real or imagined, brings its updates: 10 per episode in the smoke preset
+    assert [int(r["updates"]) for r in rows] == [0, 3 * 8 * 10, 6 * 8 * 10]
+    part = tmp_path / "part"
+    train(config, part, stop_after_rounds=2)
+    train(config, part, resume=True)
+    assert (part / "metrics.csv").read_text() == (whole / "metrics.csv").read_text()
+
+
+def test_dyna_ratio_belongs_to_the_dyna_agents():
+    from sparsepolicy.experiments.config import preset
+
+    with pytest.raises(ValueError, match="dyna_ratio must be >= 1 for a Dyna agent"):
+        preset("default", "ring", agent="l0-local-td3", dyna_ratio=2)
+    with pytest.raises(ValueError, match="dyna_ratio must be >= 1 for a Dyna agent"):
+        preset("default", "ring", agent="l0-local-dyna-td3", dyna_ratio=0)

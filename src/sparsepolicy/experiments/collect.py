@@ -61,11 +61,13 @@ SATURATED = 0.99
 @dataclass(frozen=True)
 class RoundResult:
     """What a round gives the run's log: the episodes, the learner's update statistics (one
-    dict per gradient step or PPO learning call) and the fraction of saturated actions."""
+    dict per gradient step or PPO learning call), the fraction of saturated actions and the
+    model's control steps of the round (a Dyna agent's imagined episodes)."""
 
     episodes: Episodes
     updates: list[dict[str, float]]
     saturation: float
+    model_steps: int = 0
 
 
 class Collection(abc.ABC):
@@ -114,13 +116,26 @@ class EpisodeCollection(Collection):
     def run_round(self, rng: np.random.Generator, round_index: int) -> RoundResult:
         n = self.config.num_envs
         mu = self.begin(round_index * n, rng)
+        seed = self.reset_seed(round_index)
+        episodes, saturated = self.episodes(self.env, rng, seed, mu, round_index * n)
+        imagined = self.imagine(rng, round_index)
+        updates = self.learn(rng)
+        return RoundResult(episodes, updates, saturated, imagined)
+
+    def episodes(
+        self, env, rng: np.random.Generator, seed: int, mu: np.ndarray | None, done: int
+    ) -> tuple[Episodes, float]:
+        """One episode in every sub-env of ``env`` (reset with ``seed`` at ``mu``), each step
+        stored (:meth:`store`), ``done`` episodes before it; the episodes and the fraction of
+        saturated actions."""
+        n = self.config.num_envs
         taken = np.zeros(n)  # control steps each sub-env has taken
         saturated = np.zeros(n)
 
         def act(obs: np.ndarray) -> np.ndarray:
             action = self.action(self.learner_obs(obs, taken), rng)
             if not np.all(np.isfinite(action)):
-                raise ValueError(_diverged(round_index * n))
+                raise ValueError(_diverged(done))
             return action
 
         def on_step(step: Step) -> None:
@@ -134,11 +149,12 @@ class EpisodeCollection(Collection):
             saturated[:] += np.where(step.alive, near_bound, 0.0)
             taken[:] = step.steps + step.alive
 
-        episodes = run_episodes(
-            self.env, act, seed=self.reset_seed(round_index), mu=mu, on_step=on_step
-        )
-        updates = self.learn(rng)
-        return RoundResult(episodes, updates, float(saturated.sum() / episodes.steps.sum()))
+        episodes = run_episodes(env, act, seed=seed, mu=mu, on_step=on_step)
+        return episodes, float(saturated.sum() / episodes.steps.sum())
+
+    def imagine(self, rng: np.random.Generator, round_index: int) -> int:
+        """Episodes in a model after the round's real ones (Dyna); the model steps taken."""
+        return 0
 
     def learner_obs(self, obs: np.ndarray, steps: np.ndarray) -> np.ndarray:
         """The observations as the learner sees them: with the time-to-go column
@@ -190,6 +206,30 @@ class ReplayCollection(EpisodeCollection):
         self.warmup = True
         self.step_updates: list[dict[str, float]] = []  # schedule "step": this round's
         self.images = replay_images(config, env.pde)
+        self.model_env = None  # Dyna: the model whose episodes the replay also takes
+        self.imagined_rounds = 0  # this round's
+
+    def imagine_in(self, model_env) -> None:
+        """Add ``dyna_ratio`` rounds of episodes in ``model_env`` (the model's vector env) to
+        the replay after every real round past the warm-up (Dyna)."""
+        self.model_env = model_env
+
+    def imagine(self, rng: np.random.Generator, round_index: int) -> int:
+        """``dyna_ratio`` rounds of episodes in the model, under the agent's exploration, on
+        training-grid parameters, stored as the real ones are (their updates are
+        :meth:`learn`'s); the model steps taken."""
+        self.imagined_rounds = 0
+        if self.model_env is None or self.warmup:
+            return 0
+        n, steps = self.config.num_envs, 0
+        for j in range(self.config.dyna_ratio):
+            # the model's own reset seeds, apart from the real rounds'
+            seed = self.reset_seed(round_index) + (j + 1) * 7_919 * n
+            mu = self.grid_parameters(n, rng)
+            episodes, _ = self.episodes(self.model_env, rng, seed, mu, round_index * n)
+            steps += int(episodes.steps.sum())
+            self.imagined_rounds += 1
+        return steps
 
     def begin(self, episodes_done: int, rng: np.random.Generator) -> None:
         self.warmup = episodes_done < self.config.warmup_episodes
@@ -229,8 +269,9 @@ class ReplayCollection(EpisodeCollection):
     def learn(self, rng: np.random.Generator) -> list[dict[str, float]]:
         if self.config.schedule == "step" or self.warmup:
             return self.step_updates
-        steps = self.config.updates_per_episode * self.config.num_envs
-        return [self._update(rng) for _ in range(steps)]
+        # every collected episode, real or imagined, brings its updates
+        episodes = self.config.num_envs * (1 + self.imagined_rounds)
+        return [self._update(rng) for _ in range(self.config.updates_per_episode * episodes)]
 
     def _update(self, rng: np.random.Generator) -> dict[str, float]:
         batch = self.buffer.sample(self.agent.config.batch_size, rng, self.agent.device)

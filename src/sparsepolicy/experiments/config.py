@@ -92,6 +92,9 @@ class AgentSpec:
             real control steps (:mod:`sparsepolicy.experiments.identify`): a field model of a
             PDE, a sensor model of an external task. It selects on the model's validation
             episodes, and its test sets are scored on the true PDE or task.
+        dyna: The agent identifies a model the same way but learns on the true env, adding
+            ``dyna_ratio`` rounds of model episodes to its replay after each real round
+            (Dyna, Sutton 1991; SINDy-RL's off-policy form).
     """
 
     name: str
@@ -104,6 +107,7 @@ class AgentSpec:
     overrides: Mapping[str, Any] = field(default_factory=dict)
     defaults: Mapping[str, Any] = field(default_factory=dict)
     model: bool = False
+    dyna: bool = False
 
     @property
     def has_law(self) -> bool:
@@ -158,6 +162,18 @@ _VARIANTS["apg"] = (
         "l0",
         model=True,
         defaults={**_GRADIENT, "l0_penalty": 2e-3, "gate_settling": 0.5},
+    ),
+)
+#: Dyna: TD3's shared law on the true env, with model episodes mixed into its replay.
+_VARIANTS["td3"] = (
+    *_VARIANTS["td3"],
+    AgentSpec(
+        "l0-local-dyna-td3",
+        "td3",
+        DICTIONARY_ACTORS["local"],
+        "l0",
+        dyna=True,
+        defaults={"dyna_ratio": 4, "td3": {"actor_lr": 1e-3}},
     ),
 )
 _MEASURED_DEFAULTS = {
@@ -385,6 +401,12 @@ class TrainConfig:
     """The refits split the rounds evenly (``TrainConfig.refit_rounds``). Each refit's data
     and model are written to the run directory (``models/``), and a resumed run reads them
     back."""
+    dyna_ratio: int = option(
+        0,
+        "Rounds of model episodes a Dyna agent (*-dyna-*) adds to its replay after each real "
+        "round (its updates count them as episodes too).",
+        group="APG",
+    )
     model_refit_steps: int = option(
         1000, "Real control steps of each refit's episodes on the true env.", group="APG"
     )
@@ -572,6 +594,7 @@ class TrainConfig:
                 "model_degree": at_least(1, 3),
                 "model_delays": at_least(0, 16),
                 "model_refits": at_least(0, 1000),
+                "dyna_ratio": at_least(0, 1000),
                 "model_refit_steps": at_least(8, 10_000_000),
                 "eval_episodes": at_least(1, 10_000),
                 "eval_noise": (lambda v: v >= 0, ">= 0"),
@@ -588,10 +611,16 @@ class TrainConfig:
         entry = _env_entry(self.env)
         if entry.is_task:
             self._check_task_fields(entry.pde)
-        if AGENTS[self.agent].model and not entry.is_task and entry.pde.grid.ndim != 1:
+        spec = AGENTS[self.agent]
+        if (spec.model or spec.dyna) and not entry.is_task and entry.pde.grid.ndim != 1:
             raise ValueError(
                 f"agent {self.agent!r} learns inside a field model, which needs a 1-D PDE's "
                 f"state (or an external task's observation: a sensor model); {self.env!r} is 2-D"
+            )
+        if bool(self.dyna_ratio) != AGENTS[self.agent].dyna:
+            raise ValueError(
+                f"dyna_ratio must be >= 1 for a Dyna agent (*-dyna-*) and 0 for any other; "
+                f"agent {self.agent!r}, got {self.dyna_ratio}"
             )
         if self.model_refits and not AGENTS[self.agent].model:
             raise ValueError(

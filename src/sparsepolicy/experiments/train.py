@@ -125,25 +125,41 @@ class _Run:
         # same config identifies the same model, so a resumed run finds it again)
         self.identification = None
         self.env_id = config.pde_entry.env_id
-        if AGENTS[config.agent].model:
+        spec = AGENTS[config.agent]
+        if spec.model or spec.dyna:
             self.identification = identify(
                 config.env, config.model_real_steps, seed=config.seed, **self.fit_options
             )
-            self.env_id = self._register(self.identification.model)
+            model_id = self._register(self.identification.model)
+            if spec.model:  # it learns inside the model; a Dyna agent on the true env
+                self.env_id = model_id
         self.env = self._make_env()
         self.pde = self.env.pde
         self.warm_start = warm_start(config, self.pde)
         self.agent = build_agent(config, self.pde, self.warm_start).to(check_device(config.device))
         agent_cls, _ = ALGORITHMS[config.algorithm]
         self.collection = COLLECTIONS[agent_cls.collection](config, self.env, self.agent)
+        if spec.dyna:  # its replay also takes the model's episodes
+            self.model_env = make_vec(
+                model_id,
+                config.num_envs,
+                autoreset_mode="Disabled",
+                max_episode_steps=config.max_episode_steps,
+            )
+            self.collection.imagine_in(self.model_env)
         self.rng = np.random.default_rng(config.seed)
         self.round = 0
         self.eval_plan = evaluation_plan(self.pde.parameters, config)
         self.distilled: torch.nn.Module | None = None
         # control steps so far (shared/SPEC.md section 10): inside an identified model its
-        # own steps are model steps, and the real ones are what the model cost
+        # own steps are model steps, and the real ones are what the model cost (a Dyna
+        # agent's too, before its own real ones)
         self.in_model = isinstance(self.pde, IdentifiedPDE | SensorModelTask)
-        self.steps = {"real": self.pde.real_steps if self.in_model else 0, "model": 0}
+        if self.in_model:
+            cost = self.pde.real_steps
+        else:
+            cost = 0 if self.identification is None else self.identification.real_steps
+        self.steps = {"real": cost, "model": 0}
         self.counted = "model" if self.in_model else "real"  # where this run's own steps go
 
     @property
@@ -277,6 +293,7 @@ class _Run:
         self.round += 1
         episodes, updates = result.episodes, result.updates
         self.steps[self.counted] += int(episodes.steps.sum())
+        self.steps["model"] += result.model_steps
         means = {
             k: float(np.mean([u[k] for u in updates if k in u]))
             for k in UPDATE_METRICS
