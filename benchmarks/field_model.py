@@ -45,9 +45,9 @@ def real_steps_of(run: Path) -> int:
     return training + len(rows) * 1000  # KS's validation episodes: 1000 control steps each
 
 
-def scores(run: Path) -> dict[str, float]:
-    """Mean c1 of the selected law on the true KS's test sets, clean and noisy."""
-    rows = evaluate_run(run, which="selected", env="ks")
+def scores(run: Path, env: str = "ks") -> dict[str, float]:
+    """Mean c1 of the selected law on the true ``env``'s test sets, clean and noisy."""
+    rows = evaluate_run(run, which="selected", env=env)
     out = {}
     for name in ("interpolation", "extrapolation"):
         for noise, label in ((0.0, "clean"), (0.25, "noisy")):

@@ -30,17 +30,17 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
 import torch
 
 import sparsepolicy
 from sparsepolicy.experiments.config import preset
-from sparsepolicy.experiments.evaluate import evaluate_run
 from sparsepolicy.experiments.runs import CsvLog
 from sparsepolicy.experiments.train import train
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "examples"))
 from black_boxes import black_box
+
+from field_model import scores  # the same scoring: the selected law on the true test sets
 
 TASK = "ks-black-box"
 
@@ -58,17 +58,6 @@ def real_steps_of(run: Path) -> int:
     ]
     # inside a model the validation episodes are the model's
     return int(last["real_steps"]) + (0 if in_model else 1000 * len(validation))
-
-
-def scores(run: Path) -> dict[str, float]:
-    """Mean c1 of the selected law on the true task's test sets, clean and noisy."""
-    rows = evaluate_run(run, which="selected", env=TASK)
-    out = {}
-    for name in ("interpolation", "extrapolation"):
-        for noise, label in ((0.0, "clean"), (0.25, "noisy")):
-            values = [r["c1"] for r in rows if r["set"] == name and r["noise"] == noise]
-            out[f"{name[:6]}. {label}"] = float(np.mean(values))
-    return out
 
 
 def main() -> None:
@@ -104,7 +93,7 @@ def main() -> None:
                 start = time.perf_counter()
                 run = train(config, Path(tmp) / f"{seed}-{degree}")
                 wall = time.perf_counter() - start
-                table.append((name, seed, real_steps_of(run), wall, scores(run)))
+                table.append((name, seed, real_steps_of(run), wall, scores(run, TASK)))
                 print(f"# {name}, seed {seed}: {wall:.1f} s", flush=True)
     columns = list(table[0][4])
     print("| path | seed | real control steps | wall s | " + " | ".join(columns) + " |")

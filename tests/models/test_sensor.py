@@ -28,6 +28,14 @@ def isolated_registry(monkeypatch):
     sparsepolicy.register_pde("ring", ring_task())
 
 
+def ring_config(preset_name: str, agent: str, **fields):
+    """A model-based run on the ring: its model from 448 real steps, of degree 2 (the ring's
+    growth is a product of the parameter and the state)."""
+    from sparsepolicy.experiments.config import preset
+
+    return preset(preset_name, "ring", agent=agent, model_real_steps=448, model_degree=2, **fields)
+
+
 def terms(model, output: int = 0) -> dict[str, float]:
     names = model.library.feature_names()
     column = model.coefficients[:, output]
@@ -109,14 +117,7 @@ def test_a_law_trained_inside_the_sensor_model_controls_the_true_task(tmp_path):
     from sparsepolicy.experiments.runs import CsvLog
     from sparsepolicy.experiments.train import train
 
-    config = preset(
-        "default",
-        "ring",
-        agent="l0-local-model-apg",
-        model_real_steps=448,
-        model_degree=2,
-        eval_episodes=4,
-    )
+    config = ring_config("default", "l0-local-model-apg", eval_episodes=4)
     run = train(config, tmp_path / "run")
     rows = CsvLog(run / "metrics.csv", []).read()
     assert {int(r["real_steps"]) for r in rows} == {448}
@@ -153,17 +154,13 @@ def test_a_refit_runs_the_law_on_the_true_task_and_a_resumed_run_refits_as_the_f
     refitted on both recordings and written under models/refit-1; the count of real steps
     grows by them there. Stopped after the refit's round and resumed, the run reads the
     refit's data back and ends byte-identical."""
-    from sparsepolicy.experiments.config import preset
     from sparsepolicy.experiments.identify import load_model
     from sparsepolicy.experiments.runs import CsvLog
     from sparsepolicy.experiments.train import train
 
-    config = preset(
+    config = ring_config(
         "default",
-        "ring",
-        agent="l0-local-model-apg",
-        model_real_steps=448,
-        model_degree=2,
+        "l0-local-model-apg",
         model_refits=1,
         model_refit_steps=448,
         checkpoint_every=18,
@@ -217,16 +214,12 @@ def test_dyna_adds_the_model_s_episodes_to_the_replay_and_counts_them_apart(tmp_
     dyna_ratio rounds of model episodes go into its replay, with their updates. Real steps:
     the model's cost, then the real rounds; model steps: the imagined ones. A stopped and
     resumed run ends byte-identical."""
-    from sparsepolicy.experiments.config import preset
     from sparsepolicy.experiments.runs import CsvLog
     from sparsepolicy.experiments.train import train
 
-    config = preset(
+    config = ring_config(
         "smoke",
-        "ring",
-        agent="l0-local-dyna-td3",
-        model_real_steps=448,
-        model_degree=2,
+        "l0-local-dyna-td3",
         dyna_ratio=2,
         episodes=24,
         warmup_episodes=8,
