@@ -33,7 +33,7 @@ from pathlib import Path
 import torch
 
 import sparsepolicy
-from sparsepolicy.experiments.config import preset
+from sparsepolicy.experiments.config import AGENTS, preset, read_run_config
 from sparsepolicy.experiments.runs import CsvLog
 from sparsepolicy.experiments.train import train
 
@@ -48,9 +48,8 @@ TASK = "ks-black-box"
 def real_steps_of(run: Path) -> int:
     """The run's real control steps: its last metrics row, plus the validation episodes of
     the evaluation at that row (a row counts the evaluations before it)."""
-    rows = CsvLog(run / "metrics.csv", []).read()
-    last = rows[-1]
-    in_model = int(last["model_steps"]) > 0
+    last = CsvLog(run / "metrics.csv", []).read()[-1]
+    in_model = AGENTS[read_run_config(run).agent].model  # a Dyna agent validates on the env
     validation = [
         r
         for r in CsvLog(run / "eval.csv", []).read()

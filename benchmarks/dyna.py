@@ -1,0 +1,78 @@
+"""Dyna on KS: TD3's shared law learning on the true PDE with a field model's episodes mixed
+into its replay, against TD3's shared law alone (``default``), in real control steps.
+
+Per seed (1, 7, 92, 256), in one run:
+
+1. **Dyna** (``l0-local-dyna-td3``): the field model from ``model_real_steps`` (2,000) real
+   steps, then ``--dyna-episodes`` real episodes (the first ``--warmup`` random), each real
+   round followed by ``dyna_ratio`` (4) rounds of model episodes into the replay, every
+   episode bringing its updates;
+2. **TD3** (the baseline): ``l0-local-td3`` with the ``default`` preset, 200 real episodes.
+
+Both selected laws are scored on the true KS's test sets (clean and with sensor noise 0.25).
+Real steps are those the runs log (learning, the model's cost, and the validation episodes of
+the evaluations before the last row), plus the last evaluation's validation; the test sets
+are not counted. Prints one row per seed and path, then the medians.
+
+::
+
+    python benchmarks/dyna.py [--seeds 1,7,92,256] [--dyna-episodes 40] [--warmup 8]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import torch
+
+from field_model import scores
+from sensor_model import real_steps_of
+from sparsepolicy.experiments.config import preset
+from sparsepolicy.experiments.train import train
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--seeds", default="1,7,92,256")
+    parser.add_argument("--env", default="ks")
+    parser.add_argument("--dyna-episodes", type=int, default=40)
+    parser.add_argument("--warmup", type=int, default=8)
+    parser.add_argument("--td3-episodes", type=int, default=200)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    paths = {
+        "Dyna (l0-local-dyna-td3)": dict(
+            agent="l0-local-dyna-td3", episodes=args.dyna_episodes, warmup_episodes=args.warmup
+        ),
+        "TD3 (l0-local-td3)": dict(agent="l0-local-td3", episodes=args.td3_episodes),
+    }
+    table = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for seed in (int(s) for s in args.seeds.split(",")):
+            for name, fields in paths.items():
+                config = preset("default", args.env, seed=seed, **fields)
+                start = time.perf_counter()
+                run = train(config, Path(tmp) / f"{seed}-{fields['agent']}")
+                wall = time.perf_counter() - start
+                table.append((name, seed, real_steps_of(run), wall, scores(run, args.env)))
+                print(f"# {name}, seed {seed}: {wall:.1f} s", flush=True)
+    columns = list(table[0][4])
+    print("| path | seed | real control steps | wall s | " + " | ".join(columns) + " |")
+    print("|---|---:|---:|---:|" + "---:|" * len(columns))
+    for name, seed, steps, wall, score in table:
+        cells = " | ".join(f"{score[c]:.4f}" for c in columns)
+        print(f"| {name} | {seed} | {steps:,} | {wall:.1f} | {cells} |")
+    for name in paths:
+        rows = [r for r in table if r[0] == name]
+        cells = " | ".join(f"{statistics.median(r[4][c] for r in rows):.4f}" for c in columns)
+        steps = statistics.median(r[2] for r in rows)
+        wall = statistics.median(r[3] for r in rows)
+        print(f"| {name}, median | - | {steps:,.0f} | {wall:.1f} | {cells} |")
+
+
+if __name__ == "__main__":
+    main()
