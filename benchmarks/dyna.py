@@ -4,9 +4,9 @@ into its replay, against TD3's shared law alone (``default``), in real control s
 Per seed (1, 7, 92, 256), in one run:
 
 1. **Dyna** (``l0-local-dyna-td3``): the field model from ``model_real_steps`` (2,000) real
-   steps, then ``--dyna-episodes`` real episodes (the first ``--warmup`` random), each real
-   round followed by ``dyna_ratio`` (4) rounds of model episodes into the replay, every
-   episode bringing its updates;
+   steps, then ``--dyna-episodes`` (24) real episodes (the first ``--warmup``, 8, random),
+   each real round followed by ``--dyna-ratio`` (8) rounds of model episodes into the
+   replay, every episode bringing its updates;
 2. **TD3** (the baseline): ``l0-local-td3`` with the ``default`` preset, 200 real episodes.
 
 Both selected laws are scored on the true KS's test sets (clean and with sensor noise 0.25).
@@ -16,7 +16,7 @@ are not counted. Prints one row per seed and path, then the medians.
 
 ::
 
-    python benchmarks/dyna.py [--seeds 1,7,92,256] [--dyna-episodes 40] [--warmup 8]
+    python benchmarks/dyna.py [--seeds 1,7,92,256] [--dyna-episodes 24] [--dyna-ratio 8]
 """
 
 from __future__ import annotations
@@ -39,14 +39,18 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seeds", default="1,7,92,256")
     parser.add_argument("--env", default="ks")
-    parser.add_argument("--dyna-episodes", type=int, default=40)
+    parser.add_argument("--dyna-episodes", type=int, default=24)
+    parser.add_argument("--dyna-ratio", type=int, default=8)
     parser.add_argument("--warmup", type=int, default=8)
     parser.add_argument("--td3-episodes", type=int, default=200)
     args = parser.parse_args()
     torch.set_num_threads(1)
     paths = {
         "Dyna (l0-local-dyna-td3)": dict(
-            agent="l0-local-dyna-td3", episodes=args.dyna_episodes, warmup_episodes=args.warmup
+            agent="l0-local-dyna-td3",
+            episodes=args.dyna_episodes,
+            warmup_episodes=args.warmup,
+            dyna_ratio=args.dyna_ratio,
         ),
         "TD3 (l0-local-td3)": dict(agent="l0-local-td3", episodes=args.td3_episodes),
     }

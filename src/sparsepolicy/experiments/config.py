@@ -164,7 +164,10 @@ _VARIANTS["apg"] = (
         defaults={**_GRADIENT, "l0_penalty": 2e-3, "gate_settling": 0.5},
     ),
 )
-#: Dyna: TD3's shared law on the true env, with model episodes mixed into its replay.
+#: Dyna: TD3's shared law on the true env, with model episodes mixed into its replay: 24
+#: real episodes (8 of them random warm-up), each real round followed by 8 rounds in the
+#: model (measured on KS, seed 1, against 40 / 4, 24 / 4, 16 / 16 and 24 / 16; then 4 seeds:
+#: docs/models.md, "Dyna").
 _VARIANTS["td3"] = (
     *_VARIANTS["td3"],
     AgentSpec(
@@ -173,7 +176,12 @@ _VARIANTS["td3"] = (
         DICTIONARY_ACTORS["local"],
         "l0",
         dyna=True,
-        defaults={"dyna_ratio": 4, "td3": {"actor_lr": 1e-3}},
+        defaults={
+            "dyna_ratio": 8,
+            "episodes": 24,
+            "warmup_episodes": 8,
+            "td3": {"actor_lr": 1e-3},
+        },
     ),
 )
 _MEASURED_DEFAULTS = {
@@ -213,6 +221,9 @@ def _agents_of(algorithm: str) -> list[AgentSpec]:
 #: - ``l0-local-td3`` / ``l1-local-td3``: one sparse law shared by every actuator, on the sensors
 #:   around it and the parameter as it acts there (``LocalPolynomialActor``, the PDE's
 #:   ``local_layout``): equivariant under the PDE's shifts by construction;
+#: - ``l0-local-model-apg``: the shared law by gradients through a model identified first (a
+#:   field model of a PDE, a sensor model of a task); ``l0-local-dyna-td3``: TD3's shared law
+#:   on the true env with that model's episodes in its replay (Dyna);
 #: - the same actors under DDPG, SAC and PPO (``ddpg``, ``l0-poly-ddpg``, ..., ``l1-local-ppo``).
 #:
 #: The order is the figures' colour order for the agents without a fixed colour.
@@ -877,7 +888,8 @@ def preset(name: str, env: str, **overrides: Any) -> TrainConfig:
     (``AGENTS``), then ``overrides`` (which win: a flag the user sets is never replaced).
     Under "smoke" an agent whose defaults set its own round size (``num_envs``: the
     critic-free trainers' population or batch of rollouts) runs two of its rounds, not its
-    measured budget.
+    measured budget; another agent's measured ``episodes`` and ``warmup_episodes`` give way
+    to smoke's.
 
     An ``agent`` of None in ``overrides`` means "not given". A preset that names its agent
     (``fast``) is measured for that agent only, so another agent is refused.
@@ -900,6 +912,8 @@ def preset(name: str, env: str, **overrides: Any) -> TrainConfig:
     if name == "smoke" and "num_envs" in defaults:  # an agent's own rounds: two of them
         rounds = 2 * defaults["num_envs"]
         defaults |= {"episodes": rounds, "eval_every": rounds, "checkpoint_every": rounds}
+    elif name == "smoke":  # an agent's measured budget (Dyna's) gives way to smoke's
+        defaults = {k: v for k, v in defaults.items() if k not in ("episodes", "warmup_episodes")}
     for values in (defaults, overrides):
         for key, value in values.items():
             nested = isinstance(value, Mapping) and isinstance(merged.get(key), Mapping)
