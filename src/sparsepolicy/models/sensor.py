@@ -337,6 +337,7 @@ class SensorModel:
 
     @classmethod
     def from_dict(cls, record: dict[str, Any]) -> SensorModel:
+        """The model :meth:`to_dict` wrote (lists back to arrays and tuples)."""
         arrays = {
             "obs_scale",
             "coefficients",
@@ -345,10 +346,11 @@ class SensorModel:
             "windows",
             "action_low",
             "action_high",
+            "parameter_weights",
         }
         out = {}
         for k, v in record.items():
-            if k in arrays or k == "parameter_weights":
+            if k in arrays:
                 out[k] = None if v is None else np.asarray(v, np.int64 if k == "windows" else float)
             elif isinstance(v, list):
                 out[k] = tuple(v)
