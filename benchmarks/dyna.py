@@ -22,14 +22,13 @@ are not counted. Prints one row per seed and path, then the medians.
 from __future__ import annotations
 
 import argparse
-import statistics
 import tempfile
 import time
 from pathlib import Path
 
 import torch
 
-from field_model import scores
+from field_model import print_table, scores
 from sensor_model import real_steps_of
 from sparsepolicy.experiments.config import preset
 from sparsepolicy.experiments.train import train
@@ -64,18 +63,7 @@ def main() -> None:
                 wall = time.perf_counter() - start
                 table.append((name, seed, real_steps_of(run), wall, scores(run, args.env)))
                 print(f"# {name}, seed {seed}: {wall:.1f} s", flush=True)
-    columns = list(table[0][4])
-    print("| path | seed | real control steps | wall s | " + " | ".join(columns) + " |")
-    print("|---|---:|---:|---:|" + "---:|" * len(columns))
-    for name, seed, steps, wall, score in table:
-        cells = " | ".join(f"{score[c]:.4f}" for c in columns)
-        print(f"| {name} | {seed} | {steps:,} | {wall:.1f} | {cells} |")
-    for name in paths:
-        rows = [r for r in table if r[0] == name]
-        cells = " | ".join(f"{statistics.median(r[4][c] for r in rows):.4f}" for c in columns)
-        steps = statistics.median(r[2] for r in rows)
-        wall = statistics.median(r[3] for r in rows)
-        print(f"| {name}, median | - | {steps:,.0f} | {wall:.1f} | {cells} |")
+    print_table(table)
 
 
 if __name__ == "__main__":

@@ -76,19 +76,24 @@ def main() -> None:
             run = train(preset("fast", "ks", seed=seed), Path(tmp) / f"native-{seed}")
             wall = time.perf_counter() - start
             table.append(("native", seed, real_steps_of(run), wall, scores(run)))
+    print_table(table, "wall s (fit + train)")
+
+
+def print_table(table: list, wall: str = "wall s") -> None:
+    """``(path, seed, real steps, wall seconds, scores)`` rows as a markdown table, one row per
+    seed and path, then each path's medians (the benchmarks of laws from few real steps)."""
     columns = list(table[0][4])
-    header = "| path | seed | real control steps | wall s (fit + train) | "
-    print(header + " | ".join(columns) + " |")
+    print(f"| path | seed | real control steps | {wall} | " + " | ".join(columns) + " |")
     print("|---|---:|---:|---:|" + "---:|" * len(columns))
-    for path, seed, steps, wall, score in table:
+    for path, seed, steps, seconds, score in table:
         cells = " | ".join(f"{score[c]:.4f}" for c in columns)
-        print(f"| {path} | {seed} | {steps:,} | {wall:.1f} | {cells} |")
-    for path in ("model", "native"):
+        print(f"| {path} | {seed} | {steps:,} | {seconds:.1f} | {cells} |")
+    for path in dict.fromkeys(r[0] for r in table):
         rows = [r for r in table if r[0] == path]
         cells = " | ".join(f"{statistics.median(r[4][c] for r in rows):.4f}" for c in columns)
         steps = statistics.median(r[2] for r in rows)
-        wall = statistics.median(r[3] for r in rows)
-        print(f"| {path}, median | - | {steps:,.0f} | {wall:.1f} | {cells} |")
+        seconds = statistics.median(r[3] for r in rows)
+        print(f"| {path}, median | - | {steps:,.0f} | {seconds:.1f} | {cells} |")
 
 
 if __name__ == "__main__":

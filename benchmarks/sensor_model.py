@@ -24,7 +24,6 @@ then the medians.
 from __future__ import annotations
 
 import argparse
-import statistics
 import sys
 import tempfile
 import time
@@ -40,7 +39,10 @@ from sparsepolicy.experiments.train import train
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "examples"))
 from black_boxes import black_box
 
-from field_model import scores  # the same scoring: the selected law on the true test sets
+from field_model import (  # the same scoring: the selected law on the true test sets
+    print_table,
+    scores,
+)
 
 TASK = "ks-black-box"
 
@@ -94,18 +96,7 @@ def main() -> None:
                 wall = time.perf_counter() - start
                 table.append((name, seed, real_steps_of(run), wall, scores(run, TASK)))
                 print(f"# {name}, seed {seed}: {wall:.1f} s", flush=True)
-    columns = list(table[0][4])
-    print("| path | seed | real control steps | wall s | " + " | ".join(columns) + " |")
-    print("|---|---:|---:|---:|" + "---:|" * len(columns))
-    for name, seed, steps, wall, score in table:
-        cells = " | ".join(f"{score[c]:.4f}" for c in columns)
-        print(f"| {name} | {seed} | {steps:,} | {wall:.1f} | {cells} |")
-    for name, _ in paths:
-        rows = [r for r in table if r[0] == name]
-        cells = " | ".join(f"{statistics.median(r[4][c] for r in rows):.4f}" for c in columns)
-        steps = statistics.median(r[2] for r in rows)
-        wall = statistics.median(r[3] for r in rows)
-        print(f"| {name}, median | - | {steps:,.0f} | {wall:.1f} | {cells} |")
+    print_table(table)
 
 
 if __name__ == "__main__":
