@@ -45,8 +45,9 @@ def _env_flag(parser: argparse.ArgumentParser) -> None:
         "--env",
         type=_pde_name,
         default="ks",
-        help=f"the PDE: one of {', '.join(registered_pdes())}, module:Factory (your own: "
-        "docs/custom-pde.md) or a model.json (docs/models.md) (default: ks)",
+        # your own: docs/custom-pde.md (module:Factory), docs/models.md (a saved model)
+        help=f"the PDE: one of {', '.join(registered_pdes())}, module:Factory or a "
+        "model.json (default: ks)",
     )
 
 
