@@ -166,8 +166,9 @@ _VARIANTS["apg"] = (
 )
 #: Dyna: TD3's shared law on the true env, with model episodes mixed into its replay: 24
 #: real episodes (8 of them random warm-up), each real round followed by 8 rounds in the
-#: model (measured on KS, seed 1, against 40 / 4, 24 / 4, 16 / 16 and 24 / 16; then 4 seeds:
-#: docs/models.md, "Dyna").
+#: model (KS, seed 1, against 40 / 4, 24 / 4, 16 / 16 and 24 / 16, then 4 seeds:
+#: docs/models.md, "Dyna"; chosen on test-set scores, where the validation set would pick
+#: 16 / 16: to be redone on validation).
 _VARIANTS["td3"] = (
     *_VARIANTS["td3"],
     AgentSpec(

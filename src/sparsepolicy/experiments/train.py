@@ -133,20 +133,14 @@ class _Run:
             model_id = self._register(self.identification.model)
             if spec.model:  # it learns inside the model; a Dyna agent on the true env
                 self.env_id = model_id
-        self.env = self._make_env()
+        self.env = self._make_env(self.env_id)
         self.pde = self.env.pde
         self.warm_start = warm_start(config, self.pde)
         self.agent = build_agent(config, self.pde, self.warm_start).to(check_device(config.device))
         agent_cls, _ = ALGORITHMS[config.algorithm]
         self.collection = COLLECTIONS[agent_cls.collection](config, self.env, self.agent)
         if spec.dyna:  # its replay also takes the model's episodes
-            self.model_env = make_vec(
-                model_id,
-                config.num_envs,
-                autoreset_mode="Disabled",
-                max_episode_steps=config.max_episode_steps,
-            )
-            self.collection.imagine_in(self.model_env)
+            self.collection.imagine_in(self._make_env(model_id))
         self.rng = np.random.default_rng(config.seed)
         self.round = 0
         self.eval_plan = evaluation_plan(self.pde.parameters, config)
@@ -177,10 +171,11 @@ class _Run:
     def _register(self, model) -> str:
         return register_model(model, self.config.env, model.name).env_id
 
-    def _make_env(self):
+    def _make_env(self, env_id: str):
+        """The run's vector env of ``env_id``: the PDE's, a model's."""
         config = self.config
         return make_vec(
-            self.env_id,
+            env_id,
             config.num_envs,
             autoreset_mode="Disabled",
             max_episode_steps=config.max_episode_steps,
@@ -215,7 +210,7 @@ class _Run:
         )
         self.env.close()
         self.env_id = self._register(self.identification.model)
-        self.env = self._make_env()
+        self.env = self._make_env(self.env_id)
         self.pde = self.env.pde
         state = self.collection.state_dict()
         agent_cls, _ = ALGORITHMS[self.config.algorithm]
