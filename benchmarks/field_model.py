@@ -1,28 +1,35 @@
-"""A law from 2,000 real control steps: KS identified as a field model, the shared law trained
-inside it, scored on the true KS, against the same trainer on the true KS (``--preset fast``).
+"""A law from 2,000 real control steps: a PDE (KS; ``--env ks2d-8x8``) identified as a field
+model, the shared law trained inside it, scored on the true PDE, against the same trainer on
+the true PDE (``--preset fast``).
 
 Per seed (1, 7, 92, 256), in one run:
 
-1. **model**: ``identify`` spends ``--steps`` real control steps of KS (seven eighths fit the
-   model, one eighth measures it), then ``l0-local-apg`` with the ``fast`` preset trains inside
-   the model and selects on the model's validation episodes (model steps, not real ones);
+1. **model**: ``identify`` spends ``--steps`` real control steps of the PDE (seven eighths fit
+   the model, one eighth measures it), then ``l0-local-apg`` with the ``fast`` preset trains
+   inside the model and selects on the model's validation episodes (model steps, not real
+   ones);
 2. **native** (the baseline, the product's quickest law): the same trainer and preset on the
-   true KS, where its training and validation episodes are real control steps.
+   true PDE, where its training and validation episodes are real control steps.
 
-Both selected laws are scored on the true KS's test sets (clean and with sensor noise 0.25).
+Each path runs in a fresh process of its own, timed from the identification (or the
+training) to the saved law, so neither finds the other's cached transients or compiled
+kernels. Both selected laws are scored on the true PDE's validation set and its test sets
+(clean and with sensor noise 0.25).
 Real steps count learning and selection on the true env (shared/SPEC.md section 10); the test
 sets are not counted. Prints one row per seed and path, then the medians.
 
 ::
 
-    python benchmarks/field_model.py [--seeds 1,7,92,256] [--steps 2000]
+    python benchmarks/field_model.py [--env ks] [--seeds 1,7,92,256] [--steps 2000]
 """
 
 from __future__ import annotations
 
 import argparse
-import csv
+import json
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -30,25 +37,34 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from sparsepolicy.experiments.config import preset
+from sparsepolicy.experiments.config import AGENTS, preset, read_run_config
 from sparsepolicy.experiments.evaluate import evaluate_run
 from sparsepolicy.experiments.identify import identify, register_model
+from sparsepolicy.experiments.runs import CsvLog
 from sparsepolicy.experiments.train import train
 
 
 def real_steps_of(run: Path) -> int:
-    """Control steps a run took on its env: its training rounds and its validation episodes."""
-    with open(run / "metrics.csv") as f:
-        training = sum(int(r["env_steps"]) for r in csv.DictReader(f))
-    with open(run / "eval.csv") as f:
-        rows = [r for r in csv.DictReader(f) if r["set"] == "validation"]
-    return training + len(rows) * 1000  # KS's validation episodes: 1000 control steps each
+    """The run's real control steps: its last metrics row, plus the validation episodes of
+    the evaluation at that row (a row counts the evaluations before it)."""
+    config = read_run_config(run)
+    last = CsvLog(run / "metrics.csv", []).read()[-1]
+    validation = [
+        r
+        for r in CsvLog(run / "eval.csv", []).read()
+        if r["set"] == "validation" and r["episode"] == last["episode"] and r["noise"] == "0.0"
+    ]
+    # inside a model the validation episodes are the model's (a Dyna agent's, the env's)
+    in_model = AGENTS[config.agent].model
+    return int(last["real_steps"]) + (0 if in_model else config.max_episode_steps * len(validation))
 
 
 def scores(run: Path, env: str = "ks") -> dict[str, float]:
-    """Mean c1 of the selected law on the true ``env``'s test sets, clean and noisy."""
+    """Mean c1 of the selected law on the true ``env``'s validation set (clean: what a
+    default is chosen on) and its test sets, clean and noisy."""
     rows = evaluate_run(run, which="selected", env=env)
-    out = {}
+    validation = [r["c1"] for r in rows if r["set"] == "validation" and r["noise"] == 0.0]
+    out = {"valid.": float(np.mean(validation))}
     for name in ("interpolation", "extrapolation"):
         for noise, label in ((0.0, "clean"), (0.25, "noisy")):
             values = [r["c1"] for r in rows if r["set"] == name and r["noise"] == noise]
@@ -56,26 +72,43 @@ def scores(run: Path, env: str = "ks") -> dict[str, float]:
     return out
 
 
+def one_path(path: str, env: str, seed: int, steps: int, out: Path) -> None:
+    """Train one path's law into ``out`` and write its wall time (identification included)
+    and real control steps to ``out / "cost.json"``: run in a process of its own, so no path
+    finds another's cached transients or compiled kernels."""
+    start = time.perf_counter()
+    if path == "model":
+        identification = identify(env, steps, seed=seed)
+        register_model(identification.fit.pde, env)
+        train(preset("fast", f"{env}-model", seed=seed), out)
+        real = identification.real_steps  # the run's own steps were the model's
+    else:
+        real = real_steps_of(train(preset("fast", env, seed=seed), out))
+    cost = {"wall": time.perf_counter() - start, "real_steps": real}
+    (out / "cost.json").write_text(json.dumps(cost))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--env", default="ks")
     parser.add_argument("--seeds", default="1,7,92,256")
     parser.add_argument("--steps", type=int, default=2000)
+    parser.add_argument("--one", nargs=3, metavar=("PATH", "SEED", "OUT"), help=argparse.SUPPRESS)
     args = parser.parse_args()
     torch.set_num_threads(1)
-    seeds = [int(s) for s in args.seeds.split(",")]
+    if args.one:
+        one_path(args.one[0], args.env, int(args.one[1]), args.steps, Path(args.one[2]))
+        return
     table = []
     with tempfile.TemporaryDirectory() as tmp:
-        for seed in seeds:
-            start = time.perf_counter()
-            identification = identify("ks", args.steps, seed=seed)
-            register_model(identification.fit.pde, "ks")
-            run = train(preset("fast", "ks-model", seed=seed), Path(tmp) / f"model-{seed}")
-            wall = time.perf_counter() - start
-            table.append(("model", seed, identification.real_steps, wall, scores(run)))
-            start = time.perf_counter()
-            run = train(preset("fast", "ks", seed=seed), Path(tmp) / f"native-{seed}")
-            wall = time.perf_counter() - start
-            table.append(("native", seed, real_steps_of(run), wall, scores(run)))
+        for seed in (int(s) for s in args.seeds.split(",")):
+            for path in ("model", "native"):
+                out = Path(tmp) / f"{path}-{seed}"
+                command = [sys.executable, __file__, "--env", args.env, "--steps", str(args.steps)]
+                subprocess.run([*command, "--one", path, str(seed), str(out)], check=True)
+                cost = json.loads((out / "cost.json").read_text())
+                table.append((path, seed, cost["real_steps"], cost["wall"], scores(out, args.env)))
+                print(f"# {path}, seed {seed}: {cost['wall']:.1f} s", flush=True)
     print_table(table, "wall s (fit + train)")
 
 

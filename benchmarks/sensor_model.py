@@ -32,8 +32,7 @@ from pathlib import Path
 import torch
 
 import sparsepolicy
-from sparsepolicy.experiments.config import AGENTS, preset, read_run_config
-from sparsepolicy.experiments.runs import CsvLog
+from sparsepolicy.experiments.config import preset
 from sparsepolicy.experiments.train import train
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "examples"))
@@ -41,24 +40,11 @@ from black_boxes import black_box
 
 from field_model import (  # the same scoring: the selected law on the true test sets
     print_table,
+    real_steps_of,
     scores,
 )
 
 TASK = "ks-black-box"
-
-
-def real_steps_of(run: Path) -> int:
-    """The run's real control steps: its last metrics row, plus the validation episodes of
-    the evaluation at that row (a row counts the evaluations before it)."""
-    last = CsvLog(run / "metrics.csv", []).read()[-1]
-    in_model = AGENTS[read_run_config(run).agent].model  # a Dyna agent validates on the env
-    validation = [
-        r
-        for r in CsvLog(run / "eval.csv", []).read()
-        if r["set"] == "validation" and r["episode"] == last["episode"] and r["noise"] == "0.0"
-    ]
-    # inside a model the validation episodes are the model's
-    return int(last["real_steps"]) + (0 if in_model else 1000 * len(validation))
 
 
 def main() -> None:

@@ -151,9 +151,6 @@ def test_the_default_shown_is_the_one_a_run_gets():
     for name, env in runs.values():
         own = preset_agent(name, env)
         for agent in [own] if own else AGENTS:
-            spec = AGENTS[agent]
-            if (spec.model or spec.dyna) and pde_entry(env).pde.grid.ndim != 1:
-                continue  # a field model is 1-D: refused on a 2-D PDE (test_step_counts)
             config = preset(name, env, agent=agent)
             unused = set(ALGORITHMS) - {config.algorithm}  # sections the run does not read
             for path, shown in flags.items():

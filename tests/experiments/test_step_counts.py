@@ -84,12 +84,6 @@ def test_the_model_based_agent_identifies_then_learns_inside_and_is_scored_on_th
     assert sum(learned) < 0.3 * sum(zero), (learned, zero)
 
 
-def test_the_model_based_agent_needs_a_1d_pde_s_state_or_a_task_s_observation():
-    with pytest.raises(ValueError, match="is 2-D"):
-        preset("default", "ks2d", agent="l0-local-model-apg")
-    preset("default", "pendulum_task:pendulum", agent="l0-local-model-apg")  # a sensor model
-
-
 def test_the_real_steps_figure_puts_the_model_based_law_at_its_model_s_cost(tmp_path, monkeypatch):
     from sparsepolicy.envs import pde_entry
     from sparsepolicy.experiments import figures

@@ -101,7 +101,7 @@ def test_a_term_outside_the_library_is_reported_as_unexplained():
 
 
 def test_the_library_names_each_term_once_and_the_model_refuses_others():
-    names = [t.name for t in field_library(("nu", "c", "r"))]
+    names = [t.name for t in field_library(pde_entry("cdr").pde.grid, ("nu", "c", "r"))]
     assert len(names) == len(set(names)) and "nu y_xx" in names and "r" in names
     with pytest.raises(ValueError, match="outside the field library"):
         IdentifiedPDE(pde_entry("ks").pde, {"y_xxxxx": 1.0}, gain=1.0)
@@ -136,7 +136,6 @@ def test_identify_prints_the_model_and_writes_it(tmp_path, capsys):
     assert set(load_model(tmp_path / "m").coefficients) == set(KS_TERMS)
     for argv, message in [
         (["--steps", "4"], "control_steps must be at least num_envs=8; got 4"),
-        (["--env", "ks2d"], "field models are 1-D; 'ks2d' has a 2-D grid"),
         (["--degree", "0"], "--degree must be in [1, 3]; got 0"),
     ]:
         assert main(["identify", "--env", "ks", *argv]) == 2

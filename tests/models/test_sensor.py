@@ -139,8 +139,6 @@ def test_gradients_still_need_a_model_or_a_differentiable_task(tmp_path):
     with pytest.raises(ValueError, match="analytic gradients needs the product's own solver"):
         train(preset("default", "ring", agent="l0-local-apg"), tmp_path / "run")
     assert not (tmp_path / "run").exists()
-    with pytest.raises(ValueError, match=r"which needs a 1-D PDE's state .* 'ks2d' is 2-D"):
-        preset("default", "ks2d", agent="l0-local-model-apg")
 
 
 def test_collected_data_keep_each_episode_s_start_and_count_every_step():

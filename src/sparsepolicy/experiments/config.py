@@ -623,12 +623,6 @@ class TrainConfig:
         entry = _env_entry(self.env)
         if entry.is_task:
             self._check_task_fields(entry.pde)
-        spec = AGENTS[self.agent]
-        if (spec.model or spec.dyna) and not entry.is_task and entry.pde.grid.ndim != 1:
-            raise ValueError(
-                f"agent {self.agent!r} learns inside a field model, which needs a 1-D PDE's "
-                f"state (or an external task's observation: a sensor model); {self.env!r} is 2-D"
-            )
         if bool(self.dyna_ratio) != AGENTS[self.agent].dyna:
             raise ValueError(
                 f"dyna_ratio must be >= 1 for a Dyna agent (*-dyna-*) and 0 for any other; "

@@ -31,7 +31,6 @@ from sparsepolicy.envs import (
     DifferentiableControl,
     ExternalTask,
     PDEEntry,
-    PeriodicGrid,
     is_registered,
     make_vec,
     pde_entry,
@@ -411,7 +410,7 @@ class Identification:
                 f"linear, each of {len(fit.modes)} modes' one-step multiplier read exactly "
                 if fit.linear
                 else f"fitted on the {len(fit.modes)} modes the control step resolves "
-            ) + f"({_ranges(fit.modes)}): residual {fit.residual:.4f}, {verdict}"
+            ) + f"({_mode_set(fit.pde.grid, fit.modes)}): residual {fit.residual:.4f}, {verdict}"
         rollout = ", ".join(f"{e:.2e} after {h}" for h, e in self.rollout_errors.items())
         return "\n".join(
             [
@@ -425,6 +424,15 @@ class Identification:
                 "control steps",
             ]
         )
+
+
+def _mode_set(grid, modes: np.ndarray) -> str:
+    """How a fit's modes print: ``0-5, 9`` for modes 0, 1, 2, 3, 4, 5, 9 of a 1-D grid;
+    ``|k| <= 1.43`` on 2-D, whose flat indices say nothing."""
+    if grid.ndim == 1:
+        return _ranges(modes)
+    size = np.sqrt(-grid.laplacian[modes])
+    return f"|k| from {size.min():.3g} to {size.max():.3g}"
 
 
 def _ranges(modes: np.ndarray) -> str:
@@ -448,16 +456,13 @@ def identify(
     task's layout allows).
 
     Args:
-        env: A registered 1-D PDE or task.
+        env: A registered PDE (1-D or 2-D) or task.
         control_steps: Real control steps in all.
         num_envs: Episodes of the fit, run side by side.
         seed: Offset of the data's seeds (each seed its own episodes).
         **fit_options: For the fit (``tolerance``; a sensor model's ``degree`` and
             ``delays``).
     """
-    entry = pde_entry(env)
-    if not entry.is_task and not isinstance(entry.pde.grid, PeriodicGrid):
-        raise ValueError(f"field models are 1-D; {env!r} has a 2-D grid")
     held_out = control_steps // 8
     data = record_episodes(env, control_steps - held_out, num_envs, DATA_SEED + seed)
     holdout = record_episodes(env, held_out, num_envs, HOLDOUT_SEED + seed)
@@ -603,11 +608,4 @@ def load_model(path: str | Path) -> IdentifiedPDE | SensorModelTask:
     source = pde_entry(record["env"]).pde
     if record.get("kind") == "sensor":
         return sensor_model_task(SensorModel.from_dict(model), source)
-    return IdentifiedPDE(
-        source,
-        model["coefficients"],
-        gain=model["gain"],
-        forcing_modes=model["forcing_modes"],
-        real_steps=model["real_steps"],
-        forcing_is_increment=model.get("forcing_is_increment", False),  # a file before it
-    )
+    return IdentifiedPDE.from_dict(source, model)

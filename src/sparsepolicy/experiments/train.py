@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import shutil
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
@@ -104,6 +105,21 @@ def _set_device_rng_state(device: torch.device, state: dict[str, Any]) -> None:
         torch.mps.set_rng_state(state["device_rng"])
 
 
+
+def _warn_if_unexplained(identification) -> None:
+    """Say so where a field model does not explain its data (a term outside its library):
+    a law learned inside it, or from its episodes, may not control the true PDE."""
+    fit = identification.fit
+    if getattr(fit, "explained", True):
+        return
+    warnings.warn(
+        f"the field model of {identification.env} does not explain its data (residual "
+        f"{fit.residual:.3g} above {fit.unexplained_level:g}: a term outside the library); a "
+        "law learned from it may not control the true PDE (`sparsepolicy identify --env "
+        f"{identification.env}` prints the model)",
+        stacklevel=3,
+    )
+
 class _Run:
     """State of one training run (what a checkpoint holds), built without touching a file.
 
@@ -130,6 +146,7 @@ class _Run:
             self.identification = identify(
                 config.env, config.model_real_steps, seed=config.seed, **self.fit_options
             )
+            _warn_if_unexplained(self.identification)
             model_id = self._register(self.identification.model)
             if spec.model:  # it learns inside the model; a Dyna agent on the true env
                 self.env_id = model_id

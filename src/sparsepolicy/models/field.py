@@ -37,13 +37,15 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import torch
 
-from sparsepolicy.envs import ParametricPDE, PeriodicGrid
+from sparsepolicy.envs import ParametricPDE
 from sparsepolicy.envs.identified import (
     IdentifiedPDE,
     derivative_symbol,
     field_library,
     forcing_mode,
+    spectra,
 )
 from sparsepolicy.policies.regression import thresholded_least_squares
 
@@ -134,16 +136,17 @@ def _design(template: ParametricPDE, data: FieldData, terms, modes: np.ndarray):
     integral form, each mode's rows divided by its RMS amplitude. Columns: the terms, then
     the actuation."""
     grid, dt = template.grid, template.timeline.control_dt
-    Y0 = np.fft.rfft(data.states, axis=1)
-    Y1 = np.fft.rfft(data.next_states, axis=1)
-    weight = 1.0 / np.sqrt(np.mean(np.abs(Y0[:, modes]) ** 2, axis=0))
+    y0, y1, mu = (torch.as_tensor(a) for a in (data.states, data.next_states, data.mu))
+    Y0, Y1 = spectra(grid, y0), spectra(grid, y1)
+    weight = 1.0 / np.sqrt(np.mean(np.abs(Y0[:, modes].numpy()) ** 2, axis=0))
+    index = torch.as_tensor(modes)
     columns = []
     for term in terms:
-        both = term.spectrum(grid, Y0, data.states, data.mu)
-        both = both + term.spectrum(grid, Y1, data.next_states, data.mu)
-        columns.append(0.5 * dt * both[:, modes] * weight)
+        both = term.spectrum(grid, Y0, y0, mu) + term.spectrum(grid, Y1, y1, mu)
+        columns.append(0.5 * dt * both[:, index].numpy() * weight)
     u = (template.action_scale * data.actions) @ np.asarray(template.actuators)
-    columns.append(dt * np.fft.rfft(u, axis=1)[:, modes] * weight)
+    columns.append(dt * spectra(grid, u)[:, index].numpy() * weight)
+    Y0, Y1 = Y0.numpy(), Y1.numpy()
     X = np.stack([c.ravel() for c in columns], axis=1)
     b = ((Y1 - Y0)[:, modes] * weight).ravel()
     return np.concatenate([X.real, X.imag]), np.concatenate([b.real, b.imag])
@@ -156,11 +159,29 @@ def _resolved_modes(template, coefficients, terms, mu, energetic, stiffness) -> 
     for term, c in zip(terms, coefficients, strict=False):
         if term.kind == "linear" and c != 0:
             factor = 1.0 if term.parameter is None else mu[term.parameter]
-            symbol += c * factor * derivative_symbol(template.grid, term.order)
+            symbol += c * factor * derivative_symbol(template.grid, term.operator)
     resolved = np.abs(symbol) * template.timeline.control_dt <= stiffness
-    if template.grid.n_points % 2 == 0:
-        resolved[-1] = False  # the Nyquist mode: its symbol is the model's convention, not data
-    return np.flatnonzero(resolved & energetic)
+    # the Nyquist modes: their symbol is the model's convention, not data
+    return np.flatnonzero(resolved & energetic & ~nyquist_modes(template.grid))
+
+
+def nyquist_modes(grid) -> np.ndarray:
+    """Which of the grid's spectral modes are Nyquist modes, ``(n_modes,)`` bool (1-D: the
+    last; 2-D: the last column along ``x`` and the middle row along ``y``)."""
+    if grid.ndim == 1:
+        return np.arange(grid.n_modes) == grid.n_modes - 1
+    columns = np.arange(grid.nx // 2 + 1) == grid.nx // 2
+    rows = np.arange(grid.ny) == grid.ny // 2
+    return (rows[:, None] | columns[None, :]).ravel()
+
+
+def _lowest_modes(grid, energetic: np.ndarray) -> np.ndarray:
+    """The energetic modes of the :data:`FIRST_MODES` smallest wavenumbers ``|k|`` (on 2-D
+    all the modes of each: the isotropic operators are told apart by ``|k|`` alone)."""
+    size = np.round(np.abs(derivative_symbol(grid, "y_xx" if grid.ndim == 1 else "lap y")), 9)
+    chosen = energetic & ~nyquist_modes(grid)
+    smallest = np.unique(size[chosen])[:FIRST_MODES]
+    return np.flatnonzero(chosen & np.isin(size, smallest))
 
 
 def _episodes(mu: np.ndarray) -> np.ndarray:
@@ -233,7 +254,7 @@ def _linear_fit(template: ParametricPDE, data: FieldData, terms, energetic, tole
             np.concatenate([X.real, X.imag]), np.concatenate([b.real, b.imag]), tolerance
         )
 
-    linear, features = columns("linear", lambda t: derivative_symbol(grid, t.order))
+    linear, features = columns("linear", lambda t: derivative_symbol(grid, t.operator))
     scale = heard / np.maximum(np.abs(symbol), 1e-12 + 1e-6 * np.abs(symbol).max())
     xi = regress(features, symbol, scale)
     pushed = actuated & heard  # the episodes and modes the actuation reached
@@ -302,12 +323,10 @@ def identify_field_model(
         unexplained_level: Largest relative residual of an explained fit.
 
     Raises:
-        ValueError: A 2-D template, too few transitions for the library, or data of another
-            grid.
+        ValueError: Too few transitions for the library, or data of another grid.
     """
-    if not isinstance(template.grid, PeriodicGrid):
-        raise ValueError(f"field models are 1-D; {template.name} has a 2-D grid")
-    terms = field_library(template.parameters.names, forcing_modes, template.grid.length)
+    grid = template.grid
+    terms = field_library(grid, template.parameters.names, forcing_modes)
     if data.states.shape[1] != template.grid.n_points:
         raise ValueError(
             f"data states have {data.states.shape[1]} points; the template's grid has "
@@ -315,23 +334,25 @@ def identify_field_model(
         )
     if len(data) < len(terms) + 1:
         raise ValueError(f"{len(data)} transitions cannot fit {len(terms) + 1} terms")
-    amplitude = np.sqrt(np.mean(np.abs(np.fft.rfft(data.states, axis=1)) ** 2, axis=0))
+    amplitude = np.sqrt(np.mean(np.abs(spectra(grid, data.states).numpy()) ** 2, axis=0))
     energetic = amplitude > 1e-9 * amplitude.max()
-    coefficients, modes, residual = _linear_fit(template, data, terms, energetic, tolerance)
+    # the phase unwrapping of the exact linear fit needs the modes on one line: 1-D
+    coefficients, modes, residual = (
+        _linear_fit(template, data, terms, energetic, tolerance)
+        if grid.ndim == 1
+        else (None, None, np.inf)
+    )
+    # a mean the data never moved (mean-zero actuators, no source of it) the model holds too
+    means = np.abs(data.next_states.mean(axis=1) - data.states.mean(axis=1))
+    setting = dict(
+        forcing_modes=forcing_modes,
+        conserves_mean=bool(means.max() <= 1e-9 * np.abs(data.states).max()),
+    )
     if residual <= unexplained_level:
         X, _ = _design(template, data, terms, modes)  # each term's size in one step
-        return _fit(
-            template,
-            terms,
-            coefficients,
-            modes,
-            residual,
-            unexplained_level,
-            X,
-            True,
-            forcing_modes,
-        )
-    modes = np.flatnonzero(energetic)[:FIRST_MODES]
+        pde, shares = _model(template, terms, coefficients, X, linear=True, **setting)
+        return FieldFit(pde, modes, residual, True, unexplained_level, shares, linear=True)
+    modes = _lowest_modes(grid, energetic)
     mean_mu = data.mu.mean(axis=0)
     for _ in range(MODE_ROUNDS):
         X, b = _design(template, data, terms, modes)
@@ -341,17 +362,17 @@ def identify_field_model(
             break
         modes = resolved
     residual = float(np.linalg.norm(X @ coefficients - b) / np.linalg.norm(b))
-    return _fit(
-        template, terms, coefficients, modes, residual, unexplained_level, X, False, forcing_modes
-    )
+    pde, shares = _model(template, terms, coefficients, X, linear=False, **setting)
+    explained = residual <= unexplained_level
+    return FieldFit(pde, modes, residual, explained, unexplained_level, shares)
 
 
-def _fit(
-    template, terms, coefficients, modes, residual, unexplained_level, X, linear, forcing_modes
-) -> FieldFit:
-    """The :class:`FieldFit` of ``coefficients`` (the terms', then the gain), each term's
-    share from its column of the trapezoid design ``X`` (its size over one step); a linear
-    fit takes the template's increments."""
+def _model(
+    template, terms, coefficients, X, linear: bool, **setting
+) -> tuple[IdentifiedPDE, dict[str, float]]:
+    """The model of ``coefficients`` (the terms', then the gain) and each kept term's share,
+    from its column of the trapezoid design ``X`` (its size over one step); a linear fit
+    takes the template's increments. ``setting``: the model's other arguments."""
     contribution = np.abs(coefficients) * np.linalg.norm(X, axis=0)
     names = [t.name for t in terms] + ["u"]
     shares = {
@@ -361,8 +382,7 @@ def _fit(
         template,
         {t.name: float(c) for t, c in zip(terms, coefficients, strict=False) if c},
         gain=float(coefficients[-1]),
-        forcing_modes=forcing_modes,
         forcing_is_increment=linear and template.forcing_is_increment,
+        **setting,
     )
-    explained = residual <= unexplained_level
-    return FieldFit(pde, modes, residual, explained, unexplained_level, shares, linear)
+    return pde, shares

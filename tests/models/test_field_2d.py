@@ -1,0 +1,85 @@
+"""Field models of 2-D flows: 2-D KS on 64 jets identified from 2,000 control steps in its own
+terms; the true equation written in the library steps as the solver does; Kolmogorov flow,
+whose advection by the laminar flow no term of the library holds, is reported as unexplained."""
+
+import numpy as np
+import pytest
+
+from sparsepolicy.envs import check_pde, pde_entry
+from sparsepolicy.envs.identified import IdentifiedPDE, field_library
+from sparsepolicy.experiments.identify import collect_field_data, identify, one_step_error
+
+#: 2-D KS in the library's terms: y_t = -lap y - lap^2 y - |grad y|^2 / 2
+#: - mu (cos(4 pi x / 22) + cos(4 pi y / 22)) + u, its mean held (ks2d's module docstring).
+KS2D_TERMS = {
+    "lap y": -1.0,
+    "lap^2 y": -1.0,
+    "|grad y|^2": -0.5,
+    "mu cos(2 pi 2 x / 22)": -1.0,
+    "mu cos(2 pi 2 y / 22)": -1.0,
+}
+
+
+@pytest.fixture(scope="module")
+def ks2d_identification():
+    return identify("ks2d-8x8", 2000)
+
+
+def test_ks2d_is_recovered_from_2000_control_steps_within_2_percent_and_nothing_else(
+    ks2d_identification,
+):
+    fit = ks2d_identification.fit
+    assert ks2d_identification.real_steps <= 2000
+    assert set(fit.pde.coefficients) == set(KS2D_TERMS), fit.equation()
+    for name, value in KS2D_TERMS.items():
+        assert fit.pde.coefficients[name] == pytest.approx(value, rel=0.02), name
+    assert fit.pde.gain == pytest.approx(1.0, rel=0.02)
+    # (the forcing is small beside the derivatives, 0.5% of lap^2 y's share: the set above
+    # is what says nothing spurious was kept)
+    assert fit.explained
+    # the data's mean never moved (mean-zero jets, the mean of |grad y|^2 left out): held
+    assert fit.pde.conserves_mean
+    assert ks2d_identification.one_step_error < 0.01
+
+
+def test_the_true_2d_ks_written_in_the_library_steps_as_the_solver_does():
+    template = pde_entry("ks2d-8x8").pde
+    truth = IdentifiedPDE(template, KS2D_TERMS, gain=1.0, conserves_mean=True)
+    assert check_pde(truth, max_episode_steps=10)
+    data = collect_field_data("ks2d-8x8", 64, seed=5)
+    assert one_step_error(truth, data) < 1e-6
+    # without the held mean, the mean of |grad y|^2 moves the mean: no longer the flow
+    drifting = IdentifiedPDE(template, KS2D_TERMS, gain=1.0)
+    assert one_step_error(drifting, data) > 1e-3
+
+
+def test_the_2d_library_has_the_isotropic_operators_and_both_axes_of_forcing():
+    grid = pde_entry("ks2d").pde.grid
+    names = [t.name for t in field_library(grid, ("mu",))]
+    assert len(names) == len(set(names))
+    for name in ("lap y", "mu lap^2 y", "y_y", "|grad y|^2", "y^2", "mu sin(2 pi 3 y / 22)"):
+        assert name in names, name
+    assert "y_xx" not in names and "(y^2)_x" not in names
+
+
+def test_kolmogorov_flow_is_reported_as_unexplained():
+    # its state is the departure from the laminar flow sin(4 y): advected by it, a term
+    # sin(4 y) y_x that no term of the library holds
+    fit = identify("kolmogorov-8x8", 1000).fit
+    assert not fit.explained and fit.residual > fit.unexplained_level
+    assert np.isfinite(fit.residual)
+
+
+def test_the_model_based_agents_learn_inside_a_2d_field_model(tmp_path):
+    from sparsepolicy.experiments.config import preset
+    from sparsepolicy.experiments.runs import CsvLog
+    from sparsepolicy.experiments.train import train
+
+    fields = dict(agent="l0-local-model-apg", model_real_steps=800)
+    run = train(preset("smoke", "ks2d", **fields), tmp_path / "run")
+    rows = CsvLog(run / "metrics.csv", []).read()
+    assert {int(r["real_steps"]) for r in rows} == {792}  # the identification's, no more
+    assert int(rows[-1]["model_steps"]) > 0
+    # a model that does not explain its data trains, and says so
+    with pytest.warns(UserWarning, match="does not explain its data"):
+        train(preset("smoke", "kolmogorov", **fields), tmp_path / "k")
