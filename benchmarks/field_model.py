@@ -4,10 +4,10 @@ the true PDE (``--preset fast``).
 
 Per seed (1, 7, 92, 256), in one run:
 
-1. **model**: ``identify`` spends ``--steps`` real control steps of the PDE (seven eighths fit
-   the model, one eighth measures it), then ``l0-local-apg`` with the ``fast`` preset trains
-   inside the model and selects on the model's validation episodes (model steps, not real
-   ones);
+1. **model**: ``l0-local-model-apg`` with the ``fast`` preset spends ``--steps`` real control
+   steps of the PDE on its field model (seven eighths fit the model, one eighth measures
+   it), then ``l0-local-apg``'s trainer learns inside the model and selects on the model's
+   validation episodes (model steps, not real ones);
 2. **native** (the baseline, the product's quickest law): the same trainer and preset on the
    true PDE, where its training and validation episodes are real control steps.
 
@@ -39,7 +39,6 @@ import torch
 
 from sparsepolicy.experiments.config import AGENTS, preset, read_run_config
 from sparsepolicy.experiments.evaluate import evaluate_run
-from sparsepolicy.experiments.identify import identify, register_model
 from sparsepolicy.experiments.runs import CsvLog
 from sparsepolicy.experiments.train import train
 
@@ -77,11 +76,10 @@ def one_path(path: str, env: str, seed: int, steps: int, out: Path) -> None:
     and real control steps to ``out / "cost.json"``: run in a process of its own, so no path
     finds another's cached transients or compiled kernels."""
     start = time.perf_counter()
-    if path == "model":
-        identification = identify(env, steps, seed=seed)
-        register_model(identification.fit.pde, env)
-        train(preset("fast", f"{env}-model", seed=seed), out)
-        real = identification.real_steps  # the run's own steps were the model's
+    if path == "model":  # one agent identifies the model and trains inside it
+        agent = dict(agent="l0-local-model-apg", model_real_steps=steps)
+        run = train(preset("fast", env, seed=seed, **agent), out)
+        real = int(CsvLog(run / "metrics.csv", []).read()[-1]["real_steps"])  # the model's
     else:
         real = real_steps_of(train(preset("fast", env, seed=seed), out))
     cost = {"wall": time.perf_counter() - start, "real_steps": real}

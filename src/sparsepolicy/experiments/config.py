@@ -166,9 +166,9 @@ _VARIANTS["apg"] = (
 )
 #: Dyna: TD3's shared law on the true env, with model episodes mixed into its replay: 24
 #: real episodes (8 of them random warm-up), each real round followed by 8 rounds in the
-#: model (KS, seed 1, against 40 / 4, 24 / 4, 16 / 16 and 24 / 16, then 4 seeds:
-#: docs/models.md, "Dyna"; chosen on test-set scores, where the validation set would pick
-#: 16 / 16: to be redone on validation).
+#: model: of 24 / 8 and 16 / 16 (seed 1's best on validation of five budgets), the better
+#: median of the true KS's validation c1 over 4 seeds, 0.058 against 0.076
+#: (`benchmarks/dyna.py --budgets 16/16,24/8`; docs/models.md, "Dyna").
 _VARIANTS["td3"] = (
     *_VARIANTS["td3"],
     AgentSpec(
