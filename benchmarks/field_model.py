@@ -4,7 +4,7 @@ the true PDE (``--preset fast``).
 
 Per seed (1, 7, 92, 256), in one run:
 
-1. **model**: ``l0-local-model-apg`` with the ``fast`` preset spends ``--steps`` real control
+1. **model**: ``l0-local-model-apg`` (``fast``'s settings) spends ``--steps`` real control
    steps of the PDE on its field model (seven eighths fit the model, one eighth measures
    it), then ``l0-local-apg``'s trainer learns inside the model and selects on the model's
    validation episodes (model steps, not real ones);
@@ -20,7 +20,7 @@ sets are not counted. Prints one row per seed and path, then the medians.
 
 ::
 
-    python benchmarks/field_model.py [--env ks] [--seeds 1,7,92,256] [--steps 2000]
+    python benchmarks/field_model.py [--env ks] [--seeds 1,7,92,256] [--steps 2000] [--out DIR]
 """
 
 from __future__ import annotations
@@ -55,7 +55,8 @@ def real_steps_of(run: Path) -> int:
     ]
     # inside a model the validation episodes are the model's (a Dyna agent's, the env's)
     in_model = AGENTS[config.agent].model
-    return int(last["real_steps"]) + (0 if in_model else config.max_episode_steps * len(validation))
+    length = config.max_episode_steps or config.pde_entry.pde.timeline.n_control_steps
+    return int(last["real_steps"]) + (0 if in_model else length * len(validation))
 
 
 def scores(run: Path, env: str = "ks") -> dict[str, float]:
@@ -76,9 +77,9 @@ def one_path(path: str, env: str, seed: int, steps: int, out: Path) -> None:
     and real control steps to ``out / "cost.json"``: run in a process of its own, so no path
     finds another's cached transients or compiled kernels."""
     start = time.perf_counter()
-    if path == "model":  # one agent identifies the model and trains inside it
-        agent = dict(agent="l0-local-model-apg", model_real_steps=steps)
-        run = train(preset("fast", env, seed=seed, **agent), out)
+    if path == "model":  # one agent identifies the model and trains inside it, with fast's
+        agent = dict(agent="l0-local-model-apg", model_real_steps=steps)  # settings
+        run = train(preset("default", env, seed=seed, **agent), out)
         real = int(CsvLog(run / "metrics.csv", []).read()[-1]["real_steps"])  # the model's
     else:
         real = real_steps_of(train(preset("fast", env, seed=seed), out))
@@ -91,6 +92,7 @@ def main() -> None:
     parser.add_argument("--env", default="ks")
     parser.add_argument("--seeds", default="1,7,92,256")
     parser.add_argument("--steps", type=int, default=2000)
+    parser.add_argument("--out", help="keep the runs here (a finished one is not rerun)")
     parser.add_argument("--one", nargs=3, metavar=("PATH", "SEED", "OUT"), help=argparse.SUPPRESS)
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -101,9 +103,10 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for seed in (int(s) for s in args.seeds.split(",")):
             for path in ("model", "native"):
-                out = Path(tmp) / f"{path}-{seed}"
+                out = Path(args.out or tmp) / f"{path}-{seed}"
                 command = [sys.executable, __file__, "--env", args.env, "--steps", str(args.steps)]
-                subprocess.run([*command, "--one", path, str(seed), str(out)], check=True)
+                if not (out / "cost.json").exists():  # a run of an earlier call is kept
+                    subprocess.run([*command, "--one", path, str(seed), str(out)], check=True)
                 cost = json.loads((out / "cost.json").read_text())
                 table.append((path, seed, cost["real_steps"], cost["wall"], scores(out, args.env)))
                 print(f"# {path}, seed {seed}: {cost['wall']:.1f} s", flush=True)

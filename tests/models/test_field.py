@@ -2,6 +2,8 @@
 library is reported, not fitted; the model is a PDE of the product, and a law learned inside
 it controls the true KS."""
 
+import dataclasses
+
 import gymnasium
 import numpy as np
 import pytest
@@ -16,6 +18,7 @@ from sparsepolicy.envs import (
     pde_entry,
 )
 from sparsepolicy.envs import registry as registry_module
+from sparsepolicy.envs.errors import PDEBlowUp
 from sparsepolicy.envs.identified import IdentifiedPDE, field_library
 from sparsepolicy.experiments.identify import (
     collect_field_data,
@@ -87,21 +90,36 @@ class GradientSquaredKS(KuramotoSivashinsky):
     name = "ks-gradient-squared"
     polynomial_flux = None
 
+    def __init__(self):
+        super().__init__()
+        # a tenth of KS's warm-up: the term shows from the start, and the generic path is slow
+        self.timeline = dataclasses.replace(self.timeline, warmup_steps=100)
+
     def nonlinearity(self, Y, y):
         k = torch.as_tensor(self._k)
         y_x = torch.fft.irfft(1j * k * Y, n=self.grid.n_points)
         return -0.5j * k * torch.fft.rfft(y * y) - 0.5 * torch.fft.rfft(y_x * y_x)
 
 
-def test_a_term_outside_the_library_is_reported_as_unexplained():
+def test_a_term_outside_the_library_is_reported_as_unexplained(tmp_path):
+    from sparsepolicy.experiments.config import preset
+    from sparsepolicy.experiments.train import train
+
     sparsepolicy.register_pde("ks-gradient-squared", GradientSquaredKS)
     data = collect_field_data("ks-gradient-squared", 2000)
     fit = identify_field_model(GradientSquaredKS(), data)
+    # (its refinement through the model's own step cannot explain it either)
     assert not fit.explained and fit.residual > fit.unexplained_level
+    # a run inside such a model says so first (here the model then blows up in its warm-up)
+    config = preset("smoke", "ks-gradient-squared", agent="l0-local-model-apg")
+    with pytest.warns(UserWarning, match="does not explain its data"):
+        with pytest.raises(PDEBlowUp, match="IdentifiedPDE blows up before control starts"):
+            train(config, tmp_path / "run")
 
 
 def test_the_library_names_each_term_once_and_the_model_refuses_others():
-    names = [t.name for t in field_library(pde_entry("cdr").pde.grid, ("nu", "c", "r"))]
+    cdr = pde_entry("cdr").pde
+    names = [t.name for t in field_library(cdr.grid, cdr.parameters)]
     assert len(names) == len(set(names)) and "nu y_xx" in names and "r" in names
     with pytest.raises(ValueError, match="outside the field library"):
         IdentifiedPDE(pde_entry("ks").pde, {"y_xxxxx": 1.0}, gain=1.0)

@@ -2,7 +2,6 @@
 terms; the true equation written in the library steps as the solver does; Kolmogorov flow,
 whose advection by the laminar flow no term of the library holds, is reported as unexplained."""
 
-import numpy as np
 import pytest
 
 from sparsepolicy.envs import check_pde, pde_entry
@@ -55,19 +54,35 @@ def test_the_true_2d_ks_written_in_the_library_steps_as_the_solver_does():
 
 def test_the_2d_library_has_the_isotropic_operators_and_both_axes_of_forcing():
     grid = pde_entry("ks2d").pde.grid
-    names = [t.name for t in field_library(grid, ("mu",))]
+    names = [t.name for t in field_library(grid, pde_entry("ks2d").pde.parameters)]
     assert len(names) == len(set(names))
     for name in ("lap y", "mu lap^2 y", "y_y", "|grad y|^2", "y^2", "mu sin(2 pi 3 y / 22)"):
         assert name in names, name
     assert "y_xx" not in names and "(y^2)_x" not in names
 
 
-def test_kolmogorov_flow_is_reported_as_unexplained():
-    # its state is the departure from the laminar flow sin(4 y): advected by it, a term
-    # sin(4 y) y_x that no term of the library holds
-    fit = identify("kolmogorov-8x8", 1000).fit
-    assert not fit.explained and fit.residual > fit.unexplained_level
-    assert np.isfinite(fit.residual)
+#: Kolmogorov flow's departure from its laminar flow sin(4 y) in the library's terms: viscous,
+#: advected by the laminar flow, advecting its vorticity -4 cos(4 y), and by itself.
+KOLMOGOROV_TERMS = {
+    "(1/Re) lap y": 1.0,
+    "sin(4 y) y_x": -1.0,
+    "sin(4 y) psi_x": 16.0,
+    "J(psi, y)": -1.0,
+}
+
+
+def test_kolmogorov_flow_is_recovered_through_the_model_s_own_step():
+    # advected at speed 1 by the laminar flow, a mode of |k| = 4 turns by a radian in one
+    # control step: the trapezoid rule misreads every coefficient by 13%, and the fit is
+    # refined through the model's own step
+    identification = identify("kolmogorov-8x8", 2000)
+    fit = identification.fit
+    assert fit.refined and fit.explained
+    assert set(fit.pde.coefficients) == set(KOLMOGOROV_TERMS), fit.equation()
+    for name, value in KOLMOGOROV_TERMS.items():
+        assert fit.pde.coefficients[name] == pytest.approx(value, rel=0.02), name
+    assert fit.pde.gain == pytest.approx(1.0, rel=0.02)
+    assert identification.one_step_error < 0.01
 
 
 def test_the_model_based_agents_learn_inside_a_2d_field_model(tmp_path):
@@ -80,6 +95,3 @@ def test_the_model_based_agents_learn_inside_a_2d_field_model(tmp_path):
     rows = CsvLog(run / "metrics.csv", []).read()
     assert {int(r["real_steps"]) for r in rows} == {792}  # the identification's, no more
     assert int(rows[-1]["model_steps"]) > 0
-    # a model that does not explain its data trains, and says so
-    with pytest.warns(UserWarning, match="does not explain its data"):
-        train(preset("smoke", "kolmogorov", **fields), tmp_path / "k")

@@ -10,8 +10,13 @@ gain. On a 1-D domain the nonlinearity is conservative (``(y^n)_x``) or a reacti
           + sum_j,m mu_j (f_jm cos(2 pi m x / L) + g_jm sin(2 pi m x / L)) + gain u(x);
 
 on a 2-D one the derivatives are the isotropic ``lap y`` and ``lap^2 y`` and the first ones
-``y_x``, ``y_y``, the nonlinearity a reaction or the gradient's square ``|grad y|^2`` (2-D
-KS's), and the forcing modes run along ``x`` and along ``y``.
+``y_x``, ``y_y``; the nonlinearity a reaction, the gradient's square ``|grad y|^2`` (2-D
+KS's) or, for a vorticity ``y`` with streamfunction ``psi`` (``-lap psi = y``), its advection
+``J(psi, y) = psi_y y_x - psi_x y_y``; the first derivatives of ``y`` and ``psi`` times a
+Fourier mode of the domain (the advection by a steady flow and of its vorticity: Kolmogorov
+flow's departure from its laminar flow); the forcing modes run along ``x`` and along ``y``,
+and a parameter whose range is positive enters as its inverse as well (a Reynolds number
+as the viscosity ``1 / Re``).
 
 :func:`field_library` lists the candidate terms (one :class:`FieldTerm` each, the single source
 of the names, the regression's features and the model's operators); :class:`IdentifiedPDE` is
@@ -33,6 +38,7 @@ import numpy as np
 import torch
 
 from sparsepolicy.envs.grid import PeriodicGrid, PeriodicGrid2D
+from sparsepolicy.envs.parameters import ParameterSpace
 from sparsepolicy.envs.pde import ParametricPDE
 from sparsepolicy.envs.symmetry import LocalParameters
 
@@ -50,8 +56,16 @@ POWERS = (2, 3)
 
 KINDS = ("linear", "conservative", "reaction", "gradient", "forcing")
 
-#: The nonlinear kinds a field model of each dimension holds (``gradient``: ``|grad y|^2``).
-NONLINEAR_KINDS = {1: ("conservative", "reaction"), 2: ("reaction", "gradient")}
+#: The kinds a field model of each dimension computes in physical space, its nonlinear term
+#: (``gradient``: ``|grad y|^2``; ``advection``: ``J(psi, y)``; ``modulated``: a first
+#: derivative of ``y`` or ``psi`` times a Fourier mode).
+NONLINEAR_KINDS = {
+    1: ("conservative", "reaction"),
+    2: ("reaction", "gradient", "advection", "modulated"),
+}
+
+#: The derivatives a ``modulated`` term multiplies by a Fourier mode.
+MODULATED = ("y_x", "y_y", "psi_x", "psi_y")
 
 Grid = PeriodicGrid | PeriodicGrid2D
 
@@ -68,14 +82,18 @@ class FieldTerm:
 
     Attributes:
         name: How the term prints (``"y_xx"``, ``"nu lap y"``, ``"(y^2)_x"``,
-            ``"|grad y|^2"``, ``"mu cos(2 pi 2 x / L)"``): the key of its coefficient.
-        kind: ``"linear"`` (the derivative ``operator``, times ``parameter``),
+            ``"|grad y|^2"``, ``"mu cos(2 pi 2 x / L)"``, ``"sin(4 y) psi_x"``): the key of
+            its coefficient.
+        kind: ``"linear"`` (the derivative ``operator``, times the parameter factor),
             ``"conservative"`` (``(y^power)_x``), ``"reaction"`` (``y^power``),
-            ``"gradient"`` (``|grad y|^2``) or ``"forcing"`` (``parameter`` times a Fourier
-            mode ``mode`` of ``trig`` along ``axis``).
+            ``"gradient"`` (``|grad y|^2``), ``"advection"`` (``J(psi, y)``),
+            ``"modulated"`` (the derivative ``operator`` of :data:`MODULATED` times a Fourier
+            mode ``mode`` of ``trig`` along ``axis``) or ``"forcing"`` (the parameter factor
+            times that mode).
         operator: The derivative of a linear term, one of :data:`DERIVATIVE_NAMES`.
         power: Power of a conservative or reaction term.
         parameter: Index of the parameter factor, ``None`` for none.
+        inverse: The factor is ``1 / mu_parameter``, not ``mu_parameter``.
         mode: Wavenumber index ``m`` of a forcing mode, ``cos`` / ``sin(2 pi m x / L)``.
         trig: ``"cos"`` or ``"sin"`` for a forcing term.
         axis: ``"x"`` or ``"y"``, the direction of a forcing mode.
@@ -86,14 +104,22 @@ class FieldTerm:
     operator: str = "y"
     power: int = 1
     parameter: int | None = None
+    inverse: bool = False
     mode: int = 0
     trig: str = "cos"
     axis: str = "x"
 
+    def factor(self, mu: torch.Tensor | np.ndarray):
+        """The parameter factor of each row of ``mu (N, P)``, ``(N, 1)`` (or 1)."""
+        if self.parameter is None:
+            return 1.0
+        value = mu[:, self.parameter : self.parameter + 1]
+        return 1.0 / value if self.inverse else value
+
     def spectrum(self, grid: Grid, Y: torch.Tensor, y: torch.Tensor, mu: torch.Tensor):
         """The term's value in Fourier space for states ``y (N, n_points)`` (``Y`` their
         spectra) and parameters ``mu (N, P)``: ``(N, n_modes)`` complex."""
-        factor = 1.0 if self.parameter is None else mu[:, self.parameter : self.parameter + 1]
+        factor = self.factor(mu)
         if self.kind == "linear":
             return factor * torch.as_tensor(derivative_symbol(grid, self.operator)) * Y
         if self.kind == "conservative":
@@ -103,8 +129,39 @@ class FieldTerm:
         if self.kind == "gradient":
             yx, yy = gradient(grid, Y)
             return spectra(grid, yx * yx + yy * yy)
+        if self.kind == "advection":
+            (yx, yy), (px, py) = gradient(grid, Y), gradient(grid, streamfunction(grid, Y))
+            return spectra(grid, py * yx - px * yy)
+        if self.kind == "modulated":
+            field, derivative = self.operator.split("_")
+            of = Y if field == "y" else streamfunction(grid, Y)
+            value = gradient(grid, of)[0 if derivative == "x" else 1]
+            return spectra(grid, _mode_field(grid, self.mode, self.trig, self.axis) * value)
         shape = torch.as_tensor(forcing_mode(grid, self.mode, self.trig, self.axis))
         return (factor * shape[None, :]).expand(Y.shape).to(Y.dtype)
+
+
+def streamfunction(grid: PeriodicGrid2D, Y: torch.Tensor) -> torch.Tensor:
+    """The spectra of ``psi`` with ``-lap psi = y`` (mean 0), of spectra ``Y (N, n_modes)``."""
+    return _inverse_laplacian(grid) * Y
+
+
+@functools.lru_cache(maxsize=8)
+def _inverse_laplacian(grid: PeriodicGrid2D) -> torch.Tensor:
+    k2 = -grid.laplacian
+    return torch.as_tensor(np.where(k2 > 0, 1.0 / np.where(k2 > 0, k2, 1.0), 0.0))
+
+
+@functools.lru_cache(maxsize=64)
+def _mode_field(grid: Grid, mode: int, trig: str, axis: str) -> torch.Tensor:
+    """``cos`` or ``sin(2 pi mode x / L)`` on the grid's points, ``(n_points,)``."""
+    if grid.ndim == 1:
+        coordinate, length = grid.x, grid.length
+    else:
+        coordinate = grid.coordinates[0 if axis == "x" else 1]
+        length = grid.length_x if axis == "x" else grid.length_y
+    phase = 2.0 * np.pi * mode * coordinate / length
+    return torch.as_tensor(np.cos(phase) if trig == "cos" else np.sin(phase))
 
 
 def gradient(grid: PeriodicGrid2D, Y: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -147,53 +204,73 @@ def derivative_symbol(grid: Grid, operator: str) -> np.ndarray:
 def forcing_mode(grid: Grid, mode: int, trig: str, axis: str = "x") -> np.ndarray:
     """The spectrum of ``cos`` or ``sin(2 pi mode x / L)`` (``axis`` ``"y"``: of ``y / L_y``)
     on the grid, ``(n_modes,)``."""
-    if grid.ndim == 1:
-        coordinate, length = grid.x, grid.length
-    else:
-        coordinate = grid.coordinates[0 if axis == "x" else 1]
-        length = grid.length_x if axis == "x" else grid.length_y
-    phase = 2.0 * np.pi * mode * coordinate / length
-    field = np.cos(phase) if trig == "cos" else np.sin(phase)
-    return spectra(grid, field[None, :])[0].numpy()
+    return spectra(grid, _mode_field(grid, mode, trig, axis)[None, :])[0].numpy()
 
 
 def field_library(
-    grid: Grid, parameter_names: tuple[str, ...], forcing_modes: int = 4
+    grid: Grid, parameters: ParameterSpace, forcing_modes: int = 4
 ) -> tuple[FieldTerm, ...]:
     """The candidate terms of a field model on ``grid``, in a fixed order: the derivatives
-    (alone, then times each parameter), the nonlinear terms, the forcing modes ``m = 0..
-    forcing_modes`` (1 times each, then each parameter times each; on 2-D along ``x``, then
-    along ``y``). Forcing names print the domain's length: ``cos(2 pi 2 x / 22)``.
+    (alone, then times each parameter factor), the nonlinear terms, on 2-D the modulated
+    first derivatives, then the forcing modes ``m = 0..forcing_modes`` (1 times each, then
+    each factor times each; on 2-D along ``x``, then along ``y``). Mode names print the
+    domain's length (``cos(2 pi 2 x / 22)``; ``cos(2 x)`` on a side of ``2 pi``).
 
     Args:
         grid: The PDE's grid: its dimension chooses the derivatives and the nonlinear terms.
-        parameter_names: The PDE's parameters.
+        parameters: The PDE's parameters: each is a factor, and on 2-D one of positive
+            range its inverse too.
         forcing_modes: Highest forcing wavenumber index.
     """
-    factors: list[tuple[int | None, str]] = [(None, "")]
-    factors += [(j, f"{name} ") for j, name in enumerate(parameter_names)]
+    factors: list[tuple[int | None, bool, str]] = [(None, False, "")]
+    factors += [(j, False, f"{name} ") for j, name in enumerate(parameters.names)]
+    if grid.ndim == 2:
+        factors += [
+            (j, True, f"(1/{name}) ")
+            for j, name in enumerate(parameters.names)
+            if parameters.low[j] > 0
+        ]
     terms = [
-        FieldTerm(f"{prefix}{name}", "linear", operator=name, parameter=j)
-        for j, prefix in factors
+        FieldTerm(f"{prefix}{name}", "linear", operator=name, parameter=j, inverse=inverse)
+        for j, inverse, prefix in factors
         for name in DERIVATIVE_NAMES[grid.ndim]
     ]
     kinds = NONLINEAR_KINDS[grid.ndim]
     if "conservative" in kinds:
         terms += [FieldTerm(f"(y^{n})_x", "conservative", power=n) for n in POWERS]
     terms += [FieldTerm(f"y^{n}", "reaction", power=n) for n in POWERS]
-    if "gradient" in kinds:
+    if grid.ndim == 2:
         terms.append(FieldTerm("|grad y|^2", "gradient"))
+        terms.append(FieldTerm("J(psi, y)", "advection"))
     axes = {"x": grid.length} if grid.ndim == 1 else {"x": grid.length_x, "y": grid.length_y}
-    for j, prefix in factors:
-        for axis, length in axes.items():
-            for m in range(0 if axis == "x" else 1, forcing_modes + 1):
-                for trig in ("cos", "sin") if m else ("cos",):
-                    shape = "1" if m == 0 else f"{trig}(2 pi {m} {axis} / {length:g})"
-                    name = (prefix.strip() if m == 0 and prefix else f"{prefix}{shape}").strip()
-                    terms.append(
-                        FieldTerm(name, "forcing", parameter=j, mode=m, trig=trig, axis=axis)
-                    )
+    modes = [
+        (axis, m, trig, _mode_name(trig, m, axis, length))
+        for axis, length in axes.items()
+        for m in range(1, forcing_modes + 1)
+        for trig in ("cos", "sin")
+    ]
+    if grid.ndim == 2:
+        terms += [
+            FieldTerm(f"{shape} {op}", "modulated", operator=op, mode=m, trig=trig, axis=axis)
+            for axis, m, trig, shape in modes
+            for op in MODULATED
+        ]
+    for j, inverse, prefix in factors:
+        shapes = [("x", 0, "cos", "1"), *modes]
+        for axis, m, trig, shape in shapes:
+            name = (prefix.strip() if m == 0 and prefix else f"{prefix}{shape}").strip()
+            terms.append(
+                FieldTerm(
+                    name, "forcing", parameter=j, inverse=inverse, mode=m, trig=trig, axis=axis
+                )
+            )
     return tuple(terms)
+
+
+def _mode_name(trig: str, mode: int, axis: str, length: float) -> str:
+    if np.isclose(length, 2.0 * np.pi):
+        return f"{trig}({mode} {axis})"
+    return f"{trig}(2 pi {mode} {axis} / {length:g})"
 
 
 class IdentifiedPDE(ParametricPDE):
@@ -229,7 +306,7 @@ class IdentifiedPDE(ParametricPDE):
         conserves_mean: bool = False,
     ):
         grid = template.grid
-        library = {t.name: t for t in field_library(grid, template.parameters.names, forcing_modes)}
+        library = {t.name: t for t in field_library(grid, template.parameters, forcing_modes)}
         unknown = sorted(set(coefficients) - set(library))
         if unknown:
             raise ValueError(f"coefficients name terms outside the field library: {unknown}")
@@ -277,21 +354,30 @@ class IdentifiedPDE(ParametricPDE):
         self._mask = torch.as_tensor(mask)[None, :]
         # each linear term once as its symbol (1, n_modes), its coefficient folded in
         self._linear = [
-            (t.parameter, torch.as_tensor(values[t.name] * derivative_symbol(grid, t.operator)))
+            (t, torch.as_tensor(values[t.name] * derivative_symbol(grid, t.operator)))
             for t in self.terms
             if t.kind == "linear"
         ]
-        forcing = np.zeros((1 + template.parameters.dim, grid.n_modes), np.complex128)
+        # the forcing's spectrum per parameter factor, the coefficients folded in
+        forcing: dict[tuple, tuple[FieldTerm, np.ndarray]] = {}
         for t in self.terms:
             if t.kind == "forcing":
-                row = 0 if t.parameter is None else 1 + t.parameter
-                forcing[row] += values[t.name] * forcing_mode(grid, t.mode, t.trig, t.axis)
-        if self.conserves_mean:
-            forcing[:, 0] = 0.0
-        self._forcing = torch.as_tensor(forcing)
-        self._has_forcing = bool(np.any(forcing))
-        gradient = [c for t, c in self._nonlinear if t.kind == "gradient"]
-        self._gradient_speed = 2.0 * abs(gradient[0]) if gradient else None
+                key = (t.parameter, t.inverse)
+                shape = values[t.name] * forcing_mode(grid, t.mode, t.trig, t.axis)
+                if self.conserves_mean:
+                    shape[0] = 0.0
+                forcing[key] = (t, forcing.get(key, (t, 0.0))[1] + shape)
+        self._forcing = [
+            (t, torch.as_tensor(shape)) for t, shape in forcing.values() if np.any(shape)
+        ]
+        # the speed at which the nonlinear term carries the state, per unit of its velocity
+        self._speeds = {
+            kind: sum(abs(c) for t, c in self._nonlinear if t.kind == kind)
+            for kind in ("gradient", "advection")
+        }
+        self._speeds["steady"] = sum(
+            abs(c) for t, c in self._nonlinear if t.kind == "modulated" and t.operator[0] == "y"
+        )
 
     @property
     def has_nonlinearity(self) -> bool:
@@ -313,27 +399,35 @@ class IdentifiedPDE(ParametricPDE):
         return self._mask * out
 
     def advection_speed(self, Y: torch.Tensor, y: torch.Tensor) -> torch.Tensor | None:
-        if self._gradient_speed is None:
+        if self.grid.ndim == 1 or not any(self._speeds.values()):
             return None
-        # c |grad y|^2 carries a perturbation at the velocity 2 c grad y (2-D KS: grad y)
-        yx, yy = gradient(self.grid, Y)
-        return self._gradient_speed * torch.sqrt(yx * yx + yy * yy).amax(dim=1)
+        # c |grad y|^2 carries a perturbation at 2 c grad y (2-D KS: grad y), c J(psi, y) at
+        # c (psi_y, -psi_x), a mode times y's derivative at its coefficient (at most)
+        speed = torch.full((Y.shape[0],), float(self._speeds["steady"]), dtype=torch.float64)
+        for kind, of in (("gradient", Y), ("advection", None)):
+            if self._speeds[kind]:
+                of = streamfunction(self.grid, Y) if of is None else of
+                ux, uy = gradient(self.grid, of)
+                factor = 2.0 * self._speeds[kind] if kind == "gradient" else self._speeds[kind]
+                speed = speed + factor * torch.sqrt(ux * ux + uy * uy).amax(dim=1)
+        return speed
 
     def linear_symbol(self, mu: torch.Tensor) -> torch.Tensor:
         out = torch.zeros((mu.shape[0], self.grid.n_modes), dtype=torch.complex128)
-        for parameter, symbol in self._linear:
-            factor = 1.0 if parameter is None else mu[:, parameter : parameter + 1]
-            out = out + factor * symbol[None, :]
-        if all(parameter is None for parameter, _ in self._linear):
+        for term, symbol in self._linear:
+            out = out + term.factor(mu) * symbol[None, :]
+        if all(term.parameter is None for term, _ in self._linear):
             out = out[:1]
         # a real symbol stays real: the solvers' exact and fused paths take it as it is
         return out.real if torch.all(out.imag == 0) else out
 
     def parametric_forcing(self, mu: torch.Tensor) -> torch.Tensor | None:
-        if not self._has_forcing:
+        if not self._forcing:
             return None
-        weights = torch.cat([torch.ones_like(mu[:, :1]), mu], dim=1).to(torch.complex128)
-        return weights @ self._forcing
+        out = torch.zeros((mu.shape[0], self.grid.n_modes), dtype=torch.complex128)
+        for term, shape in self._forcing:
+            out = out + term.factor(mu) * shape[None, :]
+        return out
 
     def initial_condition(self, rng: np.random.Generator) -> np.ndarray:
         return self.template.initial_condition(rng)

@@ -39,7 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from sparsepolicy.envs import ParametricPDE
+from sparsepolicy.envs import DifferentiableControl, ParametricPDE
 from sparsepolicy.envs.identified import (
     IdentifiedPDE,
     derivative_symbol,
@@ -47,12 +47,16 @@ from sparsepolicy.envs.identified import (
     forcing_mode,
     spectra,
 )
+from sparsepolicy.envs.solvers import make_solver
 from sparsepolicy.policies.regression import thresholded_least_squares
 
 __all__ = ["FieldData", "FieldFit", "identify_field_model"]
 
 #: Fit modes to start from: the lowest four with energy.
 FIRST_MODES = 4
+
+#: Transitions a refinement of the coefficients through the model's step is fitted on.
+REFINE_TRANSITIONS = 128
 
 #: Refits of the mode set at most (KS and CDR settle after one).
 MODE_ROUNDS = 6
@@ -109,6 +113,9 @@ class FieldFit:
         contributions: ``{term: share}`` of each kept term's contribution, the largest 1.
         linear: Whether the exact linear fit explained the data (else the trapezoid fit
             ran; ``modes`` are the modes each read).
+        refined: Whether the trapezoid fit's coefficients were refined through the model's
+            own control step (where the trapezoid rule left the step unexplained); then
+            ``residual`` is the refined model's one-step error (:func:`step_error`).
     """
 
     pde: IdentifiedPDE
@@ -118,6 +125,7 @@ class FieldFit:
     unexplained_level: float
     contributions: dict[str, float]
     linear: bool = False
+    refined: bool = False
 
     def equation(self, precision: int = 4) -> str:
         """``y_t = ...`` with every kept term and the actuation ``u``, largest contribution
@@ -129,6 +137,29 @@ class FieldFit:
             sign = ("-" if c < 0 else "") if not parts else ("- " if c < 0 else "+ ")
             parts.append(f"{sign}{abs(c):.{precision}g} {name}")
         return "y_t = " + " ".join(parts)
+
+
+def model_step(
+    pde: ParametricPDE, states: np.ndarray, actions: np.ndarray, mu: np.ndarray
+) -> np.ndarray:
+    """The states one control step after ``states (N, n_points)`` under ``actions (N, Na)``
+    at ``mu (N, P)``, by ``pde``'s own solver (a model's: the step every trainer takes)."""
+    control = DifferentiableControl(pde, make_solver(pde.default_solver, pde, pde.solvers))
+    with torch.no_grad():
+        terms = control.terms(torch.as_tensor(mu, dtype=torch.float64))
+        state = control.state(pde.grid.forward(torch.as_tensor(states)))
+        return control.step(state, torch.as_tensor(actions), terms).state.y.numpy()
+
+
+def step_error(pde: ParametricPDE, data: FieldData) -> float:
+    """``||y_model - y_true|| / ||y_true - y||`` over ``data``'s transitions, one control step
+    from the true states (0: exact; 1: no better than standing still; ``inf`` where the model
+    blows up)."""
+    predicted = model_step(pde, data.states, data.actions, data.mu)
+    if not np.all(np.isfinite(predicted)):
+        return float("inf")  # a term the data did not pin down
+    change = np.linalg.norm(data.next_states - data.states)
+    return float(np.linalg.norm(predicted - data.next_states) / change)
 
 
 def _design(template: ParametricPDE, data: FieldData, terms, modes: np.ndarray):
@@ -158,7 +189,7 @@ def _resolved_modes(template, coefficients, terms, mu, energetic, stiffness) -> 
     symbol = np.zeros(template.grid.n_modes, np.complex128)
     for term, c in zip(terms, coefficients, strict=False):
         if term.kind == "linear" and c != 0:
-            factor = 1.0 if term.parameter is None else mu[term.parameter]
+            factor = float(np.squeeze(term.factor(mu[None, :])))
             symbol += c * factor * derivative_symbol(template.grid, term.operator)
     resolved = np.abs(symbol) * template.timeline.control_dt <= stiffness
     # the Nyquist modes: their symbol is the model's convention, not data
@@ -239,8 +270,7 @@ def _linear_fit(template: ParametricPDE, data: FieldData, terms, energetic, tole
         chosen = [t for t in terms if t.kind == kind]
         values = [
             np.broadcast_to(
-                (1.0 if t.parameter is None else mu[:, t.parameter : t.parameter + 1])
-                * shape(t)[modes][None, :],
+                t.factor(mu) * shape(t)[modes][None, :],
                 multiplier.shape,
             )
             for t in chosen
@@ -326,7 +356,7 @@ def identify_field_model(
         ValueError: Too few transitions for the library, or data of another grid.
     """
     grid = template.grid
-    terms = field_library(grid, template.parameters.names, forcing_modes)
+    terms = field_library(grid, template.parameters, forcing_modes)
     if data.states.shape[1] != template.grid.n_points:
         raise ValueError(
             f"data states have {data.states.shape[1]} points; the template's grid has "
@@ -334,8 +364,13 @@ def identify_field_model(
         )
     if len(data) < len(terms) + 1:
         raise ValueError(f"{len(data)} transitions cannot fit {len(terms) + 1} terms")
-    amplitude = np.sqrt(np.mean(np.abs(spectra(grid, data.states).numpy()) ** 2, axis=0))
+    Y0, Y1 = (spectra(grid, y).numpy() for y in (data.states, data.next_states))
+    amplitude = np.sqrt(np.mean(np.abs(Y0) ** 2, axis=0))
     energetic = amplitude > 1e-9 * amplitude.max()
+    # a mode the step moves by more than `stiffness` of its size is not resolved in time,
+    # whatever carries it: an advection the linear symbol does not hold (Kolmogorov's)
+    change = np.sqrt(np.mean(np.abs(Y1 - Y0) ** 2, axis=0))
+    slow = change <= stiffness * np.maximum(amplitude, 1e-300)
     # the phase unwrapping of the exact linear fit needs the modes on one line: 1-D
     coefficients, modes, residual = (
         _linear_fit(template, data, terms, energetic, tolerance)
@@ -352,32 +387,95 @@ def identify_field_model(
         X, _ = _design(template, data, terms, modes)  # each term's size in one step
         pde, shares = _model(template, terms, coefficients, X, linear=True, **setting)
         return FieldFit(pde, modes, residual, True, unexplained_level, shares, linear=True)
-    modes = _lowest_modes(grid, energetic)
+    modes = _lowest_modes(grid, energetic & slow)
     mean_mu = data.mu.mean(axis=0)
     for _ in range(MODE_ROUNDS):
         X, b = _design(template, data, terms, modes)
         coefficients = thresholded_least_squares(X, b, tolerance)
-        resolved = _resolved_modes(template, coefficients, terms, mean_mu, energetic, stiffness)
+        resolved = _resolved_modes(
+            template, coefficients, terms, mean_mu, energetic & slow, stiffness
+        )
         if len(resolved) < FIRST_MODES or np.array_equal(resolved, modes):
             break
         modes = resolved
     residual = float(np.linalg.norm(X @ coefficients - b) / np.linalg.norm(b))
+    refined = False
+    if residual > unexplained_level:  # the step may be too long for the trapezoid rule
+        candidate, error = _refine(template, terms, coefficients, data, setting)
+        # the terms the trapezoid rule's bias kept, by the regressor's own rule, once
+        size = np.abs(candidate) * np.sqrt(np.mean(X**2, axis=0))
+        small = (candidate != 0) & (size < tolerance * np.std(b))
+        small[-1] = False  # the gain
+        if small.any():
+            candidate, error = _refine(
+                template, terms, np.where(small, 0.0, candidate), data, setting
+            )
+        if error < residual:
+            coefficients, residual, refined = candidate, error, True
     pde, shares = _model(template, terms, coefficients, X, linear=False, **setting)
     explained = residual <= unexplained_level
-    return FieldFit(pde, modes, residual, explained, unexplained_level, shares)
+    return FieldFit(pde, modes, residual, explained, unexplained_level, shares, refined=refined)
+
+
+def _refine(template, terms, coefficients, data: FieldData, setting, iterations: int = 6):
+    """The kept terms' coefficients (and the gain) that make the model's own control step
+    (:func:`model_step`) closest to the data's, by Gauss-Newton from the trapezoid fit's,
+    with the Jacobian by finite differences: ``(coefficients, step error)``. Fitted on at
+    most :data:`REFINE_TRANSITIONS` transitions spread over the data; the error is
+    :func:`step_error` on all of them."""
+    kept = np.flatnonzero(coefficients)
+    rows = np.unique(np.linspace(0, len(data) - 1, min(len(data), REFINE_TRANSITIONS)).astype(int))
+    sample = FieldData(*(a[rows] for a in (data.states, data.next_states, data.actions, data.mu)))
+    scale = np.linalg.norm(sample.next_states - sample.states)
+
+    def residuals(values: np.ndarray) -> np.ndarray:
+        c = coefficients.copy()
+        c[kept] = values
+        pde, _ = _model(template, terms, c, None, linear=False, **setting)
+        predicted = model_step(pde, sample.states, sample.actions, sample.mu)
+        return ((predicted - sample.next_states) / scale).ravel()
+
+    values = coefficients[kept].copy()
+    r = residuals(values)
+    for _ in range(iterations):
+        if not np.all(np.isfinite(r)):
+            break
+        steps = 1e-6 * np.maximum(np.abs(values), 1e-3)
+        J = np.stack(
+            [
+                (residuals(values + h * e) - r) / h
+                for h, e in zip(steps, np.eye(len(values)), strict=True)
+            ],
+            axis=1,
+        )
+        update = np.linalg.lstsq(J, -r, rcond=None)[0]
+        trial = residuals(values + update)
+        if not np.linalg.norm(trial) < np.linalg.norm(r):  # a NaN is no better either
+            break
+        gain = 1.0 - np.linalg.norm(trial) / np.linalg.norm(r)
+        values, r = values + update, trial
+        if gain < 1e-3:
+            break
+    out = coefficients.copy()
+    out[kept] = values
+    pde, _ = _model(template, terms, out, None, linear=False, **setting)
+    return out, step_error(pde, data)
 
 
 def _model(
     template, terms, coefficients, X, linear: bool, **setting
 ) -> tuple[IdentifiedPDE, dict[str, float]]:
     """The model of ``coefficients`` (the terms', then the gain) and each kept term's share,
-    from its column of the trapezoid design ``X`` (its size over one step); a linear fit
-    takes the template's increments. ``setting``: the model's other arguments."""
-    contribution = np.abs(coefficients) * np.linalg.norm(X, axis=0)
-    names = [t.name for t in terms] + ["u"]
-    shares = {
-        n: float(c / contribution.max()) for n, c in zip(names, contribution, strict=True) if c
-    }
+    from its column of the trapezoid design ``X`` (its size over one step; ``None``: no
+    shares); a linear fit takes the template's increments. ``setting``: the model's other
+    arguments."""
+    shares = {}
+    if X is not None:
+        contribution = np.abs(coefficients) * np.linalg.norm(X, axis=0)
+        names = [t.name for t in terms] + ["u"]
+        shares = {
+            n: float(c / contribution.max()) for n, c in zip(names, contribution, strict=True) if c
+        }
     pde = IdentifiedPDE(
         template,
         {t.name: float(c) for t, c in zip(terms, coefficients, strict=False) if c},
