@@ -122,23 +122,43 @@ class FieldTerm:
         factor = self.factor(mu)
         if self.kind == "linear":
             return factor * torch.as_tensor(derivative_symbol(grid, self.operator)) * Y
+        if self.kind == "forcing":
+            shape = torch.as_tensor(forcing_mode(grid, self.mode, self.trig, self.axis))
+            return (factor * shape[None, :]).expand(Y.shape).to(Y.dtype)
+        value = spectra(grid, self.pointwise(Fields(grid, Y, y)))
         if self.kind == "conservative":
-            return torch.as_tensor(derivative_symbol(grid, "y_x")) * spectra(grid, y**self.power)
-        if self.kind == "reaction":
-            return spectra(grid, y**self.power)
+            return torch.as_tensor(derivative_symbol(grid, "y_x")) * value
+        return value
+
+    def pointwise(self, fields: Fields) -> torch.Tensor:
+        """A nonlinear term's value on the grid's points, ``(N, n_points)``: a conservative
+        term's flux ``y^power`` (its ``x``-derivative is taken in Fourier space)."""
+        if self.kind in ("conservative", "reaction"):
+            return fields.y**self.power
         if self.kind == "gradient":
-            yx, yy = gradient(grid, Y)
-            return spectra(grid, yx * yx + yy * yy)
+            return fields["y_x"] ** 2 + fields["y_y"] ** 2
         if self.kind == "advection":
-            (yx, yy), (px, py) = gradient(grid, Y), gradient(grid, streamfunction(grid, Y))
-            return spectra(grid, py * yx - px * yy)
-        if self.kind == "modulated":
-            field, derivative = self.operator.split("_")
-            of = Y if field == "y" else streamfunction(grid, Y)
-            value = gradient(grid, of)[0 if derivative == "x" else 1]
-            return spectra(grid, _mode_field(grid, self.mode, self.trig, self.axis) * value)
-        shape = torch.as_tensor(forcing_mode(grid, self.mode, self.trig, self.axis))
-        return (factor * shape[None, :]).expand(Y.shape).to(Y.dtype)
+            return fields["psi_y"] * fields["y_x"] - fields["psi_x"] * fields["y_y"]
+        mode = _mode_field(fields.grid, self.mode, self.trig, self.axis)
+        return mode * fields[self.operator]
+
+
+class Fields:
+    """States ``y (N, n_points)`` and their spectra ``Y``, with the first derivatives of ``y``
+    and of its streamfunction (``"y_x"``, ``"y_y"``, ``"psi_x"``, ``"psi_y"``) computed once,
+    when first asked for: the nonlinear terms of one model step share them."""
+
+    def __init__(self, grid: Grid, Y: torch.Tensor, y: torch.Tensor):
+        self.grid, self.Y, self.y = grid, Y, y
+        self._derivatives: dict[str, torch.Tensor] = {}
+
+    def __getitem__(self, name: str) -> torch.Tensor:
+        if name not in self._derivatives:
+            field, _ = name.split("_")
+            of = self.Y if field == "y" else streamfunction(self.grid, self.Y)
+            dx, dy = gradient(self.grid, of)
+            self._derivatives.update({f"{field}_x": dx, f"{field}_y": dy})
+        return self._derivatives[name]
 
 
 def streamfunction(grid: PeriodicGrid2D, Y: torch.Tensor) -> torch.Tensor:
@@ -392,10 +412,17 @@ class IdentifiedPDE(ParametricPDE):
     def nonlinearity(self, Y: torch.Tensor, y: torch.Tensor) -> torch.Tensor | None:
         if not self._whole:
             return None
-        out = torch.zeros_like(Y)
-        mu = torch.zeros((Y.shape[0], 0), dtype=torch.float64)  # no nonlinear term has one
+        # the terms summed on the grid's points, one transform for all (and one more for
+        # the conservative fluxes, differentiated in Fourier space)
+        fields = Fields(self.grid, Y, y)
+        pointwise = {False: torch.zeros_like(y), True: torch.zeros_like(y)}
         for term, c in self._nonlinear:
-            out = out + c * term.spectrum(self.grid, Y, y, mu)
+            conservative = term.kind == "conservative"
+            pointwise[conservative] = pointwise[conservative] + c * term.pointwise(fields)
+        out = spectra(self.grid, pointwise[False])
+        if any(t.kind == "conservative" for t, _ in self._nonlinear):
+            ik = torch.as_tensor(derivative_symbol(self.grid, "y_x"))
+            out = out + ik * spectra(self.grid, pointwise[True])
         return self._mask * out
 
     def advection_speed(self, Y: torch.Tensor, y: torch.Tensor) -> torch.Tensor | None:
