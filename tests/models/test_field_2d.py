@@ -1,6 +1,7 @@
 """Field models of 2-D flows: 2-D KS on 64 jets identified from 2,000 control steps in its own
-terms; the true equation written in the library steps as the solver does; Kolmogorov flow,
-whose advection by the laminar flow no term of the library holds, is reported as unexplained."""
+terms; the true equation written in the library steps as the solver does; Kolmogorov flow's
+departure from its laminar flow, whose advection the trapezoid rule misreads, recovered by
+the refinement through the model's own step; the model-based agents on a 2-D PDE."""
 
 import pytest
 
@@ -78,6 +79,7 @@ def test_kolmogorov_flow_is_recovered_through_the_model_s_own_step():
     identification = identify("kolmogorov-8x8", 2000)
     fit = identification.fit
     assert fit.refined and fit.explained
+    assert "then refined through the model's own control step" in identification.report()
     assert set(fit.pde.coefficients) == set(KOLMOGOROV_TERMS), fit.equation()
     for name, value in KOLMOGOROV_TERMS.items():
         assert fit.pde.coefficients[name] == pytest.approx(value, rel=0.02), name

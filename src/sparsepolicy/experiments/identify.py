@@ -410,7 +410,10 @@ class Identification:
                 f"linear, each of {len(fit.modes)} modes' one-step multiplier read exactly "
                 if fit.linear
                 else f"fitted on the {len(fit.modes)} modes the control step resolves "
-            ) + f"({_mode_set(fit.pde.grid, fit.modes)}): residual {fit.residual:.4f}, {verdict}"
+            ) + f"({_mode_set(fit.pde.grid, fit.modes)})"
+            if fit.refined:
+                how += ", then refined through the model's own control step"
+            how += f": residual {fit.residual:.4f}, {verdict}"
         rollout = ", ".join(f"{e:.2e} after {h}" for h, e in self.rollout_errors.items())
         return "\n".join(
             [

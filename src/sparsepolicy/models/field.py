@@ -1,7 +1,7 @@
 """Field models: a PDE of the product identified from its states, in its own terms.
 
-From recorded episodes of a 1-D PDE (states ``y_n`` at the control steps, the actions held
-between them, the parameters), fit the coefficients of :func:`~sparsepolicy.envs.field_library`
+From recorded episodes of a 1-D or 2-D PDE (states ``y_n`` at the control steps, the actions
+held between them, the parameters), fit the coefficients of :func:`~sparsepolicy.envs.field_library`
 terms and the actuation gain, sparse, by thresholded least squares, on the integral form of
 one control step in Fourier space::
 
@@ -10,9 +10,11 @@ one control step in Fourier space::
 (the trapezoid rule for the state's terms; the action is held over the step, so its integral is
 exact). The trapezoid rule is accurate on the modes the control step resolves, those with
 ``|l(k) dt| <= stiffness`` for the model's own linear symbol ``l``: KS's stiff high modes
-(``k^4`` at ``k = 9``) would bias every coefficient. So the fit starts on the lowest four modes,
-reads the symbol it found, refits on the modes that symbol resolves, and repeats until the set
-of modes is stable. Each mode's rows are divided by its RMS amplitude, so a mode that holds
+(``k^4`` at ``k = 9``) would bias every coefficient, and so would a mode the step moves by
+more than ``stiffness`` of its size in the data, whatever moves it (an advection the symbol
+does not hold). So the fit starts on the modes of the four lowest wavenumbers ``|k|``, reads
+the symbol it found, refits on the modes that symbol resolves, and repeats until the set of
+modes is stable. Each mode's rows are divided by its RMS amplitude, so a mode that holds
 most of the energy (CDR's mean, growing) does not hide the terms that act elsewhere (its
 diffusion). A term is kept when its RMS contribution ``|xi_f| rms(Theta_f)`` is at least
 ``tolerance`` of the target's standard deviation (the regressor's rule:
@@ -29,7 +31,14 @@ over the step: ``(m - 1) / l`` for a rate, ``(m - 1) / (m^(1/s) - 1)`` for an in
 solver step (``s`` per control step, as the template says). Each mode's constant, per unit
 of that response, is the forcing, fitted on the library's forcing terms and kept where it
 halves the residual. Where that linear model does not explain the data (a nonlinear PDE: KS),
-the trapezoid fit runs.
+the trapezoid fit runs; on 2-D it runs alone (the phases unwrap along a line of modes).
+
+Where the trapezoid fit leaves the step unexplained, the step may be too long for the rule
+even on the slow modes: Kolmogorov flow's laminar flow turns a mode of ``|k| = 4`` by a radian
+per control step, and every coefficient comes out 13% high. Then the kept terms'
+coefficients are refined by Gauss-Newton on the model's own control step (its solver, the
+step every trainer takes), from the trapezoid fit's, terms that fall below the regressor's
+rule are dropped once, and the fit's residual is the refined model's one-step error.
 """
 
 from __future__ import annotations
