@@ -44,10 +44,10 @@ def ks_identification():
     return identify("ks", 2000)
 
 
-def assert_recovered(identification, terms: dict[str, float]) -> None:
+def assert_recovered(identification, terms: dict[str, float], smallest_share=0.01) -> None:
     """Every term of ``terms`` and the actuation gain (1) within 2% from at most 2,000 real
-    control steps, nothing else, each kept term above 1% of the largest contribution, and a
-    held-out one-step error under 1% of the step's change."""
+    control steps, nothing else, each kept term above ``smallest_share`` of the largest
+    contribution, and a held-out one-step error under 1% of the step's change."""
     fit = identification.fit
     assert identification.real_steps <= 2000
     assert set(fit.pde.coefficients) == set(terms), fit.equation()
@@ -55,7 +55,7 @@ def assert_recovered(identification, terms: dict[str, float]) -> None:
         assert fit.pde.coefficients[name] == pytest.approx(value, rel=0.02), name
     assert fit.pde.gain == pytest.approx(1.0, rel=0.02)
     assert fit.explained and fit.residual < 0.05
-    assert min(fit.contributions.values()) > 0.01
+    assert min(fit.contributions.values()) > smallest_share
     assert identification.one_step_error < 0.01
 
 

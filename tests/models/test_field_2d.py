@@ -4,6 +4,7 @@ departure from its laminar flow, whose advection the trapezoid rule misreads, re
 the refinement through the model's own step; the model-based agents on a 2-D PDE."""
 
 import pytest
+from test_field import assert_recovered
 
 from sparsepolicy.envs import check_pde, pde_entry
 from sparsepolicy.envs.identified import IdentifiedPDE, field_library
@@ -28,18 +29,12 @@ def ks2d_identification():
 def test_ks2d_is_recovered_from_2000_control_steps_within_2_percent_and_nothing_else(
     ks2d_identification,
 ):
+    # the forcing is small beside the derivatives, 0.5% of lap^2 y's share: the set of
+    # terms is what says nothing spurious was kept
+    assert_recovered(ks2d_identification, KS2D_TERMS, smallest_share=0.001)
     fit = ks2d_identification.fit
-    assert ks2d_identification.real_steps <= 2000
-    assert set(fit.pde.coefficients) == set(KS2D_TERMS), fit.equation()
-    for name, value in KS2D_TERMS.items():
-        assert fit.pde.coefficients[name] == pytest.approx(value, rel=0.02), name
-    assert fit.pde.gain == pytest.approx(1.0, rel=0.02)
-    # (the forcing is small beside the derivatives, 0.5% of lap^2 y's share: the set above
-    # is what says nothing spurious was kept)
-    assert fit.explained
     # the data's mean never moved (mean-zero jets, the mean of |grad y|^2 left out): held
     assert fit.pde.conserves_mean
-    assert ks2d_identification.one_step_error < 0.01
 
 
 def test_the_true_2d_ks_written_in_the_library_steps_as_the_solver_does():
@@ -77,14 +72,9 @@ def test_kolmogorov_flow_is_recovered_through_the_model_s_own_step():
     # control step: the trapezoid rule misreads every coefficient by 13%, and the fit is
     # refined through the model's own step
     identification = identify("kolmogorov-8x8", 2000)
-    fit = identification.fit
-    assert fit.refined and fit.explained
+    assert_recovered(identification, KOLMOGOROV_TERMS)
+    assert identification.fit.refined
     assert "then refined through the model's own control step" in identification.report()
-    assert set(fit.pde.coefficients) == set(KOLMOGOROV_TERMS), fit.equation()
-    for name, value in KOLMOGOROV_TERMS.items():
-        assert fit.pde.coefficients[name] == pytest.approx(value, rel=0.02), name
-    assert fit.pde.gain == pytest.approx(1.0, rel=0.02)
-    assert identification.one_step_error < 0.01
 
 
 def test_the_model_based_agents_learn_inside_a_2d_field_model(tmp_path):
