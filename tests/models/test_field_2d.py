@@ -55,6 +55,10 @@ def test_the_2d_library_has_the_isotropic_operators_and_both_axes_of_forcing():
     for name in ("lap y", "mu lap^2 y", "y_y", "|grad y|^2", "y^2", "mu sin(2 pi 3 y / 22)"):
         assert name in names, name
     assert "y_xx" not in names and "(y^2)_x" not in names
+    # a term computed on the grid is the whole nonlinear term, never a pointwise flux
+    for name in ("J(psi, y)", "sin(4 y) psi_x", "|grad y|^2"):
+        model = IdentifiedPDE(pde_entry("kolmogorov").pde, {name: -1.0}, gain=1.0)
+        assert model.has_nonlinearity and model.polynomial_flux is None, name
 
 
 #: Kolmogorov flow's departure from its laminar flow sin(4 y) in the library's terms: viscous,

@@ -355,18 +355,16 @@ class IdentifiedPDE(ParametricPDE):
             (t, values[t.name]) for t in self.terms if t.kind in NONLINEAR_KINDS[grid.ndim]
         ]
         kinds = {t.kind for t, _ in self._nonlinear}
-        # one kind of power is a pointwise flux G F[flux(y)], the solvers' fused path; else
-        # (both kinds, the gradient's square, or a reaction held off the mean) the whole
-        # nonlinear term (nonlinearity)
-        self._whole = (
-            len(kinds) == 2 or "gradient" in kinds or (self.conserves_mean and "reaction" in kinds)
-        )
+        # powers of one kind alone are a pointwise flux G F[flux(y)], the solvers' fused path
+        # (a reaction only where the mean may move); any other term is the whole nonlinear
+        # term (nonlinearity)
         self.reaction = kinds == {"reaction"}
+        pointwise = kinds == {"conservative"} or (self.reaction and not self.conserves_mean)
+        self._whole = bool(kinds) and not pointwise
         flux = [0.0] * (max(POWERS) + 1)
-        for t, c in self._nonlinear:
-            if t.kind != "gradient":
-                flux[t.power] = c if self.reaction else -c  # G = -i k turns (y^n)_x into -c
-        self.polynomial_flux = tuple(flux) if any(flux) and not self._whole else None
+        for t, c in self._nonlinear if pointwise else ():
+            flux[t.power] = c if self.reaction else -c  # G = -i k turns (y^n)_x into -c
+        self.polynomial_flux = tuple(flux) if pointwise else None
         # the 2-D PDEs dealias their nonlinear term by the 2/3 rule; a conserved mean gets none
         mask = grid.dealias.copy() if grid.ndim == 2 else np.ones(grid.n_modes)
         if self.conserves_mean:
