@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from sparsepolicy.experiments.confidence import interval
 from sparsepolicy.experiments.config import AGENTS, preset, read_run_config
 from sparsepolicy.experiments.evaluate import evaluate_run
 from sparsepolicy.experiments.runs import CsvLog
@@ -115,7 +116,9 @@ def main() -> None:
 
 def print_table(table: list, wall: str = "wall s") -> None:
     """``(path, seed, real steps, wall seconds, scores)`` rows as a markdown table, one row per
-    seed and path, then each path's medians (the benchmarks of laws from few real steps)."""
+    seed and path, then each path's medians and, over several seeds, its means with their
+    95% bootstrap intervals over the seeds (:func:`~sparsepolicy.experiments.confidence.
+    interval`; the benchmarks of laws from few real steps)."""
     columns = list(table[0][4])
     print(f"| path | seed | real control steps | {wall} | " + " | ".join(columns) + " |")
     print("|---|---:|---:|---:|" + "---:|" * len(columns))
@@ -128,6 +131,16 @@ def print_table(table: list, wall: str = "wall s") -> None:
         steps = statistics.median(r[2] for r in rows)
         seconds = statistics.median(r[3] for r in rows)
         print(f"| {path}, median | - | {steps:,.0f} | {seconds:.1f} | {cells} |")
+    for path in dict.fromkeys(r[0] for r in table):
+        rows = [r for r in table if r[0] == path]
+        if len(rows) < 2:
+            continue
+        cells = []
+        for c in columns:
+            seeds = np.array([[r[4][c]] for r in rows])  # (runs, 1): a seed's set mean
+            low, high = interval(seeds)
+            cells.append(f"{seeds.mean():.4f} [{low:.4f}, {high:.4f}]")
+        print(f"| {path}, mean [95%] | - | - | - | " + " | ".join(cells) + " |")
 
 
 if __name__ == "__main__":
