@@ -56,7 +56,9 @@ def real_steps_of(run: Path) -> int:
     ]
     # inside a model the validation episodes are the model's (a Dyna agent's, the env's)
     in_model = AGENTS[config.agent].model
-    length = config.max_episode_steps or config.pde_entry.pde.timeline.n_control_steps
+    pde = config.pde_entry.pde  # a PDE's episode is its time line, a task's its own limit
+    own = pde.max_episode_steps if config.pde_entry.is_task else pde.timeline.n_control_steps
+    length = config.max_episode_steps or own
     return int(last["real_steps"]) + (0 if in_model else length * len(validation))
 
 
