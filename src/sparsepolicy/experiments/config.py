@@ -395,7 +395,8 @@ class TrainConfig:
         "Degree of an external task's sensor model (a PDE's field model has its own terms).",
         group="APG",
     )
-    """Measured on KS as a black box (8 sensors, docs/models.md)."""
+    """Chosen on KS as a black box (8 sensors): the true task's validation c1, mean over 4
+    seeds, 0.107 at degree 1 against 0.160 at 2 (docs/models.md)."""
     model_delays: int = option(
         0,
         "Past observations and actions an external task's sensor model reads (its delay "
