@@ -116,16 +116,24 @@ class FieldTerm:
         value = mu[:, self.parameter : self.parameter + 1]
         return 1.0 / value if self.inverse else value
 
-    def spectrum(self, grid: Grid, Y: torch.Tensor, y: torch.Tensor, mu: torch.Tensor):
+    def spectrum(
+        self,
+        grid: Grid,
+        Y: torch.Tensor,
+        y: torch.Tensor,
+        mu: torch.Tensor,
+        fields: Fields | None = None,
+    ):
         """The term's value in Fourier space for states ``y (N, n_points)`` (``Y`` their
-        spectra) and parameters ``mu (N, P)``: ``(N, n_modes)`` complex."""
+        spectra) and parameters ``mu (N, P)``: ``(N, n_modes)`` complex. ``fields``: the
+        states' :class:`Fields`, shared by the terms that ask for their derivatives."""
         factor = self.factor(mu)
         if self.kind == "linear":
             return factor * torch.as_tensor(derivative_symbol(grid, self.operator)) * Y
         if self.kind == "forcing":
             shape = torch.as_tensor(forcing_mode(grid, self.mode, self.trig, self.axis))
             return (factor * shape[None, :]).expand(Y.shape).to(Y.dtype)
-        value = spectra(grid, self.pointwise(Fields(grid, Y, y)))
+        value = spectra(grid, self.pointwise(fields or Fields(grid, Y, y)))
         if self.kind == "conservative":
             return torch.as_tensor(derivative_symbol(grid, "y_x")) * value
         return value

@@ -50,6 +50,7 @@ import torch
 
 from sparsepolicy.envs import DifferentiableControl, ParametricPDE
 from sparsepolicy.envs.identified import (
+    Fields,
     IdentifiedPDE,
     derivative_symbol,
     field_library,
@@ -180,9 +181,10 @@ def _design(template: ParametricPDE, data: FieldData, terms, modes: np.ndarray):
     Y0, Y1 = spectra(grid, y0), spectra(grid, y1)
     weight = 1.0 / np.sqrt(np.mean(np.abs(Y0[:, modes].numpy()) ** 2, axis=0))
     index = torch.as_tensor(modes)
+    fields0, fields1 = Fields(grid, Y0, y0), Fields(grid, Y1, y1)  # derivatives once
     columns = []
     for term in terms:
-        both = term.spectrum(grid, Y0, y0, mu) + term.spectrum(grid, Y1, y1, mu)
+        both = term.spectrum(grid, Y0, y0, mu, fields0) + term.spectrum(grid, Y1, y1, mu, fields1)
         columns.append(0.5 * dt * both[:, index].numpy() * weight)
     u = (template.action_scale * data.actions) @ np.asarray(template.actuators)
     columns.append(dt * spectra(grid, u)[:, index].numpy() * weight)
