@@ -126,13 +126,19 @@ def record_episodes(
     plus Gaussian noise of std :data:`EXPLORATION` (clipped to ``[-1, 1]``).
 
     Raises:
-        ValueError: Fewer steps than envs.
+        ValueError: Fewer steps than envs, or (a task) more than its episodes hold.
     """
     entry = pde_entry(env)
     steps = control_steps // num_envs
     if steps < 1:
         raise ValueError(f"control_steps must be at least num_envs={num_envs}; got {control_steps}")
     task = entry.pde if entry.is_task else None
+    if task is not None and steps > task.max_episode_steps:  # its own env would stop them
+        raise ValueError(
+            f"control_steps={control_steps} over num_envs={num_envs} asks for episodes of "
+            f"{steps} steps; {env!r} ends its episodes at {task.max_episode_steps}: give at "
+            f"most {task.max_episode_steps * num_envs} steps, or more envs"
+        )
     rng = np.random.default_rng(seed)
     grid = entry.pde.parameters.grid_points()
     mu = grid[rng.choice(len(grid), num_envs)]
