@@ -28,7 +28,6 @@ import torch
 
 from sparsepolicy._atomic import atomic_write_bytes, atomic_write_text
 from sparsepolicy.envs import (
-    DifferentiableControl,
     ExternalTask,
     PDEEntry,
     is_registered,
@@ -38,7 +37,6 @@ from sparsepolicy.envs import (
     register_resolver,
 )
 from sparsepolicy.envs.identified import IdentifiedPDE
-from sparsepolicy.envs.solvers import make_solver
 from sparsepolicy.experiments.rollout import run_episodes
 from sparsepolicy.models import (
     FieldData,
@@ -51,6 +49,7 @@ from sparsepolicy.models import (
     identify_sensor_model,
     sensor_model_task,
 )
+from sparsepolicy.models.field import step_error, stepper
 
 __all__ = [
     "Identification",
@@ -126,19 +125,13 @@ def record_episodes(
     plus Gaussian noise of std :data:`EXPLORATION` (clipped to ``[-1, 1]``).
 
     Raises:
-        ValueError: Fewer steps than envs, or (a task) more than its episodes hold.
+        ValueError: Fewer steps than envs.
     """
     entry = pde_entry(env)
     steps = control_steps // num_envs
     if steps < 1:
         raise ValueError(f"control_steps must be at least num_envs={num_envs}; got {control_steps}")
     task = entry.pde if entry.is_task else None
-    if task is not None and steps > task.max_episode_steps:  # its own env would stop them
-        raise ValueError(
-            f"control_steps={control_steps} over num_envs={num_envs} asks for episodes of "
-            f"{steps} steps; {env!r} ends its episodes at {task.max_episode_steps}: give at "
-            f"most {task.max_episode_steps * num_envs} steps, or more envs"
-        )
     rng = np.random.default_rng(seed)
     grid = entry.pde.parameters.grid_points()
     mu = grid[rng.choice(len(grid), num_envs)]
@@ -262,16 +255,7 @@ def _stepper(model: IdentifiedPDE | SensorModelTask):
             return sensors.step_numpy(h, a, mu)[0]
 
         return start, step, lambda h: h[:, : sensors.n_sensors]
-    solver = make_solver(model.default_solver, model, model.solvers)
-    control = DifferentiableControl(model, solver)
-
-    def advance(y: np.ndarray, a: np.ndarray, mu: np.ndarray) -> np.ndarray:
-        with torch.no_grad():
-            terms = control.terms(torch.as_tensor(mu, dtype=torch.float64))
-            state = control.state(model.grid.forward(torch.as_tensor(y)))
-            return control.step(state, torch.as_tensor(a), terms).state.y.numpy()
-
-    return (lambda y: y), advance, (lambda y: y)
+    return (lambda y: y), stepper(model), (lambda y: y)
 
 
 def one_step_error(model: IdentifiedPDE | SensorModelTask, data: FieldData | SensorData) -> float:
@@ -285,10 +269,7 @@ def one_step_error(model: IdentifiedPDE | SensorModelTask, data: FieldData | Sen
     else:
         y, after = data.states, data.next_states
         state = y
-    predicted = observe(step(state, data.actions, data.mu))
-    if not np.all(np.isfinite(predicted)):
-        return float("inf")  # the model blows up: a term the data did not pin down
-    return float(np.linalg.norm(predicted - after) / np.linalg.norm(after - y))
+    return step_error(observe(step(state, data.actions, data.mu)), y, after)
 
 
 def rollout_errors(

@@ -105,7 +105,6 @@ def _set_device_rng_state(device: torch.device, state: dict[str, Any]) -> None:
         torch.mps.set_rng_state(state["device_rng"])
 
 
-
 def _warn_if_unexplained(identification) -> None:
     """Say so where a field model does not explain its data (a term outside its library):
     a law learned inside it, or from its episodes, may not control the true PDE."""
@@ -119,6 +118,7 @@ def _warn_if_unexplained(identification) -> None:
         f"{identification.env}` prints the model)",
         stacklevel=3,
     )
+
 
 class _Run:
     """State of one training run (what a checkpoint holds), built without touching a file.

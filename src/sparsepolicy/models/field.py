@@ -43,6 +43,7 @@ rule are dropped once, and the fit's residual is the refined model's one-step er
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -149,27 +150,27 @@ class FieldFit:
         return "y_t = " + " ".join(parts)
 
 
-def model_step(
-    pde: ParametricPDE, states: np.ndarray, actions: np.ndarray, mu: np.ndarray
-) -> np.ndarray:
-    """The states one control step after ``states (N, n_points)`` under ``actions (N, Na)``
-    at ``mu (N, P)``, by ``pde``'s own solver (a model's: the step every trainer takes)."""
+def stepper(pde: ParametricPDE) -> Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
+    """``step(states, actions, mu)``: the states one control step after ``states (N,
+    n_points)`` under ``actions (N, Na)`` at ``mu (N, P)``, by ``pde``'s own solver (a
+    model's: the step every trainer takes), its solver built once."""
     control = DifferentiableControl(pde, make_solver(pde.default_solver, pde, pde.solvers))
-    with torch.no_grad():
-        terms = control.terms(torch.as_tensor(mu, dtype=torch.float64))
-        state = control.state(pde.grid.forward(torch.as_tensor(states)))
-        return control.step(state, torch.as_tensor(actions), terms).state.y.numpy()
+
+    def step(states: np.ndarray, actions: np.ndarray, mu: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            terms = control.terms(torch.as_tensor(mu, dtype=torch.float64))
+            state = control.state(pde.grid.forward(torch.as_tensor(states)))
+            return control.step(state, torch.as_tensor(actions), terms).state.y.numpy()
+
+    return step
 
 
-def step_error(pde: ParametricPDE, data: FieldData) -> float:
-    """``||y_model - y_true|| / ||y_true - y||`` over ``data``'s transitions, one control step
-    from the true states (0: exact; 1: no better than standing still; ``inf`` where the model
-    blows up)."""
-    predicted = model_step(pde, data.states, data.actions, data.mu)
+def step_error(predicted: np.ndarray, states: np.ndarray, next_states: np.ndarray) -> float:
+    """A model's one-step error, ``||predicted - next_states|| / ||next_states - states||``
+    (0: exact; 1: no better than standing still; ``inf`` where the model blew up)."""
     if not np.all(np.isfinite(predicted)):
-        return float("inf")  # a term the data did not pin down
-    change = np.linalg.norm(data.next_states - data.states)
-    return float(np.linalg.norm(predicted - data.next_states) / change)
+        return float("inf")  # the model blows up: a term the data did not pin down
+    return float(np.linalg.norm(predicted - next_states) / np.linalg.norm(next_states - states))
 
 
 def _design(template: ParametricPDE, data: FieldData, terms, modes: np.ndarray):
@@ -430,7 +431,7 @@ def identify_field_model(
 
 def _refine(template, terms, coefficients, data: FieldData, setting, iterations: int = 6):
     """The kept terms' coefficients (and the gain) that make the model's own control step
-    (:func:`model_step`) closest to the data's, by Gauss-Newton from the trapezoid fit's,
+    (:func:`stepper`) closest to the data's, by Gauss-Newton from the trapezoid fit's,
     with the Jacobian by finite differences: ``(coefficients, step error)``. Fitted on at
     most :data:`REFINE_TRANSITIONS` transitions spread over the data; the error is
     :func:`step_error` on all of them."""
@@ -443,7 +444,7 @@ def _refine(template, terms, coefficients, data: FieldData, setting, iterations:
         c = coefficients.copy()
         c[kept] = values
         pde, _ = _model(template, terms, c, None, linear=False, **setting)
-        predicted = model_step(pde, sample.states, sample.actions, sample.mu)
+        predicted = stepper(pde)(sample.states, sample.actions, sample.mu)
         return ((predicted - sample.next_states) / scale).ravel()
 
     values = coefficients[kept].copy()
@@ -470,7 +471,8 @@ def _refine(template, terms, coefficients, data: FieldData, setting, iterations:
     out = coefficients.copy()
     out[kept] = values
     pde, _ = _model(template, terms, out, None, linear=False, **setting)
-    return out, step_error(pde, data)
+    predicted = stepper(pde)(data.states, data.actions, data.mu)
+    return out, step_error(predicted, data.states, data.next_states)
 
 
 def _model(
