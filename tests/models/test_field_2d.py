@@ -8,7 +8,13 @@ from test_field import assert_recovered
 
 from sparsepolicy.envs import check_pde, pde_entry
 from sparsepolicy.envs.identified import IdentifiedPDE, field_library
-from sparsepolicy.experiments.identify import collect_field_data, identify, one_step_error
+from sparsepolicy.experiments.identify import (
+    collect_field_data,
+    identify,
+    load_model,
+    one_step_error,
+    save_identification,
+)
 
 #: 2-D KS in the library's terms: y_t = -lap y - lap^2 y - |grad y|^2 / 2
 #: - mu (cos(4 pi x / 22) + cos(4 pi y / 22)) + u, its mean held (ks2d's module docstring).
@@ -27,7 +33,7 @@ def ks2d_identification():
 
 
 def test_ks2d_is_recovered_from_2000_control_steps_within_2_percent_and_nothing_else(
-    ks2d_identification,
+    ks2d_identification, tmp_path
 ):
     # the forcing is small beside the derivatives, 0.5% of lap^2 y's share: the set of
     # terms is what says nothing spurious was kept
@@ -35,6 +41,9 @@ def test_ks2d_is_recovered_from_2000_control_steps_within_2_percent_and_nothing_
     fit = ks2d_identification.fit
     # the data's mean never moved (mean-zero jets, the mean of |grad y|^2 left out): held
     assert fit.pde.conserves_mean
+    # saved and loaded, the same model, its held mean included
+    loaded = load_model(save_identification(ks2d_identification, tmp_path / "m"))
+    assert loaded.to_dict() == fit.pde.to_dict() and loaded.conserves_mean
 
 
 def test_the_true_2d_ks_written_in_the_library_steps_as_the_solver_does():

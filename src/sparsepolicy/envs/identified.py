@@ -373,6 +373,11 @@ class IdentifiedPDE(ParametricPDE):
         for t, c in self._nonlinear if pointwise else ():
             flux[t.power] = c if self.reaction else -c  # G = -i k turns (y^n)_x into -c
         self.polynomial_flux = tuple(flux) if pointwise else None
+        # the whole term's parts: summed on the grid's points, and the conservative fluxes,
+        # differentiated in Fourier space (one transform each)
+        self._on_points = [(t, c) for t, c in self._nonlinear if t.kind != "conservative"]
+        self._fluxes = [(t, c) for t, c in self._nonlinear if t.kind == "conservative"]
+        self._flux_derivative = torch.as_tensor(derivative_symbol(grid, "y_x"))[None, :]
         # the 2-D PDEs dealias their nonlinear term by the 2/3 rule; a conserved mean gets none
         mask = grid.dealias.copy() if grid.ndim == 2 else np.ones(grid.n_modes)
         if self.conserves_mean:
@@ -418,17 +423,11 @@ class IdentifiedPDE(ParametricPDE):
     def nonlinearity(self, Y: torch.Tensor, y: torch.Tensor) -> torch.Tensor | None:
         if not self._whole:
             return None
-        # the terms summed on the grid's points, one transform for all (and one more for
-        # the conservative fluxes, differentiated in Fourier space)
-        fields = Fields(self.grid, Y, y)
-        pointwise = {False: torch.zeros_like(y), True: torch.zeros_like(y)}
-        for term, c in self._nonlinear:
-            conservative = term.kind == "conservative"
-            pointwise[conservative] = pointwise[conservative] + c * term.pointwise(fields)
-        out = spectra(self.grid, pointwise[False])
-        if any(t.kind == "conservative" for t, _ in self._nonlinear):
-            ik = torch.as_tensor(derivative_symbol(self.grid, "y_x"))
-            out = out + ik * spectra(self.grid, pointwise[True])
+        fields = Fields(self.grid, Y, y)  # a whole term has a part on the points
+        out = spectra(self.grid, sum(c * t.pointwise(fields) for t, c in self._on_points))
+        if self._fluxes:
+            flux = sum(c * t.pointwise(fields) for t, c in self._fluxes)
+            out = out + self._flux_derivative * spectra(self.grid, flux)
         return self._mask * out
 
     def advection_speed(self, Y: torch.Tensor, y: torch.Tensor) -> torch.Tensor | None:

@@ -418,7 +418,7 @@ class Identification:
 
 def _mode_set(grid, modes: np.ndarray) -> str:
     """How a fit's modes print: ``0-5, 9`` for modes 0, 1, 2, 3, 4, 5, 9 of a 1-D grid;
-    ``|k| <= 1.43`` on 2-D, whose flat indices say nothing."""
+    ``|k| from 0.286 to 1.46`` on 2-D, whose flat indices say nothing."""
     if grid.ndim == 1:
         return _ranges(modes)
     size = np.sqrt(-grid.laplacian[modes])

@@ -76,7 +76,7 @@ from sparsepolicy.experiments.runs import (
     write_train_seconds,
 )
 from sparsepolicy.experiments.stages import distill_stage, prune_stage
-from sparsepolicy.models import SensorModelTask
+from sparsepolicy.models import FieldFit, SensorModelTask
 from sparsepolicy.policies import save_actor
 from sparsepolicy.policies.distill import require_method
 
@@ -109,7 +109,7 @@ def _warn_if_unexplained(identification) -> None:
     """Say so where a field model does not explain its data (a term outside its library):
     a law learned inside it, or from its episodes, may not control the true PDE."""
     fit = identification.fit
-    if getattr(fit, "explained", True):
+    if not isinstance(fit, FieldFit) or fit.explained:  # a sensor model has no library
         return
     warnings.warn(
         f"the field model of {identification.env} does not explain its data (residual "

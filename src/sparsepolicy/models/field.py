@@ -59,7 +59,7 @@ from sparsepolicy.envs.identified import (
     spectra,
 )
 from sparsepolicy.envs.solvers import make_solver
-from sparsepolicy.policies.regression import thresholded_least_squares
+from sparsepolicy.policies.regression import contribution_floor, thresholded_least_squares
 
 __all__ = ["FieldData", "FieldFit", "identify_field_model"]
 
@@ -397,7 +397,8 @@ def identify_field_model(
     )
     if residual <= unexplained_level:
         X, _ = _design(template, data, terms, modes)  # each term's size in one step
-        pde, shares = _model(template, terms, coefficients, X, linear=True, **setting)
+        pde = _pde(template, terms, coefficients, linear=True, **setting)
+        shares = _shares(terms, coefficients, X)
         return FieldFit(pde, modes, residual, True, unexplained_level, shares, linear=True)
     modes = _lowest_modes(grid, energetic & slow)
     mean_mu = data.mu.mean(axis=0)
@@ -415,8 +416,8 @@ def identify_field_model(
     if residual > unexplained_level:  # the step may be too long for the trapezoid rule
         candidate, error = _refine(template, terms, coefficients, data, setting)
         # the terms the trapezoid rule's bias kept, by the regressor's own rule, once
-        size = np.abs(candidate) * np.sqrt(np.mean(X**2, axis=0))
-        small = (candidate != 0) & (size < tolerance * np.std(b))
+        rms, floor = contribution_floor(X, b, tolerance)
+        small = (candidate != 0) & (np.abs(candidate) * rms[:, 0] < floor[0])
         small[-1] = False  # the gain
         if small.any():
             candidate, error = _refine(
@@ -424,7 +425,8 @@ def identify_field_model(
             )
         if error < residual:
             coefficients, residual, refined = candidate, error, True
-    pde, shares = _model(template, terms, coefficients, X, linear=False, **setting)
+    pde = _pde(template, terms, coefficients, linear=False, **setting)
+    shares = _shares(terms, coefficients, X)
     explained = residual <= unexplained_level
     return FieldFit(pde, modes, residual, explained, unexplained_level, shares, refined=refined)
 
@@ -443,7 +445,7 @@ def _refine(template, terms, coefficients, data: FieldData, setting, iterations:
     def residuals(values: np.ndarray) -> np.ndarray:
         c = coefficients.copy()
         c[kept] = values
-        pde, _ = _model(template, terms, c, None, linear=False, **setting)
+        pde = _pde(template, terms, c, linear=False, **setting)
         predicted = stepper(pde)(sample.states, sample.actions, sample.mu)
         return ((predicted - sample.next_states) / scale).ravel()
 
@@ -470,30 +472,27 @@ def _refine(template, terms, coefficients, data: FieldData, setting, iterations:
             break
     out = coefficients.copy()
     out[kept] = values
-    pde, _ = _model(template, terms, out, None, linear=False, **setting)
-    predicted = stepper(pde)(data.states, data.actions, data.mu)
+    predicted = stepper(_pde(template, terms, out, linear=False, **setting))(
+        data.states, data.actions, data.mu
+    )
     return out, step_error(predicted, data.states, data.next_states)
 
 
-def _model(
-    template, terms, coefficients, X, linear: bool, **setting
-) -> tuple[IdentifiedPDE, dict[str, float]]:
-    """The model of ``coefficients`` (the terms', then the gain) and each kept term's share,
-    from its column of the trapezoid design ``X`` (its size over one step; ``None``: no
-    shares); a linear fit takes the template's increments. ``setting``: the model's other
-    arguments."""
-    shares = {}
-    if X is not None:
-        contribution = np.abs(coefficients) * np.linalg.norm(X, axis=0)
-        names = [t.name for t in terms] + ["u"]
-        shares = {
-            n: float(c / contribution.max()) for n, c in zip(names, contribution, strict=True) if c
-        }
-    pde = IdentifiedPDE(
+def _pde(template, terms, coefficients, linear: bool, **setting) -> IdentifiedPDE:
+    """The model of ``coefficients`` (the terms', then the gain); a linear fit takes the
+    template's increments. ``setting``: the model's other arguments."""
+    return IdentifiedPDE(
         template,
         {t.name: float(c) for t, c in zip(terms, coefficients, strict=False) if c},
         gain=float(coefficients[-1]),
         forcing_is_increment=linear and template.forcing_is_increment,
         **setting,
     )
-    return pde, shares
+
+
+def _shares(terms, coefficients, X) -> dict[str, float]:
+    """Each kept term's share of the largest contribution, from its column of the trapezoid
+    design ``X`` (its size over one step)."""
+    contribution = np.abs(coefficients) * np.linalg.norm(X, axis=0)
+    names = [t.name for t in terms] + ["u"]
+    return {n: float(c / contribution.max()) for n, c in zip(names, contribution, strict=True) if c}

@@ -38,6 +38,17 @@ def _adam(
         optimizer.step()
 
 
+def contribution_floor(
+    theta: np.ndarray, y: np.ndarray, tolerance: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The thresholding rule's two sides: each feature's RMS ``rms(theta_f)``, ``(n_features,
+    1)``, and the smallest kept contribution ``tolerance`` times each output's std (1 where
+    it is 0), ``(n_outputs,)``. A term is kept while ``|coef_f| rms(theta_f)`` reaches it."""
+    y2 = y[:, None] if y.ndim == 1 else y
+    std = y2.std(axis=0)
+    return np.sqrt(np.square(theta).mean(axis=0))[:, None], tolerance * np.where(std > 0, std, 1.0)
+
+
 def thresholded_least_squares(
     theta: np.ndarray, y: np.ndarray, tolerance: float, coef: np.ndarray | None = None
 ) -> np.ndarray:
@@ -68,9 +79,7 @@ def thresholded_least_squares(
 
     full = np.ones((theta.shape[1], y2.shape[1]), bool)
     coef = refit(full) if coef is None else np.asarray(coef, np.float64).reshape(full.shape)
-    rms = np.sqrt(np.square(theta).mean(axis=0))[:, None]
-    std = y2.std(axis=0)
-    floor = tolerance * np.where(std > 0, std, 1.0)
+    rms, floor = contribution_floor(theta, y2, tolerance)
     keep = coef != 0
     for _ in range(theta.shape[1] + 1):  # each pass drops a term or stops
         keep &= np.abs(coef) * rms >= floor
