@@ -24,6 +24,7 @@ from collections.abc import Callable
 import numpy as np
 import torch
 
+from sparsepolicy._threads import set_threads
 from sparsepolicy.policies import HardConcreteGate, PolynomialLibrary, SparsePolynomialActor
 
 
@@ -55,7 +56,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=7)
     args = parser.parse_args()
 
-    torch.set_num_threads(1)
+    set_threads(1)
     torch.manual_seed(0)
     library = PolynomialLibrary(args.inputs, args.degree)
     actor = SparsePolynomialActor(args.inputs, args.actions, library, sparsity="l0").train()

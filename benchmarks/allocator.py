@@ -42,9 +42,9 @@ ROWS = {
 def child(kept: bool, steps: int) -> dict[str, float]:
     """ms per update of every row, in this process."""
     import numpy as np
-    import torch
 
     from sparsepolicy._memory import keep_freed_memory
+    from sparsepolicy._threads import set_threads
 
     if kept and not keep_freed_memory():
         raise SystemExit("this C library is not glibc: nothing to compare")
@@ -54,7 +54,7 @@ def child(kept: bool, steps: int) -> dict[str, float]:
     from sparsepolicy.experiments.build import build_agent
     from update_throughput import filled_buffer, rate
 
-    torch.set_num_threads(1)
+    set_threads(1)
     out = {}
     for label, (name, agent_name, td3, features) in ROWS.items():
         pde = pde_entry(name).pde

@@ -28,9 +28,8 @@ import tempfile
 import time
 from pathlib import Path
 
-import torch
-
 from field_model import print_table, real_steps_of, scores
+from sparsepolicy._threads import set_threads
 from sparsepolicy.experiments.config import preset
 from sparsepolicy.experiments.train import train
 
@@ -43,7 +42,7 @@ def main() -> None:
     parser.add_argument("--warmup", type=int, default=8)
     parser.add_argument("--td3-episodes", type=int, default=200, help="0: leave TD3 out")
     args = parser.parse_args()
-    torch.set_num_threads(1)
+    set_threads(1)
     paths = {}
     for budget in args.budgets.split(","):
         episodes, ratio = (int(v) for v in budget.split("/"))

@@ -18,8 +18,7 @@ import tempfile
 import time
 from pathlib import Path
 
-import torch
-
+from sparsepolicy._threads import set_threads
 from sparsepolicy.envs.core import BatchedControl
 from sparsepolicy.experiments.config import preset
 from sparsepolicy.experiments.train import train
@@ -40,7 +39,7 @@ def main() -> None:
     parser.add_argument("--agent", default="l0-local-td3")
     parser.add_argument("--episodes", type=int, default=32, help="episodes per PDE")
     args = parser.parse_args()
-    torch.set_num_threads(1)
+    set_threads(1)
     assert BatchedControl.step.__module__ == "sparsepolicy.envs.core"
     print(f"{args.agent}, 'default' preset, {args.episodes} episodes each, 1 thread\n")
     print(f"{'pde':<12}{'episodes':>9}{'steps':>7}{'wall s':>9}{'env s':>8}{'env share':>11}")

@@ -23,6 +23,7 @@ import time
 import numpy as np
 import torch
 
+from sparsepolicy._threads import set_threads
 from sparsepolicy.envs import TRANSIENT_CACHE, make_vec, pde_entry, registered_pdes
 from sparsepolicy.envs.reference import ReferenceKS
 from sparsepolicy.envs.solvers import CNAB2
@@ -77,7 +78,7 @@ def main() -> None:
     parser.add_argument("--pdes", default=",".join(registered_pdes()))
     parser.add_argument("--device", default="cpu", help="where the envs step (cpu, cuda, mps)")
     args = parser.parse_args()
-    torch.set_num_threads(1)
+    set_threads(1)
     sizes = sorted({1, *(int(s) for s in args.sizes.split(","))})
     pdes = [pde_entry(name) for name in args.pdes.split(",")]
     for entry in pdes:  # compile (or load) the kernels outside the timing

@@ -32,7 +32,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import torch
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 sys.path.append(str(EXAMPLES))
@@ -41,6 +40,7 @@ from black_boxes import ks_black_box  # noqa: E402
 from slow_task import slow  # noqa: E402
 
 import sparsepolicy  # noqa: E402
+from sparsepolicy._threads import set_threads  # noqa: E402
 from sparsepolicy.envs import ParametricPDEEnv, make_vec  # noqa: E402
 from sparsepolicy.experiments.config import preset  # noqa: E402
 from sparsepolicy.experiments.rollout import run_episodes  # noqa: E402
@@ -114,7 +114,7 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=250)
     parser.add_argument("--updates", type=int, default=100)
     args = parser.parse_args()
-    torch.set_num_threads(1)
+    set_threads(1)
     black_box = sparsepolicy.register_pde("ks-black-box", ks_black_box)
     costs: dict[str, list[float]] = {}
     for _ in range(args.repeats):

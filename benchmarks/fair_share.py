@@ -35,6 +35,7 @@ COMMANDS = {
     "evaluate-kolmogorov": ["evaluate", "{work}/kolmogorov-fast"],
     "train-ks": ["train", "--env", "ks", "--preset", "fast", "--out", "{tmp}/run", "--quiet"],
     "reproduce-smoke": ["reproduce", "--env", "ks", "--preset", "smoke", "--out", "{tmp}/study"],
+    "identify-ks2d": ["identify", "--env", "ks2d-8x8"],  # a fit's least squares: numpy's BLAS
 }
 
 #: The runs the evaluations read: directory name -> ``train`` arguments.

@@ -28,8 +28,8 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
-import torch
 
+from sparsepolicy._threads import set_threads
 from sparsepolicy.envs import pde_entry
 from sparsepolicy.experiments import preset
 from sparsepolicy.experiments.baselines import FEEDBACK_GAINS, actuator_sensors, feedback_policy
@@ -70,7 +70,7 @@ def main() -> None:
         "--test-sets-only", action="store_true", help="no training grid, no validation"
     )
     args = parser.parse_args()
-    torch.set_num_threads(1)
+    set_threads(1)
     entry = pde_entry(args.env)
     config = preset("default", entry.name)
     plan = [("training grid", entry.pde.parameters.grid_points(), 0.0)]

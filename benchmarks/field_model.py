@@ -35,8 +35,8 @@ import time
 from pathlib import Path
 
 import numpy as np
-import torch
 
+from sparsepolicy._threads import set_threads
 from sparsepolicy.experiments.confidence import interval
 from sparsepolicy.experiments.config import AGENTS, preset, read_run_config
 from sparsepolicy.experiments.evaluate import evaluate_run
@@ -98,7 +98,7 @@ def main() -> None:
     parser.add_argument("--out", help="keep the runs here (a finished one is not rerun)")
     parser.add_argument("--one", nargs=3, metavar=("PATH", "SEED", "OUT"), help=argparse.SUPPRESS)
     args = parser.parse_args()
-    torch.set_num_threads(1)
+    set_threads(1)
     if args.one:
         one_path(args.one[0], args.env, int(args.one[1]), args.steps, Path(args.one[2]))
         return

@@ -16,8 +16,8 @@ import argparse
 import copy
 
 import numpy as np
-import torch
 
+from sparsepolicy._threads import set_threads
 from sparsepolicy.envs import build_control, lattice_layout, pde_entry
 
 
@@ -56,7 +56,7 @@ def main() -> None:
     parser.add_argument("--gains", default="0.1,0.3,1")
     parser.add_argument("--steps", type=int, default=100)
     args = parser.parse_args()
-    torch.set_num_threads(1)
+    set_threads(1)
     gains = [0.0] + [float(g) for g in args.gains.split(",")]
     for name in args.pdes.split(","):
         pde = pde_entry(name).pde

@@ -75,11 +75,10 @@ def ours(hydrogym_re: float, steps: int, skip: int) -> dict[str, np.ndarray]:
     episode starts from the same state), warmed up as the env does (50 of HydroGym's time
     units from its initial state), then ``steps`` control steps uncontrolled; the statistics
     of every control step after the first ``skip``."""
-    import torch
-
+    from sparsepolicy._threads import set_threads
     from sparsepolicy.envs import make_vec, pde_entry, reynolds_from_hydrogym
 
-    torch.set_num_threads(1)
+    set_threads(1)
     entry = pde_entry("kolmogorov-hydrogym")
     reynolds = reynolds_from_hydrogym(hydrogym_re)
     env = make_vec(entry.env_id, 1, mu=[reynolds], max_episode_steps=steps)

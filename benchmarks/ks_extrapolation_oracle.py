@@ -20,8 +20,8 @@ import argparse
 import dataclasses
 
 import numpy as np
-import torch
 
+from sparsepolicy._threads import set_threads
 from sparsepolicy.envs import KS_PARAMETERS, KuramotoSivashinsky, register_pde
 from sparsepolicy.experiments import preset, train
 from sparsepolicy.experiments.evaluate import evaluation_sets, load_run_policy, run_policy
@@ -54,7 +54,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
     parser.add_argument("--episodes", type=int, default=None)
     parser.add_argument("--step", type=float, default=0.025, help="training grid spacing")
     args = parser.parse_args(argv)
-    torch.set_num_threads(1)  # as every command: extra threads spin (docs/speed.md)
+    set_threads(1)  # as every command: extra threads spin (docs/speed.md)
     parameters = covering_parameters(args.step)
 
     def covering_ks() -> KuramotoSivashinsky:

@@ -14,8 +14,8 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
-import torch
 
+from sparsepolicy._threads import set_threads
 from sparsepolicy.envs import leading_lyapunov_exponent, pde_entry
 
 
@@ -37,7 +37,7 @@ def main() -> None:
     parser.add_argument("--every", type=int, default=20, help="solver steps between them")
     parser.add_argument("--skip", type=int, default=10, help="first ones left out")
     args = parser.parse_args()
-    torch.set_num_threads(1)
+    set_threads(1)
     print(f"{'pde':<12}{'mu':>16}{'exponent (1/time)':>19}{'rms y':>8}")
     for name in args.pdes.split(","):
         for mu, exponent, rms in lyapunov(name, args.renormalisations, args.every, args.skip):

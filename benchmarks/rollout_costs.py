@@ -24,6 +24,7 @@ import time
 import numpy as np
 import torch
 
+from sparsepolicy._threads import set_threads
 from sparsepolicy.envs import DifferentiableControl, make_vec, pde_entry
 from sparsepolicy.experiments import preset, run_policy
 from sparsepolicy.experiments.evaluate import evaluate_policy, evaluation_plan
@@ -86,7 +87,7 @@ def main() -> None:
     parser.add_argument("--sizes", default="18,144")
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
-    torch.set_num_threads(1)
+    set_threads(1)
     print(f"{args.pde}: ms per control step, median of {args.repeats}")
     print(f"{'episodes':>9}{'diff. forward':>15}{'fwd + bwd':>11}{'env step':>10}{'x env':>8}")
     for n in (int(s) for s in args.sizes.split(",")):

@@ -28,9 +28,9 @@ import statistics
 import types
 
 import numpy as np
-import torch
 
 from sparsepolicy import keep_freed_memory
+from sparsepolicy._threads import set_threads
 from sparsepolicy.envs import pde_entry
 from sparsepolicy.experiments import preset
 from sparsepolicy.experiments.build import build_agent
@@ -62,7 +62,7 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=20)
     parser.add_argument("--pdes", default="ks,ks-44,ks-88,ks2d-8x8")
     args = parser.parse_args()
-    torch.set_num_threads(1)
+    set_threads(1)
     keep_freed_memory()
     cases = {}
     for name in args.pdes.split(","):

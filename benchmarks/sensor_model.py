@@ -29,9 +29,8 @@ import tempfile
 import time
 from pathlib import Path
 
-import torch
-
 import sparsepolicy
+from sparsepolicy._threads import set_threads
 from sparsepolicy.experiments.config import preset
 from sparsepolicy.experiments.train import train
 
@@ -54,7 +53,7 @@ def main() -> None:
     parser.add_argument("--degrees", default="1,2")
     parser.add_argument("--td3-episodes", type=int, default=200)
     args = parser.parse_args()
-    torch.set_num_threads(1)
+    set_threads(1)
     sparsepolicy.register_pde(TASK, black_box("ks"), replace=True)
     seeds = [int(s) for s in args.seeds.split(",")]
     paths = [(f"sensor model, degree {d}", int(d)) for d in args.degrees.split(",")]

@@ -48,6 +48,7 @@ from torch import nn
 from torch.utils.flop_counter import FlopCounterMode
 
 from sparsepolicy._hardware import cpu_description
+from sparsepolicy._threads import set_threads
 from sparsepolicy.agents import ReplayBuffer, StackedQ
 from sparsepolicy.agents.critics import critic_step
 from sparsepolicy.envs import KuramotoSivashinsky
@@ -258,7 +259,7 @@ def main() -> None:
     precisions = args.precisions.split(",")
     if not precisions or not set(precisions) <= set(dtypes):
         parser.error(f"--precisions must be a comma-separated subset of {list(dtypes)}")
-    torch.set_num_threads(1)
+    set_threads(1)
     pde, buf = KuramotoSivashinsky(), filled_buffer()
     powers = PolynomialLibrary(OBS, degree=3).powers.numpy()
     ours = {}

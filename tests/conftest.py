@@ -3,9 +3,9 @@
 import sys
 from pathlib import Path
 
-import torch
+from sparsepolicy._threads import set_threads
 
-torch.set_num_threads(1)
+set_threads(1)
 
 # The external tasks' modules are imported by name, here and in the worker processes they start
 # (which take this path): the tests' own (task_envs) and the examples' (pendulum_task, ...).

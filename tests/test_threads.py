@@ -30,7 +30,26 @@ def test_every_command_sets_its_threads_and_a_run_records_them(tmp_path, monkeyp
         argv = ["train", "--env", "cdr", "--preset", "smoke", "--episodes", "8", "--quiet"]
         assert main([*argv, "--out", str(out), "--threads", "2"]) == 0
         created = json.loads((out / "provenance.json").read_text())["created"]
-        assert created["threads"] == {"torch_threads": 2, "OMP_NUM_THREADS": "2"}
+        assert created["threads"] == {
+            "torch_threads": 2,
+            "blas_threads": 2,
+            "OMP_NUM_THREADS": "2",
+        }
         assert thread_settings()["torch_threads"] == 2
     finally:
         set_threads(1)  # the tests' own setting (conftest)
+
+
+def test_numpy_s_blas_takes_the_same_count_as_torch():
+    from threadpoolctl import threadpool_info
+
+    def blas() -> set[int]:
+        return {p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas"}
+
+    try:
+        set_threads(2)
+        assert blas() == {2}
+        set_threads(1)  # a fit's least squares spins beside a busy process otherwise
+        assert blas() == {1} and thread_settings()["blas_threads"] == 1
+    finally:
+        set_threads(1)

@@ -8,6 +8,11 @@ took 6.3x its quiet wall time and 4.4x its quiet user CPU with torch's default o
 and 1.6x and 1.0x with one thread, which is also as fast on the quiet machine (3.8 s against
 3.6 s). So every command sets one thread unless ``--threads`` or ``OMP_NUM_THREADS`` says
 otherwise, and a run records what it ran with (:func:`thread_settings`).
+
+numpy's BLAS (OpenBLAS: the least squares of every fit) has a pool of its own, one thread
+per core, whose threads spin the same way: a field model's fit (``identify --env ks2d-8x8``)
+took 8x its least-squares time beside one busy process with two BLAS threads. The same count
+therefore limits it (``benchmarks/fair_share.py``, ``identify-ks2d``).
 """
 
 from __future__ import annotations
@@ -15,6 +20,7 @@ from __future__ import annotations
 import os
 
 import torch
+from threadpoolctl import threadpool_info, threadpool_limits
 
 __all__ = ["THREAD_VARIABLES", "resolve_threads", "set_threads", "thread_settings"]
 
@@ -52,15 +58,21 @@ def resolve_threads(threads: int | None) -> int:
 
 
 def set_threads(threads: int | None) -> int:
-    """Set torch's intra-op threads to :func:`resolve_threads` of ``threads``; returns it."""
+    """Set torch's intra-op threads and numpy's BLAS threads to :func:`resolve_threads` of
+    ``threads``; returns it."""
     n = resolve_threads(threads)
     torch.set_num_threads(n)
+    threadpool_limits(n, user_api="blas")
     return n
 
 
 def thread_settings() -> dict[str, int | str]:
-    """What this process computes with: torch's intra-op threads and every variable of
-    :data:`THREAD_VARIABLES` that is set (for a run's provenance)."""
+    """What this process computes with: torch's intra-op threads, numpy's BLAS threads (the
+    most of its BLAS libraries) and every variable of :data:`THREAD_VARIABLES` that is set
+    (for a run's provenance)."""
+    blas = [pool["num_threads"] for pool in threadpool_info() if pool["user_api"] == "blas"]
     settings: dict[str, int | str] = {"torch_threads": torch.get_num_threads()}
+    if blas:
+        settings["blas_threads"] = max(blas)
     settings |= {name: os.environ[name] for name in THREAD_VARIABLES if name in os.environ}
     return settings

@@ -15,6 +15,7 @@ from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.torch_layers import NatureCNN
 
 import sparsepolicy  # (registers the environments)
+from sparsepolicy._threads import set_threads
 from sparsepolicy.envs import local_actor_layout, pde_entry
 from sparsepolicy.experiments import preset
 from sparsepolicy.experiments.build import build_actor
@@ -26,7 +27,7 @@ from sparsepolicy.integrations.sb3 import (
 )
 from sparsepolicy.policies import Equations, LocalPolynomialActor, SparsePolynomialActor
 
-torch.set_num_threads(1)  # 2-core CI machines: oversubscribed threads are ~10x slower
+set_threads(1)  # 2-core CI machines: oversubscribed threads are ~10x slower
 
 CDR = "sparsepolicy/ConvectionDiffusionReaction-v0"
 NAMES = [f"m{i}" for i in range(1, 9)] + ["nu", "c", "r"]

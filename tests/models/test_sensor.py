@@ -229,7 +229,11 @@ def test_dyna_adds_the_model_s_episodes_to_the_replay_and_counts_them_apart(tmp_
     rows = CsvLog(whole / "metrics.csv", []).read()
     episode = 40  # the ring's control steps per episode
     assert [int(r["real_steps"]) for r in rows] == [448 + k * 8 * episode for k in (1, 2, 3)]
-    assert [int(r["model_steps"]) for r in rows] == [0, 2 * 8 * episode, 4 * 8 * episode]
+    # two model rounds of 8 episodes per real round past the warm-up; an imagined episode
+    # ends early where its state leaves the model's bound (one of the last 16 here)
+    imagined = [int(r["model_steps"]) for r in rows]
+    assert imagined[:2] == [0, 2 * 8 * episode]
+    assert 4 * 8 * episode - episode < imagined[2] <= 4 * 8 * episode
     # every episode, real or imagined, brings its updates: 10 per episode in the smoke preset
     assert [int(r["updates"]) for r in rows] == [0, 3 * 8 * 10, 6 * 8 * 10]
     part = tmp_path / "part"

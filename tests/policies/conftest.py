@@ -1,6 +1,6 @@
 """Shared set-up for the policies tests."""
 
-import torch
+from sparsepolicy._threads import set_threads
 
 # Oversubscribed torch threads make these small ops ~10x slower on the shared 2-core machines.
-torch.set_num_threads(1)
+set_threads(1)

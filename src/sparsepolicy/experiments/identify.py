@@ -69,9 +69,11 @@ __all__ = [
     "save_recording",
 ]
 
-#: Seeds of the identification episodes, of the held-out ones and of the refits' (apart from
-#: evaluation's).
-DATA_SEED, HOLDOUT_SEED, REFIT_SEED = 4_100, 4_200, 4_300
+#: Seeds of the identification episodes and of the refits' (apart from evaluation's).
+DATA_SEED, REFIT_SEED = 4_100, 4_300
+
+#: One episode in this many (at least one) of an identification measures the model.
+HOLDOUT_EVERY = 8
 
 
 #: Std of the exploration noise on half of a refit's episodes (the law's own actions are the
@@ -80,6 +82,9 @@ EXPLORATION = 0.3
 
 #: Control steps after which the held-out rollout error is reported (and the episode's end).
 ROLLOUT_HORIZONS = (1, 10)
+
+#: The held-out rollouts start at this many states along each held-out episode, side by side.
+ROLLOUT_STARTS = 8
 
 
 @dataclass(frozen=True)
@@ -109,6 +114,33 @@ class Recording:
     def real_steps(self) -> int:
         """The control steps the episodes took."""
         return int(self.alive.sum())
+
+    def pieces(self, n: int) -> Recording:
+        """Each episode cut into ``n`` consecutive pieces of ``T // n`` steps (the rest
+        dropped), the pieces side by side as episodes of their own: a held-out episode's
+        rollouts start at ``n`` of its states."""
+        length = self.actions.shape[0] // n
+        cut = {
+            f.name: np.concatenate(
+                [
+                    getattr(self, f.name)[j * length : (j + 1) * length + (f.name == "fields")]
+                    for j in range(n)
+                ],
+                axis=1,
+            )
+            for f in dataclasses.fields(Recording)
+            if f.name != "mu"
+        }
+        return Recording(**cut, mu=np.concatenate([self.mu] * n))
+
+    def episodes(self, index: np.ndarray) -> Recording:
+        """The recording of the episodes (columns) ``index`` alone."""
+        return Recording(
+            **{
+                f.name: getattr(self, f.name)[index if f.name == "mu" else (slice(None), index)]
+                for f in dataclasses.fields(Recording)
+            }
+        )
 
 
 def record_episodes(
@@ -438,24 +470,31 @@ def _ranges(modes: np.ndarray) -> str:
 def identify(
     env: str, control_steps: int = 2000, num_envs: int = 8, seed: int = 0, **fit_options: Any
 ) -> Identification:
-    """Spend ``control_steps`` real control steps of ``env`` on a model: seven eighths fit
-    it, one eighth, from other episodes, measures it (:func:`one_step_error`,
-    :func:`rollout_errors`). A PDE gets a field model
-    (:func:`~sparsepolicy.models.identify_field_model`), an external task a sensor model
-    (:func:`~sparsepolicy.models.identify_sensor_model`, shared by the sensors where the
-    task's layout allows).
+    """Spend ``control_steps`` real control steps of ``env`` on a model: ``num_envs``
+    episodes side by side (:func:`record_episodes`, one warm-up for all), of which one in
+    :data:`HOLDOUT_EVERY` (at least one, the last first: an actuated one) measures it
+    (:func:`one_step_error`, :func:`rollout_errors`) and the others fit it. A PDE gets a
+    field model (:func:`~sparsepolicy.models.identify_field_model`), an external task a
+    sensor model (:func:`~sparsepolicy.models.identify_sensor_model`, shared by the sensors
+    where the task's layout allows).
 
     Args:
         env: A registered PDE (1-D or 2-D) or task.
         control_steps: Real control steps in all.
-        num_envs: Episodes of the fit, run side by side.
+        num_envs: Episodes, run side by side (at least 2: one to fit, one to measure).
         seed: Offset of the data's seeds (each seed its own episodes).
         **fit_options: For the fit (``tolerance``; a sensor model's ``degree`` and
             ``delays``).
+
+    Raises:
+        ValueError: Fewer than 2 episodes, or fewer steps than episodes.
     """
-    held_out = control_steps // 8
-    data = record_episodes(env, control_steps - held_out, num_envs, DATA_SEED + seed)
-    holdout = record_episodes(env, held_out, num_envs, HOLDOUT_SEED + seed)
+    if num_envs < 2:
+        raise ValueError(f"num_envs must be at least 2 (one fits, one measures); got {num_envs}")
+    recording = record_episodes(env, control_steps, num_envs, DATA_SEED + seed)
+    held = np.zeros(num_envs, bool)
+    held[::-HOLDOUT_EVERY] = True
+    data, holdout = recording.episodes(~held), recording.episodes(held)
     return identify_from(env, [data], holdout, **fit_options)
 
 
@@ -484,7 +523,7 @@ def identify_from(
         fit,
         model,
         one_step_error(model, test),
-        rollout_errors(model, holdout),
+        rollout_errors(model, holdout.pieces(ROLLOUT_STARTS)),
         tuple(data),
         holdout,
     )

@@ -159,12 +159,11 @@ def job_state(job: Job) -> str:
 
 def run_job(job: Job) -> JobResult:
     """Train, resume or skip one job; never raises (a failure is a result)."""
-    import torch
-
     from sparsepolicy._memory import keep_freed_memory
+    from sparsepolicy._threads import set_threads
     from sparsepolicy.experiments.train import train
 
-    torch.set_num_threads(1)
+    set_threads(1)
     keep_freed_memory()  # a worker is a process of its own (local or Ray)
     start = time.perf_counter()
     try:
