@@ -442,8 +442,8 @@ class Identification:
                 + (
                     " (the model blows up within one step)" if self.one_step_error == np.inf else ""
                 ),
-                f"held-out rollout error (of the state's size, median of episodes): {rollout} "
-                "control steps",
+                f"held-out rollout error (of the state's size, median of {ROLLOUT_STARTS} starts "
+                f"along each held-out episode): {rollout} control steps",
             ]
         )
 
