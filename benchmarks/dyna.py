@@ -62,7 +62,9 @@ def main() -> None:
                 start = time.perf_counter()
                 run = train(config, Path(tmp) / f"{seed}-{i}")
                 wall = time.perf_counter() - start
-                table.append((name, seed, real_steps_of(run), wall, scores(run, args.env)))
+                table.append(
+                    (name, seed, real_steps_of(run), {"wall s": wall}, scores(run, args.env))
+                )
                 print(f"# {name}, seed {seed}: {wall:.1f} s", flush=True)
     print_table(table)
 

@@ -76,17 +76,22 @@ def scores(run: Path, env: str = "ks") -> dict[str, float]:
 
 
 def one_path(path: str, env: str, seed: int, steps: int, out: Path) -> None:
-    """Train one path's law into ``out`` and write its wall time (identification included)
-    and real control steps to ``out / "cost.json"``: run in a process of its own, so no path
-    finds another's cached transients or compiled kernels."""
-    start = time.perf_counter()
+    """Train one path's law into ``out`` and write its wall and CPU time (identification
+    included) and real control steps to ``out / "cost.json"``: run in a process of its own,
+    so no path finds another's cached transients or compiled kernels. The CPU time is the
+    process's, which another job on the machine inflates less than the wall time."""
+    start, cpu = time.perf_counter(), time.process_time()
     if path == "model":  # one agent identifies the model and trains inside it, with fast's
         agent = dict(agent="l0-local-model-apg", model_real_steps=steps)  # settings
         run = train(preset("default", env, seed=seed, **agent), out)
         real = int(CsvLog(run / "metrics.csv", []).read()[-1]["real_steps"])  # the model's
     else:
         real = real_steps_of(train(preset("fast", env, seed=seed), out))
-    cost = {"wall": time.perf_counter() - start, "real_steps": real}
+    cost = {
+        "wall": time.perf_counter() - start,
+        "cpu": time.process_time() - cpu,
+        "real_steps": real,
+    }
     (out / "cost.json").write_text(json.dumps(cost))
 
 
@@ -111,38 +116,40 @@ def main() -> None:
                 if not (out / "cost.json").exists():  # a run of an earlier call is kept
                     subprocess.run([*command, "--one", path, str(seed), str(out)], check=True)
                 cost = json.loads((out / "cost.json").read_text())
-                table.append((path, seed, cost["real_steps"], cost["wall"], scores(out, args.env)))
+                times = {"wall s": cost["wall"], "cpu s": cost.get("cpu", float("nan"))}
+                table.append((path, seed, cost["real_steps"], times, scores(out, args.env)))
                 print(f"# {path}, seed {seed}: {cost['wall']:.1f} s", flush=True)
-    print_table(table, "wall s (fit + train)")
+    print_table(table)
 
 
-def print_table(table: list, wall: str = "wall s") -> None:
-    """``(path, seed, real steps, wall seconds, scores)`` rows as a markdown table, one row per
+def print_table(table: list) -> None:
+    """``(path, seed, real steps, timings, scores)`` rows as a markdown table, one row per
     seed and path, then each path's medians and, over several seeds, its means with their
     95% bootstrap intervals over the seeds (:func:`~sparsepolicy.experiments.confidence.
-    interval`; the benchmarks of laws from few real steps)."""
-    columns = list(table[0][4])
-    print(f"| path | seed | real control steps | {wall} | " + " | ".join(columns) + " |")
-    print("|---|---:|---:|---:|" + "---:|" * len(columns))
+    interval`; the benchmarks of laws from few real steps). ``timings``: seconds by column
+    name (``{"wall s": ...}``; the field-model benchmark's identification is included)."""
+    timed, columns = list(table[0][3]), list(table[0][4])
+    print("| path | seed | real control steps | " + " | ".join(timed + columns) + " |")
+    print("|---|---:|---:|" + "---:|" * (len(timed) + len(columns)))
     for path, seed, steps, seconds, score in table:
-        cells = " | ".join(f"{score[c]:.4f}" for c in columns)
-        print(f"| {path} | {seed} | {steps:,} | {seconds:.1f} | {cells} |")
+        cells = [f"{seconds[c]:.1f}" for c in timed] + [f"{score[c]:.4f}" for c in columns]
+        print(f"| {path} | {seed} | {steps:,} | " + " | ".join(cells) + " |")
     for path in dict.fromkeys(r[0] for r in table):
         rows = [r for r in table if r[0] == path]
-        cells = " | ".join(f"{statistics.median(r[4][c] for r in rows):.4f}" for c in columns)
+        cells = [f"{statistics.median(r[3][c] for r in rows):.1f}" for c in timed]
+        cells += [f"{statistics.median(r[4][c] for r in rows):.4f}" for c in columns]
         steps = statistics.median(r[2] for r in rows)
-        seconds = statistics.median(r[3] for r in rows)
-        print(f"| {path}, median | - | {steps:,.0f} | {seconds:.1f} | {cells} |")
+        print(f"| {path}, median | - | {steps:,.0f} | " + " | ".join(cells) + " |")
     for path in dict.fromkeys(r[0] for r in table):
         rows = [r for r in table if r[0] == path]
         if len(rows) < 2:
             continue
-        cells = []
+        cells = ["-"] * len(timed)
         for c in columns:
             seeds = np.array([[r[4][c]] for r in rows])  # (runs, 1): a seed's set mean
             low, high = interval(seeds)
             cells.append(f"{seeds.mean():.4f} [{low:.4f}, {high:.4f}]")
-        print(f"| {path}, mean [95%] | - | - | - | " + " | ".join(cells) + " |")
+        print(f"| {path}, mean [95%] | - | - | " + " | ".join(cells) + " |")
 
 
 if __name__ == "__main__":

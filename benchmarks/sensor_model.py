@@ -79,7 +79,7 @@ def main() -> None:
                 start = time.perf_counter()
                 run = train(config, Path(tmp) / f"{seed}-{degree}")
                 wall = time.perf_counter() - start
-                table.append((name, seed, real_steps_of(run), wall, scores(run, TASK)))
+                table.append((name, seed, real_steps_of(run), {"wall s": wall}, scores(run, TASK)))
                 print(f"# {name}, seed {seed}: {wall:.1f} s", flush=True)
     print_table(table)
 

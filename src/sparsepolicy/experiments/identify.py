@@ -151,7 +151,8 @@ def record_episodes(
     law: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> Recording:
     """``num_envs`` episodes of ``control_steps // num_envs`` steps of ``env`` on
-    training-grid parameters (drawn with ``seed``): without a ``law`` the first half
+    training-grid parameters (drawn with ``seed``, each once before any twice):
+    without a ``law`` the first half
     uncontrolled, the second under actions uniform in ``[-1, 1]``; with one (a refit's data,
     where the law now takes the flow) the first half under the law, the second under the law
     plus Gaussian noise of std :data:`EXPLORATION` (clipped to ``[-1, 1]``).
@@ -166,7 +167,9 @@ def record_episodes(
     task = entry.pde if entry.is_task else None
     rng = np.random.default_rng(seed)
     grid = entry.pde.parameters.grid_points()
-    mu = grid[rng.choice(len(grid), num_envs)]
+    # every grid point once before any twice: a held-out episode has a parameter of its own
+    rounds = -(-num_envs // len(grid))
+    mu = grid[np.concatenate([rng.permutation(len(grid)) for _ in range(rounds)])[:num_envs]]
     random_rows = np.arange(num_envs) >= num_envs // 2
     vec = make_vec(entry.env_id, num_envs, autoreset_mode="Disabled", max_episode_steps=steps)
 
