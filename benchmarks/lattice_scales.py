@@ -1,0 +1,95 @@
+"""Where does a 2-D flow's c1 live: in the scales its sensor lattice resolves, or finer?
+
+``c1 = mean(y^2)`` over the grid is, by Parseval, a sum over the state's Fourier modes. For
+each policy (the zero action, proportional feedback ``a_i = -tanh(K s_i)``, and the selected
+laws of ``--runs``) this runs the protocol's clean test sets of ``--env`` and splits every
+step's ``c1`` into the modes a lattice of ``n x n`` sensors resolves without aliasing
+(``max(|kx|, |ky|) <= n / 2`` in units of the domain's wavenumber) and the finer ones, then
+prints the episode means: what a law of those sensors can see of what it is scored on.
+
+    python benchmarks/lattice_scales.py [--env kolmogorov-hydrogym] [--gain 1] [--runs DIR ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from sparsepolicy._threads import set_threads
+from sparsepolicy.envs import make_vec, pde_entry
+from sparsepolicy.experiments import preset
+from sparsepolicy.experiments.baselines import actuator_sensors, feedback_policy
+from sparsepolicy.experiments.evaluate import EVAL_SEED, evaluation_plan, load_run_policy
+from sparsepolicy.experiments.rollout import run_episodes
+
+
+def resolved_modes(pde) -> np.ndarray:
+    """``(ny, nx)`` bool: the modes of ``numpy.fft.fft2`` on the grid that the sensor lattice
+    (``sqrt(n_sensors)`` per side) resolves without aliasing."""
+    per_side = round(np.sqrt(pde.n_sensors))
+    ky = np.fft.fftfreq(pde.grid.ny, 1.0 / pde.grid.ny)
+    kx = np.fft.fftfreq(pde.grid.nx, 1.0 / pde.grid.nx)
+    return np.maximum(np.abs(ky)[:, None], np.abs(kx)[None, :]) <= per_side / 2
+
+
+def split_c1(env: str, policy, mu: np.ndarray, steps: int | None) -> dict[str, float]:
+    """Mean over the episodes and their steps of ``c1``, the env's own (a check), and its
+    parts in the resolved and the finer modes (a step's ``c1`` is its starting state's)."""
+    entry = pde_entry(env)
+    pde = entry.pde
+    vec = make_vec(entry.env_id, len(mu), autoreset_mode="Disabled", max_episode_steps=steps)
+    episodes = run_episodes(vec, policy, seed=EVAL_SEED, mu=mu, record=True)
+    vec.close()
+    alive = np.arange(len(episodes.states) - 1)[:, None] < episodes.steps[None, :]
+    y = episodes.states[:-1][alive]  # (alive steps, n_points): each step's starting state
+    power = np.abs(np.fft.fft2(y.reshape(-1, pde.grid.ny, pde.grid.nx))) ** 2
+    power /= pde.grid.n_points**2  # Parseval: the modes' sum is mean(y^2)
+    seen = resolved_modes(pde)
+    return {
+        "env c1": float(np.sum(episodes.c1 * episodes.steps) / episodes.steps.sum()),
+        "resolved": float(power[:, seen].sum() / len(y)),
+        "finer": float(power[:, ~seen].sum() / len(y)),
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--env", default="kolmogorov-hydrogym")
+    parser.add_argument("--gain", type=float, default=1.0, help="the feedback's gain K")
+    parser.add_argument("--runs", nargs="*", default=[], help="run directories to score beside")
+    args = parser.parse_args()
+    set_threads(1)
+    entry = pde_entry(args.env)
+    config = preset("default", entry.name)
+    sets = {
+        name: mu for name, mu, noise in evaluation_plan(entry.pde.parameters, config) if not noise
+    }
+    sets.pop("validation", None)
+    weights = actuator_sensors(entry.pde)
+    policies = {"zero action": lambda obs: np.zeros((len(obs), entry.pde.n_actuators))}
+    if weights is not None:
+        policies[f"feedback K={args.gain:g}"] = feedback_policy(weights, args.gain)
+    for run in args.runs:
+        policy, _, run_config = load_run_policy(run, "selected")
+        policies[f"{run_config.agent} seed {run_config.seed}"] = policy
+    per_side = round(np.sqrt(entry.pde.n_sensors))
+    print(
+        f"{args.env}: c1 split at the {per_side} x {per_side} lattice's resolution "
+        f"(max(|kx|, |ky|) <= {per_side / 2:g}), clean test sets"
+    )
+    print("| policy | set | c1 (env) | c1 | resolved | finer | finer share |")
+    print("|---|---|---:|---:|---:|---:|---:|")
+    for name, policy in policies.items():
+        for set_name, mu in sets.items():
+            s = split_c1(entry.name, policy, mu, config.max_episode_steps)
+            total = s["resolved"] + s["finer"]
+            print(
+                f"| {name} | {set_name} | {s['env c1']:.4f} | {total:.4f} | {s['resolved']:.4f} "
+                f"| {s['finer']:.4f} | {s['finer'] / total:.3f} |",
+                flush=True,
+            )
+
+
+if __name__ == "__main__":
+    main()
