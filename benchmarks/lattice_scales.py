@@ -5,7 +5,10 @@ each policy (the zero action, proportional feedback ``a_i = -tanh(K s_i)``, and 
 laws of ``--runs``) this runs the protocol's clean test sets of ``--env`` and splits every
 step's ``c1`` into the modes a lattice of ``n x n`` sensors resolves without aliasing
 (``max(|kx|, |ky|) <= n / 2`` in units of the domain's wavenumber) and the finer ones, then
-prints the episode means: what a law of those sensors can see of what it is scored on.
+prints the episode means: what a law of those sensors can see of what it is scored on. The
+last column is the part in the modes that do not vary along ``x`` (``kx = 0``: the
+streamwise mean, where Kolmogorov flow's laminar profile lies); the two before it are the
+mean ``c1`` over the episodes' first and last quarters (a transient, or where it stays).
 
     python benchmarks/lattice_scales.py [--env kolmogorov-hydrogym] [--gain 1] [--runs DIR ...]
 """
@@ -46,7 +49,13 @@ def split_c1(env: str, policy, mu: np.ndarray, steps: int | None) -> dict[str, f
     power = np.abs(np.fft.fft2(y.reshape(-1, pde.grid.ny, pde.grid.nx))) ** 2
     power /= pde.grid.n_points**2  # Parseval: the modes' sum is mean(y^2)
     seen = resolved_modes(pde)
+    c1 = np.mean(y * y, axis=1)
+    quarter = np.arange(len(episodes.states) - 1) * 4 // int(episodes.steps.max())
+    step_of = np.broadcast_to(quarter[:, None], alive.shape)[alive]
     return {
+        "first quarter": float(c1[step_of == 0].mean()),
+        "last quarter": float(c1[step_of == 3].mean()),
+        "kx = 0": float(power[:, :, 0].sum() / len(y)),
         "env c1": float(np.sum(episodes.c1 * episodes.steps) / episodes.steps.sum()),
         "resolved": float(power[:, seen].sum() / len(y)),
         "finer": float(power[:, ~seen].sum() / len(y)),
@@ -78,15 +87,19 @@ def main() -> None:
         f"{args.env}: c1 split at the {per_side} x {per_side} lattice's resolution "
         f"(max(|kx|, |ky|) <= {per_side / 2:g}), clean test sets"
     )
-    print("| policy | set | c1 (env) | c1 | resolved | finer | finer share |")
-    print("|---|---|---:|---:|---:|---:|---:|")
+    print(
+        "| policy | set | c1 (env) | c1 | resolved | finer | finer share | first quarter "
+        "| last quarter | kx = 0 |"
+    )
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     for name, policy in policies.items():
         for set_name, mu in sets.items():
             s = split_c1(entry.name, policy, mu, config.max_episode_steps)
             total = s["resolved"] + s["finer"]
             print(
                 f"| {name} | {set_name} | {s['env c1']:.4f} | {total:.4f} | {s['resolved']:.4f} "
-                f"| {s['finer']:.4f} | {s['finer'] / total:.3f} |",
+                f"| {s['finer']:.4f} | {s['finer'] / total:.3f} | {s['first quarter']:.4f} "
+                f"| {s['last quarter']:.4f} | {s['kx = 0']:.4f} |",
                 flush=True,
             )
 
