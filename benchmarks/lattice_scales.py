@@ -11,6 +11,7 @@ streamwise mean, where Kolmogorov flow's laminar profile lies); the two before i
 mean ``c1`` over the episodes' first and last quarters (a transient, or where it stays).
 
     python benchmarks/lattice_scales.py [--env kolmogorov-hydrogym] [--gain 1] [--runs DIR ...]
+        [--steps N]
 """
 
 from __future__ import annotations
@@ -67,6 +68,7 @@ def main() -> None:
     parser.add_argument("--env", default="kolmogorov-hydrogym")
     parser.add_argument("--gain", type=float, default=1.0, help="the feedback's gain K")
     parser.add_argument("--runs", nargs="*", default=[], help="run directories to score beside")
+    parser.add_argument("--steps", type=int, default=None, help="episode length (the protocol's)")
     args = parser.parse_args()
     set_threads(1)
     entry = pde_entry(args.env)
@@ -83,9 +85,11 @@ def main() -> None:
         policy, _, run_config = load_run_policy(run, "selected")
         policies[f"{run_config.agent} seed {run_config.seed}"] = policy
     per_side = round(np.sqrt(entry.pde.n_sensors))
+    steps = args.steps or config.max_episode_steps or entry.pde.timeline.n_control_steps
     print(
         f"{args.env}: c1 split at the {per_side} x {per_side} lattice's resolution "
-        f"(max(|kx|, |ky|) <= {per_side / 2:g}), clean test sets"
+        f"(max(|kx|, |ky|) <= {per_side / 2:g}), clean test sets, "
+        f"episodes of {steps} control steps"
     )
     print(
         "| policy | set | c1 (env) | c1 | resolved | finer | finer share | first quarter "
@@ -94,7 +98,7 @@ def main() -> None:
     print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     for name, policy in policies.items():
         for set_name, mu in sets.items():
-            s = split_c1(entry.name, policy, mu, config.max_episode_steps)
+            s = split_c1(entry.name, policy, mu, steps)
             total = s["resolved"] + s["finer"]
             print(
                 f"| {name} | {set_name} | {s['env c1']:.4f} | {total:.4f} | {s['resolved']:.4f} "
