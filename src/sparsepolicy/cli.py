@@ -1177,11 +1177,11 @@ def _identify_parser(commands, common: argparse.ArgumentParser) -> None:
         "--steps",
         type=int,
         default=2000,
-        help="real control steps to spend, one episode in eight held out to measure the fit "
-        "(default: 2000)",
+        help="real control steps to spend, on the fit's episodes and one more per eight of "
+        "them, held out to measure it (default: 2000)",
     )
     ident.add_argument(
-        "--num-envs", type=int, default=8, help="episodes, side by side (default: 8)"
+        "--num-envs", type=int, default=8, help="episodes of the fit, side by side (default: 8)"
     )
     ident.add_argument(
         "--seed", type=int, default=0, help="offset of the episodes' seeds (default: 0)"
@@ -1224,11 +1224,8 @@ def identify_command(args: argparse.Namespace) -> int:
     from sparsepolicy.envs import pde_entry
     from sparsepolicy.experiments.identify import identify, save_identification
 
-    if args.steps < 1 or args.num_envs < 2:
-        raise ValueError(
-            f"--steps must be >= 1 and --num-envs >= 2 (one episode fits, one measures); got "
-            f"{args.steps}, {args.num_envs}"
-        )
+    if args.steps < 1 or args.num_envs < 1:
+        raise ValueError(f"--steps and --num-envs must be >= 1; got {args.steps}, {args.num_envs}")
     if not 0 <= args.tolerance < 1:
         raise ValueError(f"--tolerance must be in [0, 1); got {args.tolerance}")
     if not 1 <= args.degree <= 3:

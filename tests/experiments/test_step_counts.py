@@ -71,7 +71,7 @@ def test_the_model_based_agent_identifies_then_learns_inside_and_is_scored_on_th
     run = train(config, tmp_path / "run")
     assert (run / "model.json").exists()
     rows = metrics(run)
-    assert {int(r["real_steps"]) for r in rows} == {2000}  # the identification's, no more
+    assert {int(r["real_steps"]) for r in rows} == {1998}  # the identification's, no more
     assert int(rows[-1]["model_steps"]) == 18 * 250  # its validation comes after the row
     # the test sets in eval.csv were scored on the true KS: the final law scores the same
     with open(run / "eval.csv") as f:
@@ -99,6 +99,6 @@ def test_the_real_steps_figure_puts_the_model_based_law_at_its_model_s_cost(tmp_
         rows = list(csv.DictReader(f))
     model = {float(r["real_steps"]) for r in rows if r["agent"] == "l0-local-model-apg"}
     native = {float(r["real_steps"]) for r in rows if r["agent"] == "l0-local-apg"}
-    assert model == {2000.0}  # what its model cost, however long it trained inside
+    assert model == {1998.0}  # what its model cost, however long it trained inside
     assert native == {2 * 18 * 25.0}  # its two smoke rounds of 18 episodes of 25 steps
     assert {r["set"] for r in rows} == {"interpolation", "extrapolation"}

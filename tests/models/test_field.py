@@ -45,19 +45,21 @@ def ks_identification():
 
 
 def test_identify_holds_out_an_actuated_episode_of_its_one_recording(ks_identification):
-    """One recording of 8 episodes side by side (one warm-up): 7 fit the model, the last, an
-    actuated one, measures it, its rollouts starting at 8 states along it."""
+    """One recording of 9 episodes side by side (one warm-up), each at a parameter of its
+    own: 8 fit the model (4 uncontrolled, 4 actuated), the last, actuated, measures it, its
+    rollouts starting at 8 states along it."""
     (data,), holdout = ks_identification.data, ks_identification.holdout
-    assert ks_identification.real_steps == 2000  # 8 episodes of 250: nothing rounded away
-    assert data.fields.shape[:2] == (251, 7) and holdout.fields.shape[:2] == (251, 1)
-    assert np.all(data.actions[:, :4] == 0) and np.all(holdout.actions != 0)
-    assert not any(np.array_equal(holdout.fields[0, 0], y) for y in data.fields[0])
-    pieces = holdout.pieces(8)  # 8 starts of 31 steps (the last 2 steps dropped)
-    assert pieces.fields.shape[:2] == (32, 8) and pieces.actions.shape[:2] == (31, 8)
-    np.testing.assert_array_equal(pieces.fields[:, 3], holdout.fields[93:125, 0])
-    np.testing.assert_array_equal(pieces.actions[:, 3], holdout.actions[93:124, 0])
+    assert ks_identification.real_steps == 9 * (2000 // 9)
+    assert data.fields.shape[:2] == (223, 8) and holdout.fields.shape[:2] == (223, 1)
+    assert np.all(data.actions[:, :4] == 0) and np.all(data.actions[:, 4:] != 0)
+    assert np.all(holdout.actions != 0)
+    assert len(np.unique(np.concatenate([data.mu, holdout.mu]), axis=0)) == 9  # KS's grid
+    pieces = holdout.pieces(8)  # 8 starts of 27 steps (the last 6 steps dropped)
+    assert pieces.fields.shape[:2] == (28, 8) and pieces.actions.shape[:2] == (27, 8)
+    np.testing.assert_array_equal(pieces.fields[:, 3], holdout.fields[81:109, 0])
+    np.testing.assert_array_equal(pieces.actions[:, 3], holdout.actions[81:108, 0])
     np.testing.assert_array_equal(pieces.mu, np.repeat(holdout.mu, 8, axis=0))
-    assert set(ks_identification.rollout_errors) == {1, 10, 31}
+    assert set(ks_identification.rollout_errors) == {1, 10, 27}
 
 
 def assert_recovered(identification, terms: dict[str, float], smallest_share=0.01) -> None:

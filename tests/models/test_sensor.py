@@ -28,6 +28,10 @@ def isolated_registry(monkeypatch):
     sparsepolicy.register_pde("ring", ring_task())
 
 
+#: What an identification from 448 steps spends: 8 episodes of 49 fit, a ninth is held out.
+IDENTIFIED = 9 * (448 // 9)
+
+
 def ring_config(preset_name: str, agent: str, **fields):
     """A model-based run on the ring: its model from 448 real steps, of degree 2 (the ring's
     growth is a product of the parameter and the state)."""
@@ -56,7 +60,7 @@ def test_a_linear_task_is_read_exactly_per_sensor_with_its_costs():
     assert c2 == pytest.approx([0, 0, 0, 4], abs=1e-4)
     assert identification.one_step_error < 1e-4
     assert max(identification.rollout_errors.values()) < 1e-4
-    assert identification.real_steps == 448  # 392 fit, 56 held out
+    assert identification.real_steps == IDENTIFIED
 
 
 def test_a_task_with_a_layout_gets_one_map_shared_by_its_sensors():
@@ -88,7 +92,7 @@ def test_the_model_is_a_task_whose_torch_step_is_its_env_step(tmp_path):
     observations and rewards along an episode; the saved model loads to the same."""
     identification = identify("ring", 448, degree=2)
     task = identification.model
-    assert isinstance(task, SensorModelTask) and task.real_steps == 448
+    assert isinstance(task, SensorModelTask) and task.real_steps == IDENTIFIED
     check_env(TaskEnv(task), skip_render_check=True)
     loaded = load_model(save_identification(identification, tmp_path / "m"))
     assert isinstance(loaded, SensorModelTask)
@@ -120,7 +124,7 @@ def test_a_law_trained_inside_the_sensor_model_controls_the_true_task(tmp_path):
     config = ring_config("default", "l0-local-model-apg", eval_episodes=4)
     run = train(config, tmp_path / "run")
     rows = CsvLog(run / "metrics.csv", []).read()
-    assert {int(r["real_steps"]) for r in rows} == {448}
+    assert {int(r["real_steps"]) for r in rows} == {IDENTIFIED}
     assert int(rows[-1]["model_steps"]) > 0
     scored = evaluate_run(run, which="selected", env="ring")
     logged = [r for r in CsvLog(run / "eval.csv", []).read() if r["set"] != "validation"]
@@ -167,10 +171,11 @@ def test_a_refit_runs_the_law_on_the_true_task_and_a_resumed_run_refits_as_the_f
     assert config.refit_rounds == (2,)
     whole = train(config, tmp_path / "whole")
     rows = CsvLog(whole / "metrics.csv", []).read()
-    assert [int(r["real_steps"]) for r in rows] == [448, 448, 896, 896]
+    refitted = IDENTIFIED + 448  # a refit's recording spends all its steps
+    assert [int(r["real_steps"]) for r in rows] == [IDENTIFIED, IDENTIFIED, refitted, refitted]
     refit = whole / "models" / "refit-1"
     assert (refit / "data.npz").exists()
-    assert load_model(refit).real_steps == 896 == load_model(whole).real_steps
+    assert load_model(refit).real_steps == refitted == load_model(whole).real_steps
     part = tmp_path / "part"
     train(config, part, stop_after_rounds=3)
     train(config, part, resume=True)
@@ -228,12 +233,8 @@ def test_dyna_adds_the_model_s_episodes_to_the_replay_and_counts_them_apart(tmp_
     whole = train(config, tmp_path / "whole")
     rows = CsvLog(whole / "metrics.csv", []).read()
     episode = 40  # the ring's control steps per episode
-    assert [int(r["real_steps"]) for r in rows] == [448 + k * 8 * episode for k in (1, 2, 3)]
-    # two model rounds of 8 episodes per real round past the warm-up; an imagined episode
-    # ends early where its state leaves the model's bound (one of the last 16 here)
-    imagined = [int(r["model_steps"]) for r in rows]
-    assert imagined[:2] == [0, 2 * 8 * episode]
-    assert 4 * 8 * episode - episode < imagined[2] <= 4 * 8 * episode
+    assert [int(r["real_steps"]) for r in rows] == [IDENTIFIED + k * 8 * episode for k in (1, 2, 3)]
+    assert [int(r["model_steps"]) for r in rows] == [0, 2 * 8 * episode, 4 * 8 * episode]
     # every episode, real or imagined, brings its updates: 10 per episode in the smoke preset
     assert [int(r["updates"]) for r in rows] == [0, 3 * 8 * 10, 6 * 8 * 10]
     part = tmp_path / "part"

@@ -388,7 +388,7 @@ class TrainConfig:
         "Real control steps a model-based agent (*-model-*) spends identifying its model.",
         group="APG",  # its only agent is APG's: shown with APG's flags (--help-all)
     )
-    """Seven episodes in eight fit the field model, one measures it (``sparsepolicy identify``);
+    """Eight episodes fit the field model, a ninth measures it (``sparsepolicy identify``);
     KS's terms come out within 0.2% from 2,000 (docs/models.md)."""
     model_degree: int = option(
         1,

@@ -72,7 +72,7 @@ __all__ = [
 #: Seeds of the identification episodes and of the refits' (apart from evaluation's).
 DATA_SEED, REFIT_SEED = 4_100, 4_300
 
-#: One episode in this many (at least one) of an identification measures the model.
+#: An identification adds one held-out episode per this many of its fit (at least one).
 HOLDOUT_EVERY = 8
 
 
@@ -474,9 +474,9 @@ def identify(
     env: str, control_steps: int = 2000, num_envs: int = 8, seed: int = 0, **fit_options: Any
 ) -> Identification:
     """Spend ``control_steps`` real control steps of ``env`` on a model: ``num_envs``
-    episodes side by side (:func:`record_episodes`, one warm-up for all), of which one in
-    :data:`HOLDOUT_EVERY` (at least one, the last first: an actuated one) measures it
-    (:func:`one_step_error`, :func:`rollout_errors`) and the others fit it. A PDE gets a
+    episodes fit it and one more per :data:`HOLDOUT_EVERY` of them measures it
+    (:func:`one_step_error`, :func:`rollout_errors`), all side by side in one recording
+    (:func:`record_episodes`: one warm-up; the held-out ones last, actuated). A PDE gets a
     field model (:func:`~sparsepolicy.models.identify_field_model`), an external task a
     sensor model (:func:`~sparsepolicy.models.identify_sensor_model`, shared by the sensors
     where the task's layout allows).
@@ -484,19 +484,17 @@ def identify(
     Args:
         env: A registered PDE (1-D or 2-D) or task.
         control_steps: Real control steps in all.
-        num_envs: Episodes, run side by side (at least 2: one to fit, one to measure).
+        num_envs: Episodes of the fit, run side by side.
         seed: Offset of the data's seeds (each seed its own episodes).
         **fit_options: For the fit (``tolerance``; a sensor model's ``degree`` and
             ``delays``).
 
     Raises:
-        ValueError: Fewer than 2 episodes, or fewer steps than episodes.
+        ValueError: Fewer steps than episodes.
     """
-    if num_envs < 2:
-        raise ValueError(f"num_envs must be at least 2 (one fits, one measures); got {num_envs}")
-    recording = record_episodes(env, control_steps, num_envs, DATA_SEED + seed)
-    held = np.zeros(num_envs, bool)
-    held[::-HOLDOUT_EVERY] = True
+    held_out = -(-num_envs // HOLDOUT_EVERY)
+    recording = record_episodes(env, control_steps, num_envs + held_out, DATA_SEED + seed)
+    held = np.arange(num_envs + held_out) >= num_envs
     data, holdout = recording.episodes(~held), recording.episodes(held)
     return identify_from(env, [data], holdout, **fit_options)
 
