@@ -389,7 +389,7 @@ class TrainConfig:
         group="APG",  # its only agent is APG's: shown with APG's flags (--help-all)
     )
     """Eight episodes fit the field model, a ninth measures it (``sparsepolicy identify``);
-    KS's terms come out within 0.2% from 2,000 (docs/models.md)."""
+    KS's terms come out within 0.3% from 2,000 (docs/models.md)."""
     model_degree: int = option(
         2,
         "Degree of an external task's sensor model (a PDE's field model has its own terms).",
