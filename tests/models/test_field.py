@@ -62,6 +62,12 @@ def test_identify_holds_out_an_actuated_episode_of_its_one_recording(ks_identifi
     assert set(ks_identification.rollout_errors) == {1, 10, 27}
 
 
+def test_a_single_fit_episode_is_actuated_so_the_gain_is_seen():
+    identification = identify("cdr", 400, num_envs=1)
+    assert np.all(identification.data[0].actions != 0)
+    assert identification.fit.pde.gain == pytest.approx(1.0, rel=0.02)
+
+
 def assert_recovered(identification, terms: dict[str, float], smallest_share=0.01) -> None:
     """Every term of ``terms`` and the actuation gain (1) within 2% from at most 2,000 real
     control steps, nothing else, each kept term above ``smallest_share`` of the largest

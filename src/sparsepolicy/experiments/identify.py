@@ -149,13 +149,15 @@ def record_episodes(
     num_envs: int = 8,
     seed: int = DATA_SEED,
     law: Callable[[np.ndarray], np.ndarray] | None = None,
+    actuated: np.ndarray | None = None,
 ) -> Recording:
     """``num_envs`` episodes of ``control_steps // num_envs`` steps of ``env`` on
     training-grid parameters (drawn with ``seed``, each once before any twice):
     without a ``law`` the first half
     uncontrolled, the second under actions uniform in ``[-1, 1]``; with one (a refit's data,
     where the law now takes the flow) the first half under the law, the second under the law
-    plus Gaussian noise of std :data:`EXPLORATION` (clipped to ``[-1, 1]``).
+    plus Gaussian noise of std :data:`EXPLORATION` (clipped to ``[-1, 1]``). ``actuated``
+    ``(num_envs,)`` bool: the rows of that second half, in place of the later half.
 
     Raises:
         ValueError: Fewer steps than envs.
@@ -170,7 +172,7 @@ def record_episodes(
     # every grid point once before any twice: a held-out episode has a parameter of its own
     rounds = -(-num_envs // len(grid))
     mu = grid[np.concatenate([rng.permutation(len(grid)) for _ in range(rounds)])[:num_envs]]
-    random_rows = np.arange(num_envs) >= num_envs // 2
+    random_rows = np.arange(num_envs) >= num_envs // 2 if actuated is None else actuated
     vec = make_vec(entry.env_id, num_envs, autoreset_mode="Disabled", max_episode_steps=steps)
 
     def policy(obs: np.ndarray) -> np.ndarray:
@@ -493,8 +495,9 @@ def identify(
         ValueError: Fewer steps than episodes.
     """
     held_out = -(-num_envs // HOLDOUT_EVERY)
-    recording = record_episodes(env, control_steps, num_envs + held_out, DATA_SEED + seed)
     held = np.arange(num_envs + held_out) >= num_envs
+    actuated = held | (np.arange(num_envs + held_out) >= num_envs // 2)
+    recording = record_episodes(env, control_steps, len(held), DATA_SEED + seed, None, actuated)
     data, holdout = recording.episodes(~held), recording.episodes(held)
     return identify_from(env, [data], holdout, **fit_options)
 
