@@ -152,12 +152,12 @@ def record_episodes(
     actuated: np.ndarray | None = None,
 ) -> Recording:
     """``num_envs`` episodes of ``control_steps // num_envs`` steps of ``env`` on
-    training-grid parameters (drawn with ``seed``, each once before any twice):
-    without a ``law`` the first half
-    uncontrolled, the second under actions uniform in ``[-1, 1]``; with one (a refit's data,
-    where the law now takes the flow) the first half under the law, the second under the law
-    plus Gaussian noise of std :data:`EXPLORATION` (clipped to ``[-1, 1]``). ``actuated``
-    ``(num_envs,)`` bool: the rows of that second half, in place of the later half.
+    training-grid parameters (drawn with ``seed``, each grid point once before any twice).
+    Without a ``law`` the first half run uncontrolled, the second under actions uniform in
+    ``[-1, 1]``; with one (a refit's data, where the law now takes the flow) the first half
+    under the law, the second under the law plus Gaussian noise of std :data:`EXPLORATION`
+    (clipped to ``[-1, 1]``). ``actuated``, ``(num_envs,)`` bool, names the rows of that
+    second half instead of the later half of the rows.
 
     Raises:
         ValueError: Fewer steps than envs.
@@ -497,7 +497,7 @@ def identify(
     held_out = -(-num_envs // HOLDOUT_EVERY)
     held = np.arange(num_envs + held_out) >= num_envs
     actuated = held | (np.arange(num_envs + held_out) >= num_envs // 2)
-    recording = record_episodes(env, control_steps, len(held), DATA_SEED + seed, None, actuated)
+    recording = record_episodes(env, control_steps, len(held), DATA_SEED + seed, actuated=actuated)
     data, holdout = recording.episodes(~held), recording.episodes(held)
     return identify_from(env, [data], holdout, **fit_options)
 
