@@ -1195,9 +1195,9 @@ def _identify_parser(commands, common: argparse.ArgumentParser) -> None:
     ident.add_argument(
         "--degree",
         type=int,
-        default=2,
+        default=1,
         help="an external task's sensor model: the degree of its polynomial library "
-        "(default: 2, measured on KS as a black box: docs/models.md)",
+        "(default: 1, measured: docs/models.md)",
     )
     ident.add_argument(
         "--delays",

@@ -177,7 +177,7 @@ def test_identify_prints_the_model_and_writes_it(tmp_path, capsys):
     assert printed.startswith("y_t = -1.00") and "explained" in printed
     assert set(load_model(tmp_path / "m").coefficients) == set(KS_TERMS)
     for argv, message in [
-        (["--steps", "4"], "control_steps must be at least num_envs=8; got 4"),
+        (["--steps", "4"], "control_steps must be at least 9, a step for each of the num_envs=8"),
         (["--degree", "0"], "--degree must be in [1, 3]; got 0"),
     ]:
         assert main(["identify", "--env", "ks", *argv]) == 2

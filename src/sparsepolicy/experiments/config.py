@@ -391,13 +391,15 @@ class TrainConfig:
     """Eight episodes fit the field model, a ninth measures it (``sparsepolicy identify``);
     KS's terms come out within 0.3% from 2,000 (docs/models.md)."""
     model_degree: int = option(
-        2,
+        1,
         "Degree of an external task's sensor model (a PDE's field model has its own terms).",
         group="APG",
     )
-    """Chosen on KS as a black box (8 sensors): the true task's validation c1 over 8 seeds,
-    mean 0.141 and median 0.109 at degree 2 against 0.150 and 0.129 at 1, better on 6 seeds
-    of 8 (docs/models.md)."""
+    """Measured on KS as a black box (8 sensors): the true task's validation c1 over 8 seeds,
+    mean 0.150 [0.121, 0.179] at degree 1 against 0.141 [0.105, 0.189] at 2, within each
+    other's intervals; degree 2 squares observations that are a cosine and a sine, whose
+    ``cos^2 + sin^2 = 1`` makes its library degenerate (the pendulum's model then blows up
+    within 5 steps: docs/models.md)."""
     model_delays: int = option(
         0,
         "Past observations and actions an external task's sensor model reads (its delay "

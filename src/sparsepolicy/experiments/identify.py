@@ -495,6 +495,11 @@ def identify(
         ValueError: Fewer steps than episodes.
     """
     held_out = -(-num_envs // HOLDOUT_EVERY)
+    if control_steps < num_envs + held_out:
+        raise ValueError(
+            f"control_steps must be at least {num_envs + held_out}, a step for each of the "
+            f"num_envs={num_envs} episodes and {held_out} held out; got {control_steps}"
+        )
     held = np.arange(num_envs + held_out) >= num_envs
     actuated = held | (np.arange(num_envs + held_out) >= num_envs // 2)
     recording = record_episodes(env, control_steps, len(held), DATA_SEED + seed, actuated=actuated)
