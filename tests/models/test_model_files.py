@@ -22,7 +22,8 @@ def isolated_registry(monkeypatch):
 @pytest.fixture
 def saved(tmp_path, capsys):
     out = tmp_path / "ring-model"
-    argv = ["identify", "--env", "task_envs:ring", "--steps", "448", "--degree", "2"]
+    # 450 steps: 9 episodes of 50, 8 fit and 1 held out
+    argv = ["identify", "--env", "task_envs:ring", "--steps", "450", "--degree", "2"]
     assert main([*argv, "--out", str(out)]) == 0
     capsys.readouterr()
     return out
@@ -36,7 +37,7 @@ def test_a_saved_model_trains_by_its_file_and_is_found_again_by_that_name(saved,
 
     file = saved / "model.json"
     entry = pde_entry(str(saved))  # the directory names its model.json
-    assert entry.name == str(file.resolve()) and entry.pde.real_steps == 448
+    assert entry.name == str(file.resolve()) and entry.pde.real_steps == 450
     config = preset("default", str(file), agent="l0-local-apg", episodes=36, eval_episodes=2)
     run = train(config, tmp_path / "run", stop_after_rounds=1)
     assert json.loads((run / "config.json").read_text())["env"] == str(file.resolve())
@@ -44,7 +45,7 @@ def test_a_saved_model_trains_by_its_file_and_is_found_again_by_that_name(saved,
     del registry_module._REGISTRY[str(file.resolve())]
     train(config, run, resume=True)
     rows = CsvLog(run / "metrics.csv", []).read()
-    assert {int(r["real_steps"]) for r in rows} == {448}  # inside the model: what it cost
+    assert {int(r["real_steps"]) for r in rows} == {450}  # inside the model: what it cost
     scored = evaluate_run(run, which="selected", env="task_envs:ring")
     assert {r["set"] for r in scored} >= {"interpolation", "extrapolation"}
 
@@ -55,7 +56,7 @@ def test_model_prints_the_saved_model_with_its_errors_and_a_bad_file_is_named(
     assert main(["model", str(saved)]) == 0
     printed = capsys.readouterr().out
     assert printed.startswith("m0' - m0 = -0.4 m0")
-    assert "held-out rollout error" in printed and "from 448 real control steps" in printed
+    assert "held-out rollout error" in printed and "from 450 real control steps" in printed
     bad = tmp_path / "other.json"
     bad.write_text('{"env": "ks"}')
     with pytest.raises(SystemExit) as exit_:
@@ -67,9 +68,9 @@ def test_model_prints_the_saved_model_with_its_errors_and_a_bad_file_is_named(
 
 def test_model_prints_each_refit_of_a_run(tmp_path, capsys):
     argv = ["train", "--env", "task_envs:ring", "--agent", "l0-local-model-apg"]
-    argv += ["--model-real-steps", "448", "--model-degree", "2", "--model-refits", "1"]
+    argv += ["--model-real-steps", "450", "--model-degree", "2", "--model-refits", "1"]
     assert main([*argv, "--eval-episodes", "2", "--out", str(tmp_path / "run"), "--quiet"]) == 0
     capsys.readouterr()
     assert main(["model", str(tmp_path / "run")]) == 0
     printed = capsys.readouterr().out
-    assert "\nrefit 1:\n" in printed and "from 1448 real control steps" in printed
+    assert "\nrefit 1:\n" in printed and "from 1450 real control steps" in printed
