@@ -10,9 +10,9 @@ and 1.6x and 1.0x with one thread, which is also as fast on the quiet machine (3
 otherwise, and a run records what it ran with (:func:`thread_settings`).
 
 numpy's BLAS (OpenBLAS: the least squares of every fit) has a pool of its own, one thread
-per core, whose threads spin the same way: a field model's fit (``identify --env ks2d-8x8``)
-took 8x its least-squares time beside one busy process with two BLAS threads. The same count
-therefore limits it (``benchmarks/fair_share.py``, ``identify-ks2d``).
+per core, whose threads spin the same way: ``identify --env ks2d-8x8`` beside two busy
+processes took 1.26x its quiet user CPU with two BLAS threads and 1.05x with one
+(``benchmarks/fair_share.py --commands identify-ks2d``). The same count therefore limits it.
 """
 
 from __future__ import annotations

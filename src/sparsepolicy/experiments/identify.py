@@ -120,18 +120,16 @@ class Recording:
         dropped), the pieces side by side as episodes of their own: a held-out episode's
         rollouts start at ``n`` of its states."""
         length = self.actions.shape[0] // n
-        cut = {
-            f.name: np.concatenate(
-                [
-                    getattr(self, f.name)[j * length : (j + 1) * length + (f.name == "fields")]
-                    for j in range(n)
-                ],
-                axis=1,
-            )
+
+        def split(a: np.ndarray, extra: int) -> np.ndarray:  # fields: a state more than steps
+            return np.concatenate([a[j * length : (j + 1) * length + extra] for j in range(n)], 1)
+
+        arrays = {
+            f.name: split(getattr(self, f.name), int(f.name == "fields"))
             for f in dataclasses.fields(Recording)
             if f.name != "mu"
         }
-        return Recording(**cut, mu=np.concatenate([self.mu] * n))
+        return Recording(**arrays, mu=np.concatenate([self.mu] * n))
 
     def episodes(self, index: np.ndarray) -> Recording:
         """The recording of the episodes (columns) ``index`` alone."""
@@ -500,9 +498,10 @@ def identify(
             f"control_steps must be at least {num_envs + held_out}, a step for each of the "
             f"num_envs={num_envs} episodes and {held_out} held out; got {control_steps}"
         )
-    held = np.arange(num_envs + held_out) >= num_envs
-    actuated = held | (np.arange(num_envs + held_out) >= num_envs // 2)
-    recording = record_episodes(env, control_steps, len(held), DATA_SEED + seed, actuated=actuated)
+    rows = np.arange(num_envs + held_out)
+    held = rows >= num_envs
+    actuated = held | (rows >= num_envs // 2)  # the fit's later half, and the held-out ones
+    recording = record_episodes(env, control_steps, len(rows), DATA_SEED + seed, actuated=actuated)
     data, holdout = recording.episodes(~held), recording.episodes(held)
     return identify_from(env, [data], holdout, **fit_options)
 
