@@ -1,11 +1,14 @@
 """The KS solvers against known physics (SPEC section 2)."""
 
+import copy
+
 import numpy as np
 import pytest
 import torch
 
 from sparsepolicy.envs import CNAB2, ETDRK4, KuramotoSivashinsky
 from sparsepolicy.envs.reference import ReferenceKS
+from sparsepolicy.envs.solvers import make_solver
 
 PDE = KuramotoSivashinsky()
 K = PDE.grid.wavenumbers.copy()
@@ -110,6 +113,27 @@ def test_etdrk4_converges_at_fourth_order():
     # pre-asymptotic at h = 0.05, then approaching 4 as h -> 0
     assert np.all(np.diff(orders) > -0.05) and np.all(orders[-2:] > 3.6), (errors, orders)
     assert np.all(orders < 4.5), (errors, orders)
+
+
+def test_a_pde_s_own_substeps_set_the_step_and_cnab2_converges_at_second_order():
+    """``solver_substeps`` (a field model takes fewer than KS's 15) are the flux solvers'
+    sub-steps; CNAB2 is second order in them, its AB2 history restarting every step."""
+    Y0 = attractor_states(1, seed=4)
+    L = PDE.linear_symbol(None)
+
+    def solve(substeps):
+        pde = copy.copy(PDE)
+        pde.solver_substeps = substeps
+        assert make_solver("etdrk4", pde, pde.solvers).substeps == substeps
+        solver = make_solver("cnab2", pde, pde.solvers)
+        assert solver.substeps == substeps
+        return solver.advance(Y0, L, unforced(1), 20)[0]
+
+    assert make_solver("cnab2", PDE, PDE.solvers).substeps == 15  # the solver's own
+    reference = solve(256)
+    errors = [torch.max(torch.abs(solve(n) - reference)).item() for n in (4, 8, 16, 32)]
+    orders = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
+    assert np.all(np.abs(orders - 2) < 0.3), (errors, orders)
 
 
 def test_etdrk4_agrees_with_cnab2_on_short_horizon():

@@ -19,7 +19,8 @@ from sparsepolicy.envs import (
 )
 from sparsepolicy.envs import registry as registry_module
 from sparsepolicy.envs.errors import PDEBlowUp
-from sparsepolicy.envs.identified import IdentifiedPDE, field_library
+from sparsepolicy.envs.identified import MODEL_SUBSTEPS, IdentifiedPDE, field_library
+from sparsepolicy.envs.solvers import make_solver
 from sparsepolicy.experiments.identify import (
     collect_field_data,
     identify,
@@ -95,10 +96,14 @@ def test_the_model_is_a_pde_of_the_product_and_steps_as_ks_does(ks_identificatio
     model = ks_identification.fit.pde
     assert check_pde(model, max_episode_steps=20)  # the checks it passed (it raises otherwise)
     assert model.polynomial_flux == (0.0, 0.0, pytest.approx(0.5, rel=0.02), 0.0)
-    # the true KS itself, written as a field model, is exact to the solver's rounding
-    truth = IdentifiedPDE(pde_entry("ks").pde, KS_TERMS, gain=1.0)
+    # the true KS itself, written as a field model, is exact to the solver's rounding on
+    # KS's own sub-steps, and within 1% of the step on a model's 3 (CNAB2's error: second
+    # order, tests/envs/test_ks_physics.py)
+    truth = IdentifiedPDE(pde_entry("ks").pde, KS_TERMS, gain=1.0, substeps=None)
     data = collect_field_data("ks", 64, seed=5)
     assert one_step_error(truth, data) < 1e-6
+    assert model.solver_substeps == MODEL_SUBSTEPS == 3
+    assert 1e-4 < one_step_error(IdentifiedPDE(truth.template, KS_TERMS, gain=1.0), data) < 0.01
     # saved and loaded, the same model (and what it cost)
     loaded = load_model(save_identification(ks_identification, tmp_path / "ks-model"))
     assert loaded.to_dict() == model.to_dict() and loaded.name == model.name
@@ -106,6 +111,17 @@ def test_the_model_is_a_pde_of_the_product_and_steps_as_ks_does(ks_identificatio
     # registered, it is a gymnasium env like any PDE's
     env = gymnasium.make(register_model(model, "ks").env_id, max_episode_steps=20)
     check_env(env.unwrapped, skip_render_check=True)
+
+
+def test_a_model_steps_on_its_own_substeps_and_an_older_file_on_its_template_s():
+    model = IdentifiedPDE(pde_entry("ks").pde, KS_TERMS, gain=1.0)
+    record = model.to_dict()
+    assert make_solver("cnab2", model, model.solvers).substeps == 3
+    assert IdentifiedPDE.from_dict(model.template, record).name == model.name
+    del record["substeps"]  # a file written before a model had sub-steps of its own
+    older = IdentifiedPDE.from_dict(model.template, record)
+    assert older.solver_substeps is None and older.name != model.name  # its own transients
+    assert make_solver("cnab2", older, older.solvers).substeps == 15
 
 
 class GradientSquaredKS(KuramotoSivashinsky):

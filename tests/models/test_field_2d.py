@@ -48,12 +48,15 @@ def test_ks2d_is_recovered_from_2000_control_steps_within_2_percent_and_nothing_
 
 def test_the_true_2d_ks_written_in_the_library_steps_as_the_solver_does():
     template = pde_entry("ks2d-8x8").pde
-    truth = IdentifiedPDE(template, KS2D_TERMS, gain=1.0, conserves_mean=True)
+    truth = IdentifiedPDE(template, KS2D_TERMS, gain=1.0, conserves_mean=True, substeps=None)
     assert check_pde(truth, max_episode_steps=10)
     data = collect_field_data("ks2d-8x8", 64, seed=5)
     assert one_step_error(truth, data) < 1e-6
+    # on a model's own sub-steps (3, not the solver's 15), within 1% of the step
+    coarse = IdentifiedPDE(template, KS2D_TERMS, gain=1.0, conserves_mean=True)
+    assert one_step_error(coarse, data) < 0.01
     # without the held mean, the mean of |grad y|^2 moves the mean: no longer the flow
-    drifting = IdentifiedPDE(template, KS2D_TERMS, gain=1.0)
+    drifting = IdentifiedPDE(template, KS2D_TERMS, gain=1.0, substeps=None)
     assert one_step_error(drifting, data) > 1e-3
 
 

@@ -54,6 +54,14 @@ DERIVATIVE_NAMES = {
 #: Powers of the polynomial nonlinearity.
 POWERS = (2, 3)
 
+#: A field model's flux-solver sub-steps per solver step (CNAB2's own: 15). The model is
+#: fitted on the control step and holds only the modes that step resolves, so it needs no
+#: finer step than its sub-step control allows; the control still refines where the state
+#: moves fast (Kolmogorov's step stays at about 12). Of 1, 2, 3, 5 and 15 on KS, 2, 3 and 15
+#: on 2-D KS and 3 and 15 on Kolmogorov (seed 1; docs/models.md), 3 is as good as 15 on the
+#: true PDE's validation set and the fastest on KS and 2-D KS but for 2, which was worse there.
+MODEL_SUBSTEPS = 3
+
 KINDS = ("linear", "conservative", "reaction", "gradient", "forcing")
 
 #: The kinds a field model of each dimension computes in physical space, its nonlinear term
@@ -318,6 +326,8 @@ class IdentifiedPDE(ParametricPDE):
         conserves_mean: The state's mean stays what it starts at, as it did in the data
             (2-D KS leaves the mean of ``|grad y|^2`` out): the model's nonlinear term and
             forcing act on the other modes only.
+        substeps: The flux solvers' sub-steps per solver step (:data:`MODEL_SUBSTEPS`;
+            ``None``: each solver's own, as the template steps).
 
     Raises:
         ValueError: A name outside the library, or a non-finite coefficient.
@@ -332,6 +342,7 @@ class IdentifiedPDE(ParametricPDE):
         real_steps: int = 0,
         forcing_is_increment: bool = False,
         conserves_mean: bool = False,
+        substeps: int | None = MODEL_SUBSTEPS,
     ):
         grid = template.grid
         library = {t.name: t for t in field_library(grid, template.parameters, forcing_modes)}
@@ -348,6 +359,7 @@ class IdentifiedPDE(ParametricPDE):
         self.real_steps = int(real_steps)
         self.forcing_is_increment = bool(forcing_is_increment)
         self.conserves_mean = bool(conserves_mean)
+        self.solver_substeps = None if substeps is None else int(substeps)
         self.terms = tuple(library[name] for name in values)
         dynamics = {k: v for k, v in self.to_dict().items() if k != "real_steps"}
         digest = hashlib.sha1(json.dumps(dynamics, sort_keys=True).encode()).hexdigest()
@@ -477,12 +489,13 @@ class IdentifiedPDE(ParametricPDE):
             "real_steps": self.real_steps,
             "forcing_is_increment": self.forcing_is_increment,
             "conserves_mean": self.conserves_mean,
+            "substeps": self.solver_substeps,
         }
 
     @classmethod
     def from_dict(cls, template: ParametricPDE, model: Mapping[str, Any]) -> IdentifiedPDE:
-        """The model of :meth:`to_dict`'s data on ``template`` (a file before a key was
-        written gets its default)."""
+        """The model of :meth:`to_dict`'s data on ``template`` (a file written before a key
+        existed gets what it was made with: no held mean, the solver's own sub-steps)."""
         return cls(
             template,
             model["coefficients"],
@@ -491,6 +504,7 @@ class IdentifiedPDE(ParametricPDE):
             real_steps=model["real_steps"],
             forcing_is_increment=model.get("forcing_is_increment", False),
             conserves_mean=model.get("conserves_mean", False),
+            substeps=model.get("substeps"),  # an older file steps as its template did
         )
 
     def costing(self, real_steps: int) -> IdentifiedPDE:

@@ -116,6 +116,9 @@ class ParametricPDE(abc.ABC, metaclass=_CheckedAtConstruction):
         solvers: The solver names this PDE supports (default: ``("exact",)`` for a linear PDE,
             ``("cnab2", "etdrk4")`` with a flux; the flux solvers need a forcing rate).
         default_solver: The one the environments use (default: the first of ``solvers``).
+        solver_substeps: Sub-steps per solver step of the flux solvers (default ``None``: each
+            solver's own, CNAB2 15 and ETDRK4 4); the sub-step control still refines a step
+            where the state moves fast.
         presets: Training presets, preset name -> config fields, which the experiments merge
             over their generic ones (:mod:`sparsepolicy.experiments.presets`).
         auto: What the config's ``"auto"`` values mean for this PDE (``time_limit``,
@@ -135,6 +138,7 @@ class ParametricPDE(abc.ABC, metaclass=_CheckedAtConstruction):
     forcing_is_increment: bool = False
     actuation: str = "additive"
     polynomial_flux: tuple[float, ...] | None = None
+    solver_substeps: int | None = None
     presets: ClassVar[Mapping[str, Mapping[str, Any]]] = {}
     auto: ClassVar[Mapping[str, Any]] = {}
 
@@ -216,6 +220,9 @@ class ParametricPDE(abc.ABC, metaclass=_CheckedAtConstruction):
                     f"{cls}.polynomial_flux must be a tuple of 1 to 4 finite coefficients "
                     f"(c0, c1, c2, c3); got {c!r}"
                 )
+        steps = self.solver_substeps
+        if steps is not None and not (isinstance(steps, int) and steps >= 1):
+            raise ValueError(f"{cls}.solver_substeps must be None or an integer >= 1; got {steps!r}")
         if not self.is_linear and self.forcing_is_increment:
             raise ValueError(
                 f"{cls}: the flux solvers integrate the actuation as a rate; a PDE with a flux "

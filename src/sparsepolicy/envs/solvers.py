@@ -475,12 +475,16 @@ def make_solver(
     """Build the solver ``name`` for ``pde`` on ``device``; ``allowed`` lists the names this
     PDE supports.
 
-    ``num_threads`` goes to solvers with a compiled parallel path (CNAB2's fused kernel).
+    ``num_threads`` goes to solvers with a compiled parallel path (CNAB2's fused kernel); a
+    flux solver takes the PDE's ``solver_substeps`` where it sets them.
     """
     if name not in allowed:
         raise ValueError(f"solver must be one of {list(allowed)} for {pde.name}; got {name!r}")
     if int(num_threads) != num_threads or num_threads < 1:
         raise ValueError(f"num_threads must be an integer >= 1; got {num_threads}")
-    if name == "cnab2":
-        return CNAB2(pde, num_threads=num_threads, device=device)
-    return SOLVERS[name](pde, device=device)
+    solver, options = SOLVERS[name], {"device": device}
+    if issubclass(solver, _FluxSolver) and pde.solver_substeps is not None:
+        options["substeps"] = pde.solver_substeps
+    if solver is CNAB2:
+        options["num_threads"] = num_threads
+    return solver(pde, **options)
