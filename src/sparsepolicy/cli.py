@@ -1193,6 +1193,13 @@ def _identify_parser(commands, common: argparse.ArgumentParser) -> None:
         help="smallest RMS contribution of a kept term, relative to the step's (default: 0.01)",
     )
     ident.add_argument(
+        "--substeps",
+        type=int,
+        default=3,
+        help="a PDE's field model: its solver sub-steps per solver step (default: 3, "
+        "measured: docs/models.md)",
+    )
+    ident.add_argument(
         "--degree",
         type=int,
         default=1,
@@ -1232,8 +1239,12 @@ def identify_command(args: argparse.Namespace) -> int:
         raise ValueError(f"--degree must be in [1, 3]; got {args.degree}")
     if not 0 <= args.delays <= 16:
         raise ValueError(f"--delays must be in [0, 16]; got {args.delays}")
+    if not 1 <= args.substeps <= 64:
+        raise ValueError(f"--substeps must be in [1, 64]; got {args.substeps}")
     task = pde_entry(args.env).is_task
-    options = {"degree": args.degree, "delays": args.delays} if task else {}
+    options = (
+        {"degree": args.degree, "delays": args.delays} if task else {"substeps": args.substeps}
+    )
     result = identify(
         args.env, args.steps, args.num_envs, args.seed, tolerance=args.tolerance, **options
     )

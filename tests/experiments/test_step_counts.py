@@ -2,6 +2,8 @@
 the true env; the test sets are not counted) and model ones (inside an identified model)."""
 
 import csv
+import dataclasses
+import json
 
 import pytest
 import torch
@@ -68,8 +70,10 @@ def test_the_model_based_agent_identifies_then_learns_inside_and_is_scored_on_th
 
     monkeypatch.setattr(registry_module, "_REGISTRY", dict(registry_module._REGISTRY))
     config = preset("default", "ks", agent="l0-local-model-apg", episodes=18, eval_episodes=2)
+    assert config.model_substeps == 3
+    config = dataclasses.replace(config, model_substeps=5)
     run = train(config, tmp_path / "run")
-    assert (run / "model.json").exists()
+    assert json.loads((run / "model.json").read_text())["model"]["substeps"] == 5
     rows = metrics(run)
     assert {int(r["real_steps"]) for r in rows} == {1998}  # the identification's, no more
     assert int(rows[-1]["model_steps"]) == 18 * 250  # its validation comes after the row

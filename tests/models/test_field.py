@@ -188,13 +188,16 @@ def test_a_law_trained_inside_the_model_controls_the_true_ks(ks_identification, 
 def test_identify_prints_the_model_and_writes_it(tmp_path, capsys):
     from sparsepolicy.cli import main
 
-    assert main(["identify", "--env", "ks", "--out", str(tmp_path / "m")]) == 0
+    argv = ["identify", "--env", "ks", "--substeps", "15", "--out", str(tmp_path / "m")]
+    assert main(argv) == 0
     printed = capsys.readouterr().out
     assert printed.startswith("y_t = -1.00") and "explained" in printed
     assert set(load_model(tmp_path / "m").coefficients) == set(KS_TERMS)
+    assert load_model(tmp_path / "m").solver_substeps == 15
     for argv, message in [
         (["--steps", "4"], "control_steps must be at least 9, a step for each of the num_envs=8"),
         (["--degree", "0"], "--degree must be in [1, 3]; got 0"),
+        (["--substeps", "0"], "--substeps must be in [1, 64]; got 0"),
     ]:
         assert main(["identify", "--env", "ks", *argv]) == 2
         assert message in capsys.readouterr().err

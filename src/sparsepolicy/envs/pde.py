@@ -222,7 +222,9 @@ class ParametricPDE(abc.ABC, metaclass=_CheckedAtConstruction):
                 )
         steps = self.solver_substeps
         if steps is not None and not (isinstance(steps, int) and steps >= 1):
-            raise ValueError(f"{cls}.solver_substeps must be None or an integer >= 1; got {steps!r}")
+            raise ValueError(
+                f"{cls}.solver_substeps must be None or an integer >= 1; got {steps!r}"
+            )
         if not self.is_linear and self.forcing_is_increment:
             raise ValueError(
                 f"{cls}: the flux solvers integrate the actuation as a rate; a PDE with a flux "

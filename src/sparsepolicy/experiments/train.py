@@ -179,10 +179,11 @@ class _Run:
 
     @property
     def fit_options(self) -> dict[str, Any]:
-        """The model fit's options: a sensor model's degree and delays on a task."""
+        """The model fit's options: a field model's sub-steps on a PDE, a sensor model's
+        degree and delays on a task."""
         config = self.config
         if not config.pde_entry.is_task:
-            return {}
+            return {"substeps": config.model_substeps}
         return {"degree": config.model_degree, "delays": config.model_delays}
 
     def _register(self, model) -> str:

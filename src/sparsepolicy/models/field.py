@@ -51,6 +51,7 @@ import torch
 
 from sparsepolicy.envs import DifferentiableControl, ParametricPDE
 from sparsepolicy.envs.identified import (
+    MODEL_SUBSTEPS,
     Fields,
     IdentifiedPDE,
     derivative_symbol,
@@ -352,6 +353,7 @@ def identify_field_model(
     stiffness: float = 0.5,
     forcing_modes: int = 4,
     unexplained_level: float = 0.05,
+    substeps: int | None = MODEL_SUBSTEPS,
 ) -> FieldFit:
     """Fit a field model of ``template``'s dynamics to ``data`` (see the module docstring).
 
@@ -363,6 +365,8 @@ def identify_field_model(
         stiffness: Largest ``|l(k) dt|`` of a fitted mode.
         forcing_modes: The library's highest forcing wavenumber index.
         unexplained_level: Largest relative residual of an explained fit.
+        substeps: The model's flux-solver sub-steps per solver step (``None``: the solver's
+            own); the refinement fits the model's step on them.
 
     Raises:
         ValueError: Too few transitions for the library, or data of another grid.
@@ -392,12 +396,14 @@ def identify_field_model(
     # a mean the data never moved (mean-zero actuators, no source of it) the model holds too
     means = np.abs(data.next_states.mean(axis=1) - data.states.mean(axis=1))
     setting = dict(
+        substeps=substeps,
         forcing_modes=forcing_modes,
         conserves_mean=bool(means.max() <= 1e-9 * np.abs(data.states).max()),
     )
     if residual <= unexplained_level:
         X, _ = _design(template, data, terms, modes)  # each term's size in one step
-        pde = _pde(template, terms, coefficients, linear=True, **setting)
+        # the exact solver of a linear model takes no sub-steps
+        pde = _pde(template, terms, coefficients, linear=True, **{**setting, "substeps": None})
         shares = _shares(terms, coefficients, X)
         return FieldFit(pde, modes, residual, True, unexplained_level, shares, linear=True)
     modes = _lowest_modes(grid, energetic & slow)
