@@ -70,6 +70,9 @@ FIRST_MODES = 4
 #: Transitions a refinement of the coefficients through the model's step is fitted on.
 REFINE_TRANSITIONS = 128
 
+#: Iterations of that refinement at most.
+REFINE_ITERATIONS = 6
+
 #: Refits of the mode set at most (KS and CDR settle after one).
 MODE_ROUNDS = 6
 
@@ -420,15 +423,16 @@ def identify_field_model(
     residual = float(np.linalg.norm(X @ coefficients - b) / np.linalg.norm(b))
     refined = False
     if residual > unexplained_level:  # the step may be too long for the trapezoid rule
-        candidate, error = _refine(template, terms, coefficients, data, setting)
+        candidate, jacobian = _refine(template, terms, coefficients, data, setting)
         # the terms the trapezoid rule's bias kept, by the regressor's own rule, once
         rms, floor = contribution_floor(X, b, tolerance)
         small = (candidate != 0) & (np.abs(candidate) * rms[:, 0] < floor[0])
         small[-1] = False  # the gain
         if small.any():
-            candidate, error = _refine(
-                template, terms, np.where(small, 0.0, candidate), data, setting
+            candidate, _ = _refine(
+                template, terms, np.where(small, 0.0, candidate), data, setting, jacobian
             )
+        error = _step_error(template, terms, candidate, data, setting)
         if error < residual:
             coefficients, residual, refined = candidate, error, True
     pde = _pde(template, terms, coefficients, linear=False, **setting)
@@ -437,12 +441,14 @@ def identify_field_model(
     return FieldFit(pde, modes, residual, explained, unexplained_level, shares, refined=refined)
 
 
-def _refine(template, terms, coefficients, data: FieldData, setting, iterations: int = 6):
+def _refine(template, terms, coefficients, data: FieldData, setting, jacobian=None):
     """The kept terms' coefficients (and the gain) that make the model's own control step
-    (:func:`stepper`) closest to the data's, by Gauss-Newton from the trapezoid fit's,
-    with the Jacobian by finite differences: ``(coefficients, step error)``. Fitted on at
-    most :data:`REFINE_TRANSITIONS` transitions spread over the data; the error is
-    :func:`step_error` on all of them."""
+    (:func:`stepper`) closest to the data's, from the trapezoid fit's: ``(coefficients,
+    Jacobian)``. Fitted on at most :data:`REFINE_TRANSITIONS` transitions spread over the
+    data, by Gauss-Newton with one Jacobian, by finite differences at the start (the chord
+    method: the step is nearly linear in its coefficients, and an iteration then costs one
+    model step, not one per term). ``jacobian``: an earlier call's, ``{coefficient index:
+    column}``, whose columns are reused."""
     kept = np.flatnonzero(coefficients)
     rows = np.unique(np.linspace(0, len(data) - 1, min(len(data), REFINE_TRANSITIONS)).astype(int))
     sample = FieldData(*(a[rows] for a in (data.states, data.next_states, data.actions, data.mu)))
@@ -451,37 +457,41 @@ def _refine(template, terms, coefficients, data: FieldData, setting, iterations:
     def residuals(values: np.ndarray) -> np.ndarray:
         c = coefficients.copy()
         c[kept] = values
-        pde = _pde(template, terms, c, linear=False, **setting)
-        predicted = stepper(pde)(sample.states, sample.actions, sample.mu)
+        predicted = stepper(_pde(template, terms, c, linear=False, **setting))(
+            sample.states, sample.actions, sample.mu
+        )
         return ((predicted - sample.next_states) / scale).ravel()
 
     values = coefficients[kept].copy()
     r = residuals(values)
-    for _ in range(iterations):
-        if not np.all(np.isfinite(r)):
-            break
-        steps = 1e-6 * np.maximum(np.abs(values), 1e-3)
-        J = np.stack(
-            [
-                (residuals(values + h * e) - r) / h
-                for h, e in zip(steps, np.eye(len(values)), strict=True)
-            ],
-            axis=1,
-        )
-        update = np.linalg.lstsq(J, -r, rcond=None)[0]
-        trial = residuals(values + update)
+    if not np.all(np.isfinite(r)):
+        return coefficients, {}
+    jacobian = dict(jacobian or {})
+    for j, i in enumerate(kept):
+        if i not in jacobian:
+            h = 1e-6 * max(abs(values[j]), 1e-3)
+            jacobian[i] = (residuals(values + h * np.eye(len(values))[j]) - r) / h
+    J = np.stack([jacobian[i] for i in kept], axis=1)
+    for _ in range(REFINE_ITERATIONS):
+        trial_values = values + np.linalg.lstsq(J, -r, rcond=None)[0]
+        trial = residuals(trial_values)
         if not np.linalg.norm(trial) < np.linalg.norm(r):  # a NaN is no better either
             break
         gain = 1.0 - np.linalg.norm(trial) / np.linalg.norm(r)
-        values, r = values + update, trial
+        values, r = trial_values, trial
         if gain < 1e-3:
             break
     out = coefficients.copy()
     out[kept] = values
-    predicted = stepper(_pde(template, terms, out, linear=False, **setting))(
-        data.states, data.actions, data.mu
-    )
-    return out, step_error(predicted, data.states, data.next_states)
+    return out, jacobian
+
+
+def _step_error(template, terms, coefficients, data: FieldData, setting) -> float:
+    """The one-step error (:func:`step_error`) of the model of ``coefficients`` on all of
+    ``data``, by its own step."""
+    model = _pde(template, terms, coefficients, linear=False, **setting)
+    predicted = stepper(model)(data.states, data.actions, data.mu)
+    return step_error(predicted, data.states, data.next_states)
 
 
 def _pde(template, terms, coefficients, linear: bool, **setting) -> IdentifiedPDE:
