@@ -6,9 +6,10 @@ Per seed (1, 7, 92, 256), in one run:
 
 1. **model S**: ``l0-local-model-apg`` (``fast``'s settings) spends ``--steps`` real control
    steps of the PDE on its field model (eight episodes fit the model, a ninth measures it),
-   which steps on ``S`` solver sub-steps (``--substeps``, default 3, the model's; 15 are the
-   PDE's own), then ``l0-local-apg``'s trainer learns inside the model and selects on the
-   model's validation episodes (model steps, not real ones);
+   which steps on ``S`` solver sub-steps (``--substeps``, default ``auto``: the fewest its
+   sub-step control accepts on the data; the PDE's own solver takes 15), then
+   ``l0-local-apg``'s trainer learns inside the model and selects on the model's validation
+   episodes (model steps, not real ones);
 2. **native** (the baseline, the product's quickest law): the same trainer and preset on the
    true PDE, where its training and validation episodes are real control steps.
 
@@ -22,7 +23,7 @@ sets are not counted. Prints one row per seed and path, then the medians.
 ::
 
     python benchmarks/field_model.py [--env ks] [--seeds 1,7,92,256] [--steps 2000]
-        [--substeps 3,15] [--out DIR]
+        [--substeps auto,15] [--out DIR]
 """
 
 from __future__ import annotations
@@ -85,7 +86,8 @@ def one_path(path: str, env: str, seed: int, steps: int, out: Path) -> None:
     start, cpu = time.perf_counter(), time.process_time()
     if path.startswith("model"):  # one agent identifies the model ("model <sub-steps>") and
         # trains inside it, with fast's settings
-        substeps = int(path.split()[1])
+        substeps = path.split()[1]
+        substeps = substeps if substeps == "auto" else int(substeps)
         agent = dict(agent="l0-local-model-apg", model_real_steps=steps, model_substeps=substeps)
         run = train(preset("default", env, seed=seed, **agent), out)
         real = int(CsvLog(run / "metrics.csv", []).read()[-1]["real_steps"])  # the model's
@@ -105,7 +107,9 @@ def main() -> None:
     parser.add_argument("--seeds", default="1,7,92,256")
     parser.add_argument("--steps", type=int, default=2000)
     parser.add_argument(
-        "--substeps", default="3", help="the field models' solver sub-steps, one path each"
+        "--substeps",
+        default="auto",
+        help="the field models' solver sub-steps (auto or integers), one path each",
     )
     parser.add_argument("--out", help="keep the runs here (a finished one is not rerun)")
     parser.add_argument("--one", nargs=3, metavar=("PATH", "SEED", "OUT"), help=argparse.SUPPRESS)
@@ -116,7 +120,7 @@ def main() -> None:
         return
     table = []
     with tempfile.TemporaryDirectory() as tmp:
-        paths = [f"model {int(s)}" for s in args.substeps.split(",")] + ["native"]
+        paths = [f"model {s.strip()}" for s in args.substeps.split(",")] + ["native"]
         for seed in (int(s) for s in args.seeds.split(",")):
             for path in paths:
                 out = Path(args.out or tmp) / f"{path.replace(' ', '-')}-{seed}"

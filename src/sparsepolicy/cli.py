@@ -1194,10 +1194,10 @@ def _identify_parser(commands, common: argparse.ArgumentParser) -> None:
     )
     ident.add_argument(
         "--substeps",
-        type=int,
-        default=3,
-        help="a PDE's field model: its solver sub-steps per solver step (default: 3, "
-        "measured: docs/models.md)",
+        type=_int_or_word,
+        default="auto",
+        help="a PDE's field model: its solver sub-steps per solver step (default: auto, the "
+        "fewest its sub-step control accepts on the data: docs/models.md)",
     )
     ident.add_argument(
         "--degree",
@@ -1239,12 +1239,11 @@ def identify_command(args: argparse.Namespace) -> int:
         raise ValueError(f"--degree must be in [1, 3]; got {args.degree}")
     if not 0 <= args.delays <= 16:
         raise ValueError(f"--delays must be in [0, 16]; got {args.delays}")
-    if not 1 <= args.substeps <= 64:
-        raise ValueError(f"--substeps must be in [1, 64]; got {args.substeps}")
+    substeps = args.substeps
+    if substeps != "auto" and not (isinstance(substeps, int) and 1 <= substeps <= 64):
+        raise ValueError(f"--substeps must be 'auto' or an integer in [1, 64]; got {substeps}")
     task = pde_entry(args.env).is_task
-    options = (
-        {"degree": args.degree, "delays": args.delays} if task else {"substeps": args.substeps}
-    )
+    options = {"degree": args.degree, "delays": args.delays} if task else {"substeps": substeps}
     result = identify(
         args.env, args.steps, args.num_envs, args.seed, tolerance=args.tolerance, **options
     )

@@ -70,7 +70,7 @@ def test_the_model_based_agent_identifies_then_learns_inside_and_is_scored_on_th
 
     monkeypatch.setattr(registry_module, "_REGISTRY", dict(registry_module._REGISTRY))
     config = preset("default", "ks", agent="l0-local-model-apg", episodes=18, eval_episodes=2)
-    assert config.model_substeps == 3
+    assert config.model_substeps == "auto"
     config = dataclasses.replace(config, model_substeps=5)
     run = train(config, tmp_path / "run")
     assert json.loads((run / "model.json").read_text())["model"]["substeps"] == 5

@@ -19,7 +19,7 @@ from sparsepolicy.envs import (
 )
 from sparsepolicy.envs import registry as registry_module
 from sparsepolicy.envs.errors import PDEBlowUp
-from sparsepolicy.envs.identified import MODEL_SUBSTEPS, IdentifiedPDE, field_library
+from sparsepolicy.envs.identified import IdentifiedPDE, field_library
 from sparsepolicy.envs.solvers import make_solver
 from sparsepolicy.experiments.identify import (
     collect_field_data,
@@ -30,6 +30,7 @@ from sparsepolicy.experiments.identify import (
     save_identification,
 )
 from sparsepolicy.models import identify_field_model
+from sparsepolicy.models.field import own_substeps
 
 #: KS in the library's terms (y_t = -y_xx - y_xxxx - (1/2) (y^2)_x - mu cos(4 pi x / 22) + u).
 KS_TERMS = {"y_xx": -1.0, "y_xxxx": -1.0, "(y^2)_x": -0.5, "mu cos(2 pi 2 x / 22)": -1.0}
@@ -97,13 +98,14 @@ def test_the_model_is_a_pde_of_the_product_and_steps_as_ks_does(ks_identificatio
     assert check_pde(model, max_episode_steps=20)  # the checks it passed (it raises otherwise)
     assert model.polynomial_flux == (0.0, 0.0, pytest.approx(0.5, rel=0.02), 0.0)
     # the true KS itself, written as a field model, is exact to the solver's rounding on
-    # KS's own sub-steps, and within 1% of the step on a model's 3 (CNAB2's error: second
-    # order, tests/envs/test_ks_physics.py)
-    truth = IdentifiedPDE(pde_entry("ks").pde, KS_TERMS, gain=1.0, substeps=None)
+    # KS's own sub-steps, and within 1% of the step on the model's 3, the fewest its sub-step
+    # control accepts on the data (CNAB2's error: second order, tests/envs/test_ks_physics.py)
+    truth = IdentifiedPDE(pde_entry("ks").pde, KS_TERMS, gain=1.0)
     data = collect_field_data("ks", 64, seed=5)
     assert one_step_error(truth, data) < 1e-6
-    assert model.solver_substeps == MODEL_SUBSTEPS == 3
-    assert 1e-4 < one_step_error(IdentifiedPDE(truth.template, KS_TERMS, gain=1.0), data) < 0.01
+    assert model.solver_substeps == own_substeps(truth, data) == 3
+    coarse = IdentifiedPDE(truth.template, KS_TERMS, gain=1.0, substeps=3)
+    assert 1e-4 < one_step_error(coarse, data) < 0.01
     # saved and loaded, the same model (and what it cost)
     loaded = load_model(save_identification(ks_identification, tmp_path / "ks-model"))
     assert loaded.to_dict() == model.to_dict() and loaded.name == model.name
@@ -114,7 +116,7 @@ def test_the_model_is_a_pde_of_the_product_and_steps_as_ks_does(ks_identificatio
 
 
 def test_a_model_steps_on_its_own_substeps_and_an_older_file_on_its_template_s():
-    model = IdentifiedPDE(pde_entry("ks").pde, KS_TERMS, gain=1.0)
+    model = IdentifiedPDE(pde_entry("ks").pde, KS_TERMS, gain=1.0, substeps=3)
     record = model.to_dict()
     assert make_solver("cnab2", model, model.solvers).substeps == 3
     assert IdentifiedPDE.from_dict(model.template, record).name == model.name
@@ -194,10 +196,11 @@ def test_identify_prints_the_model_and_writes_it(tmp_path, capsys):
     assert printed.startswith("y_t = -1.00") and "explained" in printed
     assert set(load_model(tmp_path / "m").coefficients) == set(KS_TERMS)
     assert load_model(tmp_path / "m").solver_substeps == 15
+    assert "of the step's change, on the model's 15 solver sub-steps" in printed
     for argv, message in [
         (["--steps", "4"], "control_steps must be at least 9, a step for each of the num_envs=8"),
         (["--degree", "0"], "--degree must be in [1, 3]; got 0"),
-        (["--substeps", "0"], "--substeps must be in [1, 64]; got 0"),
+        (["--substeps", "0"], "--substeps must be 'auto' or an integer in [1, 64]; got 0"),
     ]:
         assert main(["identify", "--env", "ks", *argv]) == 2
         assert message in capsys.readouterr().err

@@ -15,6 +15,7 @@ from sparsepolicy.experiments.identify import (
     one_step_error,
     save_identification,
 )
+from sparsepolicy.models.field import own_substeps
 
 #: 2-D KS in the library's terms: y_t = -lap y - lap^2 y - |grad y|^2 / 2
 #: - mu (cos(4 pi x / 22) + cos(4 pi y / 22)) + u, its mean held (ks2d's module docstring).
@@ -48,15 +49,18 @@ def test_ks2d_is_recovered_from_2000_control_steps_within_2_percent_and_nothing_
 
 def test_the_true_2d_ks_written_in_the_library_steps_as_the_solver_does():
     template = pde_entry("ks2d-8x8").pde
-    truth = IdentifiedPDE(template, KS2D_TERMS, gain=1.0, conserves_mean=True, substeps=None)
+    truth = IdentifiedPDE(template, KS2D_TERMS, gain=1.0, conserves_mean=True)
     assert check_pde(truth, max_episode_steps=10)
     data = collect_field_data("ks2d-8x8", 64, seed=5)
     assert one_step_error(truth, data) < 1e-6
-    # on a model's own sub-steps (3, not the solver's 15), within 1% of the step
-    coarse = IdentifiedPDE(template, KS2D_TERMS, gain=1.0, conserves_mean=True)
+    # on the fewest sub-steps the control accepts on the data (not the solver's 15), within
+    # 1% of the step
+    substeps = own_substeps(truth, data)
+    assert substeps < 15
+    coarse = IdentifiedPDE(template, KS2D_TERMS, gain=1.0, conserves_mean=True, substeps=substeps)
     assert one_step_error(coarse, data) < 0.01
     # without the held mean, the mean of |grad y|^2 moves the mean: no longer the flow
-    drifting = IdentifiedPDE(template, KS2D_TERMS, gain=1.0, substeps=None)
+    drifting = IdentifiedPDE(template, KS2D_TERMS, gain=1.0)
     assert one_step_error(drifting, data) > 1e-3
 
 
@@ -90,6 +94,8 @@ def test_kolmogorov_flow_is_recovered_through_the_model_s_own_step():
     identification = identify("kolmogorov-8x8", 2000)
     assert_recovered(identification, KOLMOGOROV_TERMS)
     assert identification.fit.refined
+    # its advection is refined on the data's states at fewer: the solver's own sub-steps
+    assert identification.fit.pde.solver_substeps == 15
     assert "then refined through the model's own control step" in identification.report()
 
 

@@ -54,14 +54,6 @@ DERIVATIVE_NAMES = {
 #: Powers of the polynomial nonlinearity.
 POWERS = (2, 3)
 
-#: A field model's flux-solver sub-steps per solver step (CNAB2's own: 15). The model is
-#: fitted on the control step and holds only the modes that step resolves, so it needs no
-#: finer step than its sub-step control allows; the control still refines where the state
-#: moves fast (Kolmogorov's step stays at about 12). Of 1, 2, 3, 5 and 15 on KS, 2, 3 and 15
-#: on 2-D KS and 3 and 15 on Kolmogorov (seed 1; docs/models.md), 3 is as good as 15 on the
-#: true PDE's validation set and the fastest on KS and 2-D KS but for 2, which was worse there.
-MODEL_SUBSTEPS = 3
-
 KINDS = ("linear", "conservative", "reaction", "gradient", "forcing")
 
 #: The kinds a field model of each dimension computes in physical space, its nonlinear term
@@ -326,8 +318,8 @@ class IdentifiedPDE(ParametricPDE):
         conserves_mean: The state's mean stays what it starts at, as it did in the data
             (2-D KS leaves the mean of ``|grad y|^2`` out): the model's nonlinear term and
             forcing act on the other modes only.
-        substeps: The flux solvers' sub-steps per solver step (:data:`MODEL_SUBSTEPS`;
-            ``None``: each solver's own, as the template steps).
+        substeps: The flux solvers' sub-steps per solver step (``None``: each solver's
+            own, as the template steps; a fit chooses them from its data).
 
     Raises:
         ValueError: A name outside the library, or a non-finite coefficient.
@@ -342,7 +334,7 @@ class IdentifiedPDE(ParametricPDE):
         real_steps: int = 0,
         forcing_is_increment: bool = False,
         conserves_mean: bool = False,
-        substeps: int | None = MODEL_SUBSTEPS,
+        substeps: int | None = None,
     ):
         grid = template.grid
         library = {t.name: t for t in field_library(grid, template.parameters, forcing_modes)}

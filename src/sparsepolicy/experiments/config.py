@@ -400,13 +400,14 @@ class TrainConfig:
     other's intervals; degree 2 squares observations that are a cosine and a sine, whose
     ``cos^2 + sin^2 = 1`` makes its library degenerate (the pendulum's model then blows up
     within 5 steps: docs/models.md)."""
-    model_substeps: int = option(
-        3,
-        "Solver sub-steps per solver step of a PDE's field model (its PDE's solver: 15).",
+    model_substeps: int | str = option(
+        "auto",
+        "Solver sub-steps per solver step of a PDE's field model ('auto': the fewest its "
+        "sub-step control accepts on the data, at most the solver's own).",
         group="APG",
     )
-    """A field model holds the modes its control step resolves; 3 sub-steps train the same
-    laws as 15, at a third of KS's and 2-D KS's wall time (docs/models.md)."""
+    """A field model holds the modes its control step resolves: on KS and 2-D KS 3 of
+    CNAB2's 15 train the same laws in less wall time (docs/models.md)."""
     model_delays: int = option(
         0,
         "Past observations and actions an external task's sensor model reads (its delay "
@@ -616,7 +617,10 @@ class TrainConfig:
                 "model_real_steps": at_least(64, 10_000_000),
                 "model_degree": at_least(1, 3),
                 "model_delays": at_least(0, 16),
-                "model_substeps": at_least(1, 64),
+                "model_substeps": (
+                    lambda v: v == "auto" or (isinstance(v, int) and 1 <= v <= 64),
+                    "'auto' or an integer in [1, 64]",
+                ),
                 "model_refits": at_least(0, 1000),
                 "dyna_ratio": at_least(0, 1000),
                 "model_refit_steps": at_least(8, 10_000_000),

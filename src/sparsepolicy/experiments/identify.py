@@ -407,7 +407,7 @@ class Identification:
 
     def report(self) -> str:
         """What ``sparsepolicy identify`` (and ``sparsepolicy model``) prints."""
-        fit = self.fit
+        fit, own_step = self.fit, ""
         if isinstance(fit, SensorFit):
             m = fit.model
             form = (
@@ -436,12 +436,15 @@ class Identification:
             if fit.refined:
                 how += ", then refined through the model's own control step"
             how += f": residual {fit.residual:.4f}, {verdict}"
+            if fit.pde.solver_substeps is not None:  # the errors below are of the model's step
+                own_step = f", on the model's {fit.pde.solver_substeps} solver sub-steps"
         rollout = ", ".join(f"{e:.2e} after {h}" for h, e in self.rollout_errors.items())
         return "\n".join(
             [
                 *self.equations(),
                 f"from {self.real_steps} real control steps of {self.env}; {how}",
                 f"held-out one-step error {self.one_step_error:.2e} of the step's change"
+                + own_step
                 + (
                     " (the model blows up within one step)" if self.one_step_error == np.inf else ""
                 ),

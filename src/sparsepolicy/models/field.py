@@ -38,7 +38,11 @@ even on the slow modes: Kolmogorov flow's laminar flow turns a mode of ``|k| = 4
 per control step, and every coefficient comes out 13% high. Then the kept terms'
 coefficients are refined by Gauss-Newton on the model's own control step (its solver, the
 step every trainer takes), from the trapezoid fit's, terms that fall below the regressor's
-rule are dropped once, and the fit's residual is the refined model's one-step error.
+rule are dropped once, and the fit's residual is the refined model's one-step error (on the
+refinement's transitions, spread over the data).
+
+The model steps on the fewest solver sub-steps its sub-step control accepts on the data's
+states (:func:`own_substeps`): fitted on the control step, it holds no finer scale.
 """
 
 from __future__ import annotations
@@ -51,7 +55,6 @@ import torch
 
 from sparsepolicy.envs import DifferentiableControl, ParametricPDE
 from sparsepolicy.envs.identified import (
-    MODEL_SUBSTEPS,
     Fields,
     IdentifiedPDE,
     derivative_symbol,
@@ -62,7 +65,7 @@ from sparsepolicy.envs.identified import (
 from sparsepolicy.envs.solvers import make_solver
 from sparsepolicy.policies.regression import contribution_floor, thresholded_least_squares
 
-__all__ = ["FieldData", "FieldFit", "identify_field_model"]
+__all__ = ["FieldData", "FieldFit", "identify_field_model", "own_substeps"]
 
 #: Fit modes to start from: the lowest four with energy.
 FIRST_MODES = 4
@@ -356,7 +359,7 @@ def identify_field_model(
     stiffness: float = 0.5,
     forcing_modes: int = 4,
     unexplained_level: float = 0.05,
-    substeps: int | None = MODEL_SUBSTEPS,
+    substeps: int | str = "auto",
 ) -> FieldFit:
     """Fit a field model of ``template``'s dynamics to ``data`` (see the module docstring).
 
@@ -368,8 +371,10 @@ def identify_field_model(
         stiffness: Largest ``|l(k) dt|`` of a fitted mode.
         forcing_modes: The library's highest forcing wavenumber index.
         unexplained_level: Largest relative residual of an explained fit.
-        substeps: The model's flux-solver sub-steps per solver step (``None``: the solver's
-            own); the refinement fits the model's step on them.
+        substeps: The model's flux-solver sub-steps per solver step, or ``"auto"``: the
+            fewest, at most its solver's own, at which the sub-step control refines none of
+            the data's states (:func:`own_substeps`). The refinement fits the model's step
+            on them.
 
     Raises:
         ValueError: Too few transitions for the library, or data of another grid.
@@ -399,7 +404,7 @@ def identify_field_model(
     # a mean the data never moved (mean-zero actuators, no source of it) the model holds too
     means = np.abs(data.next_states.mean(axis=1) - data.states.mean(axis=1))
     setting = dict(
-        substeps=substeps,
+        substeps=None if substeps == "auto" else substeps,
         forcing_modes=forcing_modes,
         conserves_mean=bool(means.max() <= 1e-9 * np.abs(data.states).max()),
     )
@@ -421,18 +426,21 @@ def identify_field_model(
             break
         modes = resolved
     residual = float(np.linalg.norm(X @ coefficients - b) / np.linalg.norm(b))
+    if substeps == "auto":  # from the trapezoid fit's speeds, before a refinement steps it
+        setting["substeps"] = own_substeps(
+            _pde(template, terms, coefficients, linear=False, **setting), data
+        )
     refined = False
     if residual > unexplained_level:  # the step may be too long for the trapezoid rule
-        candidate, jacobian = _refine(template, terms, coefficients, data, setting)
+        candidate, jacobian, error = _refine(template, terms, coefficients, data, setting)
         # the terms the trapezoid rule's bias kept, by the regressor's own rule, once
         rms, floor = contribution_floor(X, b, tolerance)
         small = (candidate != 0) & (np.abs(candidate) * rms[:, 0] < floor[0])
         small[-1] = False  # the gain
         if small.any():
-            candidate, _ = _refine(
+            candidate, _, error = _refine(
                 template, terms, np.where(small, 0.0, candidate), data, setting, jacobian
             )
-        error = _step_error(template, terms, candidate, data, setting)
         if error < residual:
             coefficients, residual, refined = candidate, error, True
     pde = _pde(template, terms, coefficients, linear=False, **setting)
@@ -444,11 +452,12 @@ def identify_field_model(
 def _refine(template, terms, coefficients, data: FieldData, setting, jacobian=None):
     """The kept terms' coefficients (and the gain) that make the model's own control step
     (:func:`stepper`) closest to the data's, from the trapezoid fit's: ``(coefficients,
-    Jacobian)``. Fitted on at most :data:`REFINE_TRANSITIONS` transitions spread over the
-    data, by Gauss-Newton with one Jacobian, by finite differences at the start (the chord
-    method: the step is nearly linear in its coefficients, and an iteration then costs one
-    model step, not one per term). ``jacobian``: an earlier call's, ``{coefficient index:
-    column}``, whose columns are reused."""
+    Jacobian, step error)``. Fitted on at most :data:`REFINE_TRANSITIONS` transitions spread
+    over the data, by Gauss-Newton with one Jacobian, by finite differences at the start (the
+    chord method: the step is nearly linear in its coefficients, and an iteration then costs
+    one model step, not one per term); the error (:func:`step_error`) is on those
+    transitions. ``jacobian``: an earlier call's, ``{coefficient index: column}``, whose
+    columns are reused."""
     kept = np.flatnonzero(coefficients)
     rows = np.unique(np.linspace(0, len(data) - 1, min(len(data), REFINE_TRANSITIONS)).astype(int))
     sample = FieldData(*(a[rows] for a in (data.states, data.next_states, data.actions, data.mu)))
@@ -465,7 +474,7 @@ def _refine(template, terms, coefficients, data: FieldData, setting, jacobian=No
     values = coefficients[kept].copy()
     r = residuals(values)
     if not np.all(np.isfinite(r)):
-        return coefficients, {}
+        return coefficients, {}, float("inf")
     jacobian = dict(jacobian or {})
     for j, i in enumerate(kept):
         if i not in jacobian:
@@ -483,15 +492,27 @@ def _refine(template, terms, coefficients, data: FieldData, setting, jacobian=No
             break
     out = coefficients.copy()
     out[kept] = values
-    return out, jacobian
+    return out, jacobian, float(np.linalg.norm(r))  # r is scaled by the sample's change
 
 
-def _step_error(template, terms, coefficients, data: FieldData, setting) -> float:
-    """The one-step error (:func:`step_error`) of the model of ``coefficients`` on all of
-    ``data``, by its own step."""
-    model = _pde(template, terms, coefficients, linear=False, **setting)
-    predicted = stepper(model)(data.states, data.actions, data.mu)
-    return step_error(predicted, data.states, data.next_states)
+def own_substeps(model: IdentifiedPDE, data: FieldData) -> int:
+    """The fewest flux-solver sub-steps per solver step at which ``model``'s sub-step
+    control refines none of ``data``'s states, at most its solver's own: a model fitted on
+    the control step needs no finer step, and a coarser one would be refined on the data's
+    own states (KS: 3 of CNAB2's 15; Kolmogorov flow's advection keeps the 15)."""
+    y = torch.as_tensor(data.states)
+    Y = model.grid.forward(y)
+
+    def solver(substeps: int | None):
+        trial = IdentifiedPDE.from_dict(model.template, {**model.to_dict(), "substeps": substeps})
+        return make_solver(trial.default_solver, trial, trial.solvers)
+
+    own = solver(None).substeps
+    for substeps in range(1, own):
+        coarse = solver(substeps)
+        if not coarse.levels(coarse.peaks(Y, y)).any():
+            return substeps
+    return own
 
 
 def _pde(template, terms, coefficients, linear: bool, **setting) -> IdentifiedPDE:
