@@ -406,8 +406,9 @@ class TrainConfig:
         "sub-step control accepts on the data, at most the solver's own).",
         group="APG",
     )
-    """A field model holds the modes its control step resolves: on KS and 2-D KS 3 of
-    CNAB2's 15 train the same laws in less wall time (docs/models.md)."""
+    """A field model holds the modes its control step resolves: on KS and 2-D KS its 3 and 4
+    of CNAB2's 15 train the same laws as 15, in 0.83x and 0.75x ``fast``'s wall time from
+    the identification on (docs/models.md)."""
     model_delays: int = option(
         0,
         "Past observations and actions an external task's sensor model reads (its delay "
