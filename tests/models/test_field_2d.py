@@ -3,7 +3,9 @@ terms; the true equation written in the library steps as the solver does; Kolmog
 departure from its laminar flow, whose advection the trapezoid rule misreads, recovered by
 the refinement through the model's own step; the model-based agents on a 2-D PDE."""
 
+import numpy as np
 import pytest
+import torch
 from test_field import assert_recovered
 
 from sparsepolicy.envs import check_pde, pde_entry
@@ -15,7 +17,7 @@ from sparsepolicy.experiments.identify import (
     one_step_error,
     save_identification,
 )
-from sparsepolicy.models.field import own_substeps
+from sparsepolicy.models.field import _design, own_substeps
 
 #: 2-D KS in the library's terms: y_t = -lap y - lap^2 y - |grad y|^2 / 2
 #: - mu (cos(4 pi x / 22) + cos(4 pi y / 22)) + u, its mean held (ks2d's module docstring).
@@ -62,6 +64,32 @@ def test_the_true_2d_ks_written_in_the_library_steps_as_the_solver_does():
     # without the held mean, the mean of |grad y|^2 moves the mean: no longer the flow
     drifting = IdentifiedPDE(template, KS2D_TERMS, gain=1.0)
     assert one_step_error(drifting, data) > 1e-3
+
+
+def test_the_fit_s_rows_are_the_trapezoid_rule_on_each_transition():
+    """The design computes each distinct state once (a transition's next state is the next
+    one's state within an episode); its rows are the trapezoid rule's, term by term."""
+    template = pde_entry("ks2d-8x8").pde
+    grid, dt = template.grid, template.timeline.control_dt
+    data = collect_field_data("ks2d-8x8", 64, seed=5)
+    shared = np.concatenate([data.states, data.next_states])
+    assert len(np.unique(shared, axis=0)) < 2 * len(data)  # the states it computes once
+    terms = field_library(grid, template.parameters)
+    modes = np.arange(1, 60)
+    X, b = _design(template, data, terms, modes)
+    y0, y1, mu = (torch.as_tensor(a) for a in (data.states, data.next_states, data.mu))
+    Y0, Y1 = grid.forward(y0), grid.forward(y1)
+    weight = 1.0 / np.sqrt(np.mean(np.abs(Y0[:, modes].numpy()) ** 2, axis=0))
+
+    def rows(values: np.ndarray) -> np.ndarray:
+        flat = (values * weight).ravel()
+        return np.concatenate([flat.real, flat.imag])
+
+    for j, term in enumerate(terms):
+        both = term.spectrum(grid, Y0, y0, mu) + term.spectrum(grid, Y1, y1, mu)
+        expected = rows(0.5 * dt * both[:, modes].numpy())
+        np.testing.assert_allclose(X[:, j], expected, rtol=1e-10, atol=1e-12, err_msg=term.name)
+    np.testing.assert_allclose(b, rows((Y1 - Y0)[:, modes].numpy()), rtol=1e-10, atol=1e-12)
 
 
 def test_the_2d_library_has_the_isotropic_operators_and_both_axes_of_forcing():

@@ -183,22 +183,29 @@ def step_error(predicted: np.ndarray, states: np.ndarray, next_states: np.ndarra
 def _design(template: ParametricPDE, data: FieldData, terms, modes: np.ndarray):
     """The regression's rows on ``modes``: real and imaginary parts of every transition's
     integral form, each mode's rows divided by its RMS amplitude. Columns: the terms, then
-    the actuation."""
+    the actuation. A transition's next state is the next transition's state within an
+    episode, so each distinct state (at its parameter) is computed once."""
     grid, dt = template.grid, template.timeline.control_dt
-    y0, y1, mu = (torch.as_tensor(a) for a in (data.states, data.next_states, data.mu))
-    Y0, Y1 = spectra(grid, y0), spectra(grid, y1)
-    weight = 1.0 / np.sqrt(np.mean(np.abs(Y0[:, modes].numpy()) ** 2, axis=0))
+    both = np.concatenate([data.states, data.next_states])
+    mu = np.concatenate([data.mu, data.mu])
+    _, first, inverse = np.unique(
+        np.concatenate([both, mu], axis=1), axis=0, return_index=True, return_inverse=True
+    )
+    before, after = (torch.as_tensor(i) for i in np.split(inverse.reshape(-1), 2))
+    y, mu = torch.as_tensor(both[first]), torch.as_tensor(mu[first])
+    Y = spectra(grid, y)
+    fields = Fields(grid, Y, y)  # the derivatives once
     index = torch.as_tensor(modes)
-    fields0, fields1 = Fields(grid, Y0, y0), Fields(grid, Y1, y1)  # derivatives once
+    Y0, Y1 = Y[before][:, index].numpy(), Y[after][:, index].numpy()
+    weight = 1.0 / np.sqrt(np.mean(np.abs(Y0) ** 2, axis=0))
     columns = []
     for term in terms:
-        both = term.spectrum(grid, Y0, y0, mu, fields0) + term.spectrum(grid, Y1, y1, mu, fields1)
-        columns.append(0.5 * dt * both[:, index].numpy() * weight)
+        value = term.spectrum(grid, Y, y, mu, fields)[:, index]
+        columns.append(0.5 * dt * (value[before] + value[after]).numpy() * weight)
     u = (template.action_scale * data.actions) @ np.asarray(template.actuators)
     columns.append(dt * spectra(grid, u)[:, index].numpy() * weight)
-    Y0, Y1 = Y0.numpy(), Y1.numpy()
     X = np.stack([c.ravel() for c in columns], axis=1)
-    b = ((Y1 - Y0)[:, modes] * weight).ravel()
+    b = ((Y1 - Y0) * weight).ravel()
     return np.concatenate([X.real, X.imag]), np.concatenate([b.real, b.imag])
 
 
