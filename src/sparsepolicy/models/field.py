@@ -514,12 +514,12 @@ def own_substeps(model: IdentifiedPDE, data: FieldData) -> int:
         trial = IdentifiedPDE.from_dict(model.template, {**model.to_dict(), "substeps": substeps})
         return make_solver(trial.default_solver, trial, trial.solvers)
 
-    own = solver(None).substeps
-    for substeps in range(1, own):
-        coarse = solver(substeps)
-        if not coarse.levels(coarse.peaks(Y, y)).any():
+    own = solver(None)
+    peaks = own.peaks(Y, y)  # the state's speeds: the sub-steps change only their rate
+    for substeps in range(1, own.substeps):
+        if not solver(substeps).levels(peaks).any():
             return substeps
-    return own
+    return own.substeps
 
 
 def _pde(template, terms, coefficients, linear: bool, **setting) -> IdentifiedPDE:
