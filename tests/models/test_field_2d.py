@@ -10,6 +10,7 @@ from test_field import assert_recovered
 
 from sparsepolicy.envs import check_pde, pde_entry
 from sparsepolicy.envs.identified import IdentifiedPDE, field_library
+from sparsepolicy.envs.solvers import make_solver
 from sparsepolicy.experiments.identify import (
     collect_field_data,
     identify,
@@ -115,6 +116,28 @@ KOLMOGOROV_TERMS = {
 }
 
 
+def sub_steps_taken(model: IdentifiedPDE, data, substeps: int) -> int:
+    """The solver sub-steps ``model`` on ``substeps`` per solver step takes over one solver
+    step from each of ``data``'s states, its sub-step control's refinements counted."""
+    trial = IdentifiedPDE.from_dict(model.template, {**model.to_dict(), "substeps": substeps})
+    solver = make_solver(trial.default_solver, trial, trial.solvers)
+    y = torch.as_tensor(data.states)
+    return int(np.sum(substeps * 2 ** solver.levels(solver.peaks(trial.grid.forward(y), y))))
+
+
+def test_the_true_kolmogorov_flow_in_the_library_carries_a_state_at_the_flow_s_own_speed():
+    # the step control bounds the speed |U_L + u| of the total flow, not |U_L| + |u|: the
+    # laminar flow and the departure's velocity add as vectors, point by point
+    template = pde_entry("kolmogorov-8x8").pde
+    truth = IdentifiedPDE(template, KOLMOGOROV_TERMS, gain=1.0)
+    data = collect_field_data("kolmogorov-8x8", 64, seed=5)
+    y = torch.as_tensor(data.states)
+    Y = template.grid.forward(y)
+    torch.testing.assert_close(
+        truth.advection_speed(Y, y), template.advection_speed(Y, y), rtol=1e-12, atol=1e-12
+    )
+
+
 def test_kolmogorov_flow_is_recovered_through_the_model_s_own_step():
     # advected at speed 1 by the laminar flow, a mode of |k| = 4 turns by a radian in one
     # control step: the trapezoid rule misreads every coefficient by 13%, and the fit is
@@ -122,8 +145,13 @@ def test_kolmogorov_flow_is_recovered_through_the_model_s_own_step():
     identification = identify("kolmogorov-8x8", 2000)
     assert_recovered(identification, KOLMOGOROV_TERMS)
     assert identification.fit.refined
-    # its advection is refined on the data's states at fewer: the solver's own sub-steps
-    assert identification.fit.pde.solver_substeps == 15
+    # its turbulent states need more than the flow's 15 sub-steps, and get them from the
+    # sub-step control at any count: the model takes the count of the fewest in all
+    model = identification.fit.pde
+    assert model.solver_substeps < 15
+    data = collect_field_data("kolmogorov-8x8", 64, seed=5)
+    taken = {s: sub_steps_taken(model, data, s) for s in (model.solver_substeps, 15)}
+    assert taken[model.solver_substeps] < taken[15]
     assert "then refined through the model's own control step" in identification.report()
 
 

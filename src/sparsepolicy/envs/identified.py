@@ -405,14 +405,20 @@ class IdentifiedPDE(ParametricPDE):
         self._forcing = [
             (t, torch.as_tensor(shape)) for t, shape in forcing.values() if np.any(shape)
         ]
-        # the speed at which the nonlinear term carries the state, per unit of its velocity
-        self._speeds = {
-            kind: sum(abs(c) for t, c in self._nonlinear if t.kind == kind)
+        # the velocity at which the nonlinear term carries a perturbation of the state, on
+        # the points: c |grad y|^2 at -2 c grad y, c J(psi, y) at -c (psi_y, -psi_x), a mode
+        # m times y_x (or y_y) at -c m along x (or y); they add as vectors (Kolmogorov
+        # flow's laminar flow and its departure's velocity)
+        self._carriers = {
+            kind: sum(c for t, c in self._nonlinear if t.kind == kind)
             for kind in ("gradient", "advection")
         }
-        self._speeds["steady"] = sum(
-            abs(c) for t, c in self._nonlinear if t.kind == "modulated" and t.operator[0] == "y"
-        )
+        steady = np.zeros((2, grid.n_points)) if grid.ndim == 2 else None
+        for t, c in self._nonlinear if grid.ndim == 2 else ():
+            if t.kind == "modulated" and t.operator[0] == "y":
+                mode = _mode_field(grid, t.mode, t.trig, t.axis).numpy()
+                steady[0 if t.operator == "y_x" else 1] -= c * mode
+        self._steady = None if steady is None or not steady.any() else torch.as_tensor(steady)
 
     @property
     def has_nonlinearity(self) -> bool:
@@ -435,18 +441,18 @@ class IdentifiedPDE(ParametricPDE):
         return self._mask * out
 
     def advection_speed(self, Y: torch.Tensor, y: torch.Tensor) -> torch.Tensor | None:
-        if self.grid.ndim == 1 or not any(self._speeds.values()):
+        carriers = {kind: c for kind, c in self._carriers.items() if c}
+        if self.grid.ndim == 1 or not (carriers or self._steady is not None):
             return None
-        # c |grad y|^2 carries a perturbation at 2 c grad y (2-D KS: grad y), c J(psi, y) at
-        # c (psi_y, -psi_x), a mode times y's derivative at its coefficient (at most)
-        speed = torch.full((Y.shape[0],), float(self._speeds["steady"]), dtype=torch.float64)
-        for kind, of in (("gradient", Y), ("advection", None)):
-            if self._speeds[kind]:
-                of = streamfunction(self.grid, Y) if of is None else of
-                ux, uy = gradient(self.grid, of)
-                factor = 2.0 * self._speeds[kind] if kind == "gradient" else self._speeds[kind]
-                speed = speed + factor * torch.sqrt(ux * ux + uy * uy).amax(dim=1)
-        return speed
+        ux = torch.zeros_like(y) if self._steady is None else self._steady[0].expand_as(y)
+        uy = torch.zeros_like(y) if self._steady is None else self._steady[1].expand_as(y)
+        if "gradient" in carriers:
+            yx, yy = gradient(self.grid, Y)
+            ux, uy = ux - 2.0 * carriers["gradient"] * yx, uy - 2.0 * carriers["gradient"] * yy
+        if "advection" in carriers:
+            px, py = gradient(self.grid, streamfunction(self.grid, Y))
+            ux, uy = ux - carriers["advection"] * py, uy + carriers["advection"] * px
+        return torch.sqrt(ux * ux + uy * uy).amax(dim=1)
 
     def linear_symbol(self, mu: torch.Tensor) -> torch.Tensor:
         out = torch.zeros((mu.shape[0], self.grid.n_modes), dtype=torch.complex128)

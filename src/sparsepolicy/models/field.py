@@ -41,8 +41,9 @@ step every trainer takes), from the trapezoid fit's, terms that fall below the r
 rule are dropped once, and the fit's residual is the refined model's one-step error (on the
 refinement's transitions, spread over the data).
 
-The model steps on the fewest solver sub-steps its sub-step control accepts on the data's
-states (:func:`own_substeps`): fitted on the control step, it holds no finer scale.
+The model steps on the solver sub-steps per solver step that take the fewest sub-steps over
+the data's states, its sub-step control's refinements counted (:func:`own_substeps`): fitted
+on the control step, it holds no finer scale.
 """
 
 from __future__ import annotations
@@ -379,9 +380,9 @@ def identify_field_model(
         forcing_modes: The library's highest forcing wavenumber index.
         unexplained_level: Largest relative residual of an explained fit.
         substeps: The model's flux-solver sub-steps per solver step, or ``"auto"``: the
-            fewest, at most its solver's own, at which the sub-step control refines none of
-            the data's states (:func:`own_substeps`). The refinement fits the model's step
-            on them.
+            count, at most its solver's own, that takes the fewest sub-steps over the data's
+            states, the sub-step control's refinements counted (:func:`own_substeps`). The
+            refinement fits the model's step on them.
 
     Raises:
         ValueError: Too few transitions for the library, or data of another grid.
@@ -503,10 +504,13 @@ def _refine(template, terms, coefficients, data: FieldData, setting, jacobian=No
 
 
 def own_substeps(model: IdentifiedPDE, data: FieldData) -> int:
-    """The fewest flux-solver sub-steps per solver step at which ``model``'s sub-step
-    control refines none of ``data``'s states, at most its solver's own: a model fitted on
-    the control step needs no finer step, and a coarser one would be refined on the data's
-    own states (KS: 3 of CNAB2's 15; Kolmogorov flow's advection keeps the 15)."""
+    """The flux-solver sub-steps per solver step, at most its solver's own, at which
+    ``model`` takes the fewest sub-steps over one solver step from each of ``data``'s states,
+    the sub-step control's refinements counted (the most of those that tie, the fewest
+    refinements): a model fitted on the control step needs no finer step (KS: 3 of CNAB2's
+    15). Where the data's fastest states are refined at any count (Kolmogorov flow's
+    turbulence at the flow's own 15), a count the control doubles on them still saves on the
+    slower states."""
     y = torch.as_tensor(data.states)
     Y = model.grid.forward(y)
 
@@ -516,10 +520,11 @@ def own_substeps(model: IdentifiedPDE, data: FieldData) -> int:
 
     own = solver(None)
     peaks = own.peaks(Y, y)  # the state's speeds: the sub-steps change only their rate
-    for substeps in range(1, own.substeps):
-        if not solver(substeps).levels(peaks).any():
-            return substeps
-    return own.substeps
+
+    def taken(substeps: int) -> int:
+        return int(np.sum(substeps * 2 ** solver(substeps).levels(peaks)))
+
+    return min(range(own.substeps, 0, -1), key=taken)  # min keeps the first of a tie
 
 
 def _pde(template, terms, coefficients, linear: bool, **setting) -> IdentifiedPDE:
