@@ -136,6 +136,8 @@ def test_the_true_kolmogorov_flow_in_the_library_carries_a_state_at_the_flow_s_o
     torch.testing.assert_close(
         truth.advection_speed(Y, y), template.advection_speed(Y, y), rtol=1e-12, atol=1e-12
     )
+    # so its sub-step control refines the steps the flow's refines, and it steps as the flow
+    assert one_step_error(truth, data) < 1e-6
 
 
 def test_kolmogorov_flow_is_recovered_through_the_model_s_own_step():
