@@ -6,9 +6,11 @@ laws of ``--runs``) this runs the protocol's clean test sets of ``--env`` and sp
 step's ``c1`` into the modes a lattice of ``n x n`` sensors resolves without aliasing
 (``max(|kx|, |ky|) <= n / 2`` in units of the domain's wavenumber) and the finer ones, then
 prints the episode means: what a law of those sensors can see of what it is scored on. The
-last column is the part in the modes that do not vary along ``x`` (``kx = 0``: the
-streamwise mean, where Kolmogorov flow's laminar profile lies); the two before it are the
-mean ``c1`` over the episodes' first and last quarters (a transient, or where it stays).
+second to last column is the part in the modes that do not vary along ``x`` (``kx = 0``: the
+streamwise mean, where Kolmogorov flow's laminar profile lies), the last the part in the
+resolved directions that no sensor reads and no actuator pushes (:func:`hidden_directions`);
+the two before them are the mean ``c1`` over the episodes' first and last quarters (a
+transient, or where it stays).
 
     python benchmarks/lattice_scales.py [--env kolmogorov-hydrogym] [--gain 1] [--runs DIR ...]
         [--steps N]
@@ -37,6 +39,28 @@ def resolved_modes(pde) -> np.ndarray:
     return np.maximum(np.abs(ky)[:, None], np.abs(kx)[None, :]) <= per_side / 2
 
 
+def hidden_directions(pde) -> np.ndarray:
+    """``(n_points, h)`` orthonormal: the directions among the resolved modes'
+    (:func:`resolved_modes`) cosines and sines that no sensor reads and no actuator pushes (on
+    8 x 8 Kolmogorov flow the laminar vorticity's ``cos(4 y)``: every torque and sensor sits
+    on one of its zeros). A law of the lattice can neither see nor move the state there."""
+    x, y = pde.grid.coordinates
+    ky = np.fft.fftfreq(pde.grid.ny, 1.0 / pde.grid.ny)
+    kx = np.fft.fftfreq(pde.grid.nx, 1.0 / pde.grid.nx)
+    seen = resolved_modes(pde)
+    waves = []
+    for i, j in zip(*np.nonzero(seen), strict=True):
+        if ky[i] < 0 or (ky[i] == 0 and kx[j] < 0):
+            continue  # each real mode once: +-k are one cosine and one sine
+        phase = 2 * np.pi * (kx[j] * x / pde.grid.length_x + ky[i] * y / pde.grid.length_y)
+        waves += [w / np.linalg.norm(w) for w in (np.cos(phase), np.sin(phase)) if w.any()]
+    basis = np.stack(waves, axis=1)  # orthonormal on the grid's points
+    reads = np.zeros((pde.n_sensors, pde.grid.n_points))
+    reads[np.arange(pde.n_sensors), pde.sensor_indices] = 1.0
+    _, sizes, vt = np.linalg.svd(np.concatenate([reads, pde.actuators]) @ basis)
+    return basis @ vt[int(np.sum(sizes > 1e-9 * sizes.max())) :].T
+
+
 def split_c1(env: str, policy, mu: np.ndarray, steps: int | None) -> dict[str, float]:
     """Mean over the episodes and their steps of ``c1``, the env's own (a check), and its
     parts in the resolved and the finer modes (a step's ``c1`` is its starting state's)."""
@@ -50,6 +74,7 @@ def split_c1(env: str, policy, mu: np.ndarray, steps: int | None) -> dict[str, f
     power = np.abs(np.fft.fft2(y.reshape(-1, pde.grid.ny, pde.grid.nx))) ** 2
     power /= pde.grid.n_points**2  # Parseval: the modes' sum is mean(y^2)
     seen = resolved_modes(pde)
+    hidden = y @ hidden_directions(pde)
     c1 = np.mean(y * y, axis=1)
     quarter = np.arange(len(episodes.states) - 1) * 4 // int(episodes.steps.max())
     step_of = np.broadcast_to(quarter[:, None], alive.shape)[alive]
@@ -57,6 +82,7 @@ def split_c1(env: str, policy, mu: np.ndarray, steps: int | None) -> dict[str, f
         "first quarter": float(c1[step_of == 0].mean()),
         "last quarter": float(c1[step_of == 3].mean()),
         "kx = 0": float(power[:, :, 0].sum() / len(y)),
+        "hidden": float(np.sum(hidden * hidden) / pde.grid.n_points / len(y)),
         "env c1": float(np.sum(episodes.c1 * episodes.steps) / episodes.steps.sum()),
         "resolved": float(power[:, seen].sum() / len(y)),
         "finer": float(power[:, ~seen].sum() / len(y)),
@@ -93,9 +119,9 @@ def main() -> None:
     )
     print(
         "| policy | set | c1 (env) | c1 | resolved | finer | finer share | first quarter "
-        "| last quarter | kx = 0 |"
+        "| last quarter | kx = 0 | hidden |"
     )
-    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for name, policy in policies.items():
         for set_name, mu in sets.items():
             s = split_c1(entry.name, policy, mu, steps)
@@ -103,7 +129,7 @@ def main() -> None:
             print(
                 f"| {name} | {set_name} | {s['env c1']:.4f} | {total:.4f} | {s['resolved']:.4f} "
                 f"| {s['finer']:.4f} | {s['finer'] / total:.3f} | {s['first quarter']:.4f} "
-                f"| {s['last quarter']:.4f} | {s['kx = 0']:.4f} |",
+                f"| {s['last quarter']:.4f} | {s['kx = 0']:.4f} | {s['hidden']:.4f} |",
                 flush=True,
             )
 

@@ -73,6 +73,22 @@ def test_streamwise_forces_reach_none_of_the_laminar_instabilities():
     assert not modes.unseen.any()  # the 8 x 8 sensors see them all
 
 
+@pytest.mark.parametrize("per_side, hidden", [(8, True), (4, False)])
+def test_the_8x8_lattice_sits_on_the_zeros_of_the_laminar_vorticity(per_side, hidden):
+    # the laminar vorticity -4 cos(4 y) is the profile the turbulent flow lacks (the zero
+    # action's c1, docs/environments.md). On 8 x 8 every torque and sensor sits on a zero of
+    # cos(4 y): no torque pushes that mode (each is even about its centre, the mode odd) and
+    # no sensor reads it, so only viscosity rebuilds it. On 4 x 4 they sit on its extrema
+    # (its wide torques push it weakly: their Gaussian's factor at |k| = 4 is 0.007).
+    flow = KolmogorovFlow(n_points=32, per_side=per_side)
+    _, y = flow.grid.coordinates
+    profile = np.cos(4 * y)
+    pushes = np.abs(flow.actuators @ profile).max() / np.abs(flow.actuators).sum(axis=1).max()
+    reads = np.abs(profile[flow.sensor_indices]).max()
+    assert (pushes < 1e-12 and reads < 1e-12) == hidden
+    assert hidden or (pushes > 1e-3 and reads == pytest.approx(1.0))
+
+
 def test_bad_hydrogym_configurations_are_named():
     with pytest.raises(ValueError, match=r"parameters must be of \('Re',\) alone"):
         KolmogorovFlow(parameters=KS_PARAMETERS)
