@@ -6,8 +6,9 @@ Per seed (1, 7, 92, 256), in one run:
 
 1. **model S**: ``l0-local-model-apg`` (``fast``'s settings) spends ``--steps`` real control
    steps of the PDE on its field model (eight episodes fit the model, a ninth measures it),
-   which steps on ``S`` solver sub-steps (``--substeps``, default ``auto``: the count that
-   takes the fewest over the data, refinements counted; the PDE's own solver takes 15), then
+   which steps on ``S`` solver sub-steps (``--substeps``, default ``auto``: the fewest its
+   sub-step control accepts on the data, else the count that takes the fewest over it; the
+   PDE's own solver takes 15), then
    ``l0-local-apg``'s trainer learns inside the model and selects on the model's validation
    episodes (model steps, not real ones);
 2. **native** (the baseline, the product's quickest law): the same trainer and preset on the

@@ -1197,7 +1197,7 @@ def _identify_parser(commands, common: argparse.ArgumentParser) -> None:
         type=_int_or_word,
         default="auto",
         help="a PDE's field model: its solver sub-steps per solver step (default: auto, the "
-        "count that takes the fewest on the data, refinements counted: docs/models.md)",
+        "fewest its sub-step control accepts on the data: docs/models.md)",
     )
     ident.add_argument(
         "--degree",

@@ -402,9 +402,9 @@ class TrainConfig:
     within 5 steps: docs/models.md)."""
     model_substeps: int | str = option(
         "auto",
-        "Solver sub-steps per solver step of a PDE's field model ('auto': the count "
-        "that takes the fewest over the data's states, refinements counted, at most the "
-        "solver's own).",
+        "Solver sub-steps per solver step of a PDE's field model ('auto': the fewest "
+        "its sub-step control accepts on the data, else the count that takes the fewest "
+        "over it, at most the solver's own).",
         group="APG",
     )
     """A field model holds the modes its control step resolves: on KS and 2-D KS its 3 and 4

@@ -41,9 +41,10 @@ step every trainer takes), from the trapezoid fit's, terms that fall below the r
 rule are dropped once, and the fit's residual is the refined model's one-step error (on the
 refinement's transitions, spread over the data).
 
-The model steps on the solver sub-steps per solver step that take the fewest sub-steps over
-the data's states, its sub-step control's refinements counted (:func:`own_substeps`): fitted
-on the control step, it holds no finer scale.
+The model steps on the fewest solver sub-steps per solver step its sub-step control accepts
+on every state of the data, or where none does, on the count that takes the fewest over them,
+refinements counted (:func:`own_substeps`): fitted on the control step, it holds no finer
+scale.
 """
 
 from __future__ import annotations
@@ -379,9 +380,9 @@ def identify_field_model(
         stiffness: Largest ``|l(k) dt|`` of a fitted mode.
         forcing_modes: The library's highest forcing wavenumber index.
         unexplained_level: Largest relative residual of an explained fit.
-        substeps: The model's flux-solver sub-steps per solver step, or ``"auto"``: the
-            count, at most its solver's own, that takes the fewest sub-steps over the data's
-            states, the sub-step control's refinements counted (:func:`own_substeps`). The
+        substeps: The model's flux-solver sub-steps per solver step, or ``"auto"``: at most
+            its solver's own, the fewest the sub-step control accepts on every state of the
+            data, else the count that takes the fewest over them (:func:`own_substeps`). The
             refinement fits the model's step on them.
 
     Raises:
@@ -504,13 +505,12 @@ def _refine(template, terms, coefficients, data: FieldData, setting, jacobian=No
 
 
 def own_substeps(model: IdentifiedPDE, data: FieldData) -> int:
-    """The flux-solver sub-steps per solver step, at most its solver's own, at which
-    ``model`` takes the fewest sub-steps over one solver step from each of ``data``'s states,
-    the sub-step control's refinements counted (the most of those that tie, the fewest
-    refinements): a model fitted on the control step needs no finer step (KS: 3 of CNAB2's
-    15). Where the data's fastest states are refined at any count (Kolmogorov flow's
-    turbulence at the flow's own 15), a count the control doubles on them still saves on the
-    slower states."""
+    """The flux-solver sub-steps per solver step of ``model``, at most its solver's own: the
+    fewest at which its sub-step control refines none of ``data``'s states (KS and 2-D KS: 3
+    and 4 of CNAB2's 15; a model fitted on the control step needs no finer step). Where
+    every count refines some (Kolmogorov flow's turbulent states need more than the flow's
+    own 15), the count that takes the fewest sub-steps over one solver step from each state,
+    refinements counted (the largest of those that tie): it still saves on the slower ones."""
     y = torch.as_tensor(data.states)
     Y = model.grid.forward(y)
 
@@ -520,11 +520,12 @@ def own_substeps(model: IdentifiedPDE, data: FieldData) -> int:
 
     own = solver(None)
     peaks = own.peaks(Y, y)  # the state's speeds: the sub-steps change only their rate
-
-    def taken(substeps: int) -> int:
-        return int(np.sum(substeps * 2 ** solver(substeps).levels(peaks)))
-
-    return min(range(own.substeps, 0, -1), key=taken)  # min keeps the first of a tie
+    levels = {s: solver(s).levels(peaks) for s in range(1, own.substeps + 1)}
+    unrefined = [s for s, level in levels.items() if not level.any()]
+    if unrefined:
+        return unrefined[0]
+    taken = {s: int(np.sum(s * 2**level)) for s, level in levels.items()}
+    return min(sorted(taken, reverse=True), key=taken.get)  # min keeps the first of a tie
 
 
 def _pde(template, terms, coefficients, linear: bool, **setting) -> IdentifiedPDE:
