@@ -409,7 +409,7 @@ class TrainConfig:
     )
     """A field model holds the modes its control step resolves: on KS and 2-D KS its 3 and 4
     of CNAB2's 15 train the same laws as 15, in 0.83x and 0.75x ``fast``'s wall time from
-    the identification on (docs/models.md)."""
+    the identification on; Kolmogorov flow's 6 or 7 in 0.74x of its 15's (docs/models.md)."""
     model_delays: int = option(
         0,
         "Past observations and actions an external task's sensor model reads (its delay "
