@@ -5,12 +5,12 @@ each policy (the zero action, proportional feedback ``a_i = -tanh(K s_i)``, and 
 laws of ``--runs``) this runs the protocol's clean test sets of ``--env`` and splits every
 step's ``c1`` into the modes a lattice of ``n x n`` sensors resolves without aliasing
 (``max(|kx|, |ky|) <= n / 2`` in units of the domain's wavenumber) and the finer ones, then
-prints the episode means: what a law of those sensors can see of what it is scored on. The
-second to last column is the part in the modes that do not vary along ``x`` (``kx = 0``: the
-streamwise mean, where Kolmogorov flow's laminar profile lies), the last the part in the
-resolved directions that no sensor reads and no actuator pushes (:func:`hidden_directions`);
-the two before them are the mean ``c1`` over the episodes' first and last quarters (a
-transient, or where it stays).
+prints the episode means: what a law of those sensors can see of what it is scored on. Then
+the mean ``c1`` over the episodes' first and last quarters (a transient, or where it
+stays); the part in the modes that do not vary along ``x`` (``kx = 0``: the streamwise mean,
+where Kolmogorov flow's laminar profile lies); the part in the resolved directions that no
+sensor reads and no actuator pushes (:func:`hidden_directions`); and the hidden part of the
+episodes' starts left to the PDE's linear terms alone (:func:`hidden_floor`).
 
     python benchmarks/lattice_scales.py [--env kolmogorov-hydrogym] [--gain 1] [--runs DIR ...]
         [--steps N]
@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
+import torch
 
 from sparsepolicy._threads import set_threads
 from sparsepolicy.envs import make_vec, pde_entry
@@ -61,6 +62,22 @@ def hidden_directions(pde) -> np.ndarray:
     return basis @ vt[int(np.sum(sizes > 1e-9 * sizes.max())) :].T
 
 
+def hidden_floor(pde, starts: np.ndarray, mu: np.ndarray, steps: int) -> float:
+    """Mean ``c1`` over ``steps`` control steps of the hidden part (:func:`hidden_directions`)
+    of each episode's start ``starts (B, n_points)`` at ``mu (B, P)``, left to the PDE's
+    linear terms alone: what a law that removed the rest at once would still be scored,
+    were the nonlinear term to leave that part alone (Kolmogorov flow's missing laminar
+    profile, rebuilt by viscosity at the rate ``16 / Re``)."""
+    hidden = hidden_directions(pde)
+    Y = pde.grid.forward(torch.as_tensor(starts @ hidden @ hidden.T))
+    symbol = pde.linear_symbol(torch.as_tensor(mu, dtype=torch.float64))
+    c1 = [
+        torch.mean(pde.grid.inverse(Y * torch.exp(symbol * n * pde.timeline.control_dt)) ** 2)
+        for n in range(steps)
+    ]
+    return float(torch.stack(c1).mean())
+
+
 def split_c1(env: str, policy, mu: np.ndarray, steps: int | None) -> dict[str, float]:
     """Mean over the episodes and their steps of ``c1``, the env's own (a check), and its
     parts in the resolved and the finer modes (a step's ``c1`` is its starting state's)."""
@@ -83,6 +100,7 @@ def split_c1(env: str, policy, mu: np.ndarray, steps: int | None) -> dict[str, f
         "last quarter": float(c1[step_of == 3].mean()),
         "kx = 0": float(power[:, :, 0].sum() / len(y)),
         "hidden": float(np.sum(hidden * hidden) / pde.grid.n_points / len(y)),
+        "floor": hidden_floor(pde, episodes.states[0], mu, int(episodes.steps.max())),
         "env c1": float(np.sum(episodes.c1 * episodes.steps) / episodes.steps.sum()),
         "resolved": float(power[:, seen].sum() / len(y)),
         "finer": float(power[:, ~seen].sum() / len(y)),
@@ -119,9 +137,9 @@ def main() -> None:
     )
     print(
         "| policy | set | c1 (env) | c1 | resolved | finer | finer share | first quarter "
-        "| last quarter | kx = 0 | hidden |"
+        "| last quarter | kx = 0 | hidden | hidden floor |"
     )
-    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for name, policy in policies.items():
         for set_name, mu in sets.items():
             s = split_c1(entry.name, policy, mu, steps)
@@ -129,7 +147,8 @@ def main() -> None:
             print(
                 f"| {name} | {set_name} | {s['env c1']:.4f} | {total:.4f} | {s['resolved']:.4f} "
                 f"| {s['finer']:.4f} | {s['finer'] / total:.3f} | {s['first quarter']:.4f} "
-                f"| {s['last quarter']:.4f} | {s['kx = 0']:.4f} | {s['hidden']:.4f} |",
+                f"| {s['last quarter']:.4f} | {s['kx = 0']:.4f} | {s['hidden']:.4f} "
+                f"| {s['floor']:.4f} |",
                 flush=True,
             )
 
