@@ -19,7 +19,10 @@ The actuators are a lattice of localised torques: each is the curl of a swirling
 whose vorticity source is a Gaussian, made mean-zero because the mean vorticity of a periodic
 flow is 0. The flow's symmetries that map the 4 x 4 lattice onto itself (tested): the lattice
 shifts (one lattice step in ``y`` is a whole forcing period ``2 pi / n``), and the half turn
-``(x, y) -> (-x, -y)``.
+``(x, y) -> (-x, -y)``. On 8 x 8 every torque and sensor sits on a zero of the laminar
+vorticity's ``cos(n y)`` (on 4 x 4 on its extrema): the lattice neither reads nor pushes that
+mode, which viscosity alone rebuilds where the turbulence has worn it down (tested; what that
+costs at HydroGym's Reynolds number: docs/environments.md).
 
 HydroGym's Kolmogorov flow is this flow at ``Re = (Re_H / n)^2`` (:func:`reynolds_from_hydrogym`):
 its configuration (64 x 64, ``Re_H`` about its default 200, its initial state, its four modal
