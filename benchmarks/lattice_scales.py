@@ -42,9 +42,12 @@ def resolved_modes(pde) -> np.ndarray:
 
 def hidden_directions(pde) -> np.ndarray:
     """``(n_points, h)`` orthonormal: the directions among the resolved modes'
-    (:func:`resolved_modes`) cosines and sines that no sensor reads and no actuator pushes (on
-    8 x 8 Kolmogorov flow the laminar vorticity's ``cos(4 y)``: every torque and sensor sits
-    on one of its zeros). A law of the lattice can neither see nor move the state there."""
+    (:func:`resolved_modes`) cosines and sines that no sensor reads and no actuator pushes. A
+    law of the lattice can neither see nor move the state there. On an 8 x 8 lattice with a
+    torque at each sensor they are the 81 - 64 = 17 directions of the lattice's own Nyquist
+    shell that its points do not read; on Kolmogorov flow the laminar vorticity's
+    ``cos(4 y)`` lies wholly among them (every torque and sensor sits on one of its zeros),
+    and it holds almost all of the hidden part of the zero action's c1."""
     x, y = pde.grid.coordinates
     ky = np.fft.fftfreq(pde.grid.ny, 1.0 / pde.grid.ny)
     kx = np.fft.fftfreq(pde.grid.nx, 1.0 / pde.grid.nx)
@@ -67,7 +70,9 @@ def hidden_floor(pde, starts: np.ndarray, mu: np.ndarray, steps: int) -> float:
     of each episode's start ``starts (B, n_points)`` at ``mu (B, P)``, left to the PDE's
     linear terms alone: what a law that removed the rest at once would still be scored,
     were the nonlinear term to leave that part alone (Kolmogorov flow's missing laminar
-    profile, rebuilt by viscosity at the rate ``16 / Re``)."""
+    profile, rebuilt by viscosity at the rate ``16 / Re``). A floor only where the linear
+    terms damp the hidden directions (not on KS, whose long waves grow); every episode is
+    taken to last ``steps``."""
     hidden = hidden_directions(pde)
     Y = pde.grid.forward(torch.as_tensor(starts @ hidden @ hidden.T))
     symbol = pde.linear_symbol(torch.as_tensor(mu, dtype=torch.float64))
