@@ -65,15 +65,16 @@ def hidden_directions(pde) -> np.ndarray:
     return basis @ vt[int(np.sum(sizes > 1e-9 * sizes.max())) :].T
 
 
-def hidden_floor(pde, starts: np.ndarray, mu: np.ndarray, steps: int) -> float:
-    """Mean ``c1`` over ``steps`` control steps of the hidden part (:func:`hidden_directions`)
-    of each episode's start ``starts (B, n_points)`` at ``mu (B, P)``, left to the PDE's
-    linear terms alone: what a law that removed the rest at once would still be scored,
-    were the nonlinear term to leave that part alone (Kolmogorov flow's missing laminar
-    profile, rebuilt by viscosity at the rate ``16 / Re``). A floor only where the linear
-    terms damp the hidden directions (not on KS, whose long waves grow); every episode is
-    taken to last ``steps``."""
-    hidden = hidden_directions(pde)
+def hidden_floor(
+    pde, hidden: np.ndarray, starts: np.ndarray, mu: np.ndarray, steps: int
+) -> float:
+    """Mean ``c1`` over ``steps`` control steps of the hidden part (``hidden``: the
+    :func:`hidden_directions` of ``pde``) of each episode's start ``starts (B, n_points)`` at
+    ``mu (B, P)``, left to the PDE's linear terms alone: what a law that removed the rest at
+    once would still be scored, were the nonlinear term to leave that part alone (Kolmogorov
+    flow's missing laminar profile, rebuilt by viscosity at the rate ``16 / Re``). A floor
+    only where the linear terms damp the hidden directions (not on KS, whose long waves
+    grow); every episode is taken to last ``steps``."""
     Y = pde.grid.forward(torch.as_tensor(starts @ hidden @ hidden.T))
     symbol = pde.linear_symbol(torch.as_tensor(mu, dtype=torch.float64))
     c1 = [
@@ -96,7 +97,8 @@ def split_c1(env: str, policy, mu: np.ndarray, steps: int | None) -> dict[str, f
     power = np.abs(np.fft.fft2(y.reshape(-1, pde.grid.ny, pde.grid.nx))) ** 2
     power /= pde.grid.n_points**2  # Parseval: the modes' sum is mean(y^2)
     seen = resolved_modes(pde)
-    hidden = y @ hidden_directions(pde)
+    blind = hidden_directions(pde)
+    hidden = y @ blind
     c1 = np.mean(y * y, axis=1)
     quarter = np.arange(len(episodes.states) - 1) * 4 // int(episodes.steps.max())
     step_of = np.broadcast_to(quarter[:, None], alive.shape)[alive]
@@ -105,7 +107,7 @@ def split_c1(env: str, policy, mu: np.ndarray, steps: int | None) -> dict[str, f
         "last quarter": float(c1[step_of == 3].mean()),
         "kx = 0": float(power[:, :, 0].sum() / len(y)),
         "hidden": float(np.sum(hidden * hidden) / pde.grid.n_points / len(y)),
-        "floor": hidden_floor(pde, episodes.states[0], mu, int(episodes.steps.max())),
+        "floor": hidden_floor(pde, blind, episodes.states[0], mu, int(episodes.steps.max())),
         "env c1": float(np.sum(episodes.c1 * episodes.steps) / episodes.steps.sum()),
         "resolved": float(power[:, seen].sum() / len(y)),
         "finer": float(power[:, ~seen].sum() / len(y)),

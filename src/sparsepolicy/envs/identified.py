@@ -409,10 +409,11 @@ class IdentifiedPDE(ParametricPDE):
         # the points: c |grad y|^2 at -2 c grad y, c J(psi, y) at -c (psi_y, -psi_x), a mode
         # m times y_x (or y_y) at -c m along x (or y); they add as vectors (Kolmogorov
         # flow's laminar flow and its departure's velocity)
-        self._carriers = {
+        carriers = {
             kind: sum(c for t, c in self._nonlinear if t.kind == kind)
             for kind in ("gradient", "advection")
         }
+        self._carriers = {kind: c for kind, c in carriers.items() if c}
         steady = np.zeros((2, grid.n_points)) if grid.ndim == 2 else None
         for t, c in self._nonlinear if grid.ndim == 2 else ():
             if t.kind == "modulated" and t.operator[0] == "y":
@@ -441,7 +442,7 @@ class IdentifiedPDE(ParametricPDE):
         return self._mask * out
 
     def advection_speed(self, Y: torch.Tensor, y: torch.Tensor) -> torch.Tensor | None:
-        carriers = {kind: c for kind, c in self._carriers.items() if c}
+        carriers = self._carriers  # the kinds present, their coefficients
         if self.grid.ndim == 1 or not (carriers or self._steady is not None):
             return None
         ux = torch.zeros_like(y) if self._steady is None else self._steady[0].expand_as(y)

@@ -520,11 +520,12 @@ def own_substeps(model: IdentifiedPDE, data: FieldData) -> int:
 
     own = solver(None)
     peaks = own.peaks(Y, y)  # the state's speeds: the sub-steps change only their rate
-    levels = {s: solver(s).levels(peaks) for s in range(1, own.substeps + 1)}
-    unrefined = [s for s, level in levels.items() if not level.any()]
-    if unrefined:
-        return unrefined[0]
-    taken = {s: int(np.sum(s * 2**level)) for s, level in levels.items()}
+    taken = {}
+    for substeps in range(1, own.substeps + 1):
+        level = solver(substeps).levels(peaks)
+        if not level.any():
+            return substeps
+        taken[substeps] = int(np.sum(substeps * 2**level))
     return min(sorted(taken, reverse=True), key=taken.get)  # min keeps the first of a tie
 
 
