@@ -65,9 +65,7 @@ def hidden_directions(pde) -> np.ndarray:
     return basis @ vt[int(np.sum(sizes > 1e-9 * sizes.max())) :].T
 
 
-def hidden_floor(
-    pde, hidden: np.ndarray, starts: np.ndarray, mu: np.ndarray, steps: int
-) -> float:
+def hidden_floor(pde, hidden: np.ndarray, starts: np.ndarray, mu: np.ndarray, steps: int) -> float:
     """Mean ``c1`` over ``steps`` control steps of the hidden part (``hidden``: the
     :func:`hidden_directions` of ``pde``) of each episode's start ``starts (B, n_points)`` at
     ``mu (B, P)``, left to the PDE's linear terms alone: what a law that removed the rest at
