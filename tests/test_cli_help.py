@@ -139,7 +139,8 @@ def test_the_default_shown_is_the_one_a_run_gets():
     assert flags[("episodes",)] == "from --preset, --agent"
     assert flags[("ars", "horizon")] == "250"  # every ARS agent's measured horizon
     assert flags[("l0_penalty",)] == "0.0005; l0-local-model-apg, l0-poly-apg, l0-local-apg: 0.002"
-    assert flags[("td3", "normalize")] == "false; td3-tuned: true"
+    assert flags[("td3", "normalize")] == "false; td3-tuned, td3-tuned-local: true"
+    assert flags[("td3", "critic")] == "global; td3-tuned-local: local"
     # every other default, for every preset of the PDEs (one PDE of those with the same fields)
     # and every agent it trains
     runs = {}

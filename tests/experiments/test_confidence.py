@@ -147,11 +147,13 @@ def test_a_study_of_shared_laws_judges_them_against_the_dnns_and_feedback():
         rows += _rows("l0-local-td3", seed, rng.normal(0.2, 0.01, 6))
         rows += _rows("td3", seed, rng.normal(2.0, 0.3, 6))
         rows += _rows("td3-tuned", seed, rng.normal(6.0, 0.3, 6))
+        rows += _rows("td3-tuned-local", seed, rng.normal(0.3, 0.02, 6))
         rows += _rows("l0-local-apg", seed, rng.normal(0.2, 0.01, 6))  # --preset fast's
     claims = {(r["x"], r["y"]): r["verdict"] for r in verdicts(rows)}
     assert claims == {
         ("l0-local-td3", "td3"): "yes",
         ("l0-local-td3", "td3-tuned"): "yes",
+        ("l0-local-td3", "td3-tuned-local"): "yes",
         ("l0-local-apg", "l0-local-td3"): "undecided",  # the same c1: neither is better
     }
 

@@ -1,10 +1,11 @@
 import json
+from dataclasses import replace
 
 import pytest
 
 from sparsepolicy.agents import TD3Config
 from sparsepolicy.experiments import TrainConfig, load_config, preset
-from sparsepolicy.experiments.config import preset_agent
+from sparsepolicy.experiments.config import AGENTS, preset_agent
 
 
 def test_presets_exist_for_both_pdes_and_validate():
@@ -111,6 +112,22 @@ def test_agent_overrides_apply_on_top_of_the_section():
     assert tuned.algorithm_config.normalize and tuned.algorithm_config.actor_lr == 1e-4
     assert not tuned.td3.normalize  # the section itself is what the user set
     assert preset("default", "ks", agent="ddpg").algorithm_config.n_critics == 1
+
+
+def test_the_tuned_dnn_with_a_local_critic_is_the_tuned_dnn_but_for_its_critic():
+    """``td3-tuned-local``: td3-tuned's normalisation, clipping and small initial output, with
+    one narrow Q network shared by the actuators (the critic the DNN learns with on 64 jets);
+    the critic's fields are defaults, so a user's flag replaces them."""
+    tuned = preset("default", "kolmogorov-8x8", agent="td3-tuned")
+    local = preset("default", "kolmogorov-8x8", agent="td3-tuned-local")
+    assert local.algorithm_config.critic == "local" and tuned.algorithm_config.critic == "global"
+    assert local.algorithm_config.critic_hidden == (64, 64)
+    assert replace(local.algorithm_config, critic="global", critic_hidden=(256, 256)) == (
+        tuned.algorithm_config
+    )
+    assert AGENTS["td3-tuned-local"].init_bound == AGENTS["td3-tuned"].init_bound
+    user = preset("default", "kolmogorov-8x8", agent="td3-tuned-local", td3={"critic": "global"})
+    assert user.algorithm_config.critic == "global"
 
 
 def test_a_run_written_before_a_field_existed_reads_with_the_fields_legacy_value(tmp_path):

@@ -71,6 +71,7 @@ PAPER_CLAIMS = (
     ("l0-poly-td3", "feedback", "the L0 law beats proportional feedback"),
     ("l0-local-td3", "td3", "the shared L0 law beats the DNN"),
     ("l0-local-td3", "td3-tuned", "the shared L0 law beats the tuned DNN"),
+    ("l0-local-td3", "td3-tuned-local", "the shared L0 law beats the tuned DNN, local critic"),
     ("l0-local-td3", "feedback", "the shared L0 law beats proportional feedback"),
     ("l0-local-apg", "l0-local-td3", "the shared law by gradients beats TD3's"),
 )

@@ -125,6 +125,16 @@ _VARIANTS = {
             init_bound=3e-3,
             overrides={"normalize": True, "max_grad_norm": 10.0},
         ),
+        # one Q network shared by the actuators: 64 jets' one Q of the whole flow lets neither
+        # DNN learn Kolmogorov flow; 64-64 learns as fast as 256-256, at an eighth of the cost
+        # of an update (docs/environments.md, "The 8 x 8 study")
+        AgentSpec(
+            "td3-tuned-local",
+            "td3",
+            init_bound=3e-3,
+            overrides={"normalize": True, "max_grad_norm": 10.0},
+            defaults={"td3": {"critic": "local", "critic_hidden": (64, 64)}},
+        ),
         AgentSpec("td3-distilled", "td3", distill="stlsq"),
         AgentSpec("td3-distilled-l0", "td3", distill="l0"),
     ),
@@ -215,7 +225,9 @@ def _agents_of(algorithm: str) -> list[AgentSpec]:
 #: - the paper's four: ``td3``, ``td3-no-param``, ``l0-poly-td3``, ``l1-poly-td3``;
 #: - ``td3-tuned``: the DNN TD3 a careful practitioner would run (observation and reward
 #:   normalisation fitted on the warm-up data, gradient-norm clipping at 10, DDPG's near-zero
-#:   output layer), so that no conclusion rests on an untuned baseline;
+#:   output layer), so that no conclusion rests on an untuned baseline; ``td3-tuned-local``
+#:   the same with a local critic (one 64-64 Q network shared by the actuators, each reading
+#:   its nearest sensors: ``LocalQ``), the critic the DNN learns with on many actuators;
 #: - ``td3-distilled`` / ``td3-distilled-l0``: the DNN TD3, then a sparse polynomial fitted to its
 #:   deterministic actions afterwards (SINDy-RL's recipe; STLSQ via pysindy, or our L0
 #:   regressor), evaluated as the policy;
