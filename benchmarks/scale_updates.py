@@ -17,6 +17,10 @@ The shared law also runs with the local critic (``td3.critic = "local"``, 64-64:
 for every actuator, which reads ``batch x actuators`` rows), the row ``+ local critic``. A
 per-actuator law too large to build on a PDE (``ks-176``) is left out of its rows, said so.
 
+The DNN's rows: ``td3`` with its global critic (one 256-256 Q of the whole state and every
+action), ``td3-tuned-local`` (the tuned DNN with the local critic, 64-64) and the same with a
+256-256 local critic, the width the choice of 64-64 is measured against.
+
     python benchmarks/scale_updates.py [--repeats 3] [--steps 20]
         [--pdes ks,ks-44,ks-88,ks2d-8x8]
 """
@@ -45,6 +49,8 @@ AGENTS = {
     "+ local critic": ("l0-local-td3", {"critic": "local", "critic_hidden": (64, 64)}),
     "l0-poly-td3": ("l0-poly-td3", {}),
     "td3": ("td3", {}),
+    "td3-tuned-local": ("td3-tuned-local", {}),
+    "  256-256 local critic": ("td3-tuned-local", {"critic_hidden": (256, 256)}),
 }
 
 
@@ -89,14 +95,14 @@ def main() -> None:
             results[key].append(rate(fn, args.steps))
     print(f"TD3 gradient steps at batch {BATCH}, 1 torch thread; median of {args.repeats}\n")
     print(
-        f"{'pde':<9}{'actuators':>10}  {'agent':<20}{'actor params':>13}{'ms/update':>11}"
+        f"{'pde':<15}{'actuators':>10}  {'agent':<24}{'actor params':>13}{'ms/update':>11}"
         f"{'x local':>9}"
     )
     for (name, agent_name), values in results.items():
         ms = 1000 / statistics.median(values)
         local = 1000 / statistics.median(results[(name, "l0-local-td3")])
         _, n_act, size = cases[(name, agent_name)]
-        print(f"{name:<9}{n_act:>10}  {agent_name:<20}{size:>13,}{ms:>11.2f}{ms / local:>8.1f}x")
+        print(f"{name:<15}{n_act:>10}  {agent_name:<24}{size:>13,}{ms:>11.2f}{ms / local:>8.1f}x")
 
 
 if __name__ == "__main__":

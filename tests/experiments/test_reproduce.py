@@ -384,3 +384,14 @@ def test_a_run_that_failed_before_its_first_evaluation_is_reported_not_plotted(t
     report = write_report(out, "cdr", "smoke", [failure], 1.0, [failure]).read_text()
     assert "cdr/l0-poly-td3/seed-1: ValueError: action must be finite" in report
     assert "| l0-poly-td3 |" not in report and "| td3 |" in report
+
+
+def test_the_report_says_what_each_baseline_outside_the_paper_is():
+    from sparsepolicy.experiments.report import agent_notes
+
+    assert agent_notes({"td3", "l0-poly-td3"}) == []
+    (tuned,) = agent_notes({"td3-tuned"})
+    assert "normalisation" in tuned and "local" not in tuned
+    # the local-critic DNN alone: what the tuned DNN is, and what its critic is
+    (local,) = agent_notes({"td3-tuned-local", "l0-local-td3"})
+    assert "normalisation" in local and "one 64-64 Q network shared by the actuators" in local

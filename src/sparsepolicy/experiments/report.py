@@ -315,14 +315,32 @@ def _headline_section(runs_dir: Path, env: str, rows, summary, verdicts) -> list
         "",
         *_headline_table(headline(summary, seconds, "final")),
     ]
-    if any(s["agent"] == "td3-tuned" for s in summary):
-        lines += [
-            "",
-            "td3-tuned is not in the paper: the DNN TD3 with observation and reward "
-            "normalisation fitted on the warm-up data, gradient-norm clipping at 10 and a "
-            "near-zero initial output layer (`sparsepolicy.experiments.AGENTS`).",
-        ]
+    for note in agent_notes({s["agent"] for s in summary}):
+        lines += ["", note]
     return lines
+
+
+def agent_notes(agents: set[str]) -> list[str]:
+    """What the report says of the tuned DNN baselines among ``agents``, which are not in the
+    paper (one paragraph for them all)."""
+    tuned = sorted(a for a in agents if a in ("td3-tuned", "td3-tuned-local"))
+    if not tuned:
+        return []
+    note = (
+        f"{' and '.join(tuned)} {'are' if len(tuned) > 1 else 'is'} not in the paper: the DNN "
+        "TD3 with observation and reward normalisation fitted on the warm-up data, "
+        "gradient-norm clipping at 10 and a near-zero initial output layer "
+        "(`sparsepolicy.experiments.AGENTS`)"
+    )
+    if "td3-tuned-local" in tuned:
+        hidden = AGENTS["td3-tuned-local"].defaults["td3"]["critic_hidden"]
+        note += (
+            "; td3-tuned-local's critic is local: one "
+            f"{'-'.join(map(str, hidden))} Q network shared by the actuators, each reading its "
+            "nearest sensors, its own action and the means over the actuators "
+            "(`--td3-critic local`)"
+        )
+    return [note + "."]
 
 
 def _verdict_section(table) -> list[str]:
