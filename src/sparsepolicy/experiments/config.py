@@ -125,10 +125,10 @@ _VARIANTS = {
             init_bound=3e-3,
             overrides={"normalize": True, "max_grad_norm": 10.0},
         ),
-        # one Q network shared by the actuators: on 64 jets one Q of the whole flow lets the
-        # DNN learn Kolmogorov flow only to 0.7x the zero action's c1; 64-64 because an update
-        # costs a tenth of 256-256's (benchmarks/scale_updates.py), whose 200 episodes take
-        # 100 min a run (docs/environments.md, "The 8 x 8 study")
+        # one Q network shared by the actuators: on 64 jets one Q of the whole flow takes the
+        # DNN to 0.7x the zero action's c1 on Kolmogorov flow, this one to 0.05x; 64-64 as in
+        # the ks-44 study, and an update costs a tenth of 256-256's
+        # (benchmarks/scale_updates.py; docs/environments.md, "The 8 x 8 study")
         AgentSpec(
             "td3-tuned-local",
             "td3",
