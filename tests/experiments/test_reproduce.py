@@ -395,3 +395,17 @@ def test_the_report_says_what_each_baseline_outside_the_paper_is():
     # the local-critic DNN alone: what the tuned DNN is, and what its critic is
     (local,) = agent_notes({"td3-tuned-local", "l0-local-td3"})
     assert "normalisation" in local and "one 64-64 Q network shared by the actuators" in local
+
+
+def test_a_shared_law_counts_its_own_terms_for_every_actuator_in_the_frontier():
+    from sparsepolicy.experiments.results import summarize_frontier
+
+    row = {"seed": 1, "kind": "pruned, no retraining", "budget": 3, "terms": 3}
+    row |= {"set": "interpolation", "noise": 0.0, "index": 0, "c1": 0.5}
+    # one law read by all 64 jets: 3 terms on each, not 3 / 64
+    (shared,) = summarize_frontier([{**row, "agent": "l0-local-td3"}], n_actuators=64)
+    (cut,) = summarize_frontier([{**row, "agent": "l0-local-td3+prune3"}], n_actuators=64)
+    # a law per actuator: its terms in total, over the 8 actuators
+    (own,) = summarize_frontier([{**row, "agent": "l0-poly-td3", "terms": 24}], n_actuators=8)
+    assert shared["terms_per_actuator"] == cut["terms_per_actuator"] == 3.0
+    assert own["terms_per_actuator"] == 3.0

@@ -28,7 +28,7 @@ import numpy as np
 from sparsepolicy._atomic import atomic_write_text
 from sparsepolicy.experiments import confidence, provenance
 from sparsepolicy.experiments.baselines import selected_feedback
-from sparsepolicy.experiments.config import TrainConfig, read_run_config, run_label
+from sparsepolicy.experiments.config import AGENTS, TrainConfig, read_run_config, run_label
 from sparsepolicy.experiments.evaluate import selected_episode, zero_action_rows
 from sparsepolicy.experiments.runs import CsvLog, read_train_seconds
 
@@ -297,7 +297,8 @@ FRONTIER_COLUMNS = ["agent", "seed", "kind", "budget", "terms", "set", "noise", 
 
 def summarize_frontier(rows: Sequence[dict[str, Any]], n_actuators: int) -> list[dict[str, Any]]:
     """Per agent, kind, budget, test set and noise: the mean terms per actuator and c1 (mean
-    and std over seeds of each seed's mean over parameters)."""
+    and std over seeds of each seed's mean over parameters). A shared law's terms are every
+    actuator's (one law, read at each); a law per actuator's are shared out over them."""
     groups: dict[tuple, dict[Any, list[dict[str, Any]]]] = {}
     for r in rows:
         key = (r["agent"], r["kind"], r["budget"], r["set"], r["noise"])
@@ -306,6 +307,7 @@ def summarize_frontier(rows: Sequence[dict[str, Any]], n_actuators: int) -> list
     for (agent, kind, budget, set_name, noise), by_seed in groups.items():
         c1 = np.array([np.mean([r["c1"] for r in v]) for v in by_seed.values()])
         terms = np.mean([v[0]["terms"] for v in by_seed.values()])
+        shared = AGENTS[agent.split("+")[0]].actor == "local_polynomial"
         out.append(
             {
                 "agent": agent,
@@ -314,7 +316,7 @@ def summarize_frontier(rows: Sequence[dict[str, Any]], n_actuators: int) -> list
                 "set": set_name,
                 "noise": noise,
                 "n_seeds": len(by_seed),
-                "terms_per_actuator": float(terms / n_actuators),
+                "terms_per_actuator": float(terms if shared else terms / n_actuators),
                 "c1_mean": float(c1.mean()),
                 "c1_std": float(c1.std()),
             }
