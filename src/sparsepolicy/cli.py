@@ -785,7 +785,7 @@ def reproduce_command(args: argparse.Namespace) -> int:
     kinds = [AGENTS.get(agent_spec(a)[0]) for a in agents]  # unknown ones: refused by the plan
     polynomial = [k for k in kinds if k is not None and k.has_law]
     transfer = [pde_entry(e).name for e in (args.transfer or "").split(",") if e]
-    if transfer and not any(k is not None and k.actor == "local_polynomial" for k in kinds):
+    if transfer and not any(k is not None and k.shared_law for k in kinds):
         raise ValueError(
             "--transfer evaluates shared laws on other PDEs: add a shared-law agent to --agents "
             "(l0-local-td3, l1-local-td3, ...)"

@@ -442,7 +442,7 @@ class IdentifiedPDE(ParametricPDE):
         return self._mask * out
 
     def advection_speed(self, Y: torch.Tensor, y: torch.Tensor) -> torch.Tensor | None:
-        carriers = self._carriers  # the kinds present, their coefficients
+        carriers = self._carriers
         if self.grid.ndim == 1 or not (carriers or self._steady is not None):
             return None
         ux = torch.zeros_like(y) if self._steady is None else self._steady[0].expand_as(y)

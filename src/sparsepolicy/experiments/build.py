@@ -128,7 +128,7 @@ def build_actor(config: TrainConfig, pde) -> torch.nn.Module:
         )
     # a sparse dictionary: one law per actuator, or one shared by all (local)
     degrees = {"degree": config.degree, "parameter_degree": config.parameter_degree}
-    if spec.actor == "local_polynomial":
+    if spec.shared_law:
         laws = {**local_actor_layout(pde, config.window), **degrees}
     else:
         laws = {"library": dictionary_library(pde, obs_dim, **degrees)}

@@ -114,27 +114,35 @@ class AgentSpec:
         """Whether the actor is a sparse dictionary: a law to print, prune and export."""
         return self.actor in DICTIONARY_ACTORS.values()
 
+    @property
+    def shared_law(self) -> bool:
+        """Whether the actor is one law shared by the actuators (read at each one's window)."""
+        return self.actor == DICTIONARY_ACTORS["local"]
+
+
+def _tuned_dnn(name: str, **fields: Any) -> AgentSpec:
+    """TD3's DNN as a careful practitioner runs it: observation and reward normalisation,
+    gradient-norm clipping at 10 and DDPG's near-zero output layer; ``fields`` add to it."""
+    return AgentSpec(
+        name,
+        "td3",
+        init_bound=3e-3,
+        overrides={"normalize": True, "max_grad_norm": 10.0},
+        **fields,
+    )
+
 
 #: An algorithm's agents besides its DNN and its four sparse-law agents.
 _VARIANTS = {
     "td3": (
         AgentSpec("td3-no-param", "td3", observe_mu=False),
-        AgentSpec(
-            "td3-tuned",
-            "td3",
-            init_bound=3e-3,
-            overrides={"normalize": True, "max_grad_norm": 10.0},
-        ),
+        _tuned_dnn("td3-tuned"),
         # one Q network shared by the actuators: on 64 jets one Q of the whole flow takes the
         # DNN to 0.7x the zero action's c1 on Kolmogorov flow, this one to 0.05x; 64-64 as in
         # the ks-44 study, and an update costs a tenth of 256-256's
         # (benchmarks/scale_updates.py; docs/environments.md, "The 8 x 8 study")
-        AgentSpec(
-            "td3-tuned-local",
-            "td3",
-            init_bound=3e-3,
-            overrides={"normalize": True, "max_grad_norm": 10.0},
-            defaults={"td3": {"critic": "local", "critic_hidden": (64, 64)}},
+        _tuned_dnn(
+            "td3-tuned-local", defaults={"td3": {"critic": "local", "critic_hidden": (64, 64)}}
         ),
         AgentSpec("td3-distilled", "td3", distill="stlsq"),
         AgentSpec("td3-distilled-l0", "td3", distill="l0"),
@@ -698,7 +706,7 @@ class TrainConfig:
                 f"gate_settling: agent {self.agent!r} has no L0 gates to settle (it needs an "
                 f"l0-poly-* or l0-local-* agent); got {self.gate_settling}"
             )
-        if self.init_from is not None and AGENTS[self.agent].actor != "local_polynomial":
+        if self.init_from is not None and not AGENTS[self.agent].shared_law:
             raise ValueError(
                 f"init_from: agent {self.agent!r} has no shared law to start from a run (it "
                 "needs an l0-local-* or l1-local-* agent)"

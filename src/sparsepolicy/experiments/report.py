@@ -416,7 +416,7 @@ def transfer_rows(runs_dir: Path, env: str, targets: Sequence[str]) -> list[dict
     rows, first = [], None
     for run in run_directories(runs_dir):
         config = read_run_config(run)
-        if config.env != env or AGENTS[config.agent].actor != "local_polynomial":
+        if config.env != env or not AGENTS[config.agent].shared_law:
             continue
         first = first or config
         terms = int(load_run_policy(run, "selected")[1].active_terms().count)

@@ -307,7 +307,7 @@ def summarize_frontier(rows: Sequence[dict[str, Any]], n_actuators: int) -> list
     for (agent, kind, budget, set_name, noise), by_seed in groups.items():
         c1 = np.array([np.mean([r["c1"] for r in v]) for v in by_seed.values()])
         terms = np.mean([v[0]["terms"] for v in by_seed.values()])
-        shared = AGENTS[agent.split("+")[0]].actor == "local_polynomial"
+        shared = AGENTS[agent.split("+")[0]].shared_law
         out.append(
             {
                 "agent": agent,
